@@ -1,0 +1,175 @@
+"""Suite definitions as data: the TOML files under ``suites/`` parsed into frozen specs.
+
+A suite file has a catalogue ``[objects.<name>]`` (kind, colour, placement region or
+fixed position, initial joint value), a default scene (``scene = [names]``), a
+``[shifted]`` table for the distribution-shift variant, and ``[[tasks]]`` (name,
+instruction, optional scene/regions/joint overrides, success predicates, expert plan).
+Positions are metres relative to the table-top centre; +x points away from the robot,
++y to its left.
+
+Example:
+    >>> from prigo_harness.envs.spec import load_suite
+    >>> s = load_suite("libero_goal")
+    >>> s.step_budget, len(s.tasks)
+    (300, 10)
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+from ..errors import ConfigError
+from .objects import kind
+
+SUITES_ENV = "PRIGO_SUITES_DIR"
+
+
+def suites_dir() -> Path:
+    """Where the suite files live: ``$PRIGO_SUITES_DIR`` or the repository's ``suites/``."""
+    env = os.environ.get(SUITES_ENV)
+    path = Path(env) if env else Path(__file__).resolve().parents[3] / "suites"
+    if not path.is_dir():
+        raise ConfigError(f"suite directory {path} not found; set {SUITES_ENV} to the repository's suites/")
+    return path
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """One catalogue entry: a free object with a placement region, or a fixed fixture."""
+
+    name: str
+    kind: str
+    color: str | None = None
+    size: tuple[float, ...] | None = None
+    region: tuple[float, float, float, float] | None = None  # x0, x1, y0, y1 for free objects
+    yaw: tuple[float, float] = (0.0, 0.0)
+    pos: tuple[float, float] | None = None  # x, y for fixtures
+    heading: float = 0.0  # fixture yaw (rad)
+    joint: float = 0.0  # initial value of the articulated joint
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One task: its scene, overrides of the catalogue, success predicates and expert plan."""
+
+    index: int
+    name: str
+    instruction: str
+    objects: tuple[ObjectSpec, ...]
+    success: tuple[tuple[Any, ...], ...]
+    plan: tuple[tuple[Any, ...], ...]
+
+
+@dataclass(frozen=True)
+class ShiftSpec:
+    """The ``shifted`` variant: wider placement regions, extra distractors, observation noise."""
+
+    region_grow: float
+    distractors: tuple[ObjectSpec, ...]
+    obs_noise: float
+
+
+@dataclass(frozen=True)
+class SuiteSpec:
+    """A whole suite."""
+
+    name: str
+    step_budget: int
+    seed: int
+    num_init_states: int
+    tasks: tuple[TaskSpec, ...]
+    shifted: ShiftSpec
+
+    def task(self, key: int | str) -> TaskSpec:
+        """A task by index or name; unknown keys raise :class:`ConfigError` listing the valid ones."""
+        if isinstance(key, int) and not isinstance(key, bool):
+            if 0 <= key < len(self.tasks):
+                return self.tasks[key]
+            raise ConfigError(f"task index {key} out of range [0, {len(self.tasks)}) for suite {self.name!r}")
+        for t in self.tasks:
+            if t.name == key:
+                return t
+        raise ConfigError(f"unknown task {key!r} in suite {self.name!r}; valid tasks: {[t.name for t in self.tasks]}")
+
+
+def _object(name: str, raw: dict[str, Any]) -> ObjectSpec:
+    kind(raw["kind"])  # validates the kind early, with the list of valid kinds
+    return ObjectSpec(
+        name=name,
+        kind=raw["kind"],
+        color=raw.get("color"),
+        size=tuple(raw["size"]) if "size" in raw else None,
+        region=tuple(raw["region"]) if "region" in raw else None,
+        yaw=tuple(raw.get("yaw", (0.0, 0.0))),
+        pos=tuple(raw["pos"]) if "pos" in raw else None,
+        heading=float(raw.get("heading", 0.0)),
+        joint=float(raw.get("joint", 0.0)),
+    )
+
+
+def _override(obj: ObjectSpec, regions: dict[str, Any], joints: dict[str, Any]) -> ObjectSpec:
+    fields = obj.__dict__.copy()
+    if obj.name in regions:
+        fields["region"] = tuple(regions[obj.name])
+    if obj.name in joints:
+        fields["joint"] = float(joints[obj.name])
+    return ObjectSpec(**fields)
+
+
+def parse_suite(raw: dict[str, Any]) -> SuiteSpec:
+    """Builds a :class:`SuiteSpec` from a parsed TOML document."""
+    try:
+        catalogue = {n: _object(n, o) for n, o in raw["objects"].items()}
+        tasks = []
+        for i, t in enumerate(raw["tasks"]):
+            names = t.get("scene", raw["scene"])
+            unknown = [n for n in names if n not in catalogue]
+            if unknown:
+                raise ConfigError(f"task {t['name']!r} names unknown objects {unknown}; catalogue: {sorted(catalogue)}")
+            objs = tuple(_override(catalogue[n], t.get("regions", {}), t.get("joints", {})) for n in names)
+            tasks.append(
+                TaskSpec(
+                    index=i,
+                    name=t["name"],
+                    instruction=t["instruction"],
+                    objects=objs,
+                    success=tuple(tuple(p) for p in t["success"]),
+                    plan=tuple(tuple(s) for s in t["plan"]),
+                )
+            )
+        sh = raw.get("shifted", {})
+        shifted = ShiftSpec(
+            region_grow=float(sh.get("region_grow", 0.0)),
+            distractors=tuple(_object(n, o) for n, o in sh.get("distractors", {}).items()),
+            obs_noise=float(sh.get("obs_noise", 0.0)),
+        )
+        return SuiteSpec(
+            name=raw["name"],
+            step_budget=int(raw["step_budget"]),
+            seed=int(raw["seed"]),
+            num_init_states=int(raw.get("num_init_states", 50)),
+            tasks=tuple(tasks),
+            shifted=shifted,
+        )
+    except KeyError as e:
+        raise ConfigError(f"suite definition lacks the key {e}") from None
+
+
+def suite_names() -> list[str]:
+    """The names of all suite files (``suites/*.toml``)."""
+    return sorted(p.stem for p in suites_dir().glob("*.toml"))
+
+
+@cache
+def load_suite(name: str) -> SuiteSpec:
+    """Loads ``suites/<name>.toml``; an unknown name raises :class:`ConfigError` listing the suites."""
+    names = suite_names()
+    if name not in names:
+        raise ConfigError(f"unknown suite {name!r}; valid suites: {names}")
+    with open(suites_dir() / f"{name}.toml", "rb") as f:
+        return parse_suite(tomllib.load(f))

@@ -1,0 +1,51 @@
+//! Deterministic DDIM (Song et al. 2021, eta = 0) with diffusers' `DDIMScheduler`
+//! update (leading spacing, set_alpha_to_one, use_clipped_model_output = False).
+
+use crate::ddpm::{DiffusionConfig, DiffusionGrid};
+use crate::error::Result;
+use crate::rng::Rng;
+use crate::sampler::{Scheduler, StepOutput};
+
+#[derive(Debug, Clone)]
+pub struct Ddim {
+    grid: DiffusionGrid,
+}
+
+impl Ddim {
+    /// Defaults to 10 inference steps over Diffusion Policy's 100-step schedule.
+    pub fn new(cfg: DiffusionConfig) -> Result<Self> {
+        Ok(Ddim {
+            grid: DiffusionGrid::new(cfg)?,
+        })
+    }
+
+    pub fn timesteps(&self) -> &[i64] {
+        &self.grid.timesteps
+    }
+}
+
+impl Scheduler for Ddim {
+    fn n_steps(&self) -> usize {
+        self.grid.timesteps.len()
+    }
+
+    fn time(&self, i: usize) -> f64 {
+        self.grid.timesteps[i] as f64
+    }
+
+    fn noise_level(&self, i: usize) -> f64 {
+        self.grid.noise_level(i)
+    }
+
+    /// DDIM Eq. 12 with sigma = 0: x_prev = sqrt(ab_prev) a0 + sqrt(1 - ab_prev) eps.
+    fn step(&self, i: usize, sample: &[f64], model_output: &[f64], _rng: &mut Rng) -> StepOutput {
+        let (ab, ab_prev) = self.grid.alphas(i);
+        let (x0, eps) = self.grid.clean_and_eps(ab, sample, model_output);
+        let (sa, sb) = (ab_prev.sqrt(), (1.0 - ab_prev).sqrt());
+        let prev_sample = x0.iter().zip(&eps).map(|(a0, e)| sa * a0 + sb * e).collect();
+        StepOutput {
+            prev_sample,
+            pred_clean: x0,
+        }
+    }
+}

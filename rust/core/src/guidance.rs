@@ -1,0 +1,225 @@
+//! PriGo's guided update (Eq. primdf / primfp): after the unguided step,
+//! a_next = a_next_unguided - eta_t * grad L_PG(a_clean), with a_clean the clean
+//! estimate formed from the *current* sample. (Eq. primdf writes a0 hat from the
+//! already-stepped sample a~_{t-1}; that mixes two noise levels and is read as a typo.)
+//! The gradient is not back-propagated through the network.
+
+use crate::error::{check_positive, Error, Result};
+use crate::primitive::Normalizer;
+use crate::soft::{ChunkShape, Objective};
+use serde::{Deserialize, Serialize};
+
+/// How eta varies over the steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EtaSchedule {
+    /// eta at every guided step.
+    Constant,
+    /// eta times the scheduler's noise level: sqrt(1 - alphabar_t) for diffusion,
+    /// (1 - t) for flow with noise at t = 0 (t for noise at t = 1), so late, nearly
+    /// clean steps are nudged less.
+    NoiseLevel,
+}
+
+impl EtaSchedule {
+    pub const NAMES: [&'static str; 2] = ["constant", "noise_level"];
+
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "constant" => Ok(EtaSchedule::Constant),
+            "noise_level" => Ok(EtaSchedule::NoiseLevel),
+            _ => Err(Error::unknown("eta schedule", name, &Self::NAMES)),
+        }
+    }
+}
+
+/// The guidance knobs, independent of any particular observation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GuidanceConfig {
+    /// Step size eta >= 0; 0 reproduces the unguided sampler bit for bit.
+    pub eta: f64,
+    pub eta_schedule: EtaSchedule,
+    /// Guided steps i satisfy start <= i / N < stop (fractions of the loop).
+    pub window: (f64, f64),
+    /// Gradient steps per guided denoising step (>= 1); each re-evaluates the gradient
+    /// at the clean estimate moved by the previous repeats.
+    pub repeats: usize,
+    /// Clip each batch element's gradient to this norm.
+    pub clip_grad_norm: Option<f64>,
+    /// Divide each batch element's gradient by its norm (applied before clipping).
+    pub normalize_grad: bool,
+    /// Which action dims guidance may move (`None`: all).
+    pub dim_mask: Option<Vec<bool>>,
+}
+
+impl Default for GuidanceConfig {
+    fn default() -> Self {
+        GuidanceConfig {
+            eta: 0.1,
+            eta_schedule: EtaSchedule::Constant,
+            window: (0.0, 1.0),
+            repeats: 1,
+            clip_grad_norm: None,
+            normalize_grad: false,
+            dim_mask: None,
+        }
+    }
+}
+
+impl GuidanceConfig {
+    pub fn validate(&self) -> Result<()> {
+        if !(self.eta.is_finite() && self.eta >= 0.0) {
+            return Err(Error::config(format!("eta must be finite and >= 0, got {}", self.eta)));
+        }
+        let (a, b) = self.window;
+        if !(0.0..=1.0).contains(&a) || !(0.0..=1.0).contains(&b) || a >= b {
+            return Err(Error::config(format!("window must satisfy 0 <= start < stop <= 1, got ({a}, {b})")));
+        }
+        if self.repeats == 0 {
+            return Err(Error::config("repeats must be >= 1"));
+        }
+        if let Some(c) = self.clip_grad_norm {
+            check_positive("clip_grad_norm", c)?;
+        }
+        Ok(())
+    }
+}
+
+/// Statistics of one guided step, one value per batch element.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepStats {
+    pub step: usize,
+    /// eta actually applied (after the schedule).
+    pub eta: f64,
+    /// L_PG at the clean estimate before the update.
+    pub loss_before: Vec<f64>,
+    /// L_PG at the clean estimate after the update.
+    pub loss_after: Vec<f64>,
+    /// Norm of the (first) applied gradient, in the sampler's normalized space.
+    pub grad_norm: Vec<f64>,
+}
+
+/// A ready-to-apply guidance: knobs, the objective and the normalizer that maps the
+/// sampler's space to physical units (gradients are mapped back through it).
+#[derive(Debug, Clone)]
+pub struct Guidance {
+    pub config: GuidanceConfig,
+    pub objective: Objective,
+    pub normalizer: Normalizer,
+}
+
+impl Guidance {
+    pub fn new(config: GuidanceConfig, objective: Objective, normalizer: Normalizer) -> Result<Self> {
+        config.validate()?;
+        let dim = objective.shape.dim;
+        if normalizer.dim() != dim {
+            return Err(Error::shape("normalizer", format!("({dim},)"), format!("({},)", normalizer.dim())));
+        }
+        if let Some(m) = &config.dim_mask {
+            if m.len() != dim {
+                return Err(Error::shape("dim_mask", format!("({dim},)"), format!("({},)", m.len())));
+            }
+        }
+        Ok(Guidance {
+            config,
+            objective,
+            normalizer,
+        })
+    }
+
+    pub(crate) fn check_shape(&self, shape: ChunkShape) -> Result<()> {
+        if shape != self.objective.shape {
+            return Err(Error::shape("sample", self.objective.shape.describe(), shape.describe()));
+        }
+        Ok(())
+    }
+
+    fn active(&self, i: usize, n: usize) -> bool {
+        let f = i as f64 / n as f64;
+        f >= self.config.window.0 && f < self.config.window.1
+    }
+
+    /// Loss per batch element of a normalized chunk; with `grad`, also its gradient in
+    /// normalized units (masked).
+    pub fn loss_grad_normalized(&self, chunk: &[f64], grad: Option<&mut [f64]>) -> Vec<f64> {
+        let mut phys = vec![0.0; chunk.len()];
+        self.normalizer.to_physical(chunk, &mut phys);
+        match grad {
+            None => self.objective.loss_grad(&phys, None),
+            Some(g) => {
+                let losses = self.objective.loss_grad(&phys, Some(g));
+                let d = self.normalizer.dim();
+                for (j, v) in g.iter_mut().enumerate() {
+                    // d phys / d normalized = scale.
+                    *v *= self.normalizer.scale[j % d];
+                    if let Some(m) = &self.config.dim_mask {
+                        if !m[j % d] {
+                            *v = 0.0;
+                        }
+                    }
+                }
+                losses
+            }
+        }
+    }
+
+    /// Applies the guided update of step i of n to `prev` in place; returns the step's
+    /// statistics, or `None` outside the window.
+    pub fn apply(&self, i: usize, n: usize, noise_level: f64, mut clean: Vec<f64>, prev: &mut [f64]) -> Option<StepStats> {
+        if !self.active(i, n) {
+            return None;
+        }
+        let eta = match self.config.eta_schedule {
+            EtaSchedule::Constant => self.config.eta,
+            EtaSchedule::NoiseLevel => self.config.eta * noise_level,
+        };
+        let shape = self.objective.shape;
+        let per = shape.horizon * shape.dim;
+        let mut grad = vec![0.0; clean.len()];
+        let mut stats = StepStats {
+            step: i,
+            eta,
+            loss_before: Vec::new(),
+            loss_after: Vec::new(),
+            grad_norm: Vec::new(),
+        };
+        for r in 0..self.config.repeats {
+            let losses = self.loss_grad_normalized(&clean, Some(&mut grad));
+            let norms = self.shape_gradient(&mut grad, per);
+            if r == 0 {
+                stats.loss_before = losses;
+                stats.grad_norm = norms;
+            }
+            for ((p, c), g) in prev.iter_mut().zip(clean.iter_mut()).zip(&grad) {
+                *p -= eta * g;
+                *c -= eta * g;
+            }
+        }
+        stats.loss_after = self.loss_grad_normalized(&clean, None);
+        Some(stats)
+    }
+
+    /// Per-sample normalization and clipping; returns the raw gradient norms.
+    fn shape_gradient(&self, grad: &mut [f64], per: usize) -> Vec<f64> {
+        grad.chunks_mut(per)
+            .map(|g| {
+                let norm = g.iter().map(|v| v * v).sum::<f64>().sqrt();
+                let mut scale = 1.0;
+                let mut n = norm;
+                if self.config.normalize_grad && norm > 0.0 {
+                    scale = 1.0 / norm;
+                    n = 1.0;
+                }
+                if let Some(c) = self.config.clip_grad_norm {
+                    if n > c {
+                        scale *= c / n;
+                    }
+                }
+                if scale != 1.0 {
+                    g.iter_mut().for_each(|v| *v *= scale);
+                }
+                norm
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,517 @@
+//! Primitive ids, taxonomies, thresholds, the action layout and the hard labels of
+//! the paper's Eq. 2.
+
+use crate::error::{check_finite, check_positive, Error, Result};
+use serde::{Deserialize, Serialize};
+
+/// The eight primitives of the full taxonomy, with the paper's ids.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[repr(u8)]
+pub enum Primitive {
+    Idle = 0,
+    Grasp = 1,
+    Release = 2,
+    Push = 3,
+    Pull = 4,
+    Rotation = 5,
+    PushRotation = 6,
+    PullRotation = 7,
+}
+
+impl Primitive {
+    /// All primitives in id order.
+    pub const ALL: [Primitive; 8] = [
+        Primitive::Idle,
+        Primitive::Grasp,
+        Primitive::Release,
+        Primitive::Push,
+        Primitive::Pull,
+        Primitive::Rotation,
+        Primitive::PushRotation,
+        Primitive::PullRotation,
+    ];
+}
+
+/// Which primitive set a label or a distribution lives in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Taxonomy {
+    /// The paper's eight primitives.
+    Full,
+    /// Ablation "w/o push/pull": push and pull merge into one translation class.
+    NoPushPull,
+    /// Ablation "w/o hybrid primitives": push+rotation and pull+rotation are dropped.
+    NoHybrid,
+}
+
+impl Taxonomy {
+    pub const NAMES: [&'static str; 3] = ["full", "no_push_pull", "no_hybrid"];
+
+    /// Parses a taxonomy name; the error lists the valid names.
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "full" => Ok(Taxonomy::Full),
+            "no_push_pull" => Ok(Taxonomy::NoPushPull),
+            "no_hybrid" => Ok(Taxonomy::NoHybrid),
+            _ => Err(Error::unknown("taxonomy", name, &Self::NAMES)),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Taxonomy::Full => "full",
+            Taxonomy::NoPushPull => "no_push_pull",
+            Taxonomy::NoHybrid => "no_hybrid",
+        }
+    }
+
+    /// Number of classes C.
+    pub fn n_classes(self) -> usize {
+        match self {
+            Taxonomy::Full => 8,
+            Taxonomy::NoPushPull | Taxonomy::NoHybrid => 6,
+        }
+    }
+
+    /// Class names in id order.
+    pub fn class_names(self) -> &'static [&'static str] {
+        match self {
+            Taxonomy::Full => &[
+                "idle",
+                "grasp",
+                "release",
+                "push",
+                "pull",
+                "rotation",
+                "push+rotation",
+                "pull+rotation",
+            ],
+            Taxonomy::NoPushPull => &[
+                "idle",
+                "grasp",
+                "release",
+                "translate",
+                "rotation",
+                "translate+rotation",
+            ],
+            Taxonomy::NoHybrid => &["idle", "grasp", "release", "push", "pull", "rotation"],
+        }
+    }
+
+    /// For `NoPushPull`, the merged class of each full-taxonomy class (soft
+    /// probabilities of the merged classes are sums of their members').
+    pub(crate) const PUSH_PULL_MERGE: [usize; 8] = [0, 1, 2, 3, 3, 4, 5, 5];
+}
+
+/// The thresholds tau_trans, tau_rot, tau_w of Eq. 2, in physical action units.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Thresholds {
+    pub trans: f64,
+    pub rot: f64,
+    pub grip: f64,
+}
+
+impl Thresholds {
+    /// Checked constructor: every threshold must be finite and > 0.
+    pub fn new(trans: f64, rot: f64, grip: f64) -> Result<Self> {
+        check_positive("threshold trans", trans)?;
+        check_positive("threshold rot", rot)?;
+        check_positive("threshold grip", grip)?;
+        Ok(Thresholds { trans, rot, grip })
+    }
+}
+
+/// How the gripper entry of an action maps to a gripper width w.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GripperConvention {
+    /// LIBERO / robosuite: g in [-1, 1], +1 closes, so w = (1 - g) / 2.
+    ClosePositive,
+    /// The entry is the width itself, w = g in [0, 1].
+    Width,
+}
+
+impl GripperConvention {
+    pub const NAMES: [&'static str; 2] = ["close_positive", "width"];
+
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "close_positive" => Ok(GripperConvention::ClosePositive),
+            "width" => Ok(GripperConvention::Width),
+            _ => Err(Error::unknown("gripper convention", name, &Self::NAMES)),
+        }
+    }
+
+    /// Width w from the gripper entry g.
+    #[inline]
+    pub fn width(self, g: f64) -> f64 {
+        match self {
+            GripperConvention::ClosePositive => 0.5 * (1.0 - g),
+            GripperConvention::Width => g,
+        }
+    }
+
+    /// dw/dg.
+    #[inline]
+    pub fn dwidth(self) -> f64 {
+        match self {
+            GripperConvention::ClosePositive => -0.5,
+            GripperConvention::Width => 1.0,
+        }
+    }
+}
+
+/// Affine per-dimension map from the policy's normalized space to physical units:
+/// physical = normalized * scale + offset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Normalizer {
+    pub scale: Vec<f64>,
+    pub offset: Vec<f64>,
+}
+
+impl Normalizer {
+    /// The identity map on `dim` dimensions.
+    pub fn identity(dim: usize) -> Self {
+        Normalizer {
+            scale: vec![1.0; dim],
+            offset: vec![0.0; dim],
+        }
+    }
+
+    /// Checked constructor: equal lengths, finite values, non-zero scales.
+    pub fn new(scale: Vec<f64>, offset: Vec<f64>) -> Result<Self> {
+        if scale.len() != offset.len() {
+            return Err(Error::shape(
+                "normalizer offset",
+                format!("({},)", scale.len()),
+                format!("({},)", offset.len()),
+            ));
+        }
+        check_finite("normalizer scale", &scale)?;
+        check_finite("normalizer offset", &offset)?;
+        if let Some(i) = scale.iter().position(|s| *s == 0.0) {
+            return Err(Error::config(format!("normalizer scale[{i}] is 0: the map must be invertible")));
+        }
+        Ok(Normalizer { scale, offset })
+    }
+
+    pub fn dim(&self) -> usize {
+        self.scale.len()
+    }
+
+    /// Maps a flat buffer of rows of `dim` values from normalized to physical units.
+    pub fn to_physical(&self, normalized: &[f64], out: &mut [f64]) {
+        let d = self.dim();
+        for (i, (o, n)) in out.iter_mut().zip(normalized).enumerate() {
+            *o = n * self.scale[i % d] + self.offset[i % d];
+        }
+    }
+}
+
+/// Where translation, rotation and gripper live in an action vector.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActionLayout {
+    /// Action dimension A (at least 7).
+    pub dim: usize,
+    /// Indices of the translation delta (dx, dy, dz).
+    pub translation: [usize; 3],
+    /// Indices of the axis-angle rotation delta.
+    pub rotation: [usize; 3],
+    /// Index of the gripper entry.
+    pub gripper: usize,
+    /// Which translation component (0, 1 or 2) is "forward"; positive = push.
+    pub forward: usize,
+    pub gripper_convention: GripperConvention,
+}
+
+impl Default for ActionLayout {
+    /// LIBERO's layout: (dx, dy, dz, droll, dpitch, dyaw, gripper), forward = +x.
+    fn default() -> Self {
+        ActionLayout {
+            dim: 7,
+            translation: [0, 1, 2],
+            rotation: [3, 4, 5],
+            gripper: 6,
+            forward: 0,
+            gripper_convention: GripperConvention::ClosePositive,
+        }
+    }
+}
+
+impl ActionLayout {
+    /// The default layout with another gripper convention.
+    pub fn with_gripper(gripper_convention: GripperConvention) -> Self {
+        ActionLayout {
+            gripper_convention,
+            ..Default::default()
+        }
+    }
+
+    /// Checks that indices are in range and pairwise distinct.
+    pub fn validate(&self) -> Result<()> {
+        let mut idx: Vec<usize> = self.translation.iter().chain(&self.rotation).copied().collect();
+        idx.push(self.gripper);
+        if let Some(bad) = idx.iter().find(|&&i| i >= self.dim) {
+            return Err(Error::config(format!(
+                "action layout index {bad} is out of range for action dim {}",
+                self.dim
+            )));
+        }
+        let mut sorted = idx.clone();
+        sorted.sort_unstable();
+        sorted.dedup();
+        if sorted.len() != idx.len() {
+            return Err(Error::config(format!("action layout indices must be distinct, got {idx:?}")));
+        }
+        if self.forward > 2 {
+            return Err(Error::config(format!(
+                "forward must name a translation component 0, 1 or 2, got {}",
+                self.forward
+            )));
+        }
+        Ok(())
+    }
+
+    /// Translation delta of one action row.
+    #[inline]
+    pub fn x(&self, a: &[f64]) -> [f64; 3] {
+        self.translation.map(|i| a[i])
+    }
+
+    /// Rotation delta of one action row.
+    #[inline]
+    pub fn r(&self, a: &[f64]) -> [f64; 3] {
+        self.rotation.map(|i| a[i])
+    }
+
+    /// Gripper width of one action row.
+    #[inline]
+    pub fn width(&self, a: &[f64]) -> f64 {
+        self.gripper_convention.width(a[self.gripper])
+    }
+}
+
+#[inline]
+pub(crate) fn norm3(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+/// Hard label of one action in the full taxonomy (Eq. 2).
+///
+/// Conventions where the paper is loose:
+/// - grasp / release are decided first, by the width change alone (the paper's
+///   grasp/release rows carry no condition on x or r);
+/// - the tie x1 = 0 with ||x|| >= tau_trans counts as push (Eq. 2 leaves it open);
+/// - `prev_width` is the width of the previous action (the caller decides what that is
+///   for a trajectory's first action; see [`hard_labels`]).
+pub fn hard_label(layout: &ActionLayout, thr: &Thresholds, action: &[f64], prev_width: f64) -> Primitive {
+    let dw = layout.width(action) - prev_width;
+    if -dw >= thr.grip {
+        return Primitive::Grasp;
+    }
+    if dw >= thr.grip {
+        return Primitive::Release;
+    }
+    let x = layout.x(action);
+    let translating = norm3(x) >= thr.trans;
+    let rotating = norm3(layout.r(action)) >= thr.rot;
+    let forward = x[layout.forward] >= 0.0;
+    match (translating, rotating, forward) {
+        (false, false, _) => Primitive::Idle,
+        (false, true, _) => Primitive::Rotation,
+        (true, false, true) => Primitive::Push,
+        (true, false, false) => Primitive::Pull,
+        (true, true, true) => Primitive::PushRotation,
+        (true, true, false) => Primitive::PullRotation,
+    }
+}
+
+/// Maps a full-taxonomy label of `action` into `taxonomy`.
+///
+/// `NoHybrid` sends a hybrid label to whichever part is larger relative to its
+/// threshold, ||x|| / tau_trans against ||r|| / tau_rot; a tie goes to translation.
+pub fn project_label(
+    taxonomy: Taxonomy,
+    layout: &ActionLayout,
+    thr: &Thresholds,
+    action: &[f64],
+    full: Primitive,
+) -> usize {
+    let id = full as usize;
+    match taxonomy {
+        Taxonomy::Full => id,
+        Taxonomy::NoPushPull => Taxonomy::PUSH_PULL_MERGE[id],
+        Taxonomy::NoHybrid => match full {
+            Primitive::PushRotation | Primitive::PullRotation => {
+                let t = norm3(layout.x(action)) / thr.trans;
+                let r = norm3(layout.r(action)) / thr.rot;
+                if t >= r {
+                    if full == Primitive::PushRotation {
+                        Primitive::Push as usize
+                    } else {
+                        Primitive::Pull as usize
+                    }
+                } else {
+                    Primitive::Rotation as usize
+                }
+            }
+            _ => id,
+        },
+    }
+}
+
+/// Hard labels of `batch` trajectories of `t` actions each (row-major B x T x A).
+///
+/// `prev_width[b]` is the width before trajectory b's first action; `None` means the
+/// first action's own width (a recorded trajectory: its first action changes nothing).
+/// Inside a sampled chunk the caller passes the last executed action's width.
+pub fn hard_labels(
+    layout: &ActionLayout,
+    thr: &Thresholds,
+    taxonomy: Taxonomy,
+    actions: &[f64],
+    batch: usize,
+    t: usize,
+    prev_width: Option<&[f64]>,
+) -> Result<Vec<u8>> {
+    layout.validate()?;
+    let a = layout.dim;
+    if actions.len() != batch * t * a {
+        return Err(Error::shape("actions", format!("({batch}, {t}, {a})"), format!("{} values", actions.len())));
+    }
+    check_finite("actions", actions)?;
+    if let Some(pw) = prev_width {
+        if pw.len() != batch {
+            return Err(Error::shape("prev_width", format!("({batch},)"), format!("({},)", pw.len())));
+        }
+        check_finite("prev_width", pw)?;
+    }
+    let mut out = Vec::with_capacity(batch * t);
+    for b in 0..batch {
+        let traj = &actions[b * t * a..(b + 1) * t * a];
+        let mut prev = match prev_width {
+            Some(pw) => pw[b],
+            None if t > 0 => layout.width(&traj[..a]),
+            None => 0.0,
+        };
+        for k in 0..t {
+            let act = &traj[k * a..(k + 1) * a];
+            let full = hard_label(layout, thr, act, prev);
+            out.push(project_label(taxonomy, layout, thr, act, full) as u8);
+            prev = layout.width(act);
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn thr() -> Thresholds {
+        Thresholds::new(0.1, 0.1, 0.1).unwrap()
+    }
+
+    fn act(x: [f64; 3], r: [f64; 3], g: f64) -> Vec<f64> {
+        vec![x[0], x[1], x[2], r[0], r[1], r[2], g]
+    }
+
+    fn label(a: &[f64], prev_g: f64) -> Primitive {
+        let l = ActionLayout::default();
+        hard_label(&l, &thr(), a, l.gripper_convention.width(prev_g))
+    }
+
+    #[test]
+    fn eq2_cases() {
+        let z = [0.0; 3];
+        assert_eq!(label(&act(z, z, -1.0), -1.0), Primitive::Idle);
+        // Closing (g -1 -> +1) shrinks the width: grasp, whatever x and r do.
+        assert_eq!(label(&act([0.5, 0.0, 0.0], [0.5, 0.0, 0.0], 1.0), -1.0), Primitive::Grasp);
+        assert_eq!(label(&act(z, z, -1.0), 1.0), Primitive::Release);
+        assert_eq!(label(&act([0.2, 0.0, 0.0], z, -1.0), -1.0), Primitive::Push);
+        assert_eq!(label(&act([-0.2, 0.0, 0.0], z, -1.0), -1.0), Primitive::Pull);
+        assert_eq!(label(&act(z, [0.0, 0.0, 0.3], -1.0), -1.0), Primitive::Rotation);
+        assert_eq!(label(&act([0.2, 0.0, 0.0], [0.0, 0.3, 0.0], -1.0), -1.0), Primitive::PushRotation);
+        assert_eq!(label(&act([-0.2, 0.0, 0.0], [0.0, 0.3, 0.0], -1.0), -1.0), Primitive::PullRotation);
+    }
+
+    #[test]
+    fn vertical_move_tie_is_push() {
+        assert_eq!(label(&act([0.0, 0.0, -0.5], [0.0; 3], 0.0), 0.0), Primitive::Push);
+    }
+
+    #[test]
+    fn thresholds_are_inclusive() {
+        // ||x|| = tau exactly translates; a width change of exactly tau_w grasps.
+        assert_eq!(label(&act([0.1, 0.0, 0.0], [0.0; 3], 0.0), 0.0), Primitive::Push);
+        // g 0 -> 0.5 closes by exactly 0.25 in width.
+        let l = ActionLayout::default();
+        let t = Thresholds::new(0.1, 0.1, 0.25).unwrap();
+        assert_eq!(hard_label(&l, &t, &act([0.0; 3], [0.0; 3], 0.5), 0.5), Primitive::Grasp);
+    }
+
+    #[test]
+    fn first_action_keeps_its_own_width() {
+        let l = ActionLayout::default();
+        let a = act([0.0; 3], [0.0; 3], 1.0);
+        let labels = hard_labels(&l, &thr(), Taxonomy::Full, &a, 1, 1, None).unwrap();
+        assert_eq!(labels, vec![0]);
+        let labels = hard_labels(&l, &thr(), Taxonomy::Full, &a, 1, 1, Some(&[1.0])).unwrap();
+        assert_eq!(labels, vec![1]);
+    }
+
+    #[test]
+    fn previous_width_chains_inside_a_trajectory() {
+        let l = ActionLayout::default();
+        let mut a = act([0.0; 3], [0.0; 3], -1.0);
+        a.extend(act([0.0; 3], [0.0; 3], 1.0));
+        a.extend(act([0.0; 3], [0.0; 3], 1.0));
+        a.extend(act([0.0; 3], [0.0; 3], -1.0));
+        let labels = hard_labels(&l, &thr(), Taxonomy::Full, &a, 1, 4, None).unwrap();
+        assert_eq!(labels, vec![0, 1, 0, 2]);
+    }
+
+    #[test]
+    fn taxonomies_project() {
+        let l = ActionLayout::default();
+        let t = thr();
+        let pull = act([-0.2, 0.0, 0.0], [0.0; 3], -1.0);
+        let hyb_t = act([-0.5, 0.0, 0.0], [0.0, 0.2, 0.0], -1.0);
+        let hyb_r = act([0.2, 0.0, 0.0], [0.0, 0.5, 0.0], -1.0);
+        let w = l.width(&pull);
+        let lab = |tax, a: &Vec<f64>| project_label(tax, &l, &t, a, hard_label(&l, &t, a, w));
+        assert_eq!(lab(Taxonomy::NoPushPull, &pull), 3);
+        assert_eq!(lab(Taxonomy::NoPushPull, &hyb_t), 5);
+        assert_eq!(lab(Taxonomy::NoHybrid, &hyb_t), Primitive::Pull as usize);
+        assert_eq!(lab(Taxonomy::NoHybrid, &hyb_r), Primitive::Rotation as usize);
+        for tax in [Taxonomy::Full, Taxonomy::NoPushPull, Taxonomy::NoHybrid] {
+            assert_eq!(tax.class_names().len(), tax.n_classes());
+            assert_eq!(Taxonomy::parse(tax.name()).unwrap(), tax);
+        }
+    }
+
+    #[test]
+    fn bad_input_is_typed() {
+        assert!(matches!(Thresholds::new(0.0, 0.1, 0.1), Err(Error::Config(_))));
+        assert!(matches!(Thresholds::new(0.1, f64::NAN, 0.1), Err(Error::Config(_))));
+        assert!(matches!(Taxonomy::parse("fulll"), Err(Error::Config(m)) if m.contains("no_hybrid")));
+        let l = ActionLayout::default();
+        let mut a = act([0.0; 3], [0.0; 3], 0.0);
+        assert!(matches!(hard_labels(&l, &thr(), Taxonomy::Full, &a, 1, 2, None), Err(Error::Shape { .. })));
+        a[2] = f64::INFINITY;
+        assert!(matches!(
+            hard_labels(&l, &thr(), Taxonomy::Full, &a, 1, 1, None),
+            Err(Error::NonFinite { index: 2, .. })
+        ));
+        let bad = ActionLayout { gripper: 0, ..Default::default() };
+        assert!(matches!(bad.validate(), Err(Error::Config(_))));
+    }
+
+    #[test]
+    fn width_conventions() {
+        assert_eq!(GripperConvention::ClosePositive.width(-1.0), 1.0);
+        assert_eq!(GripperConvention::ClosePositive.width(1.0), 0.0);
+        assert_eq!(GripperConvention::Width.width(0.3), 0.3);
+        assert!(GripperConvention::parse("open_positive").is_err());
+    }
+}
