@@ -6,6 +6,7 @@
 //! - [`schedule`], [`ddpm`], [`ddim`], [`flow`], [`sampler`], [`guidance`]: samplers.
 //! - [`pose`]: absolute end-effector poses to delta actions.
 
+pub mod agreement;
 pub mod ddim;
 pub mod ddpm;
 pub mod error;

@@ -6,7 +6,7 @@
 //! gradient is written by hand (no autograd on the hot path).
 
 use crate::error::{Error, Result};
-use crate::primitive::Thresholds;
+use crate::primitive::{Taxonomy, Thresholds};
 use serde::{Deserialize, Serialize};
 
 /// Number of features and of full-taxonomy scores.
@@ -20,9 +20,12 @@ pub const F_DW: usize = 2;
 pub const F_X1: usize = 3;
 
 /// Smooth-min sharpness of the calibrated scores, in threshold units. The smooth min
-/// undershoots the true min by at most ln(4)/K ~= 0.07 < 0.1, so an action farther than
+/// undershoots the true min by at most ln(3)/K ~= 0.055 < 0.1, so an action farther than
 /// 10% of every threshold from every threshold keeps its hard label as the argmax.
 const CALIBRATED_SHARPNESS: f64 = 20.0;
+
+/// Sharpness of the push/pull split in units of x1 / tau_trans.
+const CALIBRATED_SPLIT: f64 = 50.0;
 
 /// Which score functions to use.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -32,7 +35,11 @@ pub enum ScoreVariant {
     /// (-(|x| + |r| + |dw|), -dw, dw, x1, -x1, |r| - |x|, x1 + |r|, -x1 + |r|).
     Paper,
     /// Scores whose argmax reproduces Eq. 2: each class scores the smooth minimum of
-    /// the margins of its conditions, measured in threshold units.
+    /// the margins of its conditions, measured in threshold units. A push/pull pair
+    /// shares one translation score g and splits it in probability space,
+    /// f_push = g + T log sigmoid(k x1 / tau), f_pull = g + T log sigmoid(-k x1 / tau),
+    /// so p_push + p_pull = exp(g / T) / Z at every temperature T: merging the pair
+    /// (`no_push_pull`) keeps the argmax right.
     Calibrated(Thresholds),
 }
 
@@ -58,11 +65,21 @@ impl ScoreVariant {
         }
     }
 
-    /// Scores and Jacobian d f / d phi. `eps` smooths |dw| as sqrt(dw^2 + eps^2).
-    pub fn eval(&self, phi: &[f64; N_FEATURES], eps: f64, f: &mut [f64; N_SCORES], jac: &mut [[f64; N_FEATURES]; N_SCORES]) {
+    /// Scores and Jacobian d f / d phi. `eps` smooths |dw| as sqrt(dw^2 + eps^2);
+    /// `temperature` is the softmax temperature (only the calibrated split uses it).
+    /// Scores of classes outside `taxonomy`'s score set are left as they come.
+    pub fn eval(
+        &self,
+        taxonomy: Taxonomy,
+        phi: &[f64; N_FEATURES],
+        eps: f64,
+        temperature: f64,
+        f: &mut [f64; N_SCORES],
+        jac: &mut [[f64; N_FEATURES]; N_SCORES],
+    ) {
         match self {
             ScoreVariant::Paper => paper(phi, eps, f, jac),
-            ScoreVariant::Calibrated(t) => calibrated(t, phi, eps, f, jac),
+            ScoreVariant::Calibrated(t) => calibrated(t, taxonomy, phi, eps, temperature, f, jac),
         }
     }
 }
@@ -83,12 +100,9 @@ fn paper(phi: &[f64; N_FEATURES], eps: f64, f: &mut [f64; N_SCORES], jac: &mut [
     ];
 }
 
-/// Margins of the conditions of Eq. 2 (positive where a condition holds), in
-/// threshold units, each with its gradient d m / d phi.
-struct Margins {
-    m: [f64; 9],
-    dm: [[f64; N_FEATURES]; 9],
-}
+/// A margin of a condition of Eq. 2 (positive where it holds), in threshold units,
+/// with its gradient d m / d phi.
+type Margin = (f64, [f64; N_FEATURES]);
 
 const STILL: usize = 0;
 const CLOSE: usize = 1;
@@ -97,66 +111,121 @@ const T_ON: usize = 3;
 const T_OFF: usize = 4;
 const R_ON: usize = 5;
 const R_OFF: usize = 6;
-const FWD: usize = 7;
-const BACK: usize = 8;
+/// `no_hybrid` only: "no rotation, or translation dominates" and the mirror.
+const T_DOM: usize = 7;
+const R_DOM: usize = 8;
 
 /// The conditions each full-taxonomy class needs (Eq. 2 row by row).
+/// The push/pull direction is not a condition here: it splits the pair's score.
 const CLASS_CONDITIONS: [&[usize]; N_SCORES] = [
     &[STILL, T_OFF, R_OFF],
     &[CLOSE],
     &[OPEN],
-    &[STILL, T_ON, R_OFF, FWD],
-    &[STILL, T_ON, R_OFF, BACK],
+    &[STILL, T_ON, R_OFF],
+    &[STILL, T_ON, R_OFF],
     &[STILL, T_OFF, R_ON],
-    &[STILL, T_ON, R_ON, FWD],
-    &[STILL, T_ON, R_ON, BACK],
+    &[STILL, T_ON, R_ON],
+    &[STILL, T_ON, R_ON],
 ];
 
-fn margins(t: &Thresholds, phi: &[f64; N_FEATURES], eps: f64) -> Margins {
-    let [nx, nr, dw, x1] = *phi;
+/// `no_hybrid` sends a hybrid action to the larger of ||x|| / tau_trans and
+/// ||r|| / tau_rot, so push, pull and rotation accept it when their part dominates.
+const NO_HYBRID_CONDITIONS: [&[usize]; 6] = [
+    &[STILL, T_OFF, R_OFF],
+    &[CLOSE],
+    &[OPEN],
+    &[STILL, T_ON, T_DOM],
+    &[STILL, T_ON, T_DOM],
+    &[STILL, R_ON, R_DOM],
+];
+
+/// Classes whose score gets the push (+1) or pull (-1) split.
+const SPLIT_SIGN: [f64; N_SCORES] = [0.0, 0.0, 0.0, 1.0, -1.0, 0.0, 1.0, -1.0];
+
+/// Smooth minimum -1/k log sum exp(-k m_i) of margins, with its gradient (weights
+/// softmax(-k m)); shifted by the true min for stability.
+fn smooth_min(ms: &[Margin], k: f64) -> Margin {
+    let lo = ms.iter().map(|m| m.0).fold(f64::INFINITY, f64::min);
+    let w: Vec<f64> = ms.iter().map(|m| (-k * (m.0 - lo)).exp()).collect();
+    let z: f64 = w.iter().sum();
+    let mut grad = [0.0; N_FEATURES];
+    for (wi, m) in w.iter().zip(ms) {
+        for (g, d) in grad.iter_mut().zip(m.1) {
+            *g += wi / z * d;
+        }
+    }
+    (lo - z.ln() / k, grad)
+}
+
+fn negate(m: Margin) -> Margin {
+    (-m.0, m.1.map(|v| -v))
+}
+
+fn margins(t: &Thresholds, phi: &[f64; N_FEATURES], eps: f64) -> [Margin; 9] {
+    let [nx, nr, dw, _] = *phi;
     let adw = (dw * dw + eps * eps).sqrt();
-    let (u, v, d, ad, s) = (nx / t.trans, nr / t.rot, dw / t.grip, adw / t.grip, x1 / t.trans);
-    let m = [1.0 - ad, -d - 1.0, d - 1.0, u - 1.0, 1.0 - u, v - 1.0, 1.0 - v, s, -s];
+    let (u, v, d, ad) = (nx / t.trans, nr / t.rot, dw / t.grip, adw / t.grip);
     let (it, ir, ig) = (1.0 / t.trans, 1.0 / t.rot, 1.0 / t.grip);
-    let dm = [
-        [0.0, 0.0, -dw / adw * ig, 0.0],
-        [0.0, 0.0, -ig, 0.0],
-        [0.0, 0.0, ig, 0.0],
-        [it, 0.0, 0.0, 0.0],
-        [-it, 0.0, 0.0, 0.0],
-        [0.0, ir, 0.0, 0.0],
-        [0.0, -ir, 0.0, 0.0],
-        [0.0, 0.0, 0.0, it],
-        [0.0, 0.0, 0.0, -it],
-    ];
-    Margins { m, dm }
+    let t_off = (1.0 - u, [-it, 0.0, 0.0, 0.0]);
+    let r_off = (1.0 - v, [0.0, -ir, 0.0, 0.0]);
+    let dominance = (u - v, [it, -ir, 0.0, 0.0]);
+    let k = CALIBRATED_SHARPNESS;
+    // Smooth max(a, b) = -smooth_min(-a, -b).
+    let t_dom = negate(smooth_min(&[negate(r_off), negate(dominance)], k));
+    let r_dom = negate(smooth_min(&[negate(t_off), dominance], k));
+    [
+        (1.0 - ad, [0.0, 0.0, -dw / adw * ig, 0.0]),
+        (-d - 1.0, [0.0, 0.0, -ig, 0.0]),
+        (d - 1.0, [0.0, 0.0, ig, 0.0]),
+        negate(t_off),
+        t_off,
+        negate(r_off),
+        r_off,
+        t_dom,
+        r_dom,
+    ]
 }
 
 fn calibrated(
     t: &Thresholds,
+    taxonomy: Taxonomy,
     phi: &[f64; N_FEATURES],
     eps: f64,
+    temperature: f64,
     f: &mut [f64; N_SCORES],
     jac: &mut [[f64; N_FEATURES]; N_SCORES],
 ) {
     let mg = margins(t, phi, eps);
-    let k = CALIBRATED_SHARPNESS;
-    for (c, conds) in CLASS_CONDITIONS.iter().enumerate() {
-        // Smooth min: -1/k log sum exp(-k m_i), shifted by the true min for stability;
-        // its gradient weights are softmax(-k m).
-        let lo = conds.iter().map(|&i| mg.m[i]).fold(f64::INFINITY, f64::min);
-        let mut z = 0.0;
-        let mut w = [0.0; 4];
-        for (j, &i) in conds.iter().enumerate() {
-            w[j] = (-k * (mg.m[i] - lo)).exp();
-            z += w[j];
+    let table: &[&[usize]] = match taxonomy {
+        Taxonomy::NoHybrid => &NO_HYBRID_CONDITIONS,
+        Taxonomy::Full | Taxonomy::NoPushPull => &CLASS_CONDITIONS,
+    };
+    *f = [f64::NEG_INFINITY; N_SCORES];
+    *jac = [[0.0; N_FEATURES]; N_SCORES];
+    for (c, conds) in table.iter().enumerate() {
+        let ms: Vec<Margin> = conds.iter().map(|&i| mg[i]).collect();
+        let (v, g) = smooth_min(&ms, CALIBRATED_SHARPNESS);
+        f[c] = v;
+        jac[c] = g;
+        let sign = SPLIT_SIGN[c];
+        if sign != 0.0 {
+            // T log sigmoid(sign k s) with s = x1 / tau_trans, written stably.
+            let q = sign * CALIBRATED_SPLIT * phi[F_X1] / t.trans;
+            f[c] -= temperature * softplus(-q);
+            jac[c][F_X1] += temperature * sign * CALIBRATED_SPLIT / t.trans * sigmoid(-q);
         }
-        f[c] = lo - z.ln() / k;
-        jac[c] = [0.0; N_FEATURES];
-        for (j, &i) in conds.iter().enumerate() {
-            for (p, d) in jac[c].iter_mut().zip(mg.dm[i]) {
-                *p += w[j] / z * d;
-            }
-        }
+    }
+}
+
+fn softplus(x: f64) -> f64 {
+    x.max(0.0) + (-x.abs()).exp().ln_1p()
+}
+
+fn sigmoid(x: f64) -> f64 {
+    if x >= 0.0 {
+        1.0 / (1.0 + (-x).exp())
+    } else {
+        let e = x.exp();
+        e / (1.0 + e)
     }
 }

@@ -72,7 +72,7 @@ impl SoftConfig {
     /// Logits z = f / temperature over the taxonomy's score set, with the Jacobian.
     fn logits(&self, phi: &[f64; N_FEATURES], z: &mut [f64; N_SCORES], jac: &mut [[f64; N_FEATURES]; N_SCORES]) -> usize {
         let mut f = [0.0; N_SCORES];
-        self.scores.eval(phi, self.eps, &mut f, jac);
+        self.scores.eval(self.taxonomy, phi, self.eps, self.temperature, &mut f, jac);
         for (zc, fc) in z.iter_mut().zip(f) {
             *zc = fc / self.temperature;
         }

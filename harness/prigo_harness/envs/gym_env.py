@@ -1,0 +1,215 @@
+"""The Gymnasium environment of one task of a LIBERO-style suite.
+
+Observation (a :class:`gymnasium.spaces.Dict`, all float64):
+
+- ``robot0_eef_pos`` (3): end-effector position (m, world frame);
+- ``robot0_eef_quat`` (4): end-effector orientation, quaternion x, y, z, w;
+- ``robot0_gripper_qpos`` (2): the two finger joint positions (m);
+- ``robot0_joint_pos`` (7): arm joint angles (rad);
+- ``object_state`` (N): per free object position (3) and quaternion xyzw (4), then each
+  fixture's joint value (drawer/slider m, knob rad, button m); the names are in
+  :attr:`SuiteEnv.object_state_keys`;
+- ``agentview_image`` (H x W x 3 uint8) only when ``render=True``.
+
+Action: 7-D, LIBERO's OSC_POSE delta (dx, dy, dz, droll, dpitch, dyaw) in [-1, 1]
+(scaled to 5 cm and 0.5 rad by the controller) and the gripper (-1 open, +1 close),
+at 20 Hz. Values outside [-1, 1] are clipped by the controller as in LIBERO; a wrong
+shape raises :class:`~prigo_harness.errors.ShapeError` and NaN/inf raises
+:class:`~prigo_harness.errors.NonFiniteError` before anything reaches MuJoCo.
+
+Episodes terminate on success and truncate at the suite's step budget.
+
+Example:
+    >>> import gymnasium as gym
+    >>> import prigo_harness.envs  # registers the ids
+    >>> env = gym.make("prigo/libero_goal-v0", task="open_the_top_drawer_of_the_cabinet")
+    >>> obs, info = env.reset(seed=0, options={"init_state": 3})
+    >>> info["is_success"], info["step_budget"]
+    (False, 300)
+"""
+
+from __future__ import annotations
+
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import RecordConstructorArgs
+
+from ..errors import NonFiniteError, ShapeError, SimulationError
+from . import predicates as P
+from .init_states import Footprint, InitState, check_index, check_variant, sample_init_state
+from .scene import TABLE_TOP, SceneEnv
+from .spec import SuiteSpec, TaskSpec, load_suite
+
+ACTION_DIM = 7
+PROPRIO = {"robot0_eef_pos": 3, "robot0_eef_quat": 4, "robot0_gripper_qpos": 2, "robot0_joint_pos": 7}
+
+
+def validate_action(action: Any) -> np.ndarray:
+    """The action as a float64 (7,) array; bad shapes and non-finite values raise typed errors."""
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != (ACTION_DIM,):
+        raise ShapeError(f"action must have shape ({ACTION_DIM},), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise NonFiniteError(f"action contains NaN or inf: {a.tolist()}")
+    return a
+
+
+class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs):
+    """One task of a suite on a robosuite Panda (see the module docstring for spaces).
+
+    Args:
+        suite: suite name (``suites/<suite>.toml``).
+        task: task index or name.
+        variant: ``"nominal"`` or ``"shifted"`` (wider placement, distractors, observation noise).
+        render: add ``agentview_image`` observations (needs MUJOCO_GL=egl or osmesa).
+        step_budget: override the suite's budget (``None`` keeps LIBERO's).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(
+        self,
+        suite: str,
+        task: int | str = 0,
+        variant: str = "nominal",
+        render: bool = False,
+        step_budget: int | None = None,
+    ) -> None:
+        RecordConstructorArgs.__init__(self, suite=suite, task=task, variant=variant, render=render, step_budget=step_budget)
+        self.suite: SuiteSpec = load_suite(suite)
+        self.task_spec: TaskSpec = self.suite.task(task)
+        self.variant = variant
+        self.variant_id = check_variant(variant)
+        self.step_budget = int(step_budget or self.suite.step_budget)
+        self.render_mode = "rgb_array" if render else None
+        shifted = variant == "shifted"
+        objects = self.task_spec.objects + (self.suite.shifted.distractors if shifted else ())
+        self.obs_noise = self.suite.shifted.obs_noise if shifted else 0.0
+        self.region_grow = self.suite.shifted.region_grow if shifted else 0.0
+        self.scene_specs = objects
+        self.sim_env = SceneEnv(objects, render=render)
+        P.validate(self.success_predicates(), [o.name for o in objects])
+        self.footprints = {
+            n: Footprint(radius=float(o.horizontal_radius), origin_z=float(-o.bottom_offset[2]) + 0.001)
+            for n, o in self.sim_env.mj_objects.items()
+            if self.sim_env.kinds[n].free
+        }
+        self.object_state_keys = self.sim_env.object_state_keys()
+        box = lambda n: spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float64)  # noqa: E731
+        obs_spaces: dict[str, spaces.Space] = {k: box(n) for k, n in PROPRIO.items()}
+        obs_spaces["object_state"] = box(len(self.object_state_keys))
+        if render:
+            size = self.sim_env.camera_heights[0]
+            obs_spaces["agentview_image"] = spaces.Box(0, 255, shape=(size, size, 3), dtype=np.uint8)
+        self.observation_space = spaces.Dict(obs_spaces)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(ACTION_DIM,), dtype=np.float32)
+        self.latches = P.Latches()
+        self.start = P.snapshot(self.sim_env, self.latches)
+        self.steps = 0
+        self.init_index = 0
+        self._last_obs: dict[str, np.ndarray] = {}
+
+    # ------------------------------------------------------------ hooks
+    def success_predicates(self) -> tuple[tuple[Any, ...], ...]:
+        """The conjunction that defines success of the current task."""
+        return self.task_spec.success
+
+    def instruction(self) -> str:
+        """The language instruction of the current task."""
+        return self.task_spec.instruction
+
+    def toggles_light(self) -> bool:
+        """Whether a button press toggles the (chain scene's) light."""
+        return False
+
+    def extra_info(self) -> dict[str, Any]:
+        """Additional ``info`` entries of subclasses."""
+        return {}
+
+    # ------------------------------------------------------------ init states
+    def init_state(self, index: int) -> InitState:
+        """Initial state ``index`` of this task and variant (exactly reproducible)."""
+        i = check_index(index, self.suite.num_init_states)
+        seed = (self.suite.seed, self.task_spec.index, self.variant_id, i)
+        return sample_init_state(self.scene_specs, self.footprints, TABLE_TOP, seed, grow=self.region_grow)
+
+    # ------------------------------------------------------------ gym API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Resets to init state ``options["init_state"]`` (default: drawn from the seeded RNG)."""
+        super().reset(seed=seed)
+        options = options or {}
+        if "init_state" in options:
+            index = options["init_state"]
+        else:
+            index = int(self.np_random.integers(self.suite.num_init_states))
+        self.sim_env.init_state = self.init_state(index)
+        self.init_index = int(index)
+        raw = self.sim_env.reset()
+        self.latches = P.Latches(light=False)
+        self.on_reset()
+        self.start = P.snapshot(self.sim_env, self.latches)
+        self.steps = 0
+        obs = self._observe(raw)
+        return obs, self._info(False)
+
+    def on_reset(self) -> None:
+        """Subclass hook run after the physics reset, before the start snapshot."""
+
+    def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], SupportsFloat, bool, bool, dict[str, Any]]:
+        """Applies one 20 Hz action; reward 1 on success (which terminates), else 0."""
+        a = validate_action(action)
+        raw, _, _, _ = self.sim_env.step(a)
+        if not np.all(np.isfinite(self.sim_env.sim.data.qpos)):
+            raise SimulationError("the physics diverged (non-finite joint positions)")
+        self.steps += 1
+        P.update_latches(self.sim_env, self.latches, self.toggles_light())
+        success = self.evaluate()
+        obs = self._observe(raw)
+        truncated = self.steps >= self.step_budget and not success
+        return obs, float(success), bool(success), bool(truncated), self._info(success)
+
+    def evaluate(self) -> bool:
+        """Whether the task is achieved now (subclasses may keep progress across calls)."""
+        return P.holds(self.success_predicates(), self.sim_env, self.start, self.latches)
+
+    def render(self) -> np.ndarray | None:
+        """The last ``agentview_image`` (rgb_array mode only)."""
+        if self.render_mode is None:
+            return None
+        return self._last_obs["agentview_image"]
+
+    def close(self) -> None:
+        """Releases the simulator."""
+        self.sim_env.close()
+
+    # ------------------------------------------------------------ helpers
+    def _observe(self, raw: dict[str, Any]) -> dict[str, np.ndarray]:
+        obs = {k: np.asarray(raw[k], dtype=np.float64).copy() for k in PROPRIO}
+        state = self.sim_env.object_state()
+        if self.obs_noise > 0:
+            state = state + self.np_random.normal(0.0, self.obs_noise, size=state.shape)
+        obs["object_state"] = state
+        if self.render_mode is not None:
+            # robosuite renders with OpenGL's origin at the bottom; flip to image convention.
+            obs["agentview_image"] = np.ascontiguousarray(raw["agentview_image"][::-1])
+        self._last_obs = obs
+        return obs
+
+    def _info(self, success: bool) -> dict[str, Any]:
+        info = {
+            "is_success": bool(success),
+            "instruction": self.instruction(),
+            "task": self.task_spec.name,
+            "suite": self.suite.name,
+            "variant": self.variant,
+            "init_state": self.init_index,
+            "step_budget": self.step_budget,
+            "light_on": self.latches.light,
+        }
+        info.update(self.extra_info())
+        return info
