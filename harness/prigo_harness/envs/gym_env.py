@@ -121,6 +121,10 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
         """The language instruction of the current task."""
         return self.task_spec.instruction
 
+    def plan(self) -> tuple[tuple[Any, ...], ...]:
+        """The expert plan (skills) of the current task."""
+        return self.task_spec.plan
+
     def toggles_light(self) -> bool:
         """Whether a button press toggles the (chain scene's) light."""
         return False

@@ -111,7 +111,7 @@ KINDS: dict[str, Kind] = {
     "basket": Kind(_asset("basket", True), grasp="", height=0.06, inner=0.06),
     "cabinet": Kind(_asset("cabinet", False), free=False, joint="slide", grasp="", height=0.14, inner=0.06),
     "knob": Kind(_asset("knob", False), free=False, joint="hinge", grasp="", height=0.06),
-    "button": Kind(_asset("button", False), free=False, joint="press", grasp="", height=0.046),
+    "button": Kind(_asset("button", False), free=False, joint="press", grasp="", height=0.036),
     "slider": Kind(_asset("slider", False), free=False, joint="slide", grasp="", height=0.125),
     "lamp": Kind(_asset("lamp", False), free=False, grasp="", height=0.115),
     "can": Kind(_mesh(CanObject), grasp="centre", grasp_dz=0.0, height=0.1),

@@ -32,7 +32,7 @@ from .init_states import InitState
 from .objects import Kind, build_object, kind, place_fixture
 from .spec import ObjectSpec
 
-TABLE_SIZE = (0.9, 1.2, 0.05)
+TABLE_SIZE = (0.8, 1.2, 0.05)
 TABLE_TOP = np.array([0.0, 0.0, 0.8])
 CONTROL_FREQ = 20
 

@@ -1,1 +1,29 @@
+//! prigo_harness._core: Python bindings of prigo-core. Type conversion and error
+//! mapping only; the math lives in the core crate.
 
+mod convert;
+mod denoiser;
+mod errors;
+mod guidance;
+mod layout;
+mod pose;
+mod sampler;
+mod soft;
+
+use pyo3::prelude::*;
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_class::<layout::PyActionLayout>()?;
+    m.add_class::<guidance::PyGuidance>()?;
+    m.add_class::<sampler::PySampler>()?;
+    m.add_function(wrap_pyfunction!(soft::hard_labels, m)?)?;
+    m.add_function(wrap_pyfunction!(soft::soft_distribution, m)?)?;
+    m.add_function(wrap_pyfunction!(soft::guidance_loss_grad, m)?)?;
+    m.add_function(wrap_pyfunction!(soft::label_agreement, m)?)?;
+    m.add_function(wrap_pyfunction!(soft::class_names, m)?)?;
+    m.add_function(wrap_pyfunction!(pose::absolute_to_delta, m)?)?;
+    m.add_function(wrap_pyfunction!(pose::delta_to_absolute, m)?)?;
+    Ok(())
+}

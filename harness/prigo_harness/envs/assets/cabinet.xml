@@ -17,11 +17,11 @@
           <geom name="d_left" type="box" pos="0 0.1 0.03" size="0.085 0.004 0.026" rgba="0.8 0.6 0.4 1" group="0"/>
           <geom name="d_right" type="box" pos="0 -0.1 0.03" size="0.085 0.004 0.026" rgba="0.8 0.6 0.4 1" group="0"/>
           <geom name="d_back" type="box" pos="0.081 0 0.03" size="0.004 0.1 0.026" rgba="0.8 0.6 0.4 1" group="0"/>
-          <geom name="d_front" type="box" pos="-0.095 0 0.055" size="0.005 0.11 0.055" rgba="0.8 0.6 0.4 1" group="0"/>
-          <geom name="post_l" type="box" pos="-0.13 0.045 0.06" size="0.03 0.006 0.006" rgba="0.3 0.3 0.3 1" group="0"/>
-          <geom name="post_r" type="box" pos="-0.13 -0.045 0.06" size="0.03 0.006 0.006" rgba="0.3 0.3 0.3 1" group="0"/>
-          <geom name="handle" type="box" pos="-0.165 0 0.06" size="0.008 0.055 0.008" rgba="0.3 0.3 0.3 1" group="0" friction="1.5 0.01 0.001"/>
-          <site name="handle_site" pos="-0.165 0 0.06" size="0.005" rgba="0 0 0 0"/>
+          <geom name="d_front" type="box" pos="-0.095 0 0.055" size="0.005 0.105 0.055" rgba="0.8 0.6 0.4 1" group="0"/>
+          <geom name="post_l" type="box" pos="-0.1425 0.045 0.06" size="0.0425 0.006 0.006" rgba="0.3 0.3 0.3 1" group="0"/>
+          <geom name="post_r" type="box" pos="-0.1425 -0.045 0.06" size="0.0425 0.006 0.006" rgba="0.3 0.3 0.3 1" group="0"/>
+          <geom name="handle" type="box" pos="-0.185 0 0.06" size="0.008 0.055 0.008" rgba="0.3 0.3 0.3 1" group="0" friction="1.5 0.01 0.001"/>
+          <site name="handle_site" pos="-0.185 0 0.06" size="0.005" rgba="0 0 0 0"/>
           <site name="inside_site" pos="0 0 0.01" size="0.005" rgba="0 0 0 0"/>
         </body>
       </body>

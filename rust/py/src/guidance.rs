@@ -1,0 +1,118 @@
+//! `Guidance`: PriGo's knobs plus the soft-classification config, validated once.
+
+use crate::errors::{to_py, IntoPyResult};
+use crate::layout::PyActionLayout;
+use crate::soft::soft_config;
+use prigo_core::guidance::{EtaSchedule, GuidanceConfig};
+use prigo_core::primitive::Normalizer;
+use prigo_core::soft::SoftConfig;
+use pyo3::prelude::*;
+
+/// Primitive guidance settings for `Sampler.sample`.
+///
+/// `scale`/`offset` map the sampler's normalized actions to physical units
+/// (physical = normalized * scale + offset); labels and scores use physical units.
+///
+/// Example:
+///     >>> from prigo_harness.core import Guidance
+///     >>> Guidance(eta=0.05, temperature=0.5).eta
+///     0.05
+#[pyclass(frozen, module = "prigo_harness._core", name = "Guidance")]
+#[derive(Clone)]
+pub struct PyGuidance {
+    pub config: GuidanceConfig,
+    pub soft: SoftConfig,
+    pub normalizer: Normalizer,
+}
+
+#[pymethods]
+impl PyGuidance {
+    #[new]
+    #[pyo3(signature = (*, eta=0.1, eta_schedule="constant", window=(0.0, 1.0), repeats=1, clip_grad_norm=None,
+        normalize_grad=false, dim_mask=None, temperature=1.0, taxonomy="full", scores="paper", thresholds=None,
+        layout=None, scale=None, offset=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        eta: f64,
+        eta_schedule: &str,
+        window: (f64, f64),
+        repeats: usize,
+        clip_grad_norm: Option<f64>,
+        normalize_grad: bool,
+        dim_mask: Option<Vec<bool>>,
+        temperature: f64,
+        taxonomy: &str,
+        scores: &str,
+        thresholds: Option<(f64, f64, f64)>,
+        layout: Option<PyRef<'_, PyActionLayout>>,
+        scale: Option<Vec<f64>>,
+        offset: Option<Vec<f64>>,
+    ) -> PyResult<Self> {
+        let layout = PyActionLayout {
+            inner: layout.map(|l| l.inner.clone()).unwrap_or_default(),
+        };
+        let dim = layout.inner.dim;
+        let config = GuidanceConfig {
+            eta,
+            eta_schedule: EtaSchedule::parse(eta_schedule).py_err(py)?,
+            window,
+            repeats,
+            clip_grad_norm,
+            normalize_grad,
+            dim_mask,
+        };
+        config.validate().py_err(py)?;
+        let soft = soft_config(py, &layout, taxonomy, scores, temperature, thresholds)?;
+        let normalizer = Normalizer::new(scale.unwrap_or_else(|| vec![1.0; dim]), offset.unwrap_or_else(|| vec![0.0; dim])).py_err(py)?;
+        // Check the dims now, not at the first sample.
+        if normalizer.dim() != dim || config.dim_mask.as_ref().is_some_and(|m| m.len() != dim) {
+            return Err(to_py(py, prigo_core::Error::shape("scale, offset and dim_mask", format!("({dim},) each"), "another length")));
+        }
+        Ok(PyGuidance { config, soft, normalizer })
+    }
+
+    #[getter]
+    fn eta(&self) -> f64 {
+        self.config.eta
+    }
+
+    #[getter]
+    fn temperature(&self) -> f64 {
+        self.soft.temperature
+    }
+
+    #[getter]
+    fn taxonomy(&self) -> &'static str {
+        self.soft.taxonomy.name()
+    }
+
+    #[getter]
+    fn scores(&self) -> &'static str {
+        self.soft.scores.name()
+    }
+
+    #[getter]
+    fn n_classes(&self) -> usize {
+        self.soft.n_classes()
+    }
+
+    /// The same settings with another eta (e.g. eta = 0 for the unguided twin).
+    fn with_eta(&self, py: Python<'_>, eta: f64) -> PyResult<Self> {
+        let mut g = self.clone();
+        g.config.eta = eta;
+        g.config.validate().py_err(py)?;
+        Ok(g)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Guidance(eta={}, taxonomy={:?}, scores={:?}, temperature={}, config={:?})",
+            self.config.eta,
+            self.soft.taxonomy.name(),
+            self.soft.scores.name(),
+            self.soft.temperature,
+            self.config
+        )
+    }
+}

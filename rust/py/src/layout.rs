@@ -1,0 +1,95 @@
+//! `ActionLayout`: where translation, rotation and gripper sit in an action.
+
+use crate::errors::IntoPyResult;
+use prigo_core::primitive::{self, GripperConvention};
+use pyo3::prelude::*;
+
+/// Where translation, rotation and gripper sit in an action vector.
+///
+/// Example:
+///     >>> from prigo_harness.core import ActionLayout
+///     >>> ActionLayout(gripper_convention="width").dim
+///     7
+#[pyclass(frozen, module = "prigo_harness._core", name = "ActionLayout")]
+#[derive(Clone)]
+pub struct PyActionLayout {
+    pub inner: primitive::ActionLayout,
+}
+
+#[pymethods]
+impl PyActionLayout {
+    #[new]
+    #[pyo3(signature = (*, dim=7, translation=(0, 1, 2), rotation=(3, 4, 5), gripper=6, forward=0, gripper_convention="close_positive"))]
+    fn new(
+        py: Python<'_>,
+        dim: usize,
+        translation: (usize, usize, usize),
+        rotation: (usize, usize, usize),
+        gripper: usize,
+        forward: usize,
+        gripper_convention: &str,
+    ) -> PyResult<Self> {
+        let inner = primitive::ActionLayout {
+            dim,
+            translation: [translation.0, translation.1, translation.2],
+            rotation: [rotation.0, rotation.1, rotation.2],
+            gripper,
+            forward,
+            gripper_convention: GripperConvention::parse(gripper_convention).py_err(py)?,
+        };
+        inner.validate().py_err(py)?;
+        Ok(PyActionLayout { inner })
+    }
+
+    #[getter]
+    fn dim(&self) -> usize {
+        self.inner.dim
+    }
+
+    #[getter]
+    fn translation(&self) -> (usize, usize, usize) {
+        let t = self.inner.translation;
+        (t[0], t[1], t[2])
+    }
+
+    #[getter]
+    fn rotation(&self) -> (usize, usize, usize) {
+        let r = self.inner.rotation;
+        (r[0], r[1], r[2])
+    }
+
+    #[getter]
+    fn gripper(&self) -> usize {
+        self.inner.gripper
+    }
+
+    #[getter]
+    fn forward(&self) -> usize {
+        self.inner.forward
+    }
+
+    #[getter]
+    fn gripper_convention(&self) -> &'static str {
+        match self.inner.gripper_convention {
+            GripperConvention::ClosePositive => "close_positive",
+            GripperConvention::Width => "width",
+        }
+    }
+
+    /// Gripper width of a gripper entry under this layout's convention.
+    fn width(&self, g: f64) -> f64 {
+        self.inner.gripper_convention.width(g)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "ActionLayout(dim={}, translation={:?}, rotation={:?}, gripper={}, forward={}, gripper_convention={:?})",
+            self.inner.dim,
+            self.translation(),
+            self.rotation(),
+            self.inner.gripper,
+            self.inner.forward,
+            self.gripper_convention()
+        )
+    }
+}

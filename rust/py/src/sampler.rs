@@ -1,0 +1,212 @@
+//! `Sampler`: DDPM, DDIM or flow Euler over a Python denoiser, the loop in Rust.
+
+use crate::convert::{flat, opt_vec, to_array};
+use crate::denoiser::PyDenoiser;
+use crate::errors::{guarded, to_py, IntoPyResult};
+use crate::guidance::PyGuidance;
+use numpy::PyReadonlyArrayDyn;
+use prigo_core::ddim::Ddim;
+use prigo_core::ddpm::{Ddpm, DiffusionConfig};
+use prigo_core::flow::{FlowConvention, FlowEuler};
+use prigo_core::guidance::Guidance;
+use prigo_core::sampler::{sample, Scheduler};
+use prigo_core::schedule::{BetaSchedule, PredictionType};
+use prigo_core::soft::{ChunkShape, Objective};
+use prigo_core::Error;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+/// A diffusion or flow sampler. Build one with `Sampler.ddpm`, `Sampler.ddim` or
+/// `Sampler.flow_euler`.
+///
+/// `prigo_harness.core.Sampler` wraps this class with dtype handling.
+///
+/// Example:
+///     >>> from prigo_harness import _core
+///     >>> s = _core.Sampler.flow_euler(steps=10)
+///     >>> sample, stats = s.sample(lambda x, t: -x, batch=1, horizon=16, action_dim=7)
+///     >>> sample.shape
+///     (1, 16, 7)
+#[pyclass(frozen, module = "prigo_harness._core", name = "Sampler")]
+pub struct PySampler {
+    scheduler: Box<dyn Scheduler + Send + Sync>,
+    kind: &'static str,
+    /// Time handed to the denoiser at each step, in loop order.
+    times: Vec<f64>,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn diffusion_config(
+    py: Python<'_>,
+    num_train_timesteps: usize,
+    beta_schedule: &str,
+    beta_start: f64,
+    beta_end: f64,
+    prediction_type: &str,
+    clip_sample: bool,
+    clip_sample_range: f64,
+    num_inference_steps: usize,
+) -> PyResult<DiffusionConfig> {
+    Ok(DiffusionConfig {
+        num_train_timesteps,
+        beta_schedule: BetaSchedule::parse(beta_schedule).py_err(py)?,
+        beta_start,
+        beta_end,
+        prediction_type: PredictionType::parse(prediction_type).py_err(py)?,
+        clip_sample,
+        clip_sample_range,
+        num_inference_steps,
+    })
+}
+
+impl PySampler {
+    fn wrap(scheduler: Box<dyn Scheduler + Send + Sync>, kind: &'static str) -> Self {
+        let times = (0..scheduler.n_steps()).map(|i| scheduler.time(i)).collect();
+        PySampler { scheduler, kind, times }
+    }
+}
+
+#[pymethods]
+impl PySampler {
+    /// DDPM (diffusers' DDPMScheduler, fixed-small variance).
+    #[staticmethod]
+    #[pyo3(signature = (*, num_train_timesteps=100, beta_schedule="squaredcos_cap_v2", beta_start=1e-4, beta_end=0.02,
+        prediction_type="epsilon", clip_sample=true, clip_sample_range=1.0, num_inference_steps=100))]
+    #[allow(clippy::too_many_arguments)]
+    fn ddpm(
+        py: Python<'_>,
+        num_train_timesteps: usize,
+        beta_schedule: &str,
+        beta_start: f64,
+        beta_end: f64,
+        prediction_type: &str,
+        clip_sample: bool,
+        clip_sample_range: f64,
+        num_inference_steps: usize,
+    ) -> PyResult<Self> {
+        let cfg = diffusion_config(py, num_train_timesteps, beta_schedule, beta_start, beta_end, prediction_type, clip_sample, clip_sample_range, num_inference_steps)?;
+        Ok(Self::wrap(Box::new(Ddpm::new(cfg).py_err(py)?), "ddpm"))
+    }
+
+    /// Deterministic DDIM (eta = 0, diffusers' DDIMScheduler).
+    #[staticmethod]
+    #[pyo3(signature = (*, num_train_timesteps=100, beta_schedule="squaredcos_cap_v2", beta_start=1e-4, beta_end=0.02,
+        prediction_type="epsilon", clip_sample=true, clip_sample_range=1.0, num_inference_steps=10))]
+    #[allow(clippy::too_many_arguments)]
+    fn ddim(
+        py: Python<'_>,
+        num_train_timesteps: usize,
+        beta_schedule: &str,
+        beta_start: f64,
+        beta_end: f64,
+        prediction_type: &str,
+        clip_sample: bool,
+        clip_sample_range: f64,
+        num_inference_steps: usize,
+    ) -> PyResult<Self> {
+        let cfg = diffusion_config(py, num_train_timesteps, beta_schedule, beta_start, beta_end, prediction_type, clip_sample, clip_sample_range, num_inference_steps)?;
+        Ok(Self::wrap(Box::new(Ddim::new(cfg).py_err(py)?), "ddim"))
+    }
+
+    /// Forward Euler over a velocity field; `convention` is "noise_at_zero" (the
+    /// paper's) or "noise_at_one" (LeRobot / openpi).
+    #[staticmethod]
+    #[pyo3(signature = (*, steps=10, convention="noise_at_zero"))]
+    fn flow_euler(py: Python<'_>, steps: usize, convention: &str) -> PyResult<Self> {
+        let conv = FlowConvention::parse(convention).py_err(py)?;
+        Ok(Self::wrap(Box::new(FlowEuler::new(steps, conv).py_err(py)?), "flow_euler"))
+    }
+
+    #[getter]
+    fn kind(&self) -> &'static str {
+        self.kind
+    }
+
+    #[getter]
+    fn n_steps(&self) -> usize {
+        self.times.len()
+    }
+
+    /// The times handed to the denoiser, in loop order.
+    #[getter]
+    fn times(&self) -> Vec<f64> {
+        self.times.clone()
+    }
+
+    /// Runs the whole sampling loop in Rust, calling `denoiser(sample, t)` once per
+    /// step. Returns `(sample, stats)`: the final B x H x A sample (float64) and a dict
+    /// of guidance statistics (`step`, `eta`: S values; `loss_before`, `loss_after`,
+    /// `grad_norm`: S x B), empty without guidance.
+    #[pyo3(signature = (denoiser, *, batch, horizon, action_dim, noise=None, seed=0, guidance=None, target=None,
+        prev_width=None, float32=true))]
+    #[allow(clippy::too_many_arguments)]
+    fn sample<'py>(
+        &self,
+        py: Python<'py>,
+        denoiser: Bound<'py, PyAny>,
+        batch: usize,
+        horizon: usize,
+        action_dim: usize,
+        noise: Option<PyReadonlyArrayDyn<'py, f64>>,
+        seed: u64,
+        guidance: Option<&PyGuidance>,
+        target: Option<PyReadonlyArrayDyn<'py, f64>>,
+        prev_width: Option<PyReadonlyArrayDyn<'py, f64>>,
+        float32: bool,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
+        guarded(py, || {
+            let shape = ChunkShape { batch, horizon, dim: action_dim };
+            let init = noise.map(|n| flat(py, "noise", &n, &[3])).transpose()?;
+            if let Some(f) = &init {
+                if f.shape != [batch, horizon, action_dim] {
+                    return Err(to_py(py, Error::shape("noise", shape.describe(), format!("{:?}", f.shape))));
+                }
+            }
+            let guided = match guidance {
+                None => None,
+                Some(g) => {
+                    let t = target
+                        .map(|t| flat(py, "target", &t, &[2, 3]))
+                        .transpose()?
+                        .ok_or_else(|| to_py(py, Error::config("guidance needs a target distribution")))?;
+                    let pw = opt_vec(py, "prev_width", prev_width)?
+                        .ok_or_else(|| to_py(py, Error::config("guidance needs prev_width (one width per batch element)")))?;
+                    let obj = Objective::new(g.soft.clone(), shape, t.data, pw).py_err(py)?;
+                    Some(Guidance::new(g.config.clone(), obj, g.normalizer.clone()).py_err(py)?)
+                }
+            };
+            let mut den = PyDenoiser {
+                callable: denoiser,
+                float32,
+                error: None,
+            };
+            let result = sample(self.scheduler.as_ref(), &mut den, shape, init.map(|f| f.data), seed, guided.as_ref());
+            let out = match result {
+                Ok(out) => out,
+                Err(e @ Error::Denoiser { .. }) => {
+                    let err = to_py(py, e);
+                    if let Some(cause) = den.error.take() {
+                        err.set_cause(py, Some(cause));
+                    }
+                    return Err(err);
+                }
+                Err(e) => return Err(to_py(py, e)),
+            };
+            let stats = PyDict::new(py);
+            let s = &out.stats;
+            let rows = |f: &dyn Fn(&prigo_core::guidance::StepStats) -> &Vec<f64>| -> Vec<f64> { s.iter().flat_map(|st| f(st).clone()).collect() };
+            if !s.is_empty() {
+                stats.set_item("step", s.iter().map(|st| st.step).collect::<Vec<_>>())?;
+                stats.set_item("eta", to_array(py, s.iter().map(|st| st.eta).collect(), &[s.len()])?)?;
+                stats.set_item("loss_before", to_array(py, rows(&|st| &st.loss_before), &[s.len(), batch])?)?;
+                stats.set_item("loss_after", to_array(py, rows(&|st| &st.loss_after), &[s.len(), batch])?)?;
+                stats.set_item("grad_norm", to_array(py, rows(&|st| &st.grad_norm), &[s.len(), batch])?)?;
+            }
+            Ok((to_array(py, out.sample, &[batch, horizon, action_dim])?, stats))
+        })
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Sampler(kind={:?}, n_steps={})", self.kind, self.times.len())
+    }
+}
