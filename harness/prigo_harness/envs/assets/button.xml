@@ -12,7 +12,7 @@
         <geom name="wall4" type="box" pos="0 -0.04 0.015" size="0.035 0.005 0.015" rgba="0.25 0.25 0.3 1" group="0"/>
         <body name="cap" pos="0 0 0.026">
           <inertial pos="0 0 0" mass="0.05" diaginertia="0.00002 0.00002 0.00002"/>
-          <joint name="press" type="slide" axis="0 0 1" range="-0.011 0" limited="true" stiffness="80" springref="0" damping="1" armature="0.01"/>
+          <joint name="press" type="slide" axis="0 0 1" range="-0.011 0" limited="true" stiffness="300" springref="0.006" damping="2" armature="0.01"/>
           <geom name="cap" type="box" pos="0 0 0" size="0.03 0.03 0.01" rgba="0.9 0.2 0.2 1" group="0"/>
         </body>
       </body>

@@ -1,0 +1,162 @@
+# Type stubs of the native module prigo_harness._core (rust/py). tests/test_stubs.py
+# checks that every public name and every parameter here matches the extension.
+from typing import Callable, Optional, Sequence, Tuple
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+F64 = npt.NDArray[np.float64]
+
+class ActionLayout:
+    def __init__(
+        self,
+        *,
+        dim: int = 7,
+        translation: Tuple[int, int, int] = (0, 1, 2),
+        rotation: Tuple[int, int, int] = (3, 4, 5),
+        gripper: int = 6,
+        forward: int = 0,
+        gripper_convention: str = "close_positive",
+    ) -> None: ...
+    @property
+    def dim(self) -> int: ...
+    @property
+    def translation(self) -> Tuple[int, int, int]: ...
+    @property
+    def rotation(self) -> Tuple[int, int, int]: ...
+    @property
+    def gripper(self) -> int: ...
+    @property
+    def forward(self) -> int: ...
+    @property
+    def gripper_convention(self) -> str: ...
+    def width(self, g: float) -> float: ...
+
+class Guidance:
+    def __init__(
+        self,
+        *,
+        eta: float = 0.1,
+        eta_schedule: str = "constant",
+        window: Tuple[float, float] = (0.0, 1.0),
+        repeats: int = 1,
+        clip_grad_norm: Optional[float] = None,
+        normalize_grad: bool = False,
+        dim_mask: Optional[Sequence[bool]] = None,
+        temperature: float = 1.0,
+        taxonomy: str = "full",
+        scores: str = "paper",
+        thresholds: Optional[Tuple[float, float, float]] = None,
+        layout: Optional[ActionLayout] = None,
+        scale: Optional[Sequence[float]] = None,
+        offset: Optional[Sequence[float]] = None,
+    ) -> None: ...
+    @property
+    def eta(self) -> float: ...
+    @property
+    def temperature(self) -> float: ...
+    @property
+    def taxonomy(self) -> str: ...
+    @property
+    def scores(self) -> str: ...
+    @property
+    def n_classes(self) -> int: ...
+    def with_eta(self, eta: float) -> "Guidance": ...
+
+class Sampler:
+    @staticmethod
+    def ddpm(
+        *,
+        num_train_timesteps: int = 100,
+        beta_schedule: str = "squaredcos_cap_v2",
+        beta_start: float = 1e-4,
+        beta_end: float = 0.02,
+        prediction_type: str = "epsilon",
+        clip_sample: bool = True,
+        clip_sample_range: float = 1.0,
+        num_inference_steps: int = 100,
+    ) -> "Sampler": ...
+    @staticmethod
+    def ddim(
+        *,
+        num_train_timesteps: int = 100,
+        beta_schedule: str = "squaredcos_cap_v2",
+        beta_start: float = 1e-4,
+        beta_end: float = 0.02,
+        prediction_type: str = "epsilon",
+        clip_sample: bool = True,
+        clip_sample_range: float = 1.0,
+        num_inference_steps: int = 10,
+    ) -> "Sampler": ...
+    @staticmethod
+    def flow_euler(*, steps: int = 10, convention: str = "noise_at_zero") -> "Sampler": ...
+    @property
+    def kind(self) -> str: ...
+    @property
+    def n_steps(self) -> int: ...
+    @property
+    def times(self) -> list[float]: ...
+    def sample(
+        self,
+        denoiser: Callable[[np.ndarray, float], np.ndarray],
+        *,
+        batch: int,
+        horizon: int,
+        action_dim: int,
+        noise: Optional[F64] = None,
+        seed: int = 0,
+        guidance: Optional[Guidance] = None,
+        target: Optional[F64] = None,
+        prev_width: Optional[F64] = None,
+        float32: bool = True,
+    ) -> Tuple[F64, dict]: ...
+
+def hard_labels(
+    actions: F64,
+    *,
+    trans: float,
+    rot: float,
+    grip: float,
+    layout: ActionLayout,
+    taxonomy: str,
+    prev_width: Optional[F64] = None,
+) -> npt.NDArray[np.uint8]: ...
+def soft_distribution(
+    chunk: F64,
+    *,
+    prev_width: F64,
+    temperature: float,
+    layout: ActionLayout,
+    taxonomy: str,
+    scores: str,
+    thresholds: Optional[Tuple[float, float, float]] = None,
+) -> F64: ...
+def guidance_loss_grad(
+    chunk: F64,
+    target: F64,
+    *,
+    prev_width: F64,
+    temperature: float,
+    layout: ActionLayout,
+    taxonomy: str,
+    scores: str,
+    thresholds: Optional[Tuple[float, float, float]] = None,
+) -> Tuple[F64, F64]: ...
+def label_agreement(
+    *,
+    trans: float,
+    rot: float,
+    grip: float,
+    layout: ActionLayout,
+    taxonomy: str,
+    scores: str,
+    temperature: float,
+    n: int = 20000,
+    margin: float = 0.1,
+    seed: int = 0,
+) -> float: ...
+def class_names(taxonomy: str) -> list[str]: ...
+def absolute_to_delta(positions: F64, orientations: F64, *, quat_order: str = "xyzw") -> F64: ...
+def delta_to_absolute(p0: F64, r0: F64, deltas: F64) -> Tuple[F64, F64]: ...
