@@ -153,7 +153,11 @@ class Expert:
             return g, 0.0
         g = p + np.array([0.0, 0.0, k.grasp_dz])
         g[2] = max(g[2], TABLE_TOP[2] + 0.015)
-        return g, (_quarter(self.sim.yaw(obj)) if k.grasp == "box" else 0.0)
+        if k.grasp == "box":
+            return g, _quarter(self.sim.yaw(obj))
+        if k.grasp == "bar":  # the fingers close along the bar's short local x axis
+            return g, finger_yaw(self.sim.yaw(obj) - np.pi / 2)
+        return g, 0.0
 
     def skill_pick(self, obj: str, lift: float = 0.12) -> Gen:
         g, yaw = self._grasp_pose(obj)

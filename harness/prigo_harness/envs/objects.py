@@ -60,7 +60,8 @@ class Kind:
         free: whether the object has a free joint (else it is a fixture).
         joint: the articulated joint's name inside the MJCF (without prefix), if any.
         grasp: ``"centre"`` (rotationally symmetric), ``"box"`` (align the fingers with a
-            face), ``"rim"`` (grasp a bowl's wall), or ``""`` (not graspable).
+            face), ``"bar"`` (squeeze across the object's short x side), ``"rim"`` (grasp a
+            bowl's wall), or ``""`` (not graspable).
         grasp_dz: height of the grasp point above the object's origin (m).
         height: the object's height (m), used for place heights.
         inner: half-extent (m) of the region inside a container or on a support.
@@ -120,7 +121,8 @@ KINDS: dict[str, Kind] = {
     "lemon": Kind(_mesh(LemonObject), grasp="centre", grasp_dz=0.0, height=0.055),
     "bottle": Kind(_mesh(BottleObject), grasp="centre", grasp_dz=0.0, height=0.157),
     "cube": Kind(_prim(BoxObject, (0.02, 0.02, 0.02)), grasp="box", height=0.04),
-    "bar": Kind(_prim(BoxObject, (0.018, 0.05, 0.018)), grasp="box", height=0.036),
+    "tower": Kind(_prim(BoxObject, (0.02, 0.02, 0.04)), grasp="box", grasp_dz=0.01, height=0.08),
+    "bar": Kind(_prim(BoxObject, (0.018, 0.05, 0.018)), grasp="bar", height=0.036),
     "cylinder": Kind(_prim(CylinderObject, (0.02, 0.03)), grasp="centre", height=0.06),
     "ball": Kind(_prim(BallObject, (0.025,)), grasp="centre", height=0.05),
     "capsule": Kind(_prim(CapsuleObject, (0.016, 0.02)), grasp="centre", grasp_dz=0.0, height=0.072),

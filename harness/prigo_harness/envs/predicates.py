@@ -70,8 +70,9 @@ def _in(env: SceneEnv, start: Snapshot, latches: Latches, obj: str, container: s
         return bool(abs(d[0]) < hx and abs(d[1]) < hy and -0.01 < d[2] < 0.06)
     d = env.pos(obj) - env.pos(container)
     inner = env.kinds[container].inner
-    height = env.kinds[container].height
-    inside = abs(d[0]) < inner and abs(d[1]) < inner and -0.01 < d[2] < height
+    # Tall objects stick out of the basket: compare the object's bottom with the rim.
+    bottom = d[2] + env.mj_objects[obj].bottom_offset[2]
+    inside = abs(d[0]) < inner and abs(d[1]) < inner and -0.02 < bottom < env.kinds[container].height
     return bool(inside and env.check_contact(env.mj_objects[obj], env.mj_objects[container]))
 
 
