@@ -45,6 +45,7 @@ class Guidance:
         clip_grad_norm: Optional[float] = None,
         normalize_grad: bool = False,
         dim_mask: Optional[Sequence[bool]] = None,
+        track_loss_after: bool = True,
         temperature: float = 1.0,
         taxonomy: str = "full",
         scores: str = "paper",

@@ -50,6 +50,9 @@ pub struct GuidanceConfig {
     pub normalize_grad: bool,
     /// Which action dims guidance may move (`None`: all).
     pub dim_mask: Option<Vec<bool>>,
+    /// Also evaluate the loss after each update (one extra loss evaluation per step;
+    /// `loss_before` and the gradient norm come free).
+    pub track_loss_after: bool,
 }
 
 impl Default for GuidanceConfig {
@@ -62,6 +65,7 @@ impl Default for GuidanceConfig {
             clip_grad_norm: None,
             normalize_grad: false,
             dim_mask: None,
+            track_loss_after: true,
         }
     }
 }
@@ -93,7 +97,7 @@ pub struct StepStats {
     pub eta: f64,
     /// L_PG at the clean estimate before the update.
     pub loss_before: Vec<f64>,
-    /// L_PG at the clean estimate after the update.
+    /// L_PG at the clean estimate after the update (empty unless `track_loss_after`).
     pub loss_after: Vec<f64>,
     /// Norm of the (first) applied gradient, in the sampler's normalized space.
     pub grad_norm: Vec<f64>,
@@ -195,7 +199,9 @@ impl Guidance {
                 *c -= eta * g;
             }
         }
-        stats.loss_after = self.loss_grad_normalized(&clean, None);
+        if self.config.track_loss_after {
+            stats.loss_after = self.loss_grad_normalized(&clean, None);
+        }
         Some(stats)
     }
 

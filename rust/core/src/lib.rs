@@ -10,6 +10,7 @@ pub mod agreement;
 pub mod ddim;
 pub mod ddpm;
 pub mod error;
+pub mod fastmath;
 pub mod flow;
 pub mod guidance;
 pub mod pose;

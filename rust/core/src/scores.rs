@@ -146,8 +146,11 @@ const SPLIT_SIGN: [f64; N_SCORES] = [0.0, 0.0, 0.0, 1.0, -1.0, 0.0, 1.0, -1.0];
 /// softmax(-k m)); shifted by the true min for stability.
 fn smooth_min(ms: &[Margin], k: f64) -> Margin {
     let lo = ms.iter().map(|m| m.0).fold(f64::INFINITY, f64::min);
-    let w: Vec<f64> = ms.iter().map(|m| (-k * (m.0 - lo)).exp()).collect();
-    let z: f64 = w.iter().sum();
+    let mut w = [0.0; 3];
+    for (wi, m) in w.iter_mut().zip(ms) {
+        *wi = (-k * (m.0 - lo)).exp();
+    }
+    let z: f64 = w[..ms.len()].iter().sum();
     let mut grad = [0.0; N_FEATURES];
     for (wi, m) in w.iter().zip(ms) {
         for (g, d) in grad.iter_mut().zip(m.1) {
@@ -203,8 +206,11 @@ fn calibrated(
     *f = [f64::NEG_INFINITY; N_SCORES];
     *jac = [[0.0; N_FEATURES]; N_SCORES];
     for (c, conds) in table.iter().enumerate() {
-        let ms: Vec<Margin> = conds.iter().map(|&i| mg[i]).collect();
-        let (v, g) = smooth_min(&ms, CALIBRATED_SHARPNESS);
+        let mut ms = [(0.0, [0.0; N_FEATURES]); 3];
+        for (m, &i) in ms.iter_mut().zip(conds.iter()) {
+            *m = mg[i];
+        }
+        let (v, g) = smooth_min(&ms[..conds.len()], CALIBRATED_SHARPNESS);
         f[c] = v;
         jac[c] = g;
         let sign = SPLIT_SIGN[c];

@@ -7,7 +7,8 @@
 //! loss (not of the batch mean), so guidance strength does not depend on B.
 
 use crate::error::{check_finite, check_positive, Error, Result};
-use crate::primitive::{norm3, ActionLayout, Taxonomy};
+use crate::fastmath;
+use crate::primitive::{ActionLayout, Taxonomy};
 use crate::scores::{ScoreVariant, F_DW, F_NR, F_NX, F_X1, N_FEATURES, N_SCORES};
 use serde::{Deserialize, Serialize};
 
@@ -59,13 +60,28 @@ struct ActionTerms {
 /// Smoothed norm and its gradient direction.
 #[inline]
 fn smooth_norm(v: [f64; 3], eps: f64) -> (f64, [f64; 3]) {
-    let n = (norm3(v).powi(2) + eps * eps).sqrt();
-    (n, v.map(|c| c / n))
+    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + eps * eps).sqrt();
+    let inv = 1.0 / n;
+    (n, v.map(|c| c * inv))
 }
 
-fn logsumexp(z: &[f64]) -> f64 {
-    let m = z.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    m + z.iter().map(|v| (v - m).exp()).sum::<f64>().ln()
+/// Softmax of the first `n` logits of `z` into `p`; returns their log-sum-exp.
+/// Works on all eight lanes (unused ones pushed to exp(-708) ~ 0, outside the sum) so
+/// that the exp loop vectorizes.
+fn softmax(z: &[f64; N_SCORES], n: usize, p: &mut [f64; N_SCORES]) -> f64 {
+    let m = z[..n].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    for (pc, zc) in p.iter_mut().zip(z) {
+        *pc = fastmath::exp(zc - m);
+    }
+    let sum: f64 = p[..n].iter().sum();
+    let inv = 1.0 / sum;
+    p.iter_mut().for_each(|pc| *pc *= inv);
+    m + sum.ln()
+}
+
+/// log(exp(a) + exp(b)) without overflow.
+fn logaddexp(a: f64, b: f64) -> f64 {
+    a.max(b) + (-(a - b).abs()).exp().ln_1p()
 }
 
 impl SoftConfig {
@@ -73,8 +89,9 @@ impl SoftConfig {
     fn logits(&self, phi: &[f64; N_FEATURES], z: &mut [f64; N_SCORES], jac: &mut [[f64; N_FEATURES]; N_SCORES]) -> usize {
         let mut f = [0.0; N_SCORES];
         self.scores.eval(self.taxonomy, phi, self.eps, self.temperature, &mut f, jac);
+        let inv_t = 1.0 / self.temperature;
         for (zc, fc) in z.iter_mut().zip(f) {
-            *zc = fc / self.temperature;
+            *zc = fc * inv_t;
         }
         // `no_hybrid` is the softmax over the first six scores only.
         match self.taxonomy {
@@ -87,19 +104,16 @@ impl SoftConfig {
     fn probs(&self, phi: &[f64; N_FEATURES], out: &mut [f64]) {
         let (mut z, mut jac) = ([0.0; N_SCORES], [[0.0; N_FEATURES]; N_SCORES]);
         let n = self.logits(phi, &mut z, &mut jac);
-        let lse = logsumexp(&z[..n]);
+        let mut p = [0.0; N_SCORES];
+        softmax(&z, n, &mut p);
         match self.taxonomy {
             Taxonomy::NoPushPull => {
                 out.fill(0.0);
                 for c in 0..n {
-                    out[Taxonomy::PUSH_PULL_MERGE[c]] += (z[c] - lse).exp();
+                    out[Taxonomy::PUSH_PULL_MERGE[c]] += p[c];
                 }
             }
-            Taxonomy::Full | Taxonomy::NoHybrid => {
-                for c in 0..n {
-                    out[c] = (z[c] - lse).exp();
-                }
-            }
+            Taxonomy::Full | Taxonomy::NoHybrid => out.copy_from_slice(&p[..n]),
         }
     }
 
@@ -107,36 +121,42 @@ impl SoftConfig {
     fn terms(&self, phi: &[f64; N_FEATURES], y: &[f64]) -> ActionTerms {
         let (mut z, mut jac) = ([0.0; N_SCORES], [[0.0; N_FEATURES]; N_SCORES]);
         let n = self.logits(phi, &mut z, &mut jac);
-        let lse = logsumexp(&z[..n]);
+        let mut p = [0.0; N_SCORES];
+        let lse = softmax(&z, n, &mut p);
         let mass: f64 = y.iter().sum();
         let mut dz = [0.0; N_SCORES];
         let mut ce = 0.0;
         match self.taxonomy {
             Taxonomy::NoPushPull => {
                 // q_j = sum of the members' p_c; d CE / d z_c = S p_c - y_j p_c / q_j.
-                let mut lse_j = [f64::NEG_INFINITY; 6];
-                for (j, l) in lse_j.iter_mut().enumerate() {
-                    let members: Vec<f64> = (0..n).filter(|&c| Taxonomy::PUSH_PULL_MERGE[c] == j).map(|c| z[c]).collect();
-                    *l = logsumexp(&members);
+                // Merged classes are pairs (3, 4) and (6, 7); log q_j stays finite.
+                let mut lse_j = [0.0; 6];
+                for c in 0..n {
+                    let j = Taxonomy::PUSH_PULL_MERGE[c];
+                    lse_j[j] = match c {
+                        4 | 7 => logaddexp(z[c - 1], z[c]),
+                        _ => z[c],
+                    };
                 }
                 for (j, &yj) in y.iter().enumerate() {
                     ce += yj * (lse - lse_j[j]);
                 }
                 for c in 0..n {
                     let j = Taxonomy::PUSH_PULL_MERGE[c];
-                    dz[c] = mass * (z[c] - lse).exp() - y[j] * (z[c] - lse_j[j]).exp();
+                    dz[c] = mass * p[c] - y[j] * (z[c] - lse_j[j]).exp();
                 }
             }
             Taxonomy::Full | Taxonomy::NoHybrid => {
                 for c in 0..n {
                     ce += y[c] * (lse - z[c]);
-                    dz[c] = mass * (z[c] - lse).exp() - y[c];
+                    dz[c] = mass * p[c] - y[c];
                 }
             }
         }
         let mut dphi = [0.0; N_FEATURES];
+        let inv_t = 1.0 / self.temperature;
         for c in 0..n {
-            let df = dz[c] / self.temperature;
+            let df = dz[c] * inv_t;
             for (d, j) in dphi.iter_mut().zip(jac[c]) {
                 *d += df * j;
             }

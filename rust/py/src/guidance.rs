@@ -29,7 +29,7 @@ pub struct PyGuidance {
 impl PyGuidance {
     #[new]
     #[pyo3(signature = (*, eta=0.1, eta_schedule="constant", window=(0.0, 1.0), repeats=1, clip_grad_norm=None,
-        normalize_grad=false, dim_mask=None, temperature=1.0, taxonomy="full", scores="paper", thresholds=None,
+        normalize_grad=false, dim_mask=None, track_loss_after=true, temperature=1.0, taxonomy="full", scores="paper", thresholds=None,
         layout=None, scale=None, offset=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -41,6 +41,7 @@ impl PyGuidance {
         clip_grad_norm: Option<f64>,
         normalize_grad: bool,
         dim_mask: Option<Vec<bool>>,
+        track_loss_after: bool,
         temperature: f64,
         taxonomy: &str,
         scores: &str,
@@ -61,6 +62,7 @@ impl PyGuidance {
             clip_grad_norm,
             normalize_grad,
             dim_mask,
+            track_loss_after,
         };
         config.validate().py_err(py)?;
         let soft = soft_config(py, &layout, taxonomy, scores, temperature, thresholds)?;

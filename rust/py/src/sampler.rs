@@ -35,6 +35,11 @@ pub struct PySampler {
     times: Vec<f64>,
 }
 
+/// Whether the steps carry `loss_after` (the guidance's `track_loss_after`).
+fn tracks_loss_after(s: &[prigo_core::guidance::StepStats]) -> bool {
+    s.iter().all(|st| !st.loss_after.is_empty())
+}
+
 #[allow(clippy::too_many_arguments)]
 fn diffusion_config(
     py: Python<'_>,
@@ -135,8 +140,8 @@ impl PySampler {
 
     /// Runs the whole sampling loop in Rust, calling `denoiser(sample, t)` once per
     /// step. Returns `(sample, stats)`: the final B x H x A sample (float64) and a dict
-    /// of guidance statistics (`step`, `eta`: S values; `loss_before`, `loss_after`,
-    /// `grad_norm`: S x B), empty without guidance.
+    /// of guidance statistics (`step`, `eta`: S values; `loss_before`, `grad_norm` and,
+    /// with `track_loss_after`, `loss_after`: S x B), empty without guidance.
     #[pyo3(signature = (denoiser, *, batch, horizon, action_dim, noise=None, seed=0, guidance=None, target=None,
         prev_width=None, float32=true))]
     #[allow(clippy::too_many_arguments)]
@@ -199,7 +204,9 @@ impl PySampler {
                 stats.set_item("step", s.iter().map(|st| st.step).collect::<Vec<_>>())?;
                 stats.set_item("eta", to_array(py, s.iter().map(|st| st.eta).collect(), &[s.len()])?)?;
                 stats.set_item("loss_before", to_array(py, rows(&|st| &st.loss_before), &[s.len(), batch])?)?;
-                stats.set_item("loss_after", to_array(py, rows(&|st| &st.loss_after), &[s.len(), batch])?)?;
+                if tracks_loss_after(s) {
+                    stats.set_item("loss_after", to_array(py, rows(&|st| &st.loss_after), &[s.len(), batch])?)?;
+                }
                 stats.set_item("grad_norm", to_array(py, rows(&|st| &st.grad_norm), &[s.len(), batch])?)?;
             }
             Ok((to_array(py, out.sample, &[batch, horizon, action_dim])?, stats))

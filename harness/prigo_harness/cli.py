@@ -1,0 +1,36 @@
+"""The command line: `python -m prigo_harness <command> ...`.
+
+Commands load their modules lazily, so `--help` and the core commands never import the
+simulator.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from typing import List, Optional
+
+# command -> (module, one-line help)
+COMMANDS = {
+    "bench-core": ("prigo_harness.bench_core", "benchmark the Rust core; writes results/bench/core.md"),
+    "demos": ("prigo_harness.demos", "write scripted-expert demonstrations as HDF5"),
+}
+
+
+def usage() -> str:
+    lines = ["usage: python -m prigo_harness <command> [options]", "", "commands:"]
+    lines += [f"  {name:<12} {help_}" for name, (_, help_) in COMMANDS.items()]
+    return "\n".join(lines)
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    if not args or args[0] in ("-h", "--help"):
+        print(usage())
+        return 0
+    name, rest = args[0], args[1:]
+    if name not in COMMANDS:
+        print(f"unknown command {name!r}; valid: {', '.join(COMMANDS)}\n\n{usage()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(COMMANDS[name][0])
+    return int(module.main(rest) or 0)
