@@ -7,7 +7,7 @@ scaled into the controller's [-1, 1] range and capped in speed, until the waypoi
 reached or the phase times out. The gripper command is held constant within a phase,
 so a grasp or release is a single step change, as in teleoperated LIBERO demos.
 
-Skills: ``pick_place(obj, target)``, ``open_drawer(cabinet)``, ``close_drawer(cabinet)``,
+Skills: ``pick_place(obj, target[, dx, dy])`` (dx, dy: offset from the target's centre), ``open_drawer(cabinet)``, ``close_drawer(cabinet)``,
 ``turn(knob, radians)``, ``press(button)``, ``push(obj, dx, dy, dist)``,
 ``slide(slider, dy)``, ``rotate(obj, radians)``, ``lift(obj, height)``.
 
@@ -172,14 +172,14 @@ class Expert:
             base = self.sim.body(target, "drawer") + [0.0, 0.0, FLOOR]
         else:
             base = self.sim.pos(target) + [0.0, 0.0, FLOOR]
-        lift_off = -self.sim.mj_objects[obj].bottom_offset[2]
+        lift_off = -self.sim.bottoms[obj]
         return base + [0.0, 0.0, lift_off + 0.015]
 
-    def skill_pick_place(self, obj: str, target: str) -> Gen:
+    def skill_pick_place(self, obj: str, target: str, dx: float = 0.0, dy: float = 0.0) -> Gen:
         yield from self.skill_pick(obj)
         yield from self.move(lambda: self.sim.eef_pos() * [1, 1, 0] + [0, 0, TABLE_TOP[2] + CARRY_Z], self._eef_yaw(), FAST, 0.02, 30)
         offset = self.sim.pos(obj) - self.sim.eef_pos()
-        dest = self._place_point(obj, target) - offset
+        dest = self._place_point(obj, target) + [dx, dy, 0.0] - offset
         yaw = self._eef_yaw()
         yield from self.move(np.r_[dest[:2], TABLE_TOP[2] + CARRY_Z], yaw, FAST, tol=0.015, max_steps=100)
         yield from self.move(dest, yaw, SLOW, tol=0.01, max_steps=50)

@@ -93,7 +93,7 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
         self.sim_env = SceneEnv(objects, render=render)
         P.validate(self.success_predicates(), [o.name for o in objects])
         self.footprints = {
-            n: Footprint(radius=float(o.horizontal_radius), origin_z=float(-o.bottom_offset[2]) + 0.001)
+            n: Footprint(radius=float(o.horizontal_radius), origin_z=-self.sim_env.bottoms[n] + 0.001)
             for n, o in self.sim_env.mj_objects.items()
             if self.sim_env.kinds[n].free
         }

@@ -71,7 +71,7 @@ def _in(env: SceneEnv, start: Snapshot, latches: Latches, obj: str, container: s
     d = env.pos(obj) - env.pos(container)
     inner = env.kinds[container].inner
     # Tall objects stick out of the basket: compare the object's bottom with the rim.
-    bottom = d[2] + env.mj_objects[obj].bottom_offset[2]
+    bottom = d[2] + env.bottoms[obj]
     inside = abs(d[0]) < inner and abs(d[1]) < inner and -0.02 < bottom < env.kinds[container].height
     return bool(inside and env.check_contact(env.mj_objects[obj], env.mj_objects[container]))
 

@@ -110,8 +110,23 @@ class SceneEnv(ManipulationEnv):
                 jid = m.joint_name2id(f"{o.naming_prefix}{k.joint}")
                 self.joint_qpos[n] = int(m.jnt_qposadr[jid])
                 self.joint_qvel[n] = int(m.jnt_dofadr[jid])
+        self.bottoms = {n: self._collision_bottom(bid) for n, bid in self.body_ids.items()}
         self.eef_site = self.robots[0].eef_site_id["right"]
         self.finger_joints = [m.get_joint_qpos_addr(j) for j in self.robots[0].gripper["right"].joints]
+
+    def _collision_bottom(self, body_id: int) -> float:
+        """Lowest point of a body's collision geoms below its origin (m, negative).
+
+        Measured from MuJoCo's bounding boxes rather than taken from robosuite's
+        ``bottom_site``, which for some mesh objects (bread) lies below the mesh.
+        """
+        m = self.sim.model
+        lows = [
+            m.geom_pos[g][2] + m.geom_aabb[g][2] - m.geom_aabb[g][5]
+            for g in range(m.ngeom)
+            if m.geom_bodyid[g] == body_id and m.geom_contype[g]
+        ]
+        return float(min(lows)) if lows else 0.0
 
     def _reset_internal(self) -> None:
         super()._reset_internal()
