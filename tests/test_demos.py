@@ -1,0 +1,52 @@
+"""The demo writer: a readable robomimic-style HDF5 file, interruption-safe appends, labels."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from prigo_harness import demos
+
+
+def write(tmp_path, *extra):
+    argv = ["--suite", "libero_goal", "--tasks", "press_the_button", "--episodes", "1",
+            "--out", str(tmp_path), "--no-progress", *extra]
+    assert demos.main(argv) == 0
+    return tmp_path / "libero_goal.hdf5"
+
+
+def test_demo_file_layout_and_append(tmp_path):
+    path = write(tmp_path, "--no-labels")
+    path = write(tmp_path, "--no-labels")  # a second run appends
+    with h5py.File(path, "r") as f:
+        data = f["data"]
+        assert sorted(data) == ["demo_0", "demo_1"]
+        assert json.loads(data.attrs["env_args"])["env_name"] == "prigo/libero_goal-v0"
+        g = data["demo_0"]
+        n = g.attrs["num_samples"]
+        assert g["actions"].shape == (n, 7) and g["states"].shape[0] == n
+        assert g["rewards"].shape == (n,) and g["dones"][-1] == 1 and g["dones"][:-1].sum() == 0
+        assert g["obs/object_state"].shape[0] == n
+        assert g.attrs["instruction"] == "press the button" and g.attrs["success"]
+        assert data.attrs["total"] == sum(data[k].attrs["num_samples"] for k in data)
+
+
+def test_demo_labels_from_core(tmp_path):
+    pytest.importorskip("prigo_harness._core")
+    path = write(tmp_path)
+    with h5py.File(path, "r") as f:
+        labels = f["data/demo_0/labels"][:]
+    assert labels.dtype == np.uint8 and labels.max() <= 7
+    assert (labels == 3).any() or (labels == 4).any()  # the expert translates
+
+
+def test_bad_arguments_raise_config_error(tmp_path):
+    from prigo_harness.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="valid tasks"):
+        demos.main(["--suite", "libero_goal", "--tasks", "nope", "--episodes", "1", "--out", str(tmp_path)])
+    with pytest.raises(ConfigError, match="valid suites"):
+        demos.main(["--suite", "nope", "--episodes", "1", "--out", str(tmp_path)])
