@@ -1,6 +1,7 @@
 """Benchmark of the core (`python -m prigo_harness bench-core`), written to
 ``results/bench/core.md``. Every ratio compares figures measured side by side in this
-one run, interleaved round by round, medians reported.
+one run, interleaved round by round; each figure is the best (minimum) round, the
+estimate least disturbed by other load on a shared machine.
 
 1. loss + gradient, B in {1, 8, 64}, H = 16, A = 7: the Rust core through the bindings
    and in pure Rust (``cargo bench``, when cargo is on PATH) against the vectorized
@@ -31,7 +32,7 @@ from .reference import paper_loss_grad
 H, A, C = 16, 7, 8
 
 
-def _median_us(fn: Callable[[], object], iters: int) -> float:
+def _mean_us(fn: Callable[[], object], iters: int) -> float:
     t = time.perf_counter()
     for _ in range(iters):
         fn()
@@ -39,12 +40,12 @@ def _median_us(fn: Callable[[], object], iters: int) -> float:
 
 
 def _interleaved(fns: Dict[str, Callable[[], object]], iters: int, rounds: int) -> Dict[str, float]:
-    """Median per-call microseconds of each function, alternating them round by round."""
+    """Best-round mean microseconds per call of each function, alternating them round by round."""
     samples: Dict[str, List[float]] = {k: [] for k in fns}
     for _ in range(rounds):
         for k, f in fns.items():
-            samples[k].append(_median_us(f, iters))
-    return {k: float(np.median(v)) for k, v in samples.items()}
+            samples[k].append(_mean_us(f, iters))
+    return {k: float(np.min(v)) for k, v in samples.items()}
 
 
 class NumpyMLP:
@@ -110,7 +111,7 @@ def bench_ddpm(rounds: int) -> List[dict]:
             rounds,
         )
         x = np.zeros((b, H, A), np.float32)
-        cb = _median_us(lambda: mlp(x, 50.0), 300)
+        cb = _mean_us(lambda: mlp(x, 50.0), 300)
         rows.append(
             {
                 "B": b,
