@@ -12,9 +12,10 @@ use prigo_core::soft::{ChunkShape, Objective, SoftConfig};
 use std::hint::black_box;
 use std::time::Instant;
 
-/// Median over `rounds` of the mean time per call of `f` over `iters` calls, in us.
+/// Best over `rounds` of the mean time per call of `f` over `iters` calls, in us (the
+/// round least disturbed by other load).
 fn time_us(rounds: usize, iters: usize, mut f: impl FnMut()) -> f64 {
-    let mut v: Vec<f64> = (0..rounds)
+    let v: Vec<f64> = (0..rounds)
         .map(|_| {
             let t = Instant::now();
             for _ in 0..iters {
@@ -23,8 +24,7 @@ fn time_us(rounds: usize, iters: usize, mut f: impl FnMut()) -> f64 {
             t.elapsed().as_secs_f64() * 1e6 / iters as f64
         })
         .collect();
-    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    v[rounds / 2]
+    v.iter().copied().fold(f64::INFINITY, f64::min)
 }
 
 fn objective(batch: usize, rng: &mut Rng) -> Objective {
