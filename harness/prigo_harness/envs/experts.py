@@ -137,11 +137,29 @@ class Expert:
 
     # -------------------------------------------------------------- skills
     def _run(self, plan: tuple[tuple[Any, ...], ...]) -> Gen:
+        # In a chain the previous subtask may end with a block in the hand (a lift).
+        yield from self.put_down()
         for step in plan:
             skill = getattr(self, f"skill_{step[0]}", None)
             if skill is None:
                 raise ConfigError(f"unknown expert skill {step[0]!r}; valid: {sorted(SKILLS)}")
             yield from skill(*step[1:])
+
+    def put_down(self) -> Gen:
+        """Sets a held object back on the table below the hand and opens the gripper."""
+        eef = self.sim.eef_pos()
+        held = [
+            n for n in self.sim.free_qpos
+            if np.linalg.norm(self.sim.pos(n)[:2] - eef[:2]) < 0.05 and self.sim.pos(n)[2] + self.sim.bottoms[n] > TABLE_TOP[2] + 0.02
+        ]
+        if self.grip != CLOSE or not held:
+            return
+        n = held[0]
+        drop = self.sim.pos(n)[2] + self.sim.bottoms[n] - TABLE_TOP[2] - 0.005
+        yaw = self._eef_yaw()
+        yield from self.move(eef - [0, 0, drop], yaw, SLOW, tol=0.008, max_steps=40)
+        yield from self.gripper(OPEN, 8)
+        yield from self.move(self.sim.eef_pos() + [0, 0, 0.08], yaw, FAST, tol=0.02, max_steps=30)
 
     def _grasp_pose(self, obj: str) -> tuple[np.ndarray, float]:
         k = self.sim.kinds[obj]

@@ -63,6 +63,8 @@ class TaskSpec:
     objects: tuple[ObjectSpec, ...]
     success: tuple[tuple[Any, ...], ...]
     plan: tuple[tuple[Any, ...], ...]
+    pre: tuple[tuple[str, str], ...] = ()  # chain subtasks: symbolic preconditions
+    post: tuple[tuple[str, str], ...] = ()  # and effects
 
 
 @dataclass(frozen=True)
@@ -140,6 +142,8 @@ def parse_suite(raw: dict[str, Any]) -> SuiteSpec:
                     objects=objs,
                     success=tuple(tuple(p) for p in t["success"]),
                     plan=tuple(tuple(s) for s in t["plan"]),
+                    pre=tuple(sorted(t.get("pre", {}).items())),
+                    post=tuple(sorted(t.get("post", {}).items())),
                 )
             )
         sh = raw.get("shifted", {})
