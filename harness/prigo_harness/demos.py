@@ -19,10 +19,11 @@ interrupted run leaves a valid file with every finished demo; rerunning appends.
 
 Default label thresholds (``--trans 0.1 --rot 0.15 --grip 0.5``, in normalized action
 units) come from the measured distribution of expert actions (see
-``results/primitive_histograms.md``): holding phases have translation norms below 0.05
-and moving phases at least 0.3 (the experts' slow speed cap is 0.35), wrist corrections
-stay below 0.1 while deliberate turns run at 0.5, and gripper commands switch between
--1 and +1 (a width change of 1).
+``results/primitive_histograms.md``): noise-free holding phases have translation norms
+below 0.05 (about 0.09 with the default noise of 0.05 per dimension) while moving phases
+run at 0.3 or more (translation-norm quartiles 0.31 / 0.38 / 0.84); wrist corrections
+stay near 0.09 (median rotation norm) while deliberate turns run at 0.5 (95th percentile
+0.32); gripper commands switch between -1 and +1, a width change of 1.
 
 Example:
     >>> from prigo_harness.demos import main
