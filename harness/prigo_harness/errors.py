@@ -37,6 +37,10 @@ class CheckpointError(PriGoError, OSError):
     """A missing, truncated, corrupt or mismatched checkpoint file."""
 
 
+class RecordsError(PriGoError, OSError):
+    """A records file that cannot be read or parsed, or that belongs to another config."""
+
+
 class SimulationError(PriGoError, RuntimeError):
     """The simulator refused a state or an action (for example an unstable physics step)."""
 
@@ -52,6 +56,7 @@ __all__ = [
     "NonFiniteError",
     "DenoiserError",
     "CheckpointError",
+    "RecordsError",
     "SimulationError",
     "InternalError",
 ]

@@ -1,0 +1,350 @@
+//! Result tables from episode records: success rates (paper Table 1), chains (Table 3),
+//! ablation (Table 6), PANet confusion and primitive histograms (Fig. 3), and the
+//! inference overhead of guidance; rendered as CSV, Markdown and JSON.
+
+use crate::error::{Error, Result};
+use crate::primitive::Taxonomy;
+use crate::records::EpisodeRecord;
+use crate::stats::{bootstrap_mean_ci, mcnemar_exact, wilson, Z95};
+use serde::Serialize;
+use serde_json::json;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+/// The LIBERO-style suites in the paper's column order, with their column names.
+pub const SUITES: [(&str, &str); 4] = [
+    ("libero_spatial", "Spatial"),
+    ("libero_object", "Object"),
+    ("libero_goal", "Goal"),
+    ("libero_long", "Long"),
+];
+pub const CHAINS: &str = "chains";
+const BOOTSTRAP: usize = 2000;
+
+/// One rendered table.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Table {
+    /// File stem of its CSV.
+    pub name: String,
+    pub title: String,
+    pub header: Vec<String>,
+    pub rows: Vec<Vec<String>>,
+}
+
+impl Table {
+    pub fn markdown(&self) -> String {
+        let mut s = format!("## {}\n\n| {} |\n|{}|\n", self.title, self.header.join(" | "), "---|".repeat(self.header.len()));
+        for r in &self.rows {
+            s.push_str(&format!("| {} |\n", r.join(" | ")));
+        }
+        s
+    }
+
+    pub fn csv(&self) -> Result<String> {
+        let mut w = csv::Writer::from_writer(Vec::new());
+        let io = |e: csv::Error| Error::Records(format!("csv: {e}"));
+        w.write_record(&self.header).map_err(io)?;
+        for r in &self.rows {
+            w.write_record(r).map_err(io)?;
+        }
+        String::from_utf8(w.into_inner().map_err(|e| Error::Records(e.to_string()))?).map_err(|e| Error::Records(e.to_string()))
+    }
+}
+
+/// Success counts of a group of episodes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Rate {
+    pub k: u64,
+    pub n: u64,
+    pub errors: u64,
+}
+
+impl Rate {
+    fn add(&mut self, r: &EpisodeRecord) {
+        if r.is_error() {
+            self.errors += 1;
+        } else if let Some(s) = r.success {
+            self.n += 1;
+            self.k += u64::from(s);
+        }
+    }
+
+    fn cell(&self) -> String {
+        if self.n == 0 {
+            return "-".into();
+        }
+        let (lo, hi) = wilson(self.k, self.n, Z95);
+        let err = if self.errors > 0 { format!(" ({} err)", self.errors) } else { String::new() };
+        format!("{:.1} [{:.1}, {:.1}] n={}{err}", 100.0 * self.k as f64 / self.n as f64, 100.0 * lo, 100.0 * hi, self.n)
+    }
+}
+
+fn arm_name(arm: &str) -> &str {
+    match arm {
+        "nopg" => "w/o PG",
+        "pg" => "w/ PG",
+        other => other,
+    }
+}
+
+fn policies(records: &[EpisodeRecord]) -> Vec<String> {
+    records.iter().map(|r| r.policy.clone()).collect::<BTreeSet<_>>().into_iter().collect()
+}
+
+/// Success rate of (suite or all four, policy, arm, taxonomy).
+fn rate(records: &[EpisodeRecord], suite: Option<&str>, policy: &str, arm: &str, taxonomy: &str) -> Rate {
+    let mut r = Rate::default();
+    for e in records {
+        let in_suite = match suite {
+            Some(s) => e.suite == s,
+            None => SUITES.iter().any(|(s, _)| e.suite == *s),
+        };
+        if in_suite && e.policy == policy && e.arm == arm && (arm == "nopg" || e.taxonomy == taxonomy) {
+            r.add(e);
+        }
+    }
+    r
+}
+
+/// Exact McNemar p of PG (full) vs no-PG over matched episodes of a suite and policy.
+fn paired_p(records: &[EpisodeRecord], suite: Option<&str>, policy: &str) -> (f64, u64) {
+    let mut nopg = BTreeMap::new();
+    let mut pg = BTreeMap::new();
+    for e in records.iter().filter(|e| !e.is_error() && e.policy == policy && e.success.is_some()) {
+        let ok = suite.map_or(SUITES.iter().any(|(s, _)| e.suite == *s), |s| e.suite == s);
+        if !ok {
+            continue;
+        }
+        match (e.arm.as_str(), e.taxonomy.as_str()) {
+            ("nopg", _) => nopg.insert(e.pair_key(), e.success == Some(true)),
+            ("pg", "full") => pg.insert(e.pair_key(), e.success == Some(true)),
+            _ => None,
+        };
+    }
+    let (mut b, mut c, mut n) = (0, 0, 0);
+    for (k, a) in &nopg {
+        if let Some(g) = pg.get(k) {
+            n += 1;
+            match (a, g) {
+                (true, false) => b += 1,
+                (false, true) => c += 1,
+                _ => {}
+            }
+        }
+    }
+    (mcnemar_exact(b, c), n)
+}
+
+/// A p-value with three significant digits.
+fn p_value(p: f64) -> String {
+    if p >= 0.001 {
+        format!("{p:.3}")
+    } else {
+        format!("{p:.2e}")
+    }
+}
+
+fn success_table(records: &[EpisodeRecord]) -> Table {
+    let mut header = vec!["policy".to_string(), "arm".to_string()];
+    header.extend(SUITES.iter().map(|(_, n)| n.to_string()));
+    header.push("Average".into());
+    let mut rows = Vec::new();
+    let suites: Vec<Option<&str>> = SUITES.iter().map(|(s, _)| Some(*s)).chain([None]).collect();
+    for p in policies(records) {
+        for arm in ["nopg", "pg"] {
+            let mut row = vec![p.clone(), arm_name(arm).to_string()];
+            row.extend(suites.iter().map(|s| rate(records, *s, &p, arm, "full").cell()));
+            rows.push(row);
+        }
+        let mut row = vec![p.clone(), "McNemar p (pairs)".to_string()];
+        row.extend(suites.iter().map(|s| match paired_p(records, *s, &p) {
+            (_, 0) => "-".to_string(),
+            (pv, n) => format!("{} ({n})", p_value(pv)),
+        }));
+        rows.push(row);
+    }
+    Table {
+        name: "success".into(),
+        title: "Success rate, % [95% Wilson interval] (Average pools the four suites)".into(),
+        header,
+        rows,
+    }
+}
+
+fn chain_lengths(records: &[EpisodeRecord], policy: &str, arm: &str, taxonomy: &str) -> (Vec<f64>, u64) {
+    let mut v = Vec::new();
+    let mut errors = 0;
+    for e in records.iter().filter(|e| e.suite == CHAINS && e.policy == policy && e.arm == arm && (arm == "nopg" || e.taxonomy == taxonomy)) {
+        match (e.is_error(), e.completed) {
+            (true, _) => errors += 1,
+            (false, Some(c)) => v.push(c as f64),
+            _ => {}
+        }
+    }
+    (v, errors)
+}
+
+fn ci_cell(mean: f64, (lo, hi): (f64, f64), scale: f64, digits: usize) -> String {
+    format!("{:.d$} [{:.d$}, {:.d$}]", mean * scale, lo * scale, hi * scale, d = digits)
+}
+
+fn chains_table(records: &[EpisodeRecord]) -> Table {
+    let mut header = vec!["policy".to_string(), "arm".to_string()];
+    header.extend((1..=5).map(|k| format!("{k}/5 (%)")));
+    header.extend(["Avg. Len.".to_string(), "n".to_string()]);
+    let mut rows = Vec::new();
+    for p in policies(records) {
+        for arm in ["nopg", "pg"] {
+            let (lens, errors) = chain_lengths(records, &p, arm, "full");
+            if lens.is_empty() {
+                continue;
+            }
+            let mut row = vec![p.clone(), arm_name(arm).to_string()];
+            for k in 1..=5 {
+                let hits: Vec<f64> = lens.iter().map(|l| f64::from(*l >= k as f64)).collect();
+                let m = hits.iter().sum::<f64>() / hits.len() as f64;
+                row.push(ci_cell(m, bootstrap_mean_ci(&hits, BOOTSTRAP, k), 100.0, 1));
+            }
+            let m = lens.iter().sum::<f64>() / lens.len() as f64;
+            row.push(ci_cell(m, bootstrap_mean_ci(&lens, BOOTSTRAP, 0), 1.0, 2));
+            row.push(if errors > 0 { format!("{} ({errors} err)", lens.len()) } else { lens.len().to_string() });
+            rows.push(row);
+        }
+    }
+    Table {
+        name: "chains".into(),
+        title: "Chains: tasks completed in a row, % [95% bootstrap interval], and average length".into(),
+        header,
+        rows,
+    }
+}
+
+fn ablation_table(records: &[EpisodeRecord]) -> Table {
+    let variants = [("no_push_pull", "w/o PP"), ("no_hybrid", "w/o HP"), ("full", "FULL")];
+    let header: Vec<String> = ["policy", "suite"].iter().map(|s| s.to_string()).chain(variants.iter().map(|(_, n)| n.to_string())).collect();
+    let mut rows = Vec::new();
+    for p in policies(records) {
+        for (suite, name) in SUITES {
+            let cells: Vec<Rate> = variants.iter().map(|(t, _)| rate(records, Some(suite), &p, "pg", t)).collect();
+            if cells.iter().any(|c| c.n > 0) && cells.iter().filter(|c| c.n > 0).count() > 1 {
+                rows.push([p.clone(), name.to_string()].into_iter().chain(cells.iter().map(Rate::cell)).collect());
+            }
+        }
+        let lens: Vec<String> = variants
+            .iter()
+            .map(|(t, _)| {
+                let (v, _) = chain_lengths(records, &p, "pg", t);
+                if v.is_empty() {
+                    "-".into()
+                } else {
+                    format!("{:.2}", v.iter().sum::<f64>() / v.len() as f64)
+                }
+            })
+            .collect();
+        if lens.iter().filter(|l| *l != "-").count() > 1 {
+            rows.push([p.clone(), "Chains (avg. len.)".to_string()].into_iter().chain(lens).collect());
+        }
+    }
+    Table {
+        name: "ablation".into(),
+        title: "Ablation of the primitive taxonomy (PG arm), success %".into(),
+        header,
+        rows,
+    }
+}
+
+fn percent_rows(counts: &[u64]) -> Vec<String> {
+    let total: u64 = counts.iter().sum();
+    counts.iter().map(|c| if total == 0 { "-".into() } else { format!("{:.1}", 100.0 * *c as f64 / total as f64) }).collect()
+}
+
+fn primitive_tables(records: &[EpisodeRecord]) -> Vec<Table> {
+    let names = Taxonomy::Full.class_names();
+    let mut hist: BTreeMap<(String, String), Vec<u64>> = BTreeMap::new();
+    let mut conf: BTreeMap<String, Vec<Vec<u64>>> = BTreeMap::new();
+    for e in records.iter().filter(|e| !e.is_error()) {
+        let arm = if e.arm == "pg" { format!("pg/{}", e.taxonomy) } else { e.arm.clone() };
+        if let Some(h) = e.label_hist.as_ref().filter(|h| h.len() == 8) {
+            let acc = hist.entry((e.suite.clone(), arm)).or_insert_with(|| vec![0; 8]);
+            acc.iter_mut().zip(h).for_each(|(a, b)| *a += b);
+        }
+        if let Some(m) = e.confusion.as_ref().filter(|m| m.len() == 8 && m.iter().all(|r| r.len() == 8)) {
+            let acc = conf.entry(e.suite.clone()).or_insert_with(|| vec![vec![0; 8]; 8]);
+            for (ra, rb) in acc.iter_mut().zip(m) {
+                ra.iter_mut().zip(rb).for_each(|(a, b)| *a += b);
+            }
+        }
+    }
+    let mut h_rows = Vec::new();
+    for ((suite, arm), counts) in &hist {
+        h_rows.push([suite.clone(), arm.clone()].into_iter().chain(percent_rows(counts)).collect());
+    }
+    let mut tables = vec![Table {
+        name: "primitive_histogram".into(),
+        title: "Primitive histogram of executed actions per arm, % (hard labels, full taxonomy)".into(),
+        header: ["suite", "arm"].iter().map(|s| s.to_string()).chain(names.iter().map(|s| s.to_string())).collect(),
+        rows: h_rows,
+    }];
+    for (suite, m) in conf {
+        tables.push(Table {
+            name: format!("confusion_{suite}"),
+            title: format!("PANet vs executed hard label, {suite} (rows true, % of row)"),
+            header: ["true \\ predicted".to_string()].into_iter().chain(names.iter().map(|s| s.to_string())).collect(),
+            rows: m.iter().enumerate().map(|(i, r)| [names[i].to_string()].into_iter().chain(percent_rows(r)).collect()).collect(),
+        });
+    }
+    tables
+}
+
+fn overhead_table(records: &[EpisodeRecord]) -> Table {
+    let mut rows = Vec::new();
+    for p in policies(records) {
+        let mean = |arm: &str| {
+            let (mut ms, mut n) = (0.0, 0u64);
+            for e in records.iter().filter(|e| e.policy == p && e.arm == arm && (arm == "nopg" || e.taxonomy == "full")) {
+                if let (Some(m), Some(c)) = (e.sample_ms, e.chunks) {
+                    ms += m * c as f64;
+                    n += c;
+                }
+            }
+            (n > 0).then(|| ms / n as f64)
+        };
+        if let (Some(a), Some(b)) = (mean("nopg"), mean("pg")) {
+            rows.push(vec![p.clone(), format!("{a:.2}"), format!("{b:.2}"), format!("{:.3}", b / a)]);
+        }
+    }
+    Table {
+        name: "overhead".into(),
+        title: "Inference overhead: ms per sampled chunk".into(),
+        header: ["policy", "w/o PG (ms)", "w/ PG (ms)", "ratio"].iter().map(|s| s.to_string()).collect(),
+        rows,
+    }
+}
+
+/// Every table the records support (empty ones are dropped).
+pub fn build_tables(records: &[EpisodeRecord]) -> Vec<Table> {
+    let mut t = vec![success_table(records), chains_table(records), ablation_table(records)];
+    t.extend(primitive_tables(records));
+    t.push(overhead_table(records));
+    t.retain(|t| !t.rows.is_empty());
+    t
+}
+
+/// Writes `<name>.csv` for each table, `tables.md` and `tables.json` into `dir`
+/// (each file written to a temporary name first, then renamed).
+pub fn write_tables(tables: &[Table], dir: &Path) -> Result<()> {
+    let io = |e: std::io::Error| Error::Records(format!("{}: {e}", dir.display()));
+    std::fs::create_dir_all(dir).map_err(io)?;
+    let write = |name: &str, text: &str| -> Result<()> {
+        let tmp = dir.join(format!(".{name}.tmp"));
+        std::fs::write(&tmp, text).map_err(io)?;
+        std::fs::rename(&tmp, dir.join(name)).map_err(io)
+    };
+    for t in tables {
+        write(&format!("{}.csv", t.name), &t.csv()?)?;
+    }
+    let md: Vec<String> = tables.iter().map(Table::markdown).collect();
+    write("tables.md", &md.join("\n"))?;
+    let js = json!(tables);
+    write("tables.json", &serde_json::to_string_pretty(&js).map_err(|e| Error::Records(e.to_string()))?)
+}

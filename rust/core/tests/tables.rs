@@ -1,0 +1,98 @@
+//! Tables from synthetic records: counts, intervals, pairing, files.
+
+use prigo_core::records::{parse_records, EpisodeRecord};
+use prigo_core::stats::{mcnemar_exact, wilson, Z95};
+use prigo_core::tables::{build_tables, write_tables};
+use serde_json::json;
+
+fn rec(suite: &str, init: i64, policy: &str, arm: &str, taxonomy: &str, success: bool) -> EpisodeRecord {
+    serde_json::from_value(json!({
+        "suite": suite, "task": 0, "init_state": init, "seed": 7, "policy": policy, "arm": arm,
+        "taxonomy": taxonomy, "success": success,
+        "label_hist": [1, 2, 3, 4, 0, 0, 0, 0], "sample_ms": if arm == "pg" { 2.2 } else { 2.0 }, "chunks": 10,
+        "confusion": (0..8).map(|i| (0..8).map(|j| u64::from(i == j) * 3 + u64::from(j == 0)).collect::<Vec<_>>()).collect::<Vec<_>>(),
+    }))
+    .unwrap()
+}
+
+fn chain(i: i64, policy: &str, arm: &str, taxonomy: &str, completed: u32) -> EpisodeRecord {
+    serde_json::from_value(json!({
+        "suite": "chains", "task": "chain", "init_state": 0, "seed": 0, "chain": i, "policy": policy,
+        "arm": arm, "taxonomy": taxonomy, "completed": completed,
+    }))
+    .unwrap()
+}
+
+fn records() -> Vec<EpisodeRecord> {
+    let mut v = Vec::new();
+    // libero_goal, dp: 20 paired episodes; no-PG succeeds on 0..10, PG on 0..16.
+    for i in 0..20 {
+        v.push(rec("libero_goal", i, "dp", "nopg", "full", i < 10));
+        v.push(rec("libero_goal", i, "dp", "pg", "full", i < 16));
+        v.push(rec("libero_goal", i, "dp", "pg", "no_hybrid", i < 12));
+    }
+    let mut err = rec("libero_goal", 99, "dp", "pg", "full", false);
+    err.error = Some(json!({"type": "SimulationError", "traceback": "..."}));
+    v.push(err);
+    for i in 0..40 {
+        v.push(chain(i, "dp", "nopg", "full", (i % 6) as u32));
+        v.push(chain(i, "dp", "pg", "full", ((i + 1) % 6) as u32));
+    }
+    v
+}
+
+#[test]
+fn success_table_counts_intervals_and_pairs() {
+    let t = build_tables(&records());
+    let s = t.iter().find(|t| t.name == "success").unwrap();
+    let goal = s.header.iter().position(|h| h == "Goal").unwrap();
+    let row = |arm: &str| s.rows.iter().find(|r| r[0] == "dp" && r[1] == arm).unwrap()[goal].clone();
+    let (lo, hi) = wilson(16, 20, Z95);
+    assert_eq!(row("w/ PG"), format!("80.0 [{:.1}, {:.1}] n=20 (1 err)", 100.0 * lo, 100.0 * hi));
+    assert!(row("w/o PG").starts_with("50.0 ["));
+    // Discordant pairs: 6 where only PG succeeded, 0 the other way.
+    assert_eq!(row("McNemar p (pairs)"), format!("{:.3} (20)", mcnemar_exact(0, 6)));
+    assert_eq!(s.rows.iter().find(|r| r[1] == "w/o PG").unwrap()[1 + 1], "-");
+}
+
+#[test]
+fn chains_ablation_primitives_overhead() {
+    let t = build_tables(&records());
+    let names: Vec<&str> = t.iter().map(|t| t.name.as_str()).collect();
+    assert_eq!(names, ["success", "chains", "ablation", "primitive_histogram", "confusion_libero_goal", "overhead"]);
+    let c = &t[1];
+    let pg = c.rows.iter().find(|r| r[1] == "w/ PG").unwrap();
+    // completed = (i + 1) % 6 over 40 chains: 34 of 40 complete >= 1; mean 2.5 - small shift.
+    assert!(pg[2].starts_with("85.0 ["), "{}", pg[2]);
+    let mean: f64 = (0..40).map(|i| ((i + 1) % 6) as f64).sum::<f64>() / 40.0;
+    assert!(pg[7].starts_with(&format!("{mean:.2} [")), "{}", pg[7]);
+    let ab = &t[2];
+    assert_eq!(ab.rows[0][1], "Goal");
+    assert_eq!(ab.rows[0][2], "-");
+    assert!(ab.rows[0][3].starts_with("60.0"));
+    let conf = &t[4];
+    assert_eq!(conf.rows[0][1], "100.0"); // idle row: 3 + 1 on the diagonal, all in column 0
+    assert_eq!(conf.rows[1][1], "25.0");
+    let o = &t[5];
+    assert_eq!(o.rows[0], vec!["dp", "2.00", "2.20", "1.100"]);
+}
+
+#[test]
+fn files_round_trip() {
+    let dir = std::env::temp_dir().join(format!("prigo-tables-{}", std::process::id()));
+    let t = build_tables(&records());
+    write_tables(&t, &dir).unwrap();
+    let csv = std::fs::read_to_string(dir.join("success.csv")).unwrap();
+    assert!(csv.lines().next().unwrap().starts_with("policy,arm,Spatial"));
+    let md = std::fs::read_to_string(dir.join("tables.md")).unwrap();
+    assert!(md.contains("## Success rate"));
+    let js: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("tables.json")).unwrap()).unwrap();
+    assert_eq!(js.as_array().unwrap().len(), t.len());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn records_from_text() {
+    let text: String = records().iter().map(|r| serde_json::to_string(r).unwrap() + "\n").collect();
+    assert_eq!(parse_records(&text).unwrap().len(), records().len());
+}
