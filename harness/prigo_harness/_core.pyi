@@ -161,3 +161,99 @@ def label_agreement(
 def class_names(taxonomy: str) -> list[str]: ...
 def absolute_to_delta(positions: F64, orientations: F64, *, quat_order: str = "xyzw") -> F64: ...
 def delta_to_absolute(p0: F64, r0: F64, deltas: F64) -> Tuple[F64, F64]: ...
+
+class NativePolicy:
+    @staticmethod
+    def load(path: str) -> "NativePolicy": ...
+    def save(self, path: str) -> None: ...
+    @property
+    def kind(self) -> str: ...
+    @property
+    def horizon(self) -> int: ...
+    @property
+    def n_action_steps(self) -> int: ...
+    @property
+    def n_obs_steps(self) -> int: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def action_dim(self) -> int: ...
+    @property
+    def action_scale(self) -> list[float]: ...
+    @property
+    def action_offset(self) -> list[float]: ...
+    @property
+    def meta_json(self) -> str: ...
+    def sample_chunk(
+        self,
+        obs: F64,
+        instructions: Sequence[str],
+        *,
+        sampler: Optional[str] = None,
+        steps: Optional[int] = None,
+        seed: int = 0,
+        noise: Optional[F64] = None,
+        guidance: Optional[Guidance] = None,
+        target: Optional[F64] = None,
+        prev_width: Optional[F64] = None,
+    ) -> Tuple[F64, dict]: ...
+
+class PANet:
+    @staticmethod
+    def load(path: str) -> "PANet": ...
+    def save(self, path: str) -> None: ...
+    @property
+    def taxonomy(self) -> str: ...
+    @property
+    def class_names(self) -> list[str]: ...
+    @property
+    def horizon(self) -> int: ...
+    @property
+    def n_obs_steps(self) -> int: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def thresholds(self) -> Tuple[float, float, float]: ...
+    @property
+    def meta_json(self) -> str: ...
+    def predict(self, obs: F64, instructions: Sequence[str]) -> F64: ...
+
+def train_policy(
+    obs: F64,
+    actions: F64,
+    episode_ends: Sequence[int],
+    instructions: Sequence[str],
+    *,
+    kind: str,
+    out: str,
+    config: Optional[str] = None,
+    steps: int = 3000,
+    batch_size: int = 64,
+    lr: float = 1e-3,
+    seed: int = 0,
+    f16: bool = True,
+    log_every: int = 50,
+    progress: Optional[Callable[[int, float], None]] = None,
+    info: Optional[str] = None,
+) -> NativePolicy: ...
+def train_panet(
+    obs: F64,
+    actions: F64,
+    episode_ends: Sequence[int],
+    instructions: Sequence[str],
+    *,
+    out: str,
+    thresholds: Tuple[float, float, float],
+    taxonomy: str = "full",
+    config: Optional[str] = None,
+    steps: int = 3000,
+    batch_size: int = 128,
+    lr: float = 5e-4,
+    seed: int = 0,
+    f16: bool = True,
+    log_every: int = 50,
+    holdout_every: int = 5,
+    class_weight_power: float = 0.0,
+    progress: Optional[Callable[[int, float], None]] = None,
+    info: Optional[str] = None,
+) -> PANet: ...

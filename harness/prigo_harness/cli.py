@@ -10,10 +10,13 @@ import importlib
 import sys
 from typing import List, Optional
 
-# command -> (module, one-line help)
+# command -> (module or "module:function", one-line help); the function defaults to main
 COMMANDS = {
     "bench-core": ("prigo_harness.bench_core", "benchmark the Rust core; writes results/bench/core.md"),
     "demos": ("prigo_harness.demos", "write scripted-expert demonstrations as HDF5"),
+    "train-policy": ("prigo_harness.train:main_policy", "train a reference DP/FP policy (Rust, candle)"),
+    "train-panet": ("prigo_harness.train:main_panet", "train a PANet primitive classifier (Rust, candle)"),
+    "build-reference": ("prigo_harness.train:main", "rebuild every shipped checkpoint and results/reference.md"),
 }
 
 
@@ -32,5 +35,5 @@ def main(argv: Optional[List[str]] = None) -> int:
     if name not in COMMANDS:
         print(f"unknown command {name!r}; valid: {', '.join(COMMANDS)}\n\n{usage()}", file=sys.stderr)
         return 2
-    module = importlib.import_module(COMMANDS[name][0])
-    return int(module.main(rest) or 0)
+    module, _, func = COMMANDS[name][0].partition(":")
+    return int(getattr(importlib.import_module(module), func or "main")(rest) or 0)

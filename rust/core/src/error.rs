@@ -26,6 +26,10 @@ pub enum Error {
     /// A denoiser (native network or foreign callback) failed.
     #[error("denoiser failed at step {step} (t = {t}): {message}")]
     Denoiser { step: usize, t: f64, message: String },
+    /// A checkpoint that cannot be read, written or used (missing, truncated, corrupt,
+    /// another format or architecture), or a network that fails on its weights.
+    #[error("checkpoint: {0}")]
+    Checkpoint(String),
 }
 
 /// Result alias of the core.

@@ -13,6 +13,7 @@ pub mod error;
 pub mod fastmath;
 pub mod flow;
 pub mod guidance;
+pub mod nn;
 pub mod pose;
 pub mod primitive;
 pub mod rng;

@@ -6,6 +6,7 @@ mod denoiser;
 mod errors;
 mod guidance;
 mod layout;
+mod models;
 mod pose;
 mod sampler;
 mod soft;
@@ -18,6 +19,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<layout::PyActionLayout>()?;
     m.add_class::<guidance::PyGuidance>()?;
     m.add_class::<sampler::PySampler>()?;
+    m.add_class::<models::PyNativePolicy>()?;
+    m.add_class::<models::PyPanet>()?;
+    m.add_function(wrap_pyfunction!(models::train_policy, m)?)?;
+    m.add_function(wrap_pyfunction!(models::train_panet, m)?)?;
     m.add_function(wrap_pyfunction!(soft::hard_labels, m)?)?;
     m.add_function(wrap_pyfunction!(soft::soft_distribution, m)?)?;
     m.add_function(wrap_pyfunction!(soft::guidance_loss_grad, m)?)?;

@@ -8,7 +8,8 @@ use numpy::PyReadonlyArrayDyn;
 use prigo_core::ddim::Ddim;
 use prigo_core::ddpm::{Ddpm, DiffusionConfig};
 use prigo_core::flow::{FlowConvention, FlowEuler};
-use prigo_core::guidance::Guidance;
+use prigo_core::guidance::{Guidance, StepStats};
+use prigo_core::primitive::Normalizer;
 use prigo_core::sampler::{sample, Scheduler};
 use prigo_core::schedule::{BetaSchedule, PredictionType};
 use prigo_core::soft::{ChunkShape, Objective};
@@ -36,7 +37,7 @@ pub struct PySampler {
 }
 
 /// Whether the steps carry `loss_after` (the guidance's `track_loss_after`).
-fn tracks_loss_after(s: &[prigo_core::guidance::StepStats]) -> bool {
+fn tracks_loss_after(s: &[StepStats]) -> bool {
     s.iter().all(|st| !st.loss_after.is_empty())
 }
 
@@ -62,6 +63,42 @@ fn diffusion_config(
         clip_sample_range,
         num_inference_steps,
     })
+}
+
+/// The guidance of one sampling call: `g`'s knobs over the objective of `target` and
+/// `prev_width`, mapping samples to physical units with `normalizer`.
+pub(crate) fn build_guidance(
+    py: Python<'_>,
+    g: &PyGuidance,
+    shape: ChunkShape,
+    target: Option<PyReadonlyArrayDyn<'_, f64>>,
+    prev_width: Option<PyReadonlyArrayDyn<'_, f64>>,
+    normalizer: Normalizer,
+) -> PyResult<Guidance> {
+    let t = target
+        .map(|t| flat(py, "target", &t, &[2, 3]))
+        .transpose()?
+        .ok_or_else(|| to_py(py, Error::config("guidance needs a target distribution")))?;
+    let pw = opt_vec(py, "prev_width", prev_width)?.ok_or_else(|| to_py(py, Error::config("guidance needs prev_width (one width per batch element)")))?;
+    let obj = Objective::new(g.soft.clone(), shape, t.data, pw).py_err(py)?;
+    Guidance::new(g.config.clone(), obj, normalizer).py_err(py)
+}
+
+/// The guidance statistics of a run as a dict (`step`, `eta`: S values; `loss_before`,
+/// `grad_norm` and, when tracked, `loss_after`: S x B); empty without guidance.
+pub(crate) fn stats_dict<'py>(py: Python<'py>, s: &[StepStats], batch: usize) -> PyResult<Bound<'py, PyDict>> {
+    let stats = PyDict::new(py);
+    let rows = |f: &dyn Fn(&StepStats) -> &Vec<f64>| -> Vec<f64> { s.iter().flat_map(|st| f(st).clone()).collect() };
+    if !s.is_empty() {
+        stats.set_item("step", s.iter().map(|st| st.step).collect::<Vec<_>>())?;
+        stats.set_item("eta", to_array(py, s.iter().map(|st| st.eta).collect(), &[s.len()])?)?;
+        stats.set_item("loss_before", to_array(py, rows(&|st| &st.loss_before), &[s.len(), batch])?)?;
+        if tracks_loss_after(s) {
+            stats.set_item("loss_after", to_array(py, rows(&|st| &st.loss_after), &[s.len(), batch])?)?;
+        }
+        stats.set_item("grad_norm", to_array(py, rows(&|st| &st.grad_norm), &[s.len(), batch])?)?;
+    }
+    Ok(stats)
 }
 
 impl PySampler {
@@ -167,19 +204,7 @@ impl PySampler {
                     return Err(to_py(py, Error::shape("noise", shape.describe(), format!("{:?}", f.shape))));
                 }
             }
-            let guided = match guidance {
-                None => None,
-                Some(g) => {
-                    let t = target
-                        .map(|t| flat(py, "target", &t, &[2, 3]))
-                        .transpose()?
-                        .ok_or_else(|| to_py(py, Error::config("guidance needs a target distribution")))?;
-                    let pw = opt_vec(py, "prev_width", prev_width)?
-                        .ok_or_else(|| to_py(py, Error::config("guidance needs prev_width (one width per batch element)")))?;
-                    let obj = Objective::new(g.soft.clone(), shape, t.data, pw).py_err(py)?;
-                    Some(Guidance::new(g.config.clone(), obj, g.normalizer.clone()).py_err(py)?)
-                }
-            };
+            let guided = guidance.map(|g| build_guidance(py, g, shape, target, prev_width, g.normalizer.clone())).transpose()?;
             let mut den = PyDenoiser {
                 callable: denoiser,
                 float32,
@@ -197,18 +222,7 @@ impl PySampler {
                 }
                 Err(e) => return Err(to_py(py, e)),
             };
-            let stats = PyDict::new(py);
-            let s = &out.stats;
-            let rows = |f: &dyn Fn(&prigo_core::guidance::StepStats) -> &Vec<f64>| -> Vec<f64> { s.iter().flat_map(|st| f(st).clone()).collect() };
-            if !s.is_empty() {
-                stats.set_item("step", s.iter().map(|st| st.step).collect::<Vec<_>>())?;
-                stats.set_item("eta", to_array(py, s.iter().map(|st| st.eta).collect(), &[s.len()])?)?;
-                stats.set_item("loss_before", to_array(py, rows(&|st| &st.loss_before), &[s.len(), batch])?)?;
-                if tracks_loss_after(s) {
-                    stats.set_item("loss_after", to_array(py, rows(&|st| &st.loss_after), &[s.len(), batch])?)?;
-                }
-                stats.set_item("grad_norm", to_array(py, rows(&|st| &st.grad_norm), &[s.len(), batch])?)?;
-            }
+            let stats = stats_dict(py, &out.stats, batch)?;
             Ok((to_array(py, out.sample, &[batch, horizon, action_dim])?, stats))
         })
     }

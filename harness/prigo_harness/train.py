@@ -1,0 +1,196 @@
+"""Training the reference policies and PANets in Rust from HDF5 demonstrations.
+
+Commands (``python -m prigo_harness <command> --help``):
+
+* ``train-policy --suite S --kind diffusion|flow --demos DIR --out FILE``
+* ``train-panet --suite S --taxonomy full|no_push_pull|no_hybrid --demos DIR --out FILE``
+* ``build-reference``: demos -> DP, FP -> three PANets per suite, deterministically,
+  into ``checkpoints/<suite>/``, with ``results/reference.md`` and the PANet confusion
+  matrices under ``results/panet/``.
+
+The HDF5 files are read here with h5py (``demos.py`` writes them); the arrays go to
+:func:`prigo_harness._core.train_policy` / ``train_panet``, which run the whole loop.
+
+Example:
+    >>> from prigo_harness.train import main_policy
+    >>> main_policy(["--suite", "libero_goal", "--kind", "flow", "--demos", "demos",
+    ...              "--out", "/tmp/fp.json", "--steps", "50"])  # doctest: +SKIP
+    0
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Optional, Sequence
+
+import numpy as np
+
+from . import _core
+from .errors import CheckpointError, ConfigError
+from .models import OBS_KEYS, TAXONOMIES, meta
+
+SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_long")
+KINDS = {"diffusion": "dp", "flow": "fp"}
+#: Training defaults of the shipped checkpoints (see results/reference.md).
+POLICY_STEPS = 4000
+PANET_STEPS = 3000
+PANET_LR = 1e-3
+
+
+@dataclass
+class DemoArrays:
+    """All demos of one file, concatenated: N x D states, N x A actions."""
+
+    suite: str
+    obs: np.ndarray
+    actions: np.ndarray
+    episode_ends: list[int]
+    instructions: list[str]
+    tasks: list[str]
+    thresholds: tuple[float, float, float]
+    source: str
+
+    def info(self) -> str:
+        return json.dumps({"suite": self.suite, "source": self.source, "obs_keys": list(OBS_KEYS),
+                           "episodes": len(self.episode_ends), "tasks": sorted(set(self.tasks))})
+
+
+def demo_file(demos: Path, suite: str) -> Path:
+    p = demos if demos.suffix == ".hdf5" else demos / f"{suite}.hdf5"
+    if not p.is_file():
+        raise CheckpointError(f"no demonstrations at {p}; write them with `python -m prigo_harness demos --suite {suite} ...`")
+    return p
+
+
+def read_demos(path: Path, episodes_per_task: Optional[int] = None) -> DemoArrays:
+    """Reads a ``demos.py`` HDF5 file (demos in index order, at most
+    ``episodes_per_task`` of each task)."""
+    import h5py
+
+    obs, acts, ends, instr, tasks = [], [], [], [], []
+    per_task: dict[str, int] = {}
+    try:
+        with h5py.File(path, "r") as f:
+            data = f["data"]
+            thr = json.loads(data.attrs.get("label_thresholds", '{"trans": 0.1, "rot": 0.15, "grip": 0.5}'))
+            suite = str(data.attrs.get("suite", path.stem))
+            names = sorted((k for k in data if k.startswith("demo_")), key=lambda k: int(k.split("_")[1]))
+            for k in names:
+                g = data[k]
+                task = str(g.attrs["task"])
+                if episodes_per_task is not None and per_task.get(task, 0) >= episodes_per_task:
+                    continue
+                per_task[task] = per_task.get(task, 0) + 1
+                obs.append(np.concatenate([np.asarray(g["obs"][key], dtype=np.float64) for key in OBS_KEYS], axis=1))
+                acts.append(np.asarray(g["actions"], dtype=np.float64))
+                ends.append(sum(len(a) for a in acts))
+                instr.append(str(g.attrs["instruction"]))
+                tasks.append(task)
+    except (OSError, KeyError) as e:
+        raise CheckpointError(f"cannot read demonstrations {path}: {e}") from e
+    if not obs:
+        raise ConfigError(f"{path} holds no demonstrations")
+    return DemoArrays(suite, np.concatenate(obs), np.concatenate(acts), ends, instr, tasks,
+                      (float(thr["trans"]), float(thr["rot"]), float(thr["grip"])), str(path))
+
+
+def progress_bar(total: int, desc: str, enabled: bool = True) -> tuple[Callable[[int, float], None], Callable[[], None]]:
+    """A tqdm bar fed by the Rust progress callback (step, mean loss)."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=desc, disable=not enabled, file=sys.stderr, dynamic_ncols=True)
+    last = [0]
+
+    def update(step: int, loss: float) -> None:
+        bar.update(step - last[0])
+        last[0] = step
+        bar.set_postfix(loss=f"{loss:.4f}")
+
+    return update, bar.close
+
+
+def train_policy(d: DemoArrays, kind: str, out: Path, *, steps: int = POLICY_STEPS, batch_size: int = 64, lr: float = 1e-3,
+                 seed: int = 0, f16: bool = True, config: Optional[dict] = None, progress: bool = True) -> Any:
+    if kind not in KINDS:
+        raise ConfigError(f"unknown policy kind {kind!r}; valid: {', '.join(KINDS)}")
+    update, close = progress_bar(steps, f"{KINDS[kind]} {d.suite}", progress)
+    try:
+        return _core.train_policy(d.obs, d.actions, d.episode_ends, d.instructions, kind=kind, out=str(out), steps=steps,
+                                  batch_size=batch_size, lr=lr, seed=seed, f16=f16, progress=update, info=d.info(),
+                                  config=json.dumps(config) if config else None)
+    finally:
+        close()
+
+
+def train_panet(d: DemoArrays, taxonomy: str, out: Path, *, steps: int = PANET_STEPS, batch_size: int = 128, lr: float = PANET_LR,
+                seed: int = 0, f16: bool = True, config: Optional[dict] = None, class_weight_power: float = 0.0,
+                progress: bool = True) -> Any:
+    update, close = progress_bar(steps, f"panet_{taxonomy} {d.suite}", progress)
+    try:
+        return _core.train_panet(d.obs, d.actions, d.episode_ends, d.instructions, out=str(out), thresholds=d.thresholds,
+                                 taxonomy=taxonomy, steps=steps, batch_size=batch_size, lr=lr, seed=seed, f16=f16,
+                                 class_weight_power=class_weight_power, progress=update, info=d.info(),
+                                 config=json.dumps(config) if config else None)
+    finally:
+        close()
+
+
+def _common(ap: argparse.ArgumentParser, steps: int, lr: float, batch: int) -> None:
+    ap.add_argument("--suite", required=True, choices=SUITES)
+    ap.add_argument("--demos", type=Path, default=Path("demos"), help="directory with <suite>.hdf5, or the file")
+    ap.add_argument("--out", type=Path, required=True, help="checkpoint path (<stem>.json + <stem>.safetensors)")
+    ap.add_argument("--episodes-per-task", type=int, default=None)
+    ap.add_argument("--steps", type=int, default=steps)
+    ap.add_argument("--batch-size", type=int, default=batch)
+    ap.add_argument("--lr", type=float, default=lr)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--f32", action="store_true", help="store f32 weights (default f16)")
+    ap.add_argument("--config", type=json.loads, default=None, help="JSON object overriding the network config")
+    ap.add_argument("--no-progress", action="store_true")
+
+
+def _report_losses(model: Any) -> None:
+    t = meta(model)["training"]
+    log = t["losses"]
+    print(f"trained {t['steps']} steps in {t['seconds']:.1f} s; loss {log[0]['loss']:.4f} -> {log[-1]['loss']:.4f}", file=sys.stderr)
+
+
+def main_policy(argv: Optional[Sequence[str]] = None) -> int:
+    """``train-policy``."""
+    ap = argparse.ArgumentParser(prog="prigo_harness train-policy", description="Train a reference DP or FP policy in Rust.")
+    ap.add_argument("--kind", required=True, choices=list(KINDS))
+    _common(ap, POLICY_STEPS, 1e-3, 64)
+    a = ap.parse_args(argv)
+    d = read_demos(demo_file(a.demos, a.suite), a.episodes_per_task)
+    p = train_policy(d, a.kind, a.out, steps=a.steps, batch_size=a.batch_size, lr=a.lr, seed=a.seed, f16=not a.f32,
+                     config=a.config, progress=not a.no_progress)
+    _report_losses(p)
+    return 0
+
+
+def main_panet(argv: Optional[Sequence[str]] = None) -> int:
+    """``train-panet``."""
+    ap = argparse.ArgumentParser(prog="prigo_harness train-panet", description="Train a PANet primitive classifier in Rust.")
+    ap.add_argument("--taxonomy", default="full", choices=TAXONOMIES)
+    ap.add_argument("--class-weight-power", type=float, default=0.0)
+    _common(ap, PANET_STEPS, PANET_LR, 128)
+    a = ap.parse_args(argv)
+    d = read_demos(demo_file(a.demos, a.suite), a.episodes_per_task)
+    p = train_panet(d, a.taxonomy, a.out, steps=a.steps, batch_size=a.batch_size, lr=a.lr, seed=a.seed, f16=not a.f32,
+                    config=a.config, class_weight_power=a.class_weight_power, progress=not a.no_progress)
+    _report_losses(p)
+    ev = meta(p)["training"]["eval"]
+    print(f"held-out accuracy {ev['accuracy']:.3f} on {ev['n']} steps", file=sys.stderr)
+    return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """``build-reference`` (see :mod:`prigo_harness.reference_build`)."""
+    from .reference_build import main as build
+
+    return build(argv)

@@ -1,0 +1,34 @@
+//! A policy network as a core [`Denoiser`], so the samplers call it without leaving
+//! Rust: the condition is computed once per chunk, each step runs one forward pass.
+
+use crate::nn::policy::PolicyNet;
+use crate::sampler::{Denoiser, DenoiserFailure};
+use crate::soft::ChunkShape;
+use candle_core::{Device, Tensor};
+
+pub struct NativeDenoiser<'a> {
+    pub net: &'a PolicyNet,
+    /// (B, G) global condition of the batch.
+    pub cond: Tensor,
+}
+
+impl NativeDenoiser<'_> {
+    fn run(&self, sample: &[f64], shape: ChunkShape, t: f64) -> candle_core::Result<Vec<f32>> {
+        let dev = Device::Cpu;
+        let x: Vec<f32> = sample.iter().map(|&v| v as f32).collect();
+        let x = Tensor::from_vec(x, (shape.batch, shape.horizon, shape.dim), &dev)?;
+        let t = Tensor::full(t as f32, shape.batch, &dev)?;
+        self.net.forward(&x, &t, &self.cond)?.flatten_all()?.to_vec1::<f32>()
+    }
+}
+
+impl Denoiser for NativeDenoiser<'_> {
+    fn predict(&mut self, sample: &[f64], shape: ChunkShape, t: f64, out: &mut [f64]) -> Result<(), DenoiserFailure> {
+        let y = self.run(sample, shape, t).map_err(|e| DenoiserFailure::Failed(format!("native network: {e}")))?;
+        if y.len() != out.len() {
+            return Err(DenoiserFailure::Shape(format!("{} values", y.len())));
+        }
+        out.iter_mut().zip(y).for_each(|(o, v)| *o = v as f64);
+        Ok(())
+    }
+}

@@ -1,0 +1,141 @@
+//! Small building blocks shared by the policy U-Net and PANet, written with candle ops
+//! that all have a backward pass (candle's fused layer-norm and `mish` either lack one
+//! or overflow for large inputs).
+
+use candle_core::{Result, Tensor, D};
+use candle_nn::{Linear, Module, VarBuilder};
+
+/// Mish(x) = x tanh(softplus(x)), with softplus(x) = relu(x) + ln(1 + e^-|x|) so that
+/// neither the value nor the gradient overflows.
+pub fn mish(x: &Tensor) -> Result<Tensor> {
+    let softplus = (x.relu()? + (x.abs()?.neg()?.exp()? + 1.0)?.log()?)?;
+    x * softplus.tanh()?
+}
+
+/// Sinusoidal embedding of a (B,) vector of times: (B, dim), sin then cos.
+pub fn sinusoidal(t: &Tensor, dim: usize) -> Result<Tensor> {
+    let half = dim / 2;
+    let scale = (10_000f64).ln() / (half.max(2) - 1) as f64;
+    let freqs: Vec<f32> = (0..half).map(|i| (-(i as f64) * scale).exp() as f32).collect();
+    let freqs = Tensor::from_vec(freqs, (1, half), t.device())?;
+    let args = t.unsqueeze(1)?.broadcast_mul(&freqs)?;
+    Tensor::cat(&[args.sin()?, args.cos()?], 1)
+}
+
+/// Layer normalisation over the last dimension.
+#[derive(Debug, Clone)]
+pub struct LayerNorm {
+    weight: Tensor,
+    bias: Tensor,
+}
+
+impl LayerNorm {
+    pub fn new(dim: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(LayerNorm {
+            weight: vb.get_with_hints(dim, "weight", candle_nn::init::ONE)?,
+            bias: vb.get_with_hints(dim, "bias", candle_nn::init::ZERO)?,
+        })
+    }
+}
+
+impl Module for LayerNorm {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let mean = x.mean_keepdim(D::Minus1)?;
+        let xc = x.broadcast_sub(&mean)?;
+        let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
+        xc.broadcast_div(&(var + 1e-5)?.sqrt()?)?.broadcast_mul(&self.weight)?.broadcast_add(&self.bias)
+    }
+}
+
+/// Multi-head attention of queries (B, Lq, D) over keys/values (B, Lk, D), with an
+/// optional additive key bias (B, Lk): 0 for real tokens, a large negative for padding.
+#[derive(Debug, Clone)]
+pub struct Attention {
+    q: Linear,
+    k: Linear,
+    v: Linear,
+    o: Linear,
+    heads: usize,
+}
+
+impl Attention {
+    pub fn new(dim: usize, heads: usize, vb: VarBuilder) -> Result<Self> {
+        if heads == 0 || dim % heads != 0 {
+            candle_core::bail!("attention width {dim} is not a multiple of {heads} heads");
+        }
+        Ok(Attention {
+            q: candle_nn::linear(dim, dim, vb.pp("q"))?,
+            k: candle_nn::linear(dim, dim, vb.pp("k"))?,
+            v: candle_nn::linear(dim, dim, vb.pp("v"))?,
+            o: candle_nn::linear(dim, dim, vb.pp("o"))?,
+            heads,
+        })
+    }
+
+    pub fn forward(&self, xq: &Tensor, xkv: &Tensor, key_bias: Option<&Tensor>) -> Result<Tensor> {
+        let (b, lq, d) = xq.dims3()?;
+        let lk = xkv.dim(1)?;
+        let dh = d / self.heads;
+        let split = |x: Tensor, l: usize| x.reshape((b, l, self.heads, dh))?.transpose(1, 2)?.contiguous();
+        let q = split(self.q.forward(xq)?, lq)?;
+        let k = split(self.k.forward(xkv)?, lk)?;
+        let v = split(self.v.forward(xkv)?, lk)?;
+        let mut scores = (q.matmul(&k.t()?)? / (dh as f64).sqrt())?;
+        if let Some(bias) = key_bias {
+            scores = scores.broadcast_add(&bias.reshape((b, 1, 1, lk))?)?;
+        }
+        let att = candle_nn::ops::softmax(&scores, D::Minus1)?;
+        let out = att.matmul(&v)?.transpose(1, 2)?.reshape((b, lq, d))?;
+        self.o.forward(&out)
+    }
+}
+
+/// Position-wise feed-forward block: Linear -> GELU -> Linear.
+#[derive(Debug, Clone)]
+pub struct FeedForward {
+    up: Linear,
+    down: Linear,
+}
+
+impl FeedForward {
+    pub fn new(dim: usize, hidden: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(FeedForward {
+            up: candle_nn::linear(dim, hidden, vb.pp("up"))?,
+            down: candle_nn::linear(hidden, dim, vb.pp("down"))?,
+        })
+    }
+}
+
+impl Module for FeedForward {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.down.forward(&self.up.forward(x)?.gelu()?)
+    }
+}
+
+/// Conv1d whose zero padding is applied to the input before a padding-free conv:
+/// candle's conv1d backward underflows when the kernel is wider than a padded short
+/// sequence (kernel 5 at the U-Net's innermost length 4).
+#[derive(Debug, Clone)]
+pub struct Conv1d {
+    conv: candle_nn::Conv1d,
+    padding: usize,
+}
+
+impl Conv1d {
+    pub fn new(c_in: usize, c_out: usize, kernel: usize, padding: usize, stride: usize, vb: VarBuilder) -> Result<Self> {
+        let cfg = candle_nn::Conv1dConfig { stride, ..Default::default() };
+        Ok(Conv1d {
+            conv: candle_nn::conv1d(c_in, c_out, kernel, cfg, vb)?,
+            padding,
+        })
+    }
+}
+
+impl Module for Conv1d {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        if self.padding == 0 {
+            return self.conv.forward(x);
+        }
+        self.conv.forward(&x.pad_with_zeros(2, self.padding, self.padding)?)
+    }
+}

@@ -1,0 +1,23 @@
+//! candle networks of the harness, trained and run on the CPU: the reference diffusion
+//! and flow policies (a conditional 1-D U-Net, [`policy`]) and the PriGo primitive
+//! classifier PANet ([`panet`]), with their training loops and checkpoint files.
+//!
+//! - [`params`]: seeded parameter creation, safetensors weights.
+//! - [`layers`], [`text`], [`unet1d`]: building blocks, instruction vocabulary, U-Net.
+//! - [`data`]: demonstrations, min-max normalisation, training windows.
+//! - [`train`]: AdamW + EMA loop; [`train_policy`], [`train_panet`].
+//! - [`checkpoint`]: the JSON + safetensors pair and its typed errors.
+//! - [`denoiser`]: a policy network as a core `Denoiser`.
+
+pub mod checkpoint;
+pub mod data;
+pub mod denoiser;
+pub mod layers;
+pub mod panet;
+pub mod params;
+pub mod policy;
+pub mod text;
+pub mod train;
+pub mod train_panet;
+pub mod train_policy;
+pub mod unet1d;

@@ -1,0 +1,240 @@
+//! PANet, the primitive classifier of PriGo, at CPU size: a text encoder over the
+//! instruction tokens, a state encoder that turns the observation history into a few
+//! tokens, a small Q-Former (learned queries that self-attend and cross-attend to the
+//! text and state tokens, after BLIP-2) and the paper's head MLP -> ReLU -> MLP -> ReLU
+//! -> MLP. It outputs one primitive distribution per chunk position (H x C).
+
+use crate::error::{Error, Result};
+use crate::nn::checkpoint::{self, Meta};
+use crate::nn::data::normalize_into;
+use crate::nn::layers::{Attention, FeedForward, LayerNorm};
+use crate::nn::params::{check_names, frozen_builder, nn_err, SeededParams, Weights};
+use crate::nn::text::{TokenEmbedding, Vocab};
+use crate::primitive::{ActionLayout, Taxonomy, Thresholds};
+use candle_core::{Device, Tensor, D};
+use candle_nn::{Linear, Module, VarBuilder};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+pub const FORMAT: &str = "prigo-panet";
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PanetConfig {
+    pub obs_dim: usize,
+    pub n_obs_steps: usize,
+    /// Chunk positions predicted (H = 1 is the paper's single prediction).
+    pub horizon: usize,
+    pub taxonomy: Taxonomy,
+    /// Eq. 2 as used for the training labels.
+    pub thresholds: Thresholds,
+    pub layout: ActionLayout,
+    pub width: usize,
+    pub heads: usize,
+    pub text_layers: usize,
+    pub state_tokens: usize,
+    pub queries: usize,
+    pub qformer_layers: usize,
+    /// Width of the head's middle layer (the paper: 256).
+    pub head_hidden: usize,
+}
+
+impl PanetConfig {
+    pub fn new(obs_dim: usize, taxonomy: Taxonomy, thresholds: Thresholds) -> Self {
+        PanetConfig {
+            obs_dim,
+            n_obs_steps: 2,
+            horizon: 1,
+            taxonomy,
+            thresholds,
+            layout: ActionLayout::default(),
+            width: 64,
+            heads: 4,
+            text_layers: 1,
+            state_tokens: 4,
+            queries: 8,
+            qformer_layers: 2,
+            head_hidden: 256,
+        }
+    }
+
+    pub fn n_classes(&self) -> usize {
+        self.taxonomy.n_classes()
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        self.layout.validate()?;
+        if self.horizon == 0 || self.n_obs_steps == 0 || self.queries == 0 || self.state_tokens == 0 {
+            return Err(Error::config("PANet horizon, n_obs_steps, queries and state_tokens must be > 0"));
+        }
+        if self.heads == 0 || self.width % self.heads != 0 {
+            return Err(Error::config(format!("PANet width {} must be a multiple of heads {}", self.width, self.heads)));
+        }
+        Ok(())
+    }
+}
+
+/// Pre-norm transformer block over the text tokens.
+#[derive(Debug, Clone)]
+struct TextBlock {
+    norm1: LayerNorm,
+    attn: Attention,
+    norm2: LayerNorm,
+    ff: FeedForward,
+}
+
+impl TextBlock {
+    fn new(d: usize, heads: usize, vb: VarBuilder) -> candle_core::Result<Self> {
+        Ok(TextBlock {
+            norm1: LayerNorm::new(d, vb.pp("norm1"))?,
+            attn: Attention::new(d, heads, vb.pp("attn"))?,
+            norm2: LayerNorm::new(d, vb.pp("norm2"))?,
+            ff: FeedForward::new(d, 4 * d, vb.pp("ff"))?,
+        })
+    }
+
+    fn forward(&self, x: &Tensor, bias: &Tensor) -> candle_core::Result<Tensor> {
+        let h = self.norm1.forward(x)?;
+        let x = (x + self.attn.forward(&h, &h, Some(bias))?)?;
+        &x + self.ff.forward(&self.norm2.forward(&x)?)?
+    }
+}
+
+/// One Q-Former layer: query self-attention, cross-attention to the context, FFN.
+#[derive(Debug, Clone)]
+struct QFormerLayer {
+    self_block: TextBlock,
+    norm_q: LayerNorm,
+    norm_ctx: LayerNorm,
+    cross: Attention,
+}
+
+impl QFormerLayer {
+    fn new(d: usize, heads: usize, vb: VarBuilder) -> candle_core::Result<Self> {
+        Ok(QFormerLayer {
+            self_block: TextBlock::new(d, heads, vb.pp("self"))?,
+            norm_q: LayerNorm::new(d, vb.pp("norm_q"))?,
+            norm_ctx: LayerNorm::new(d, vb.pp("norm_ctx"))?,
+            cross: Attention::new(d, heads, vb.pp("cross"))?,
+        })
+    }
+
+    fn forward(&self, q: &Tensor, query_bias: &Tensor, ctx: &Tensor, ctx_bias: &Tensor) -> candle_core::Result<Tensor> {
+        // Self-attention + FFN of the shared block around the cross-attention.
+        let TextBlock { norm1, attn, norm2, ff } = &self.self_block;
+        let h = norm1.forward(q)?;
+        let q = (q + attn.forward(&h, &h, Some(query_bias))?)?;
+        let q = (&q + self.cross.forward(&self.norm_q.forward(&q)?, &self.norm_ctx.forward(ctx)?, Some(ctx_bias))?)?;
+        &q + ff.forward(&norm2.forward(&q)?)?
+    }
+}
+
+/// The candle module; `forward` returns logits (B, H, C).
+#[derive(Debug, Clone)]
+pub struct PanetNet {
+    cfg: PanetConfig,
+    tokens: TokenEmbedding,
+    text: Vec<TextBlock>,
+    state_in: Linear,
+    state_out: Linear,
+    queries: Tensor,
+    layers: Vec<QFormerLayer>,
+    head: [Linear; 3],
+}
+
+impl PanetNet {
+    pub fn new(cfg: &PanetConfig, vocab: &Vocab, vb: VarBuilder) -> candle_core::Result<Self> {
+        let d = cfg.width;
+        let state_in_dim = cfg.n_obs_steps * cfg.obs_dim;
+        Ok(PanetNet {
+            cfg: cfg.clone(),
+            tokens: TokenEmbedding::new(vocab, d, vb.pp("text.embed"))?,
+            text: (0..cfg.text_layers).map(|i| TextBlock::new(d, cfg.heads, vb.pp(format!("text.{i}")))).collect::<candle_core::Result<_>>()?,
+            state_in: candle_nn::linear(state_in_dim, d, vb.pp("state.0"))?,
+            state_out: candle_nn::linear(d, cfg.state_tokens * d, vb.pp("state.1"))?,
+            queries: vb.get_with_hints((cfg.queries, d), "queries", candle_nn::Init::Randn { mean: 0.0, stdev: 0.02 })?,
+            layers: (0..cfg.qformer_layers).map(|i| QFormerLayer::new(d, cfg.heads, vb.pp(format!("qformer.{i}")))).collect::<candle_core::Result<_>>()?,
+            // Head input: pooled queries next to the pooled state tokens (the paper
+            // concatenates its text and image features).
+            head: [
+                candle_nn::linear(2 * d, cfg.head_hidden, vb.pp("head.0"))?,
+                candle_nn::linear(cfg.head_hidden, cfg.head_hidden, vb.pp("head.1"))?,
+                candle_nn::linear(cfg.head_hidden, cfg.horizon * cfg.n_classes(), vb.pp("head.2"))?,
+            ],
+        })
+    }
+
+    /// `obs` (B, n_obs * obs_dim) normalised, `ids`/`bias` (B, L) -> logits (B, H, C).
+    pub fn forward(&self, obs: &Tensor, ids: &Tensor, bias: &Tensor) -> candle_core::Result<Tensor> {
+        let (b, d) = (obs.dim(0)?, self.cfg.width);
+        let mut text = self.tokens.forward(ids)?;
+        for blk in &self.text {
+            text = blk.forward(&text, bias)?;
+        }
+        let state = self.state_in.forward(obs)?.gelu()?;
+        let state = self.state_out.forward(&state)?.reshape((b, self.cfg.state_tokens, d))?;
+        let ctx = Tensor::cat(&[&text, &state], 1)?;
+        let ctx_bias = Tensor::cat(&[bias, &Tensor::zeros((b, self.cfg.state_tokens), bias.dtype(), bias.device())?], 1)?;
+        let query_bias = Tensor::zeros((b, self.cfg.queries), bias.dtype(), bias.device())?;
+        let mut q = self.queries.unsqueeze(0)?.broadcast_as((b, self.cfg.queries, d))?.contiguous()?;
+        for layer in &self.layers {
+            q = layer.forward(&q, &query_bias, &ctx, &ctx_bias)?;
+        }
+        let x = Tensor::cat(&[q.mean(1)?, state.mean(1)?], 1)?;
+        let x = self.head[0].forward(&x)?.relu()?;
+        let x = self.head[1].forward(&x)?.relu()?;
+        self.head[2].forward(&x)?.reshape((b, self.cfg.horizon, self.cfg.n_classes()))
+    }
+}
+
+/// A loaded (or trained) PANet.
+pub struct Panet {
+    pub meta: Meta<PanetConfig>,
+    pub weights: Weights,
+    net: PanetNet,
+}
+
+impl Panet {
+    pub fn new(meta: Meta<PanetConfig>, weights: Weights) -> Result<Self> {
+        meta.config.validate()?;
+        let fresh = SeededParams::new(0);
+        PanetNet::new(&meta.config, &meta.vocab, fresh.builder()).map_err(nn_err("PANet architecture"))?;
+        check_names(&weights, &fresh, "PANet")?;
+        let net = PanetNet::new(&meta.config, &meta.vocab, frozen_builder(&weights)).map_err(nn_err("PANet weights"))?;
+        Ok(Panet { meta, weights, net })
+    }
+
+    pub fn load(path: &Path) -> Result<Self> {
+        let (meta, weights) = checkpoint::load(path, FORMAT)?;
+        Panet::new(meta, weights)
+    }
+
+    pub fn save(&self, path: &Path) -> Result<()> {
+        checkpoint::save(path, &self.meta, &self.weights)
+    }
+
+    pub fn config(&self) -> &PanetConfig {
+        &self.meta.config
+    }
+
+    /// Primitive distributions B x H x C (row-major) for B observation histories
+    /// (B x n_obs_steps x obs_dim, physical) and instructions.
+    pub fn predict<S: AsRef<str>>(&self, obs: &[f64], instructions: &[S]) -> Result<Vec<f64>> {
+        let cfg = self.config();
+        let b = instructions.len();
+        let per = cfg.n_obs_steps * cfg.obs_dim;
+        if b == 0 || obs.len() != b * per {
+            return Err(Error::shape("obs", format!("({b}, {}, {}) with B > 0", cfg.n_obs_steps, cfg.obs_dim), format!("{} values", obs.len())));
+        }
+        crate::error::check_finite("obs", obs)?;
+        let mut norm = Vec::with_capacity(obs.len());
+        normalize_into(&self.meta.obs_norm, obs, &mut norm);
+        let run = || -> candle_core::Result<Vec<f32>> {
+            let dev = Device::Cpu;
+            let (ids, bias) = self.meta.vocab.batch(instructions, &dev)?;
+            let obs = Tensor::from_vec(norm, (b, per), &dev)?;
+            let logits = self.net.forward(&obs, &ids, &bias)?;
+            candle_nn::ops::softmax(&logits, D::Minus1)?.flatten_all()?.to_vec1()
+        };
+        Ok(run().map_err(nn_err("PANet forward"))?.into_iter().map(f64::from).collect())
+    }
+}

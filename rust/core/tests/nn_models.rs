@@ -1,0 +1,184 @@
+//! Tiny networks trained for a few steps: the loss falls, training is deterministic,
+//! checkpoints round-trip, bad checkpoints are typed errors, native sampling works.
+
+use prigo_core::nn::data::Demos;
+use prigo_core::nn::panet::{Panet, PanetConfig};
+use prigo_core::nn::params::WeightDtype;
+use prigo_core::nn::policy::{Policy, PolicyConfig, PolicyKind, SamplerKind};
+use prigo_core::nn::train::OptimConfig;
+use prigo_core::nn::train_panet::{train_panet, PanetTrainConfig};
+use prigo_core::nn::train_policy::train_policy;
+use prigo_core::nn::unet1d::UnetConfig;
+use prigo_core::primitive::{Taxonomy, Thresholds};
+use prigo_core::rng::Rng;
+use prigo_core::Error;
+use std::path::PathBuf;
+
+const OBS: usize = 5;
+
+/// Two "tasks": move forward then close the gripper, or move backward then open it;
+/// the state is a noisy position and phase, so both nets have something to learn.
+fn demos(episodes: usize, len: usize) -> Demos {
+    let mut rng = Rng::new(7);
+    let (mut obs, mut actions, mut ends, mut instr) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for e in 0..episodes {
+        let forward = e % 2 == 0;
+        let mut x = 0.0;
+        for k in 0..len {
+            let phase = k as f64 / len as f64;
+            let dx = if phase < 0.6 { if forward { 0.5 } else { -0.5 } } else { 0.0 };
+            let grip = if phase < 0.6 { -1.0 } else if forward { 1.0 } else { -1.0 };
+            let rot = if (0.3..0.45).contains(&phase) { 0.3 } else { 0.0 };
+            obs.extend([x, phase, if forward { 1.0 } else { -1.0 }, grip, 0.05 * rng.normal()]);
+            actions.extend([dx, 0.0, 0.0, rot, 0.0, 0.0, grip]);
+            x += 0.05 * dx;
+        }
+        ends.push((e + 1) * len);
+        instr.push(if forward { "push the block forward and grasp it" } else { "pull the block back" }.to_string());
+    }
+    Demos::new(obs, OBS, actions, 7, ends, instr).unwrap()
+}
+
+fn tiny_policy(kind: PolicyKind) -> PolicyConfig {
+    let mut cfg = PolicyConfig::new(kind, OBS, 7);
+    cfg.horizon = 8;
+    cfg.n_action_steps = 4;
+    cfg.text_dim = 8;
+    cfg.unet = UnetConfig {
+        down_dims: vec![16, 32],
+        time_embed_dim: 16,
+        n_groups: 4,
+        ..cfg.unet
+    };
+    cfg
+}
+
+fn tiny_panet() -> PanetConfig {
+    let mut cfg = PanetConfig::new(OBS, Taxonomy::Full, Thresholds::new(0.1, 0.1, 0.1).unwrap());
+    cfg.width = 16;
+    cfg.heads = 2;
+    cfg.queries = 4;
+    cfg.qformer_layers = 1;
+    cfg.head_hidden = 32;
+    cfg
+}
+
+fn opt(steps: usize) -> OptimConfig {
+    OptimConfig {
+        steps,
+        batch_size: 32,
+        lr: 3e-3,
+        warmup_steps: 5,
+        log_every: 10,
+        seed: 3,
+        ..Default::default()
+    }
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("prigo-nn-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join("model")
+}
+
+fn quiet() -> impl FnMut(usize, f64) -> prigo_core::Result<()> {
+    |_, _| Ok(())
+}
+
+#[test]
+fn policies_learn_deterministically_and_round_trip() {
+    let d = demos(6, 24);
+    for kind in [PolicyKind::Diffusion, PolicyKind::Flow] {
+        let a = train_policy(&d, tiny_policy(kind), &opt(60), WeightDtype::F32, &mut quiet()).unwrap();
+        let losses = &a.meta.training.losses;
+        assert!(losses.last().unwrap().loss < 0.9 * losses[0].loss, "{kind:?} loss did not fall: {losses:?}");
+        let b = train_policy(&d, tiny_policy(kind), &opt(60), WeightDtype::F32, &mut quiet()).unwrap();
+        for (k, t) in &a.weights {
+            let diff = (t - &b.weights[k]).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+            assert_eq!(diff, 0.0, "{kind:?} {k} differs between two runs with one seed");
+        }
+        let sampler = match kind {
+            PolicyKind::Diffusion => SamplerKind::Ddim(5),
+            PolicyKind::Flow => SamplerKind::Euler(5),
+        };
+        let obs: Vec<f64> = d.obs[..2 * OBS].to_vec();
+        let out = a.sample_chunk(&obs, &["push the block forward, unseen words"], sampler, None, 1, None).unwrap();
+        assert_eq!(out.sample.len(), 8 * 7);
+        assert!(out.sample.iter().all(|v| v.is_finite()));
+        // f32 round trip: bit-identical samples.
+        let path = tmp(&format!("{kind:?}"));
+        a.save(&path).unwrap();
+        let back = Policy::load(&path.with_extension("json")).unwrap();
+        let again = back.sample_chunk(&obs, &["push the block forward, unseen words"], sampler, None, 1, None).unwrap();
+        assert_eq!(out.sample, again.sample);
+        assert_eq!(back.meta.data_hash, d.hash());
+        // A DDPM chunk from a flow policy (or Euler from DP) is a config error.
+        let wrong = match kind {
+            PolicyKind::Diffusion => SamplerKind::Euler(5),
+            PolicyKind::Flow => SamplerKind::Ddpm(5),
+        };
+        assert!(matches!(a.sample_chunk(&obs, &["x"], wrong, None, 1, None), Err(Error::Config(_))));
+    }
+}
+
+#[test]
+fn f16_checkpoint_is_close() {
+    let d = demos(4, 16);
+    let p = train_policy(&d, tiny_policy(PolicyKind::Flow), &opt(5), WeightDtype::F16, &mut quiet()).unwrap();
+    let path = tmp("f16");
+    p.save(&path).unwrap();
+    let back = Policy::load(&path).unwrap();
+    let obs: Vec<f64> = d.obs[..2 * OBS].to_vec();
+    let a = p.sample_chunk(&obs, &["pull"], SamplerKind::Euler(4), None, 0, None).unwrap();
+    let b = back.sample_chunk(&obs, &["pull"], SamplerKind::Euler(4), None, 0, None).unwrap();
+    let err = a.sample.iter().zip(&b.sample).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    assert!(err < 0.05, "f16 weights moved the sample by {err}");
+}
+
+#[test]
+fn bad_checkpoints_are_typed_errors() {
+    let d = demos(4, 16);
+    let p = train_policy(&d, tiny_policy(PolicyKind::Diffusion), &opt(2), WeightDtype::F32, &mut quiet()).unwrap();
+    let path = tmp("bad");
+    let is_ckpt = |r: prigo_core::Result<Policy>| matches!(r, Err(Error::Checkpoint(_)));
+    assert!(is_ckpt(Policy::load(&path.with_file_name("missing"))));
+    p.save(&path).unwrap();
+    let st = path.with_extension("safetensors");
+    let json = path.with_extension("json");
+    let bytes = std::fs::read(&st).unwrap();
+    std::fs::write(&st, &bytes[..bytes.len() / 2]).unwrap();
+    assert!(is_ckpt(Policy::load(&path)), "truncated weights");
+    std::fs::write(&st, &bytes).unwrap();
+    let text = std::fs::read_to_string(&json).unwrap();
+    std::fs::write(&json, &text[..text.len() / 2]).unwrap();
+    assert!(is_ckpt(Policy::load(&path)), "truncated JSON");
+    // Another architecture than the weights: wider U-Net in the JSON.
+    std::fs::write(&json, text.replace("\"down_dims\": [\n        16,", "\"down_dims\": [\n        24,")).unwrap();
+    assert!(is_ckpt(Policy::load(&path)), "mismatched dims");
+    std::fs::write(&json, text.replace("prigo-policy", "prigo-panet")).unwrap();
+    assert!(is_ckpt(Policy::load(&path)), "wrong format");
+    std::fs::write(&json, &text).unwrap();
+    assert!(Policy::load(&path).is_ok());
+    assert!(matches!(Panet::load(&path), Err(Error::Checkpoint(_))));
+}
+
+#[test]
+fn panet_learns_and_round_trips() {
+    let d = demos(10, 24);
+    let (a, eval) = train_panet(&d, tiny_panet(), &PanetTrainConfig::default(), &opt(80), WeightDtype::F32, &mut quiet()).unwrap();
+    let losses = &a.meta.training.losses;
+    assert!(losses.last().unwrap().loss < 0.7 * losses[0].loss, "PANet loss did not fall: {losses:?}");
+    assert_eq!(eval.confusion.len(), 8);
+    assert_eq!(eval.confusion.iter().flatten().sum::<usize>(), eval.n);
+    assert_eq!(eval.n, 2 * 24, "episodes 4 and 9 are held out");
+    let obs: Vec<f64> = d.obs[..2 * OBS].to_vec();
+    let p = a.predict(&obs, &["totally new words"]).unwrap();
+    assert_eq!(p.len(), 8);
+    assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-5);
+    let path = tmp("panet");
+    a.save(&path).unwrap();
+    let back = Panet::load(&path).unwrap();
+    assert_eq!(back.predict(&obs, &["totally new words"]).unwrap(), p);
+    assert!(back.meta.training.eval.get("accuracy").is_some());
+    assert!(matches!(a.predict(&obs[..3], &["x"]), Err(Error::Shape { .. })));
+}
