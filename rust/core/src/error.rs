@@ -23,6 +23,9 @@ pub enum Error {
         index: usize,
         value: f64,
     },
+    /// A records file that cannot be read, parsed or written.
+    #[error("records: {0}")]
+    Records(String),
     /// A denoiser (native network or foreign callback) failed.
     #[error("denoiser failed at step {step} (t = {t}): {message}")]
     Denoiser { step: usize, t: f64, message: String },

@@ -16,10 +16,13 @@ pub mod guidance;
 pub mod nn;
 pub mod pose;
 pub mod primitive;
+pub mod records;
 pub mod rng;
 pub mod sampler;
 pub mod schedule;
 pub mod scores;
 pub mod soft;
+pub mod stats;
+pub mod tables;
 
 pub use error::{Error, Result};

@@ -24,6 +24,7 @@ pub fn class_of(err: &Error) -> &'static str {
         Error::Shape { .. } => "ShapeError",
         Error::NonFinite { .. } => "NonFiniteError",
         Error::Denoiser { .. } => "DenoiserError",
+        Error::Records(_) => "RecordsError",
         Error::Checkpoint(_) => "CheckpointError",
     }
 }

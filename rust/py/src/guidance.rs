@@ -107,6 +107,47 @@ impl PyGuidance {
         Ok(g)
     }
 
+    /// The same settings over another normalizer (physical = normalized * scale + offset),
+    /// e.g. the one a policy's checkpoint carries.
+    fn with_normalizer(&self, py: Python<'_>, scale: Vec<f64>, offset: Vec<f64>) -> PyResult<Self> {
+        let dim = self.soft.layout.dim;
+        if scale.len() != dim || offset.len() != dim {
+            return Err(to_py(py, prigo_core::Error::shape("scale and offset", format!("({dim},) each"), format!("({},) and ({},)", scale.len(), offset.len()))));
+        }
+        let mut g = self.clone();
+        g.normalizer = Normalizer::new(scale, offset).py_err(py)?;
+        Ok(g)
+    }
+
+    /// Pickle support (process-pool workers receive the guidance): rebuilt from JSON.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
+        let state = serde_json::json!({"config": self.config, "soft": self.soft, "normalizer": self.normalizer});
+        Ok((py.get_type::<PyGuidance>().getattr("_from_json")?, (state.to_string(),)))
+    }
+
+    #[staticmethod]
+    fn _from_json(py: Python<'_>, state: &str) -> PyResult<Self> {
+        #[derive(serde::Deserialize)]
+        struct State {
+            config: GuidanceConfig,
+            soft: SoftConfig,
+            normalizer: Normalizer,
+        }
+        let s: State = serde_json::from_str(state).map_err(|e| to_py(py, prigo_core::Error::config(format!("bad Guidance state: {e}"))))?;
+        s.config.validate().py_err(py)?;
+        s.soft.validate().py_err(py)?;
+        Ok(PyGuidance { config: s.config, soft: s.soft, normalizer: s.normalizer })
+    }
+
+    /// The thresholds (trans, rot, grip) of calibrated scores, else None.
+    #[getter]
+    fn thresholds(&self) -> Option<(f64, f64, f64)> {
+        match self.soft.scores {
+            prigo_core::scores::ScoreVariant::Calibrated(t) => Some((t.trans, t.rot, t.grip)),
+            prigo_core::scores::ScoreVariant::Paper => None,
+        }
+    }
+
     fn __repr__(&self) -> String {
         format!(
             "Guidance(eta={}, taxonomy={:?}, scores={:?}, temperature={}, config={:?})",

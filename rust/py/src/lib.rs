@@ -10,6 +10,7 @@ mod models;
 mod pose;
 mod sampler;
 mod soft;
+mod tables;
 
 use pyo3::prelude::*;
 
@@ -30,5 +31,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(soft::class_names, m)?)?;
     m.add_function(wrap_pyfunction!(pose::absolute_to_delta, m)?)?;
     m.add_function(wrap_pyfunction!(pose::delta_to_absolute, m)?)?;
+    m.add_function(wrap_pyfunction!(tables::write_tables, m)?)?;
     Ok(())
 }
