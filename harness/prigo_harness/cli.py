@@ -12,11 +12,14 @@ from typing import List, Optional
 
 # command -> (module or "module:function", one-line help); the function defaults to main
 COMMANDS = {
+    "run": ("prigo_harness.runner", "the paired PG / no-PG benchmark (default: --profile quick)"),
+    "tables": ("prigo_harness.runner:tables_main", "re-render tables and plots of a run folder"),
     "bench-core": ("prigo_harness.bench_core", "benchmark the Rust core; writes results/bench/core.md"),
     "demos": ("prigo_harness.demos", "write scripted-expert demonstrations as HDF5"),
     "train-policy": ("prigo_harness.train:main_policy", "train a reference DP/FP policy (Rust, candle)"),
     "train-panet": ("prigo_harness.train:main_panet", "train a PANet primitive classifier (Rust, candle)"),
     "build-reference": ("prigo_harness.train:main", "rebuild every shipped checkpoint and results/reference.md"),
+    "bench-models": ("prigo_harness.bench_models", "benchmark the native networks; writes results/bench/models.md"),
 }
 
 

@@ -69,7 +69,8 @@ class PrimitiveGuidanceWrapper(gym.Wrapper, RecordConstructorArgs):
     that adds to the env's: ``executed_actions`` (k x A), ``labels`` (their hard labels,
     full taxonomy, with the previous width carried across chunks), ``panet`` (the target
     distribution, guided only), ``guidance`` (``loss_before``, ``loss_after``,
-    ``grad_norm`` per guided denoising step), ``sample_ms`` and ``chunk`` (its index).
+    ``grad_norm`` per guided denoising step), ``sample_ms`` (PANet plus sampling) and
+    ``chunk`` (its index).
 
     Args:
         env: a prigo suite or chain env (its info must carry ``instruction``).
@@ -151,8 +152,9 @@ class PrimitiveGuidanceWrapper(gym.Wrapper, RecordConstructorArgs):
         # Drawn even when the noise is given, so both arms' streams stay aligned.
         seed = int(self._rng.integers(2**63))
         instruction = self._info.get("instruction", "")
-        target = self.panet.predict(self._obs, instruction) if self.guided else None
+        # Timed from PANet's prediction on: PG's cost per chunk includes it.
         t0 = time.perf_counter()
+        target = self.panet.predict(self._obs, instruction) if self.guided else None
         chunk, stats = self.policy.sample_chunk(
             self._obs, instruction, noise, seed, guidance=self.guidance, target=target, prev_width=self._prev_width
         )

@@ -1,0 +1,119 @@
+"""The benchmark runner end to end on a real suite env with tiny trained native models:
+records, manifest, resume after a kill, error isolation, workers and determinism."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from prigo_harness import _core
+from prigo_harness.obs import PROPRIO_DIM
+from prigo_harness.recordio import RECORDS, read_records
+from prigo_harness.runner import main
+
+SUITE = "libero_goal"
+OBS_DIM = PROPRIO_DIM + 24
+TINY_POLICY = json.dumps({"unet": {"down_dims": [16, 32], "time_embed_dim": 16, "n_groups": 4}, "text_dim": 8})
+TINY_PANET = json.dumps({"width": 16, "heads": 2, "queries": 2, "qformer_layers": 1, "text_layers": 1, "head_hidden": 32, "state_tokens": 2})
+
+
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory):
+    """fp + PANet(full) for libero_goal, trained for a few steps on synthetic demos."""
+    root = tmp_path_factory.mktemp("ckpt")
+    (root / SUITE).mkdir()
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(60, OBS_DIM))
+    actions = np.clip(rng.normal(size=(60, 7)) * 0.5, -1, 1)
+    actions[:, 6] = np.where(np.arange(60) % 30 < 15, -1.0, 1.0)
+    ends, instr = [30, 60], ["open the top drawer of the cabinet", "press the button"]
+    _core.train_policy(obs, actions, ends, instr, kind="flow", out=str(root / SUITE / "fp"), config=TINY_POLICY, steps=3, batch_size=8)
+    _core.train_panet(obs, actions, ends, instr, out=str(root / SUITE / "panet_full"), thresholds=(0.1, 0.15, 0.5), config=TINY_PANET, steps=3, batch_size=8)
+    return root
+
+
+def args(out, ckpt, *extra):
+    return ["--suites", SUITE, "--tasks", "0,3", "--episodes", "1", "--policies", "fp", "--step-budget", "24",
+            "--out", str(out), "--checkpoints", str(ckpt), "--no-progress", *extra]
+
+
+def measured(records):
+    """Records without their timings, as a comparable set."""
+    drop = {"wall_s", "sample_ms"}
+    return sorted(json.dumps({k: v for k, v in r.items() if k not in drop}, sort_keys=True) for r in records)
+
+
+@pytest.fixture(scope="module")
+def serial_run(tmp_path_factory, checkpoints):
+    out = tmp_path_factory.mktemp("serial")
+    assert main(args(out, checkpoints, "--workers", "1")) == 0
+    return out
+
+
+def test_records_manifest_and_tables(serial_run):
+    recs = read_records(serial_run / RECORDS)
+    assert len(recs) == 4
+    assert {(r["task"], r["arm"]) for r in recs} == {(0, "nopg"), (0, "pg"), (3, "nopg"), (3, "pg")}
+    for r in recs:
+        assert r["steps"] == 24 and r["chunks"] == 3 and sum(r["label_hist"]) == 24
+        assert isinstance(r["success"], bool) and "error" not in r
+    pg = [r for r in recs if r["arm"] == "pg"]
+    assert all(np.sum(r["confusion"]) == 24 and "loss_before" in r for r in pg)
+    man = json.loads((serial_run / "manifest.json").read_text())
+    assert man["protocol"]["step_budgets"] == {SUITE: 24} and man["protocol"]["n_action_steps"] == 8
+    assert set(man["versions"]) >= {"mujoco", "robosuite", "prigo"}
+    md = (serial_run / "tables" / "tables.md").read_text()
+    assert "Success rate" in md and (serial_run / "tables" / "success.csv").exists()
+    assert (serial_run / "tables" / "success.png").exists() and (serial_run / "tables" / "timeline.png").exists()
+
+
+def test_same_config_same_records(serial_run, checkpoints, tmp_path):
+    assert main(args(tmp_path / "again", checkpoints, "--workers", "1")) == 0
+    assert measured(read_records(tmp_path / "again" / RECORDS)) == measured(read_records(serial_run / RECORDS))
+
+
+def test_two_workers_equal_serial(serial_run, checkpoints, tmp_path):
+    assert main(args(tmp_path / "pool", checkpoints, "--workers", "2")) == 0
+    assert measured(read_records(tmp_path / "pool" / RECORDS)) == measured(read_records(serial_run / RECORDS))
+
+
+def test_resume_after_a_kill_loses_and_duplicates_nothing(serial_run, checkpoints, tmp_path):
+    out = tmp_path / "killed"
+    shutil.copytree(serial_run, out)
+    lines = (out / RECORDS).read_text().splitlines(keepends=True)
+    # A kill mid-write: two whole records and half of the third.
+    (out / RECORDS).write_text("".join(lines[:2]) + lines[2][: len(lines[2]) // 2])
+    assert main(args(out, checkpoints, "--workers", "1", "--resume")) == 0
+    assert measured(read_records(out / RECORDS)) == measured(read_records(serial_run / RECORDS))
+    assert (out / RECORDS).read_text().count("\n") == 4
+
+
+def test_refusals_exit_2_and_change_nothing(serial_run, checkpoints, tmp_path, capsys):
+    before = (serial_run / RECORDS).read_text()
+    assert main(args(serial_run, checkpoints, "--workers", "1")) == 2  # exists, no --resume
+    assert main(args(serial_run, checkpoints, "--workers", "1", "--resume", "--seed", "5")) == 2  # other config
+    assert "another config" in capsys.readouterr().err
+    assert (serial_run / RECORDS).read_text() == before
+    for bad in (["--profile", "weekly"], ["--suites", "libero_goals"], ["--policies", "ppo"], ["--arms", "cfg"], ["--tasks", "99"]):
+        assert main(args(tmp_path / "bad", checkpoints) + bad) == 2
+    assert main(args(tmp_path / "nockpt", tmp_path / "nowhere")) == 2
+
+
+def test_an_episode_error_is_recorded_and_the_run_goes_on(checkpoints, tmp_path, monkeypatch):
+    from prigo_harness import episode
+
+    real = episode.Worker._episode
+
+    def flaky(self, key):
+        if key.task == 3 and key.arm == "pg":
+            raise RuntimeError("simulated crash")
+        return real(self, key)
+
+    monkeypatch.setattr(episode.Worker, "_episode", flaky)
+    assert main(args(tmp_path / "err", checkpoints, "--workers", "1", "--executor", "serial")) == 0
+    recs = read_records(tmp_path / "err" / RECORDS)
+    errs = [r for r in recs if "error" in r]
+    assert len(recs) == 4 and len(errs) == 1
+    assert errs[0]["error"]["type"] == "RuntimeError" and "simulated crash" in errs[0]["error"]["traceback"]
+    assert "(1 err)" in (tmp_path / "err" / "tables" / "tables.md").read_text()
