@@ -5,8 +5,10 @@ Example:
     >>> import gymnasium as gym
     >>> import prigo_harness.envs
     >>> from prigo_harness import core
-    >>> from prigo_harness.models import load_reference  # doctest: +SKIP
-    >>> policy, panet = load_reference("libero_goal", "fp")  # doctest: +SKIP
+    >>> from prigo_harness import models
+    >>> from prigo_harness.native import NativeChunkPolicy, NativePredictor
+    >>> policy = NativeChunkPolicy(models.load_policy("libero_goal", "fp"))  # doctest: +SKIP
+    >>> panet = NativePredictor(models.load_panet("libero_goal", "full"))  # doctest: +SKIP
     >>> guided, plain = make_pair(lambda: gym.make("prigo/libero_goal-v0", task=0), policy, panet,
     ...                           core.Guidance(eta=0.05, temperature=0.5))  # doctest: +SKIP
     >>> obs, info = guided.reset(seed=0, options={"init_state": 3})  # doctest: +SKIP
