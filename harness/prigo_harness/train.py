@@ -190,7 +190,7 @@ def main_panet(argv: Optional[Sequence[str]] = None) -> int:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """``build-reference`` (see :mod:`prigo_harness.reference_build`)."""
-    from .reference_build import main as build
+    """``build-reference`` (see :mod:`prigo_harness.build_reference`)."""
+    from .build_reference import main as build
 
     return build(argv)

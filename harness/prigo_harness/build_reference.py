@@ -1,0 +1,193 @@
+"""``build-reference``: rebuilds every shipped checkpoint from scratch, deterministically.
+
+For each suite: scripted demos (``demos.py``, skipped when the file already holds enough
+episodes) -> DP and FP policies -> PANet for each taxonomy, into
+``checkpoints/<suite>/{dp,fp,panet_full,panet_no_push_pull,panet_no_hybrid}``; then the
+held-out PANet confusion matrices (``results/panet/<suite>_confusion.{csv,md}``, rows
+true, percentages, the paper's Fig. 3 layout), optionally the unguided success of both
+policies on held-out nominal init states, and ``results/reference.md`` with times,
+losses and accuracies. Same seeds, same demos -> same weights.
+
+Example:
+    >>> from prigo_harness.build_reference import main
+    >>> main(["--suites", "libero_goal", "--policy-steps", "50", "--panet-steps", "50",
+    ...       "--out", "/tmp/ck", "--results", "/tmp/res"])  # doctest: +SKIP
+    0
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+from .models import CHECKPOINTS, TAXONOMIES, ObsHistory, meta
+from .train import KINDS, PANET_LR, PANET_STEPS, POLICY_STEPS, SUITES, DemoArrays, read_demos, train_panet, train_policy
+
+#: The paper's Fig. 3 labels of the full taxonomy.
+FIG3 = ["Idle", "Grasp", "Rel.", "Push", "Pull", "Rot.", "Push+Rot.", "Pull+Rot."]
+
+
+def ensure_demos(suite: str, demos: Path, episodes: int, seed: int) -> Path:
+    """``demos/<suite>.hdf5`` with at least ``episodes`` demos per task (written if not)."""
+    path = demos / f"{suite}.hdf5"
+    if path.is_file():
+        d = read_demos(path)
+        counts = {t: d.tasks.count(t) for t in set(d.tasks)}
+        from .envs.spec import load_suite
+
+        if len(counts) == len(load_suite(suite).tasks) and min(counts.values()) >= episodes:
+            return path
+        path.unlink()
+    from .demos import main as write_demos
+
+    write_demos(["--suite", suite, "--episodes", str(episodes), "--out", str(demos), "--seed", str(seed)])
+    return path
+
+
+def confusion_tables(suite: str, ev: dict[str, Any], out: Path) -> None:
+    """Writes the held-out confusion matrix (rows true, % of the row) as CSV and Markdown."""
+    out.mkdir(parents=True, exist_ok=True)
+    m = np.asarray(ev["confusion"], dtype=float)
+    pct = 100.0 * m / np.maximum(m.sum(1, keepdims=True), 1.0)
+    names = FIG3 if len(ev["class_names"]) == 8 else ev["class_names"]
+    with open(out / f"{suite}_confusion.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["true \\ predicted"] + names + ["n"])
+        for name, row, n in zip(names, pct, m.sum(1)):
+            w.writerow([name] + [f"{v:.1f}" for v in row] + [int(n)])
+    lines = [f"# PANet ({suite}, full taxonomy): held-out confusion matrix", "",
+             f"Held-out accuracy {100 * ev['accuracy']:.1f}% on {ev['n']} steps of held-out episodes "
+             f"(train {100 * ev['train_accuracy']:.1f}%). Rows: true primitive; columns: predicted; % of the row.", "",
+             "| true \\ pred | " + " | ".join(names) + " | n |", "|---" * (len(names) + 2) + "|"]
+    for name, row, n in zip(names, pct, m.sum(1)):
+        lines.append(f"| {name} | " + " | ".join(f"{v:.1f}" for v in row) + f" | {int(n)} |")
+    lines += ["", f"Errors: {ev['errors']}; of them {ev['ambiguous_errors']} swap push and pull on a move whose forward "
+              f"component is below 20% of its translation norm (Eq. 2 decides these by the sign of a near-zero x1). "
+              f"Accuracy with those forgiven: {100 * ev['accuracy_ambiguity_forgiven']:.1f}%.", ""]
+    (out / f"{suite}_confusion.md").write_text("\n".join(lines))
+
+
+def unguided_success(policy: Any, suite: str, inits: Sequence[int], seed: int = 0) -> dict[str, float]:
+    """Success rate per task of ``policy`` on the given nominal init states (executing
+    ``n_action_steps`` of each chunk, sampler defaults: DDIM-10 / Euler-10)."""
+    from .envs.gym_env import SuiteEnv
+    from .envs.spec import load_suite
+
+    out = {}
+    for task in load_suite(suite).tasks:
+        env = SuiteEnv(suite, task.index)
+        wins = 0
+        for i in inits:
+            obs, info = env.reset(seed=seed + i, options={"init_state": i})
+            hist = ObsHistory(policy.n_obs_steps)
+            h = hist.push(obs)
+            done, k = False, 0
+            while not done:
+                chunk, _ = policy.sample_chunk(h[None], [task.instruction], seed=seed * 1_000_003 + i * 1009 + k)
+                for a in chunk[0, : policy.n_action_steps]:
+                    obs, _, term, trunc, info = env.step(np.clip(a, -1.0, 1.0))
+                    h = hist.push(obs)
+                    done = term or trunc
+                    if done:
+                        break
+                k += 1
+            wins += bool(info["is_success"])
+        env.close()
+        out[task.name] = wins / max(len(inits), 1)
+    return out
+
+
+def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
+    row: dict[str, Any] = {"suite": suite}
+    path = ensure_demos(suite, a.demos, a.episodes, a.seed) if not a.skip_demos else a.demos / f"{suite}.hdf5"
+    d: DemoArrays = read_demos(path, a.episodes)
+    row["demos"] = {"episodes": len(d.episode_ends), "steps": int(len(d.actions)), "tasks": len(set(d.tasks))}
+    out = a.out / suite
+    for kind, name in KINDS.items():
+        p = train_policy(d, kind, out / name, steps=a.policy_steps, seed=a.seed, progress=not a.no_progress)
+        row[name] = meta(p)["training"]
+        if a.eval_inits > 0:
+            inits = list(range(50 - a.eval_inits, 50))  # demos use init states 0, 1, ...
+            t0 = time.perf_counter()
+            per_task = unguided_success(p, suite, inits, a.seed)
+            row[name]["success"] = {"per_task": per_task, "mean": float(np.mean(list(per_task.values()))),
+                                    "inits": inits, "seconds": time.perf_counter() - t0}
+    for tax in TAXONOMIES:
+        p = train_panet(d, tax, out / f"panet_{tax}", steps=a.panet_steps, lr=a.panet_lr, seed=a.seed,
+                        progress=not a.no_progress)
+        row[f"panet_{tax}"] = meta(p)["training"]
+        if tax == "full":
+            confusion_tables(suite, row["panet_full"]["eval"], a.results / "panet")
+    return row
+
+
+def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float) -> str:
+    lines = ["# Reference checkpoints", "",
+             f"Built by `python -m prigo_harness build-reference` in {total / 60:.1f} min on this machine "
+             f"(policies {a.policy_steps} steps, PANets {a.panet_steps} steps at lr {a.panet_lr}, seed {a.seed}, "
+             f"{a.episodes} demos per task). Losses are the mean of the first and last logging window.", "",
+             "## Policies", "", "| suite | policy | params | time (s) | loss first -> last | unguided success |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        for name in KINDS.values():
+            t = r[name]
+            s = t.get("success")
+            succ = f"{100 * s['mean']:.0f}% ({len(s['inits'])} inits x {len(s['per_task'])} tasks)" if s else "not evaluated"
+            lines.append(f"| {r['suite']} | {name} | {t['n_params']:,} | {t['seconds']:.0f} | "
+                         f"{t['losses'][0]['loss']:.4f} -> {t['losses'][-1]['loss']:.4f} | {succ} |")
+    lines += ["", "## PANet (held-out episodes)", "",
+              "| suite | taxonomy | params | time (s) | loss first -> last | held-out acc. | ambiguity-forgiven acc. | train acc. |",
+              "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        for tax in TAXONOMIES:
+            t = r[f"panet_{tax}"]
+            ev = t["eval"]
+            lines.append(f"| {r['suite']} | {tax} | {t['n_params']:,} | {t['seconds']:.0f} | {t['losses'][0]['loss']:.4f} -> "
+                         f"{t['losses'][-1]['loss']:.4f} | {100 * ev['accuracy']:.1f}% | "
+                         f"{100 * ev['accuracy_ambiguity_forgiven']:.1f}% | {100 * ev['train_accuracy']:.1f}% |")
+    succ = [(r["suite"], n, r[n]["success"]["per_task"]) for r in rows for n in KINDS.values() if r[n].get("success")]
+    if succ:
+        lines += ["", "## Unguided success per task", ""]
+        for suite, name, per_task in succ:
+            lines.append(f"- {suite} {name}: " + ", ".join(f"{k} {100 * v:.0f}%" for k, v in per_task.items()))
+    lines += ["", "Demos per suite: " + ", ".join(f"{r['suite']} {r['demos']['episodes']} episodes / {r['demos']['steps']} steps"
+                                                for r in rows), ""]
+    return "\n".join(lines)
+
+
+def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="prigo_harness build-reference", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--suites", nargs="*", default=list(SUITES), choices=SUITES)
+    ap.add_argument("--episodes", type=int, default=12, help="demos per task")
+    ap.add_argument("--demos", type=Path, default=Path("demos"))
+    ap.add_argument("--skip-demos", action="store_true", help="use the demo files as they are")
+    ap.add_argument("--out", type=Path, default=CHECKPOINTS)
+    ap.add_argument("--results", type=Path, default=Path("results"))
+    ap.add_argument("--policy-steps", type=int, default=POLICY_STEPS)
+    ap.add_argument("--panet-steps", type=int, default=PANET_STEPS)
+    ap.add_argument("--panet-lr", type=float, default=PANET_LR)
+    ap.add_argument("--eval-inits", type=int, default=0, help="held-out nominal init states per task for unguided success")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-progress", action="store_true")
+    return ap.parse_args(argv)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    a = parse_args(argv)
+    t0 = time.perf_counter()
+    rows = []
+    for suite in a.suites:
+        rows.append(build_suite(suite, a))
+        a.results.mkdir(parents=True, exist_ok=True)
+        (a.results / "reference.json").write_text(json.dumps(rows, indent=1))
+    text = report(rows, a, time.perf_counter() - t0)
+    (a.results / "reference.md").write_text(text)
+    print(text)
+    return 0

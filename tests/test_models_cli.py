@@ -1,0 +1,72 @@
+"""The training commands end to end on a tiny synthetic HDF5 demo file."""
+
+import json
+
+import numpy as np
+import pytest
+
+from prigo_harness import cli, models
+from prigo_harness.build_reference import confusion_tables
+from prigo_harness.train import read_demos
+
+h5py = pytest.importorskip("h5py")
+
+TINY_POLICY = {"horizon": 8, "n_action_steps": 4, "text_dim": 8,
+               "unet": {"down_dims": [16, 32], "time_embed_dim": 16, "n_groups": 4}}
+TINY_PANET = {"width": 16, "heads": 2, "queries": 4, "qformer_layers": 1, "head_hidden": 32}
+
+
+@pytest.fixture(scope="module")
+def demo_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("demos")
+    rng = np.random.default_rng(0)
+    with h5py.File(d / "libero_goal.hdf5", "w") as f:
+        data = f.create_group("data")
+        data.attrs["suite"] = "libero_goal"
+        data.attrs["label_thresholds"] = json.dumps({"trans": 0.1, "rot": 0.15, "grip": 0.5})
+        for k in range(6):
+            g = data.create_group(f"demo_{k}")
+            g.attrs["task"] = f"task_{k % 2}"
+            g.attrs["instruction"] = ["open the drawer", "close the drawer"][k % 2]
+            t = 12
+            g.create_dataset("actions", data=rng.uniform(-1, 1, size=(t, 7)).astype(np.float32))
+            obs = g.create_group("obs")
+            for key, n in [("robot0_eef_pos", 3), ("robot0_eef_quat", 4), ("robot0_gripper_qpos", 2), ("object_state", 5),
+                           ("robot0_joint_pos", 7)]:
+                obs.create_dataset(key, data=rng.normal(size=(t, n)))
+    return d
+
+
+def test_read_demos_concatenates_episodes(demo_dir):
+    d = read_demos(demo_dir / "libero_goal.hdf5", episodes_per_task=2)
+    assert d.obs.shape == (48, 14) and d.actions.shape == (48, 7)
+    assert d.episode_ends == [12, 24, 36, 48] and d.thresholds == (0.1, 0.15, 0.5)
+
+
+def test_train_commands(demo_dir, tmp_path):
+    out = tmp_path / "fp.json"
+    assert cli.main(["train-policy", "--suite", "libero_goal", "--kind", "flow", "--demos", str(demo_dir), "--out", str(out),
+                     "--steps", "4", "--batch-size", "8", "--config", json.dumps(TINY_POLICY), "--no-progress"]) == 0
+    p = models.load_policy(out)
+    assert p.kind == "flow" and models.meta(p)["info"]["suite"] == "libero_goal"
+    pn = tmp_path / "pn"
+    assert cli.main(["train-panet", "--suite", "libero_goal", "--taxonomy", "no_hybrid", "--demos", str(demo_dir),
+                     "--out", str(pn), "--steps", "4", "--batch-size", "8", "--config", json.dumps(TINY_PANET),
+                     "--no-progress"]) == 0
+    assert models.load_panet(pn).taxonomy == "no_hybrid"
+
+
+def test_confusion_tables(tmp_path):
+    ev = {"confusion": np.eye(8, dtype=int).tolist(), "class_names": ["x"] * 8, "accuracy": 1.0, "train_accuracy": 1.0,
+          "n": 8, "errors": 0, "ambiguous_errors": 0, "accuracy_ambiguity_forgiven": 1.0}
+    confusion_tables("libero_goal", ev, tmp_path)
+    rows = (tmp_path / "libero_goal_confusion.csv").read_text().splitlines()
+    assert rows[0].startswith("true \\ predicted,Idle") and rows[1].startswith("Idle,100.0,0.0")
+    assert "| Pull+Rot. |" in (tmp_path / "libero_goal_confusion.md").read_text()
+
+
+def test_missing_checkpoint_is_a_checkpoint_error(tmp_path):
+    from prigo_harness.errors import CheckpointError
+
+    with pytest.raises(CheckpointError):
+        models.load_policy("libero_goal", "dp", root=tmp_path)
