@@ -1,10 +1,10 @@
 //! Deterministic DDIM (Song et al. 2021, eta = 0) with diffusers' `DDIMScheduler`
 //! update (leading spacing, set_alpha_to_one, use_clipped_model_output = False).
 
-use crate::ddpm::{DiffusionConfig, DiffusionGrid};
+use crate::ddpm::{DiffusionConfig, DiffusionGrid, DiffusionStep};
 use crate::error::Result;
 use crate::rng::Rng;
-use crate::sampler::{Scheduler, StepOutput};
+use crate::sampler::StepOutput;
 
 #[derive(Debug, Clone)]
 pub struct Ddim {
@@ -24,21 +24,13 @@ impl Ddim {
     }
 }
 
-impl Scheduler for Ddim {
-    fn n_steps(&self) -> usize {
-        self.grid.timesteps.len()
-    }
-
-    fn time(&self, i: usize) -> f64 {
-        self.grid.timesteps[i] as f64
-    }
-
-    fn noise_level(&self, i: usize) -> f64 {
-        self.grid.noise_level(i)
+impl DiffusionStep for Ddim {
+    fn grid(&self) -> &DiffusionGrid {
+        &self.grid
     }
 
     /// DDIM Eq. 12 with sigma = 0: x_prev = sqrt(ab_prev) a0 + sqrt(1 - ab_prev) eps.
-    fn step(&self, i: usize, sample: &[f64], model_output: &[f64], _rng: &mut Rng) -> StepOutput {
+    fn step_at(&self, i: usize, sample: &[f64], model_output: &[f64], _rng: &mut Rng) -> StepOutput {
         let (ab, ab_prev) = self.grid.alphas(i);
         let (x0, eps) = self.grid.clean_and_eps(ab, sample, model_output);
         let (sa, sb) = (ab_prev.sqrt(), (1.0 - ab_prev).sqrt());

@@ -87,6 +87,31 @@ impl DiffusionGrid {
     }
 }
 
+/// What distinguishes the diffusion samplers: the grid they share and their step.
+/// Every `DiffusionStep` is a [`Scheduler`] with the grid's timesteps and noise levels.
+pub(crate) trait DiffusionStep {
+    fn grid(&self) -> &DiffusionGrid;
+    fn step_at(&self, i: usize, sample: &[f64], model_output: &[f64], rng: &mut Rng) -> StepOutput;
+}
+
+impl<T: DiffusionStep> Scheduler for T {
+    fn n_steps(&self) -> usize {
+        self.grid().timesteps.len()
+    }
+
+    fn time(&self, i: usize) -> f64 {
+        self.grid().timesteps[i] as f64
+    }
+
+    fn noise_level(&self, i: usize) -> f64 {
+        self.grid().noise_level(i)
+    }
+
+    fn step(&self, i: usize, sample: &[f64], model_output: &[f64], rng: &mut Rng) -> StepOutput {
+        self.step_at(i, sample, model_output, rng)
+    }
+}
+
 /// DDPM (Ho et al. 2020), posterior mean and fixed-small variance.
 #[derive(Debug, Clone)]
 pub struct Ddpm {
@@ -113,23 +138,15 @@ impl Ddpm {
     }
 }
 
-impl Scheduler for Ddpm {
-    fn n_steps(&self) -> usize {
-        self.grid.timesteps.len()
-    }
-
-    fn time(&self, i: usize) -> f64 {
-        self.grid.timesteps[i] as f64
-    }
-
-    fn noise_level(&self, i: usize) -> f64 {
-        self.grid.noise_level(i)
+impl DiffusionStep for Ddpm {
+    fn grid(&self) -> &DiffusionGrid {
+        &self.grid
     }
 
     /// Posterior q(x_{t-1} | x_t, a0 hat) (DDPM Eq. 7):
     /// mean = sqrt(ab_prev) beta_t / (1 - ab_t) a0 + sqrt(alpha_t) (1 - ab_prev) / (1 - ab_t) x_t,
     /// variance = (1 - ab_prev) / (1 - ab_t) beta_t, with alpha_t = ab_t / ab_prev.
-    fn step(&self, i: usize, sample: &[f64], model_output: &[f64], rng: &mut Rng) -> StepOutput {
+    fn step_at(&self, i: usize, sample: &[f64], model_output: &[f64], rng: &mut Rng) -> StepOutput {
         let (ab, ab_prev) = self.grid.alphas(i);
         let (x0, _) = self.grid.clean_and_eps(ab, sample, model_output);
         let alpha = ab / ab_prev;
