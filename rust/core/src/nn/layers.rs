@@ -1,15 +1,109 @@
 //! Small building blocks shared by the policy U-Net and PANet, written with candle ops
 //! that all have a backward pass (candle's fused layer-norm and `mish` either lack one
 //! or overflow for large inputs).
+//!
+//! Sampling a chunk runs a forward pass per denoising step on tiny tensors, where the
+//! cost is the number of ops rather than arithmetic; so Mish and GroupNorm also have a
+//! fused single-op path, taken whenever no gradient is tracked (frozen weights).
 
-use candle_core::{Result, Tensor, D};
+use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor, D};
 use candle_nn::{Linear, Module, VarBuilder};
+
+fn softplus(x: f32) -> f32 {
+    x.max(0.0) + (-x.abs()).exp().ln_1p()
+}
+
+/// The contiguous f32 values of a custom op's input.
+fn values<'a>(s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&s.as_slice::<f32>()?[a..b]),
+        None => candle_core::bail!("fused op on a non-contiguous tensor"),
+    }
+}
+
+struct FusedMish;
+
+impl CustomOp1 for FusedMish {
+    fn name(&self) -> &'static str {
+        "fused-mish"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let out = values(s, l)?.iter().map(|&x| x * softplus(x).tanh()).collect();
+        Ok((CpuStorage::F32(out), l.shape().clone()))
+    }
+}
 
 /// Mish(x) = x tanh(softplus(x)), with softplus(x) = relu(x) + ln(1 + e^-|x|) so that
 /// neither the value nor the gradient overflows.
 pub fn mish(x: &Tensor) -> Result<Tensor> {
+    if !x.track_op() && x.dtype() == candle_core::DType::F32 {
+        return x.contiguous()?.apply_op1_no_bwd(&FusedMish);
+    }
     let softplus = (x.relu()? + (x.abs()?.neg()?.exp()? + 1.0)?.log()?)?;
     x * softplus.tanh()?
+}
+
+/// Normalises each of `groups` contiguous blocks of every batch row to zero mean and
+/// unit variance (GroupNorm without its affine part).
+struct FusedGroupNorm {
+    groups: usize,
+    eps: f32,
+}
+
+impl CustomOp1 for FusedGroupNorm {
+    fn name(&self) -> &'static str {
+        "fused-group-norm"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = values(s, l)?;
+        let per = x.len() / (l.dims()[0] * self.groups);
+        let mut out = Vec::with_capacity(x.len());
+        for g in x.chunks(per) {
+            let mean = g.iter().sum::<f32>() / per as f32;
+            let var = g.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / per as f32;
+            let inv = 1.0 / (var + self.eps).sqrt();
+            out.extend(g.iter().map(|v| (v - mean) * inv));
+        }
+        Ok((CpuStorage::F32(out), l.shape().clone()))
+    }
+}
+
+/// GroupNorm over (B, C, L) inputs, with the parameter names of candle's.
+#[derive(Debug, Clone)]
+pub struct GroupNorm {
+    weight: Tensor,
+    bias: Tensor,
+    groups: usize,
+}
+
+impl GroupNorm {
+    pub fn new(groups: usize, channels: usize, vb: VarBuilder) -> Result<Self> {
+        if groups == 0 || channels % groups != 0 {
+            candle_core::bail!("{channels} channels do not split into {groups} groups");
+        }
+        Ok(GroupNorm {
+            weight: vb.get_with_hints(channels, "weight", candle_nn::init::ONE)?,
+            bias: vb.get_with_hints(channels, "bias", candle_nn::init::ZERO)?,
+            groups,
+        })
+    }
+}
+
+impl Module for GroupNorm {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let (b, c, l) = x.dims3()?;
+        let normed = if !x.track_op() && x.dtype() == candle_core::DType::F32 {
+            x.contiguous()?.apply_op1_no_bwd(&FusedGroupNorm { groups: self.groups, eps: 1e-5 })?
+        } else {
+            let g = x.reshape((b, self.groups, (c / self.groups) * l))?;
+            let gc = g.broadcast_sub(&g.mean_keepdim(2)?)?;
+            let var = gc.sqr()?.mean_keepdim(2)?;
+            gc.broadcast_div(&(var + 1e-5)?.sqrt()?)?.reshape((b, c, l))?
+        };
+        normed.broadcast_mul(&self.weight.reshape((1, c, 1))?)?.broadcast_add(&self.bias.reshape((1, c, 1))?)
+    }
 }
 
 /// Sinusoidal embedding of a (B,) vector of times: (B, dim), sin then cos.

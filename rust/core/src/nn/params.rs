@@ -117,15 +117,6 @@ impl WeightDtype {
 /// Named f32 weights: what a trained network is, independent of candle's `Var`s.
 pub type Weights = HashMap<String, Tensor>;
 
-/// A snapshot of the current values of `params`.
-pub fn snapshot(params: &SeededParams) -> Result<Weights> {
-    params
-        .vars()
-        .into_iter()
-        .map(|(k, v)| Ok((k, v.as_tensor().copy().map_err(nn_err("snapshot"))?)))
-        .collect()
-}
-
 /// A builder that reads `weights` (f32) and fails on a missing name or a shape mismatch.
 pub fn frozen_builder(weights: &Weights) -> VarBuilder<'static> {
     VarBuilder::from_tensors(weights.clone(), DType::F32, &Device::Cpu)

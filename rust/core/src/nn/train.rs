@@ -87,7 +87,9 @@ pub fn fit(params: &SeededParams, cfg: &OptimConfig, mut loss: impl FnMut(usize,
         },
     )
     .map_err(nn_err("optimizer"))?;
-    let mut ema: Vec<Tensor> = vars.iter().map(|(_, v)| v.as_tensor().copy()).collect::<candle_core::Result<_>>().map_err(nn_err("ema"))?;
+    // Detached: an EMA built from Var-backed tensors would otherwise keep the op graph
+    // of every past update alive (memory grows with each step).
+    let mut ema: Vec<Tensor> = vars.iter().map(|(_, v)| v.as_tensor().copy().map(|t| t.detach())).collect::<candle_core::Result<_>>().map_err(nn_err("ema"))?;
     let mut rng = Rng::new(cfg.seed ^ 0x7472_6169_6e00);
     let mut log = Vec::new();
     let (mut window_sum, mut window_n) = (0.0, 0usize);
@@ -101,7 +103,7 @@ pub fn fit(params: &SeededParams, cfg: &OptimConfig, mut loss: impl FnMut(usize,
         opt.backward_step(&l).map_err(nn_err("backward"))?;
         let decay = cfg.ema_decay.min((1.0 + step as f64) / (10.0 + step as f64));
         for (e, (_, v)) in ema.iter_mut().zip(&vars) {
-            *e = ((&*e * decay).map_err(nn_err("ema"))? + (v.as_tensor() * (1.0 - decay)).map_err(nn_err("ema"))?).map_err(nn_err("ema"))?;
+            *e = ((&*e * decay).map_err(nn_err("ema"))? + (v.as_tensor().detach() * (1.0 - decay)).map_err(nn_err("ema"))?).map_err(nn_err("ema"))?.detach();
         }
         window_sum += value;
         window_n += 1;

@@ -3,9 +3,9 @@
 //! concatenated with a global (observation) condition. Input and output are action
 //! chunks (B, H, A); H must be divisible by 2^(levels - 1).
 
-use crate::nn::layers::{mish, sinusoidal, Conv1d};
+use crate::nn::layers::{mish, sinusoidal, Conv1d, GroupNorm};
 use candle_core::{Result, Tensor};
-use candle_nn::{GroupNorm, Linear, Module, VarBuilder};
+use candle_nn::{Linear, Module, VarBuilder};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -46,7 +46,7 @@ impl ConvBlock {
     fn new(c_in: usize, c_out: usize, cfg: &UnetConfig, vb: VarBuilder) -> Result<Self> {
         Ok(ConvBlock {
             conv: Conv1d::new(c_in, c_out, cfg.kernel_size, cfg.kernel_size / 2, 1, vb.pp("conv"))?,
-            norm: candle_nn::group_norm(cfg.n_groups.min(c_out), c_out, 1e-5, vb.pp("norm"))?,
+            norm: GroupNorm::new(cfg.n_groups.min(c_out), c_out, vb.pp("norm"))?,
         })
     }
 
@@ -82,9 +82,10 @@ impl ResBlock {
         })
     }
 
+    /// `cond` is the already Mish-activated condition (shared by every block).
     fn forward(&self, x: &Tensor, cond: &Tensor) -> Result<Tensor> {
         let h = self.first.forward(x)?;
-        let film = self.film.forward(&mish(cond)?)?.unsqueeze(2)?;
+        let film = self.film.forward(cond)?.unsqueeze(2)?;
         let scale = film.narrow(1, 0, self.c_out)?;
         let bias = film.narrow(1, self.c_out, self.c_out)?;
         let h = self.second.forward(&h.broadcast_mul(&scale)?.broadcast_add(&bias)?)?;
@@ -169,7 +170,7 @@ impl ConditionalUnet1d {
     pub fn forward(&self, sample: &Tensor, t: &Tensor, global_cond: &Tensor) -> Result<Tensor> {
         let temb = sinusoidal(&(t * self.cfg.time_scale)?, self.cfg.time_embed_dim)?;
         let temb = self.time_mlp.1.forward(&mish(&self.time_mlp.0.forward(&temb)?)?)?;
-        let cond = Tensor::cat(&[&temb, global_cond], 1)?;
+        let cond = mish(&Tensor::cat(&[&temb, global_cond], 1)?)?;
         let mut x = sample.transpose(1, 2)?.contiguous()?;
         let mut skips = Vec::new();
         for level in &self.down {
