@@ -82,6 +82,38 @@ def record_episode(env: Any, init_state: int, noise: float, seed: int) -> dict[s
     return out
 
 
+def chain_segments(env: Any, noise: float, seed: int) -> list[dict[str, Any]]:
+    """Runs the subtask experts through the env's chain and cuts the episode at subtask
+    boundaries: one demo per completed subtask, with that subtask's instruction (as
+    CALVIN trains on single-instruction segments)."""
+    from .envs.experts import Expert
+
+    obs, info = env.reset(seed=seed, options={"init_state": 0})
+    expert = Expert(env, noise=noise, seed=seed)
+    segments: list[dict[str, Any]] = []
+    cur: dict[str, Any] = {"actions": [], "states": [], "rewards": [], "dones": [], "obs": {k: [] for k in obs}}
+    task, instruction = info["subtask"], info["instruction"]
+    while True:
+        for k in obs:
+            cur["obs"][k].append(obs[k])
+        cur["states"].append(env.sim_env.sim.get_state().flatten())
+        a = expert.act(obs)
+        obs, r, term, trunc, info = env.step(a)
+        cur["actions"].append(a)
+        cur["rewards"].append(r)
+        finished = r > 0  # a subtask completed on this step
+        cur["dones"].append(int(finished))
+        if finished:
+            seg = {k: np.asarray(v) for k, v in cur.items() if k != "obs"}
+            seg["obs"] = {k: np.asarray(v) for k, v in cur["obs"].items()}
+            seg.update(task=task, instruction=instruction, success=True)
+            segments.append(seg)
+            cur = {"actions": [], "states": [], "rewards": [], "dones": [], "obs": {k: [] for k in obs}}
+            task, instruction = info["subtask"], info["instruction"]
+        if term or trunc:
+            return segments
+
+
 def write_demo(group: Any, ep: dict[str, Any], labels: np.ndarray | None, attrs: dict[str, Any]) -> None:
     """Writes one episode into an (empty) HDF5 group."""
     group.create_dataset("actions", data=ep["actions"].astype(np.float32))
@@ -126,6 +158,8 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.episodes <= 0:
         raise ConfigError(f"--episodes must be positive, got {args.episodes}")
+    if args.suite == "chains":
+        return chains_main(args)
     suite = load_suite(args.suite)
     keys = args.tasks if args.tasks else [t.name for t in suite.tasks]
     tasks = [suite.task(int(k) if str(k).isdigit() else k) for k in keys]
@@ -177,6 +211,47 @@ def main(argv: list[str] | None = None) -> int:
             env.close()
         data.attrs["total"] = sum(int(data[k].attrs["num_samples"]) for k in data if k.startswith("demo_"))
     bar.close()
+    print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
+def chains_main(args: argparse.Namespace) -> int:
+    """Chain demos: ``--episodes`` chains taken from the end of ``suites/chains.json``
+    (evaluation runs the first ones), cut into one demo per completed subtask."""
+    import h5py
+    from tqdm import tqdm
+
+    from .envs.chains import ChainEnv, load_chains
+
+    thr = {k: getattr(args, k) for k in DEFAULT_THRESHOLDS}
+    args.out.mkdir(parents=True, exist_ok=True)
+    suffix = "" if args.variant == "nominal" else f"_{args.variant}"
+    path = args.out / f"chains{suffix}.hdf5"
+    n = len(load_chains())
+    with h5py.File(path, "a") as f:
+        data = f.require_group("data")
+        data.attrs.update(suite="chains", variant=args.variant, label_thresholds=json.dumps(thr))
+        data.attrs["env_args"] = json.dumps({"env_name": "prigo/chains-v0", "type": "gymnasium", "controller": "OSC_POSE", "control_freq": 20})
+        next_id = len([k for k in data if k.startswith("demo_")])
+        for i in tqdm(range(args.episodes), desc="demos chains", disable=args.no_progress, file=sys.stderr):
+            chain = n - 1 - i
+            env = ChainEnv(chain, variant=args.variant, render=args.render)
+            seed = args.seed * 100_003 + chain
+            for seg in chain_segments(env, args.noise, seed):
+                labels = None if args.no_labels else label_actions(seg["actions"].astype(np.float64), **thr)
+                name = f"demo_{next_id}"
+                try:
+                    write_demo(data.create_group(name), seg, labels, {
+                        "task": seg["task"], "instruction": seg["instruction"], "chain": chain,
+                        "init_state": 0, "success": True, "noise": args.noise, "seed": seed,
+                    })
+                except BaseException:
+                    del data[name]
+                    raise
+                f.flush()
+                next_id += 1
+            env.close()
+        data.attrs["total"] = sum(int(data[k].attrs["num_samples"]) for k in data if k.startswith("demo_"))
     print(f"wrote {path}", file=sys.stderr)
     return 0
 

@@ -1,0 +1,20 @@
+"""Chain demonstrations: one HDF5 demo per completed subtask, with its instruction."""
+
+import h5py
+
+from prigo_harness.demos import main
+from prigo_harness.envs.chains import load_chains
+
+
+def test_chain_demos_are_cut_at_subtask_boundaries(tmp_path):
+    assert main(["--suite", "chains", "--episodes", "1", "--out", str(tmp_path), "--no-progress"]) == 0
+    chain = load_chains()[-1]
+    with h5py.File(tmp_path / "chains.hdf5") as f:
+        demos = [f["data"][k] for k in sorted(f["data"], key=lambda k: int(k.split("_")[1]))]
+        assert 1 <= len(demos) <= 5
+        assert [d.attrs["task"] for d in demos] == list(chain[: len(demos)])
+        for d in demos:
+            n = d.attrs["num_samples"]
+            assert d["actions"].shape == (n, 7) and d["labels"].shape == (n,)
+            assert d["dones"][-1] == 1 and d["dones"][:-1].sum() == 0
+            assert d["obs"]["object_state"].shape[0] == n and d.attrs["instruction"]
