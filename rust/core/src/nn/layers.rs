@@ -206,30 +206,52 @@ impl Module for FeedForward {
     }
 }
 
-/// Conv1d whose zero padding is applied to the input before a padding-free conv:
-/// candle's conv1d backward underflows when the kernel is wider than a padded short
-/// sequence (kernel 5 at the U-Net's innermost length 4).
+/// Conv1d. Stride 1 runs as an explicit unfold (k shifted slices) and one matmul,
+/// because candle 0.11's conv1d input gradient is wrong for kernel 5 on batches > 1
+/// (checked against finite differences); strided convs use candle's, whose gradient is
+/// right there.
 #[derive(Debug, Clone)]
 pub struct Conv1d {
     conv: candle_nn::Conv1d,
+    kernel: usize,
     padding: usize,
+    stride: usize,
 }
 
 impl Conv1d {
     pub fn new(c_in: usize, c_out: usize, kernel: usize, padding: usize, stride: usize, vb: VarBuilder) -> Result<Self> {
-        let cfg = candle_nn::Conv1dConfig { stride, ..Default::default() };
+        let cfg = candle_nn::Conv1dConfig { stride, padding, ..Default::default() };
         Ok(Conv1d {
             conv: candle_nn::conv1d(c_in, c_out, kernel, cfg, vb)?,
+            kernel,
             padding,
+            stride,
         })
     }
 }
 
 impl Module for Conv1d {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        if self.padding == 0 {
+        if self.stride != 1 {
             return self.conv.forward(x);
         }
-        self.conv.forward(&x.pad_with_zeros(2, self.padding, self.padding)?)
+        let (_, c_in, l) = x.dims3()?;
+        let xp = if self.padding > 0 { x.pad_with_zeros(2, self.padding, self.padding)? } else { x.clone() };
+        let l_out = l + 2 * self.padding + 1 - self.kernel;
+        // cols[b, j * c_in + c, t] = xp[b, c, t + j]; the weight is laid out to match.
+        let cols = if self.kernel == 1 {
+            xp
+        } else {
+            let shifted: Vec<Tensor> = (0..self.kernel).map(|j| xp.narrow(2, j, l_out)).collect::<Result<_>>()?;
+            Tensor::cat(&shifted, 1)?
+        };
+        let w = self.conv.weight();
+        let c_out = w.dim(0)?;
+        let w = w.permute((0, 2, 1))?.reshape((c_out, self.kernel * c_in))?;
+        let y = w.broadcast_matmul(&cols)?;
+        match self.conv.bias() {
+            Some(b) => y.broadcast_add(&b.reshape((1, c_out, 1))?),
+            None => Ok(y),
+        }
     }
 }
