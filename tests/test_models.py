@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from prigo_harness.obs import ObsHistory, state_vector
 from prigo_harness import _core, models
 from prigo_harness.core import Guidance
 from prigo_harness.errors import CheckpointError, ConfigError, ShapeError
@@ -128,11 +129,13 @@ def test_panet_trains_predicts_and_is_deterministic(data, tmp_path):
 def test_obs_history_and_state_vector():
     obs = {"robot0_eef_pos": np.ones(3), "robot0_eef_quat": np.zeros(4), "robot0_gripper_qpos": np.zeros(2),
            "object_state": np.arange(5.0), "robot0_joint_pos": np.zeros(7)}
-    h = models.ObsHistory(2)
-    first = h.push(obs)
-    assert first.shape == (2, 14) and np.array_equal(first[0], first[1])
-    obs2 = dict(obs, robot0_eef_pos=np.zeros(3))
-    second = h.push(obs2)
+    h = ObsHistory(2, object_dim=7)
+    h.reset(obs)
+    first = h.array()
+    assert first.shape == (2, 16) and np.array_equal(first[0], first[1])
+    assert first[0, -2:].tolist() == [0.0, 0.0]  # object_state zero-padded to the model's width
+    h.push(dict(obs, robot0_eef_pos=np.zeros(3)))
+    second = h.array()
     assert np.array_equal(second[0], first[1]) and second[1, 0] == 0.0
     with pytest.raises(ConfigError):
-        models.state_vector({"robot0_eef_pos": np.ones(3)})
+        state_vector({"robot0_eef_pos": np.ones(3)}, object_dim=7)

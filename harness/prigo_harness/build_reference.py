@@ -27,7 +27,7 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from .models import CHECKPOINTS, TAXONOMIES, ObsHistory, meta
+from .models import CHECKPOINTS, TAXONOMIES, meta
 from .train import KINDS, PANET_LR, PANET_STEPS, POLICY_STEPS, SUITES, DemoArrays, read_demos, train_panet, train_policy
 
 #: The paper's Fig. 3 labels of the full taxonomy.
@@ -75,31 +75,25 @@ def confusion_tables(suite: str, ev: dict[str, Any], out: Path) -> None:
 
 
 def unguided_success(policy: Any, suite: str, inits: Sequence[int], seed: int = 0) -> dict[str, float]:
-    """Success rate per task of ``policy`` on the given nominal init states (executing
-    ``n_action_steps`` of each chunk, sampler defaults: DDIM-10 / Euler-10)."""
+    """Success rate per task of ``policy`` (unguided, through the harness's wrapper with
+    its default sampler: DDIM-10 / Euler-10) on the given nominal init states."""
     from .envs.gym_env import SuiteEnv
     from .envs.spec import load_suite
+    from .native import NativeChunkPolicy
+    from .wrapper import PrimitiveGuidanceWrapper
 
     out = {}
     for task in load_suite(suite).tasks:
-        env = SuiteEnv(suite, task.index)
+        w = PrimitiveGuidanceWrapper(SuiteEnv(suite, task.index), NativeChunkPolicy(policy), n_action_steps=policy.n_action_steps)
         wins = 0
         for i in inits:
-            obs, info = env.reset(seed=seed + i, options={"init_state": i})
-            hist = ObsHistory(policy.n_obs_steps)
-            h = hist.push(obs)
-            done, k = False, 0
+            w.reset(seed=seed + i, options={"init_state": i})
+            done, info = False, {}
             while not done:
-                chunk, _ = policy.sample_chunk(h[None], [task.instruction], seed=seed * 1_000_003 + i * 1009 + k)
-                for a in chunk[0, : policy.n_action_steps]:
-                    obs, _, term, trunc, info = env.step(np.clip(a, -1.0, 1.0))
-                    h = hist.push(obs)
-                    done = term or trunc
-                    if done:
-                        break
-                k += 1
+                _, _, term, trunc, info = w.step(None)
+                done = term or trunc
             wins += bool(info["is_success"])
-        env.close()
+        w.close()
         out[task.name] = wins / max(len(inits), 1)
     return out
 

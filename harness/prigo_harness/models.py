@@ -5,21 +5,22 @@ plus ``<stem>.safetensors`` (weights); ``checkpoints/<suite>/`` holds ``dp``, ``
 ``panet_full``, ``panet_no_push_pull`` and ``panet_no_hybrid``. A missing, truncated,
 corrupt or mismatched file raises :class:`~prigo_harness.errors.CheckpointError`.
 
-Observations are the environment's dict; the networks see :func:`state_vector` of it
-(end-effector position and quaternion, finger positions, object state), the last
-``n_obs_steps`` of them (:class:`ObsHistory`).
+Observations are the environment's dict; the networks see
+:func:`prigo_harness.obs.state_vector` of it (end-effector position and quaternion,
+finger positions, object state zero-padded to the model's width), the last
+``n_obs_steps`` of them (:class:`prigo_harness.obs.ObsHistory`); at evaluation
+:mod:`prigo_harness.native` puts them behind the wrapper's protocols.
 
 Example:
     >>> from prigo_harness import models
     >>> policy = models.load_policy("libero_goal", "fp")            # doctest: +SKIP
-    >>> hist = models.ObsHistory(policy.n_obs_steps)                 # doctest: +SKIP
-    >>> chunk, _ = policy.sample_chunk(hist.push(obs)[None], [instr])  # doctest: +SKIP
+    >>> policy.horizon, policy.n_obs_steps                            # doctest: +SKIP
+    (16, 2)
 """
 
 from __future__ import annotations
 
 import json
-from collections import deque
 from pathlib import Path
 from typing import Any, Mapping, Optional, Sequence, Union
 
@@ -31,42 +32,12 @@ from .errors import CheckpointError, ConfigError
 NativePolicy = _core.NativePolicy
 PANet = _core.PANet
 
-#: Observation keys concatenated into the network input, in order.
-OBS_KEYS = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "object_state")
 POLICY_KINDS = ("dp", "fp")
 TAXONOMIES = ("full", "no_push_pull", "no_hybrid")
 #: The repository's checkpoint directory.
 CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
 
 PathLike = Union[str, Path]
-
-
-def state_vector(obs: Mapping[str, Any], keys: Sequence[str] = OBS_KEYS) -> np.ndarray:
-    """The flat float64 observation state of one env observation."""
-    try:
-        return np.concatenate([np.asarray(obs[k], dtype=np.float64).ravel() for k in keys])
-    except KeyError as e:
-        raise ConfigError(f"observation has no key {e.args[0]!r}; it has {sorted(obs)}") from None
-
-
-class ObsHistory:
-    """The last ``n`` state vectors, oldest first; the first one fills the history."""
-
-    def __init__(self, n: int, keys: Sequence[str] = OBS_KEYS) -> None:
-        self.n, self.keys = n, tuple(keys)
-        self._buf: deque[np.ndarray] = deque(maxlen=n)
-
-    def reset(self) -> None:
-        self._buf.clear()
-
-    def push(self, obs: Mapping[str, Any]) -> np.ndarray:
-        """Adds ``obs``; returns the history as an ``n x D`` array."""
-        s = state_vector(obs, self.keys)
-        if not self._buf:
-            self._buf.extend([s] * self.n)
-        else:
-            self._buf.append(s)
-        return np.stack(self._buf)
 
 
 def checkpoint_path(suite: str, name: str, root: Optional[PathLike] = None) -> Path:

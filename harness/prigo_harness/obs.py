@@ -21,7 +21,7 @@ from typing import Deque, Mapping
 
 import numpy as np
 
-from .errors import ShapeError
+from .errors import ConfigError, ShapeError
 
 PROPRIO_KEYS = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
 PROPRIO_DIM = 9
@@ -29,6 +29,9 @@ PROPRIO_DIM = 9
 
 def state_vector(obs: Mapping[str, np.ndarray], object_dim: int) -> np.ndarray:
     """The policy input of one observation (float64, PROPRIO_DIM + object_dim)."""
+    missing = [k for k in (*PROPRIO_KEYS, "object_state") if k not in obs]
+    if missing:
+        raise ConfigError(f"observation lacks {missing}; it has {sorted(obs)}")
     parts = [np.asarray(obs[k], dtype=np.float64).reshape(-1) for k in PROPRIO_KEYS]
     obj = np.asarray(obs["object_state"], dtype=np.float64).reshape(-1)
     if obj.shape[0] > object_dim:

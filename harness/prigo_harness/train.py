@@ -32,7 +32,8 @@ import numpy as np
 
 from . import _core
 from .errors import CheckpointError, ConfigError
-from .models import OBS_KEYS, TAXONOMIES, meta
+from .models import TAXONOMIES, meta
+from .obs import PROPRIO_KEYS, state_vectors
 
 SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_long")
 KINDS = {"diffusion": "dp", "flow": "fp"}
@@ -56,7 +57,7 @@ class DemoArrays:
     source: str
 
     def info(self) -> str:
-        return json.dumps({"suite": self.suite, "source": self.source, "obs_keys": list(OBS_KEYS),
+        return json.dumps({"suite": self.suite, "source": self.source, "obs_keys": [*PROPRIO_KEYS, "object_state"],
                            "episodes": len(self.episode_ends), "tasks": sorted(set(self.tasks))})
 
 
@@ -72,7 +73,7 @@ def read_demos(path: Path, episodes_per_task: Optional[int] = None) -> DemoArray
     ``episodes_per_task`` of each task)."""
     import h5py
 
-    obs, acts, ends, instr, tasks = [], [], [], [], []
+    raw, acts, ends, instr, tasks = [], [], [], [], []
     per_task: dict[str, int] = {}
     try:
         with h5py.File(path, "r") as f:
@@ -86,15 +87,18 @@ def read_demos(path: Path, episodes_per_task: Optional[int] = None) -> DemoArray
                 if episodes_per_task is not None and per_task.get(task, 0) >= episodes_per_task:
                     continue
                 per_task[task] = per_task.get(task, 0) + 1
-                obs.append(np.concatenate([np.asarray(g["obs"][key], dtype=np.float64) for key in OBS_KEYS], axis=1))
+                raw.append({k: np.asarray(g["obs"][k]) for k in (*PROPRIO_KEYS, "object_state")})
                 acts.append(np.asarray(g["actions"], dtype=np.float64))
                 ends.append(sum(len(a) for a in acts))
                 instr.append(str(g.attrs["instruction"]))
                 tasks.append(task)
     except (OSError, KeyError) as e:
         raise CheckpointError(f"cannot read demonstrations {path}: {e}") from e
-    if not obs:
+    if not raw:
         raise ConfigError(f"{path} holds no demonstrations")
+    # Tasks of a suite may hold different numbers of objects: pad to the widest.
+    object_dim = max(r["object_state"].shape[1] for r in raw)
+    obs = [state_vectors(r, object_dim) for r in raw]
     return DemoArrays(suite, np.concatenate(obs), np.concatenate(acts), ends, instr, tasks,
                       (float(thr["trans"]), float(thr["rot"]), float(thr["grip"])), str(path))
 
