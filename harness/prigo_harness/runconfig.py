@@ -7,7 +7,7 @@ seed and initial noise, and so pair exactly (common random numbers).
 
 Example:
     >>> from prigo_harness.runconfig import resolve, episodes
-    >>> cfg = resolve("quick", {"suites": ["libero_goal"], "init_states": 1})
+    >>> cfg = resolve("quick", {"suites": ["libero_goal"], "init_states": 1, "policies": ["fp"]})
     >>> len(episodes(cfg))   # 10 tasks x 1 init state x 1 policy x 2 arms
     20
 """

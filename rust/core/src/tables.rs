@@ -33,7 +33,7 @@ pub struct Table {
 
 impl Table {
     pub fn markdown(&self) -> String {
-        let mut s = format!("## {}\n\n| {} |\n|{}|\n", self.title, self.header.join(" | "), "---|".repeat(self.header.len()));
+        let mut s = format!("## {}\n\n| {} |\n|{}\n", self.title, self.header.join(" | "), "---|".repeat(self.header.len()));
         for r in &self.rows {
             s.push_str(&format!("| {} |\n", r.join(" | ")));
         }

@@ -86,6 +86,7 @@ fn files_round_trip() {
     assert!(csv.lines().next().unwrap().starts_with("policy,arm,Spatial"));
     let md = std::fs::read_to_string(dir.join("tables.md")).unwrap();
     assert!(md.contains("## Success rate"));
+    assert!(md.lines().all(|l| !l.ends_with("||")), "{md}");
     let js: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("tables.json")).unwrap()).unwrap();
     assert_eq!(js.as_array().unwrap().len(), t.len());
     std::fs::remove_dir_all(&dir).unwrap();
