@@ -3,4 +3,4 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-.venv/bin/python -m prigo_harness bench-core "$@"
+.venv/bin/python -m prigo_harness run "$@"

@@ -42,7 +42,7 @@ def plot_success(records: List[Dict[str, Any]], path: Path) -> bool:
         return False
     suites = sorted({g[0] for g in groups})
     series = sorted({(g[1], g[2]) for g in groups})
-    fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(suites), 3.6))
+    fig, ax = plt.subplots(figsize=(max(4.8, 1.6 + 1.4 * len(suites)), 3.6))
     width = 0.8 / len(series)
     for j, (policy, arm) in enumerate(series):
         xs, ys, lo, hi = [], [], [], []
@@ -61,7 +61,7 @@ def plot_success(records: List[Dict[str, Any]], path: Path) -> bool:
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 100)
     ax.legend(fontsize=7, ncol=2)
-    ax.set_title("Success rate, 95% Wilson intervals")
+    ax.set_title("Success rate, 95% Wilson intervals", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
