@@ -10,6 +10,10 @@ estimate least disturbed by other load on a shared machine.
    unguided wall time;
 3. the Rust-side cost of one denoising step, callback work excluded;
 4. how often the soft argmax agrees with the hard label, for both score variants.
+
+Run it as ``OPENBLAS_NUM_THREADS=1 python -m prigo_harness bench-core`` on an otherwise
+idle machine: the MLP's small matmuls gain nothing from BLAS threads and lose a lot when
+another process holds the cores.
 """
 
 from __future__ import annotations
@@ -111,7 +115,7 @@ def bench_ddpm(rounds: int) -> List[dict]:
             rounds,
         )
         x = np.zeros((b, H, A), np.float32)
-        cb = _mean_us(lambda: mlp(x, 50.0), 300)
+        cb = _interleaved({"mlp": lambda: mlp(x, 50.0)}, 100, rounds)["mlp"]
         rows.append(
             {
                 "B": b,
@@ -182,7 +186,7 @@ def render(loss, ddpm, step, agree, rust, seconds) -> str:
         "# Core benchmark",
         "",
         f"Command: `python -m prigo_harness bench-core` ({time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores, {cpu}, "
-        f"numpy {np.__version__}, prigo {_core.__version__}; {seconds:.0f} s). Medians of interleaved rounds.",
+        f"numpy {np.__version__}, prigo {_core.__version__}; {seconds:.0f} s, OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}). Best of interleaved rounds.",
         "",
         "## 1. Loss + gradient (H = 16, A = 7, paper scores, full taxonomy)",
         "",
