@@ -119,7 +119,8 @@ KINDS: dict[str, Kind] = {
     "milk": Kind(_mesh(MilkObject), grasp="box", grasp_dz=0.0, height=0.16),
     "bread": Kind(_mesh(BreadObject), grasp="box", grasp_dz=0.0, height=0.075),
     "lemon": Kind(_mesh(LemonObject), grasp="centre", grasp_dz=0.0, height=0.055),
-    "bottle": Kind(_mesh(BottleObject), grasp="centre", grasp_dz=0.0, height=0.157),
+    # Grasped 3 cm above its centre: at the centre the fingers slip on the taper (38/50).
+    "bottle": Kind(_mesh(BottleObject), grasp="centre", grasp_dz=0.03, height=0.157),
     "cube": Kind(_prim(BoxObject, (0.02, 0.02, 0.02)), grasp="box", height=0.04),
     "tower": Kind(_prim(BoxObject, (0.02, 0.02, 0.04)), grasp="box", grasp_dz=0.01, height=0.08),
     "bar": Kind(_prim(BoxObject, (0.018, 0.05, 0.018)), grasp="bar", height=0.036),
