@@ -9,24 +9,10 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any, Dict, List
 
-import numpy as np
-
+from ._core import wilson_interval
 from .recordio import RECORDS, read_records
 
 CLASSES = ["idle", "grasp", "release", "push", "pull", "rotation", "push+rot", "pull+rot"]
-Z95 = 1.959963984540054
-
-
-def wilson(k: int, n: int) -> tuple:
-    """The same interval as the Rust tables (``prigo_core::stats::wilson``)."""
-    if n == 0:
-        return 0.0, 1.0
-    p, z2 = k / n, Z95 * Z95
-    c = (p + z2 / (2 * n)) / (1 + z2 / n)
-    h = Z95 / (1 + z2 / n) * np.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
-    return max(0.0, c - h), min(1.0, c + h)
-
-
 def plot_success(records: List[Dict[str, Any]], path: Path) -> bool:
     import matplotlib
 
@@ -51,7 +37,7 @@ def plot_success(records: List[Dict[str, Any]], path: Path) -> bool:
             if not v:
                 continue
             k, n = sum(v), len(v)
-            a, b = wilson(k, n)
+            a, b = wilson_interval(k, n)
             xs.append(i + (j - (len(series) - 1) / 2) * width)
             ys.append(100 * k / n)
             lo.append(100 * (k / n - a))

@@ -32,5 +32,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(pose::absolute_to_delta, m)?)?;
     m.add_function(wrap_pyfunction!(pose::delta_to_absolute, m)?)?;
     m.add_function(wrap_pyfunction!(tables::write_tables, m)?)?;
+    m.add_function(wrap_pyfunction!(tables::wilson_interval, m)?)?;
     Ok(())
 }

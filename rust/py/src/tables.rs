@@ -19,3 +19,10 @@ pub fn write_tables(py: Python<'_>, records: &str, out_dir: &str) -> PyResult<St
         Ok(tables.iter().map(|t| t.markdown()).collect::<Vec<_>>().join("\n"))
     })
 }
+
+/// The 95% Wilson score interval of `k` successes in `n` trials, as the tables use it
+/// ((0, 1) when n = 0).
+#[pyfunction]
+pub fn wilson_interval(k: u64, n: u64) -> (f64, f64) {
+    prigo_core::stats::wilson(k, n, prigo_core::stats::Z95)
+}
