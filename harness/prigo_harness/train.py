@@ -35,11 +35,11 @@ from .errors import CheckpointError, ConfigError
 from .models import TAXONOMIES, meta
 from .obs import PROPRIO_KEYS, state_vectors
 
-SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_long")
+SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_long", "chains")
 KINDS = {"diffusion": "dp", "flow": "fp"}
 #: Training defaults of the shipped checkpoints (see results/reference.md).
-POLICY_STEPS = 4000
-PANET_STEPS = 3000
+POLICY_STEPS = 1500
+PANET_STEPS = 1000
 PANET_LR = 1e-3
 
 

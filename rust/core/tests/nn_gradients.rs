@@ -1,40 +1,73 @@
-//! Autograd of the hand-written layers against central finite differences (candle's own
-//! conv1d input gradient was found wrong for kernel 5 on batches > 1).
+//! Autograd of the hand-written layers (fused ops with their own backward, see
+//! `nn::fused`) against central finite differences, for the inputs and for every
+//! parameter (candle's own conv1d input gradient was found wrong for kernel 5 on
+//! batches > 1).
 
 use candle_core::{Device, Tensor, Var};
 use candle_nn::Module;
-use prigo_core::nn::layers::{mish, Conv1d, GroupNorm};
+use prigo_core::nn::layers::{mish, Conv1d, GroupNorm, Linear};
 use prigo_core::nn::params::SeededParams;
 
-fn check(name: &str, f: &dyn Fn(&Tensor) -> Tensor) {
+/// Compares d(sum(w * f(x)))/dv with central differences for v = x and each of `params`.
+fn check(name: &str, params: &[(String, Var)], shape: &[usize], f: &dyn Fn(&Tensor) -> Tensor) {
     let dev = Device::Cpu;
-    let shape = (2, 4, 8);
-    let x0: Vec<f32> = (0..64).map(|i| ((i * 37 % 11) as f32 - 5.0) / 3.0).collect();
+    let n: usize = shape.iter().product();
+    let x0: Vec<f32> = (0..n).map(|i| ((i * 37 % 11) as f32 - 5.0) / 3.0).collect();
     let x = Var::from_tensor(&Tensor::from_vec(x0.clone(), shape, &dev).unwrap()).unwrap();
     let y = f(x.as_tensor());
     let w = Tensor::from_vec((0..y.elem_count()).map(|i| (i % 7) as f32 - 3.0).collect::<Vec<f32>>(), y.shape(), &dev).unwrap();
-    let loss = |y: Tensor| (y * &w).unwrap().sum_all().unwrap();
-    let auto = loss(y).backward().unwrap().get(x.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
-    for i in [0usize, 5, 17, 40, 63] {
-        let at = |d: f32| {
-            let mut v = x0.clone();
-            v[i] += d;
-            loss(f(&Tensor::from_vec(v, shape, &dev).unwrap())).to_scalar::<f32>().unwrap()
-        };
-        let num = (at(1e-2) - at(-1e-2)) / 2e-2;
-        assert!((auto[i] - num).abs() < 2e-2 * num.abs().max(1.0), "{name}: d/dx[{i}] autograd {} vs numeric {num}", auto[i]);
+    let loss = |y: Tensor| (y * &w).unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+    let grads = (f(x.as_tensor()) * &w).unwrap().sum_all().unwrap().backward().unwrap();
+    let mut vars = vec![("x".to_string(), x.clone())];
+    vars.extend(params.iter().cloned());
+    for (vname, v) in &vars {
+        let auto = grads.get(v.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let v0 = v.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let picks: Vec<usize> = (0..v0.len()).step_by((v0.len() / 5).max(1)).take(6).collect();
+        for i in picks {
+            let at = |d: f32| {
+                let mut p = v0.clone();
+                p[i] += d;
+                v.set(&Tensor::from_vec(p, v.shape(), &dev).unwrap()).unwrap();
+                let out = loss(f(x.as_tensor()));
+                v.set(&Tensor::from_vec(v0.clone(), v.shape(), &dev).unwrap()).unwrap();
+                out
+            };
+            let num = (at(1e-2) - at(-1e-2)) / 2e-2;
+            assert!((auto[i] - num).abs() < 2e-2 * num.abs().max(1.0), "{name}: d/d{vname}[{i}] autograd {} vs numeric {num}", auto[i]);
+        }
     }
 }
 
 #[test]
 fn layer_gradients_match_finite_differences() {
-    let p = SeededParams::new(1);
-    let vb = p.builder();
-    let gn = GroupNorm::new(2, 4, vb.pp("gn")).unwrap();
-    let conv = Conv1d::new(4, 4, 5, 2, 1, vb.pp("conv")).unwrap();
-    let down = Conv1d::new(4, 4, 3, 1, 2, vb.pp("down")).unwrap();
-    check("mish", &|x| mish(x).unwrap());
-    check("group norm", &|x| gn.forward(x).unwrap());
-    check("conv k5", &|x| conv.forward(x).unwrap());
-    check("conv stride 2", &|x| down.forward(x).unwrap());
+    let layer = |pre: &str, make: &dyn Fn(candle_nn::VarBuilder) -> Box<dyn Module>| {
+        let p = SeededParams::new(1);
+        let m = make(p.builder().pp(pre));
+        (p.vars(), m)
+    };
+    let (gp, gn) = layer("gn", &|vb| Box::new(GroupNorm::new(2, 4, vb).unwrap()));
+    // A non-trivial affine part, so that the weight's gradient is not the bias's.
+    for (i, (_, v)) in gp.iter().enumerate() {
+        v.set(&((v.as_tensor() * (1.5 + i as f64)).unwrap() + 0.3).unwrap()).unwrap();
+    }
+    let (cp, conv) = layer("conv", &|vb| Box::new(Conv1d::new(4, 3, 5, 2, 1, vb).unwrap()));
+    let (dp, down) = layer("down", &|vb| Box::new(Conv1d::new(4, 4, 3, 1, 2, vb).unwrap()));
+    let (lp, lin) = layer("lin", &|vb| Box::new(Linear::new(8, 5, vb).unwrap()));
+    check("mish", &[], &[2, 4, 8], &|x| mish(x).unwrap());
+    check("group norm", &gp, &[2, 4, 8], &|x| gn.forward(x).unwrap());
+    check("conv k5", &cp, &[2, 4, 8], &|x| conv.forward(x).unwrap());
+    check("conv stride 2", &dp, &[2, 4, 8], &|x| down.forward(x).unwrap());
+    check("linear 3-d", &lp, &[2, 4, 8], &|x| lin.forward(x).unwrap());
+}
+
+/// Mish's value and gradient stay finite where the naive formula overflows.
+#[test]
+fn mish_is_finite_for_large_inputs() {
+    let x = Var::from_tensor(&Tensor::new(&[-200f32, -20.0, 0.0, 20.0, 200.0], &Device::Cpu).unwrap()).unwrap();
+    let y = mish(x.as_tensor()).unwrap();
+    let g = y.sum_all().unwrap().backward().unwrap().get(x.as_tensor()).unwrap().to_vec1::<f32>().unwrap();
+    let y = y.to_vec1::<f32>().unwrap();
+    assert!(y.iter().chain(&g).all(|v| v.is_finite()), "{y:?} {g:?}");
+    assert!((y[4] - 200.0).abs() < 1e-3 && (g[4] - 1.0).abs() < 1e-4 && g[0].abs() < 1e-6);
 }

@@ -6,68 +6,13 @@
 //! cost is the number of ops rather than arithmetic; so Mish and GroupNorm also have a
 //! fused single-op path, taken whenever no gradient is tracked (frozen weights).
 
-use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor, D};
-use candle_nn::{Linear, Module, VarBuilder};
+use crate::nn::fused;
+use candle_core::{DType, Result, Tensor, D};
+use candle_nn::{Module, VarBuilder};
 
-fn softplus(x: f32) -> f32 {
-    x.max(0.0) + (-x.abs()).exp().ln_1p()
-}
-
-/// The contiguous f32 values of a custom op's input.
-fn values<'a>(s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
-    match l.contiguous_offsets() {
-        Some((a, b)) => Ok(&s.as_slice::<f32>()?[a..b]),
-        None => candle_core::bail!("fused op on a non-contiguous tensor"),
-    }
-}
-
-struct FusedMish;
-
-impl CustomOp1 for FusedMish {
-    fn name(&self) -> &'static str {
-        "fused-mish"
-    }
-
-    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let out = values(s, l)?.iter().map(|&x| x * softplus(x).tanh()).collect();
-        Ok((CpuStorage::F32(out), l.shape().clone()))
-    }
-}
-
-/// Mish(x) = x tanh(softplus(x)), with softplus(x) = relu(x) + ln(1 + e^-|x|) so that
-/// neither the value nor the gradient overflows.
+/// Mish(x) = x tanh(softplus(x)), one fused op with its own backward.
 pub fn mish(x: &Tensor) -> Result<Tensor> {
-    if !x.track_op() && x.dtype() == candle_core::DType::F32 {
-        return x.contiguous()?.apply_op1_no_bwd(&FusedMish);
-    }
-    let softplus = (x.relu()? + (x.abs()?.neg()?.exp()? + 1.0)?.log()?)?;
-    x * softplus.tanh()?
-}
-
-/// Normalises each of `groups` contiguous blocks of every batch row to zero mean and
-/// unit variance (GroupNorm without its affine part).
-struct FusedGroupNorm {
-    groups: usize,
-    eps: f32,
-}
-
-impl CustomOp1 for FusedGroupNorm {
-    fn name(&self) -> &'static str {
-        "fused-group-norm"
-    }
-
-    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let x = values(s, l)?;
-        let per = x.len() / (l.dims()[0] * self.groups);
-        let mut out = Vec::with_capacity(x.len());
-        for g in x.chunks(per) {
-            let mean = g.iter().sum::<f32>() / per as f32;
-            let var = g.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / per as f32;
-            let inv = 1.0 / (var + self.eps).sqrt();
-            out.extend(g.iter().map(|v| (v - mean) * inv));
-        }
-        Ok((CpuStorage::F32(out), l.shape().clone()))
-    }
+    x.contiguous()?.apply_op1(fused::Mish)
 }
 
 /// GroupNorm over (B, C, L) inputs, with the parameter names of candle's.
@@ -93,17 +38,47 @@ impl GroupNorm {
 
 impl Module for GroupNorm {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let (b, c, l) = x.dims3()?;
-        let normed = if !x.track_op() && x.dtype() == candle_core::DType::F32 {
-            x.contiguous()?.apply_op1_no_bwd(&FusedGroupNorm { groups: self.groups, eps: 1e-5 })?
-        } else {
-            let g = x.reshape((b, self.groups, (c / self.groups) * l))?;
-            let gc = g.broadcast_sub(&g.mean_keepdim(2)?)?;
-            let var = gc.sqr()?.mean_keepdim(2)?;
-            gc.broadcast_div(&(var + 1e-5)?.sqrt()?)?.reshape((b, c, l))?
-        };
-        normed.broadcast_mul(&self.weight.reshape((1, c, 1))?)?.broadcast_add(&self.bias.reshape((1, c, 1))?)
+        x.contiguous()?.apply_op3(&self.weight, &self.bias, fused::GroupNorm { groups: self.groups })
     }
+}
+
+/// A dense layer with candle's parameter names and initialisation, whose bias gradient
+/// is one pass over the rows (see [`fused`]); inputs of any rank, features last.
+#[derive(Debug, Clone)]
+pub struct Linear {
+    weight: Tensor,
+    bias: Tensor,
+}
+
+impl Linear {
+    pub fn new(d_in: usize, d_out: usize, vb: VarBuilder) -> Result<Self> {
+        let l = candle_nn::linear(d_in, d_out, vb)?;
+        let bias = l.bias().cloned().ok_or_else(|| candle_core::Error::Msg("linear without bias".into()))?;
+        Ok(Linear { weight: l.weight().clone(), bias })
+    }
+}
+
+impl Module for Linear {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let dims = x.dims().to_vec();
+        let (k, lead) = match dims.split_last() {
+            Some((k, lead)) => (*k, lead),
+            None => candle_core::bail!("linear layer on a scalar"),
+        };
+        let rows: usize = lead.iter().product();
+        let y = x.contiguous()?.reshape((rows, k))?.matmul(&self.weight.t()?)?;
+        let mut shape = lead.to_vec();
+        shape.push(self.weight.dim(0)?);
+        add_bias(&y, &self.bias)?.reshape(shape)
+    }
+}
+
+/// x + bias along the last dimension.
+fn add_bias(x: &Tensor, bias: &Tensor) -> Result<Tensor> {
+    if x.dtype() != DType::F32 {
+        return x.broadcast_add(bias);
+    }
+    x.contiguous()?.apply_op2(&bias.contiguous()?, fused::BiasAdd)
 }
 
 /// Sinusoidal embedding of a (B,) vector of times: (B, dim), sin then cos.
@@ -158,10 +133,10 @@ impl Attention {
             candle_core::bail!("attention width {dim} is not a multiple of {heads} heads");
         }
         Ok(Attention {
-            q: candle_nn::linear(dim, dim, vb.pp("q"))?,
-            k: candle_nn::linear(dim, dim, vb.pp("k"))?,
-            v: candle_nn::linear(dim, dim, vb.pp("v"))?,
-            o: candle_nn::linear(dim, dim, vb.pp("o"))?,
+            q: Linear::new(dim, dim, vb.pp("q"))?,
+            k: Linear::new(dim, dim, vb.pp("k"))?,
+            v: Linear::new(dim, dim, vb.pp("v"))?,
+            o: Linear::new(dim, dim, vb.pp("o"))?,
             heads,
         })
     }
@@ -194,8 +169,8 @@ pub struct FeedForward {
 impl FeedForward {
     pub fn new(dim: usize, hidden: usize, vb: VarBuilder) -> Result<Self> {
         Ok(FeedForward {
-            up: candle_nn::linear(dim, hidden, vb.pp("up"))?,
-            down: candle_nn::linear(hidden, dim, vb.pp("down"))?,
+            up: Linear::new(dim, hidden, vb.pp("up"))?,
+            down: Linear::new(hidden, dim, vb.pp("down"))?,
         })
     }
 }
@@ -206,13 +181,13 @@ impl Module for FeedForward {
     }
 }
 
-/// Conv1d. Stride 1 runs as an explicit unfold (k shifted slices) and one matmul,
-/// because candle 0.11's conv1d input gradient is wrong for kernel 5 on batches > 1
-/// (checked against finite differences); strided convs use candle's, whose gradient is
-/// right there.
+/// Conv1d as an explicit unfold (k shifted slices) and one 2-D matmul, strided convs by
+/// keeping every stride-th output: candle 0.11's conv1d gradients are wrong for kernel 5
+/// on batches > 1 (input) and for stride 2 (weight), checked against finite differences.
 #[derive(Debug, Clone)]
 pub struct Conv1d {
-    conv: candle_nn::Conv1d,
+    weight: Tensor,
+    bias: Option<Tensor>,
     kernel: usize,
     padding: usize,
     stride: usize,
@@ -220,38 +195,43 @@ pub struct Conv1d {
 
 impl Conv1d {
     pub fn new(c_in: usize, c_out: usize, kernel: usize, padding: usize, stride: usize, vb: VarBuilder) -> Result<Self> {
+        if stride == 0 {
+            candle_core::bail!("conv1d stride must be > 0");
+        }
         let cfg = candle_nn::Conv1dConfig { stride, padding, ..Default::default() };
-        Ok(Conv1d {
-            conv: candle_nn::conv1d(c_in, c_out, kernel, cfg, vb)?,
-            kernel,
-            padding,
-            stride,
-        })
+        let conv = candle_nn::conv1d(c_in, c_out, kernel, cfg, vb)?;
+        Ok(Conv1d { weight: conv.weight().clone(), bias: conv.bias().cloned(), kernel, padding, stride })
     }
 }
 
 impl Module for Conv1d {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        if self.stride != 1 {
-            return self.conv.forward(x);
-        }
-        let (_, c_in, l) = x.dims3()?;
+        let (b, c_in, l) = x.dims3()?;
         let xp = if self.padding > 0 { x.pad_with_zeros(2, self.padding, self.padding)? } else { x.clone() };
-        let l_out = l + 2 * self.padding + 1 - self.kernel;
-        // cols[b, j * c_in + c, t] = xp[b, c, t + j]; the weight is laid out to match.
-        let cols = if self.kernel == 1 {
-            xp
-        } else {
-            let shifted: Vec<Tensor> = (0..self.kernel).map(|j| xp.narrow(2, j, l_out)).collect::<Result<_>>()?;
-            Tensor::cat(&shifted, 1)?
-        };
-        let w = self.conv.weight();
-        let c_out = w.dim(0)?;
-        let w = w.permute((0, 2, 1))?.reshape((c_out, self.kernel * c_in))?;
-        let y = w.broadcast_matmul(&cols)?;
-        match self.conv.bias() {
-            Some(b) => y.broadcast_add(&b.reshape((1, c_out, 1))?),
-            None => Ok(y),
+        if l + 2 * self.padding < self.kernel {
+            candle_core::bail!("conv1d input of length {l} is shorter than its kernel {}", self.kernel);
         }
+        let l_full = l + 2 * self.padding + 1 - self.kernel;
+        // One 2-D matmul (B*L, k*C_in) x (k*C_in, C_out), so that the weight gradient is
+        // one gemm too (a broadcast matmul sums it back slowly, see `fused`).
+        // cols[b*L + t, j * c_in + c] = xp[b, c, t + j]; the weight is laid out to match.
+        let xt = xp.transpose(1, 2)?;
+        let shifted: Vec<Tensor> = (0..self.kernel).map(|j| xt.narrow(1, j, l_full)).collect::<Result<_>>()?;
+        let mut cols = Tensor::cat(&shifted, 2)?;
+        let mut l_out = l_full;
+        if self.stride > 1 {
+            l_out = (l_full - 1) / self.stride + 1;
+            let keep: Vec<u32> = (0..l_out).map(|t| (t * self.stride) as u32).collect();
+            cols = cols.contiguous()?.index_select(&Tensor::new(keep.as_slice(), x.device())?, 1)?;
+        }
+        let cols = cols.reshape((b * l_out, self.kernel * c_in))?;
+        let c_out = self.weight.dim(0)?;
+        let w = self.weight.permute((2, 1, 0))?.reshape((self.kernel * c_in, c_out))?;
+        let y = cols.matmul(&w)?;
+        let y = match &self.bias {
+            Some(bias) => add_bias(&y, bias)?,
+            None => y,
+        };
+        y.reshape((b, l_out, c_out))?.transpose(1, 2)?.contiguous()
     }
 }

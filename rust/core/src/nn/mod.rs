@@ -12,6 +12,7 @@
 pub mod checkpoint;
 pub mod data;
 pub mod denoiser;
+pub mod fused;
 pub mod layers;
 pub mod panet;
 pub mod params;

@@ -7,12 +7,12 @@
 use crate::error::{Error, Result};
 use crate::nn::checkpoint::{self, Meta};
 use crate::nn::data::normalize_into;
-use crate::nn::layers::{Attention, FeedForward, LayerNorm};
+use crate::nn::layers::{Attention, FeedForward, LayerNorm, Linear};
 use crate::nn::params::{check_names, frozen_builder, nn_err, SeededParams, Weights};
 use crate::nn::text::{TokenEmbedding, Vocab};
 use crate::primitive::{ActionLayout, Taxonomy, Thresholds};
 use candle_core::{Device, Tensor, D};
-use candle_nn::{Linear, Module, VarBuilder};
+use candle_nn::{Module, VarBuilder};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -149,16 +149,16 @@ impl PanetNet {
             cfg: cfg.clone(),
             tokens: TokenEmbedding::new(vocab, d, vb.pp("text.embed"))?,
             text: (0..cfg.text_layers).map(|i| TextBlock::new(d, cfg.heads, vb.pp(format!("text.{i}")))).collect::<candle_core::Result<_>>()?,
-            state_in: candle_nn::linear(state_in_dim, d, vb.pp("state.0"))?,
-            state_out: candle_nn::linear(d, cfg.state_tokens * d, vb.pp("state.1"))?,
+            state_in: Linear::new(state_in_dim, d, vb.pp("state.0"))?,
+            state_out: Linear::new(d, cfg.state_tokens * d, vb.pp("state.1"))?,
             queries: vb.get_with_hints((cfg.queries, d), "queries", candle_nn::Init::Randn { mean: 0.0, stdev: 0.02 })?,
             layers: (0..cfg.qformer_layers).map(|i| QFormerLayer::new(d, cfg.heads, vb.pp(format!("qformer.{i}")))).collect::<candle_core::Result<_>>()?,
             // Head input: pooled queries next to the pooled state tokens (the paper
             // concatenates its text and image features).
             head: [
-                candle_nn::linear(2 * d, cfg.head_hidden, vb.pp("head.0"))?,
-                candle_nn::linear(cfg.head_hidden, cfg.head_hidden, vb.pp("head.1"))?,
-                candle_nn::linear(cfg.head_hidden, cfg.horizon * cfg.n_classes(), vb.pp("head.2"))?,
+                Linear::new(2 * d, cfg.head_hidden, vb.pp("head.0"))?,
+                Linear::new(cfg.head_hidden, cfg.head_hidden, vb.pp("head.1"))?,
+                Linear::new(cfg.head_hidden, cfg.horizon * cfg.n_classes(), vb.pp("head.2"))?,
             ],
         })
     }

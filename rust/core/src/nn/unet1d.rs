@@ -3,9 +3,9 @@
 //! concatenated with a global (observation) condition. Input and output are action
 //! chunks (B, H, A); H must be divisible by 2^(levels - 1).
 
-use crate::nn::layers::{mish, sinusoidal, Conv1d, GroupNorm};
+use crate::nn::layers::{mish, sinusoidal, Conv1d, GroupNorm, Linear};
 use candle_core::{Result, Tensor};
-use candle_nn::{Linear, Module, VarBuilder};
+use candle_nn::{Module, VarBuilder};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -76,7 +76,7 @@ impl ResBlock {
         Ok(ResBlock {
             first: ConvBlock::new(c_in, c_out, cfg, vb.pp("first"))?,
             second: ConvBlock::new(c_out, c_out, cfg, vb.pp("second"))?,
-            film: candle_nn::linear(cond_dim, 2 * c_out, vb.pp("film"))?,
+            film: Linear::new(cond_dim, 2 * c_out, vb.pp("film"))?,
             residual,
             c_out,
         })
@@ -121,7 +121,7 @@ impl ConditionalUnet1d {
             candle_core::bail!("unet: need at least one level, an odd kernel and a time embedding of >= 4");
         }
         let te = cfg.time_embed_dim;
-        let time_mlp = (candle_nn::linear(te, 4 * te, vb.pp("time.0"))?, candle_nn::linear(4 * te, te, vb.pp("time.1"))?);
+        let time_mlp = (Linear::new(te, 4 * te, vb.pp("time.0"))?, Linear::new(4 * te, te, vb.pp("time.1"))?);
         let cond_dim = te + global_cond_dim;
         let n = cfg.down_dims.len();
         let mut dims = vec![action_dim];

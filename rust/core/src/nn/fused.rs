@@ -1,0 +1,230 @@
+//! Custom candle ops with hand-written backward passes, for the layers whose op graphs
+//! dominate training time on the CPU: Mish, GroupNorm (with its affine part) and a bias
+//! added along the last dimension.
+//!
+//! Why: candle 0.11 sums a broadcast's gradient back with a per-element divmod loop
+//! whenever the summed dims are not the trailing ones (a channel bias over (B, C, L), a
+//! token bias over (B, L, D)), and a GroupNorm spelled in ops records ~10 nodes. Profiling
+//! DP training here put 27% of the time in that loop; one pass per op over contiguous
+//! memory replaces it. Checked against finite differences in `tests/nn_gradients.rs`.
+
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
+
+/// The contiguous f32 values of a custom op's input.
+fn values<'a>(s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&s.as_slice::<f32>()?[a..b]),
+        None => candle_core::bail!("fused op on a non-contiguous tensor"),
+    }
+}
+
+fn softplus(x: f32) -> f32 {
+    x.max(0.0) + (-x.abs()).exp().ln_1p()
+}
+
+/// Mish(x) = x tanh(softplus(x)); softplus as relu(x) + ln(1 + e^-|x|) so that neither
+/// the value nor the gradient overflows.
+pub(crate) struct Mish;
+
+impl CustomOp1 for Mish {
+    fn name(&self) -> &'static str {
+        "fused-mish"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let out = values(s, l)?.iter().map(|&x| x * softplus(x).tanh()).collect();
+        Ok((CpuStorage::F32(out), l.shape().clone()))
+    }
+
+    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
+        Ok(Some(arg.contiguous()?.apply_op2_no_bwd(&grad.contiguous()?, &MishGrad)?))
+    }
+}
+
+/// g * d/dx mish(x) = g * (tanh(sp) + x (1 - tanh(sp)^2) sigmoid(x)).
+struct MishGrad;
+
+impl CustomOp2 for MishGrad {
+    fn name(&self) -> &'static str {
+        "fused-mish-grad"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let out = values(s1, l1)?
+            .iter()
+            .zip(values(s2, l2)?)
+            .map(|(&x, &g)| {
+                let t = softplus(x).tanh();
+                let sig = 1.0 / (1.0 + (-x).exp());
+                g * (t + x * (1.0 - t * t) * sig)
+            })
+            .collect();
+        Ok((CpuStorage::F32(out), l1.shape().clone()))
+    }
+}
+
+const GN_EPS: f32 = 1e-5;
+
+/// Mean and 1/std of one group's values (biased variance, as torch's GroupNorm).
+fn moments(g: &[f32]) -> (f32, f32) {
+    let n = g.len() as f32;
+    let mean = g.iter().sum::<f32>() / n;
+    let var = g.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+    (mean, 1.0 / (var + GN_EPS).sqrt())
+}
+
+/// GroupNorm over (B, C, L) with per-channel weight and bias: y = x̂ w_c + b_c, where x̂
+/// normalises each of `groups` blocks of C/groups channels x L of every batch row.
+pub(crate) struct GroupNorm {
+    pub groups: usize,
+}
+
+impl GroupNorm {
+    /// (channels, L) of a contiguous (B, C, L) input.
+    fn dims(&self, l: &Layout) -> Result<(usize, usize)> {
+        match l.dims() {
+            [_, c, len] if c % self.groups == 0 => Ok((*c, *len)),
+            d => candle_core::bail!("group norm of {d:?} into {} groups", self.groups),
+        }
+    }
+}
+
+impl CustomOp3 for GroupNorm {
+    fn name(&self) -> &'static str {
+        "fused-group-norm"
+    }
+
+    fn cpu_fwd(
+        &self,
+        sx: &CpuStorage,
+        lx: &Layout,
+        sw: &CpuStorage,
+        lw: &Layout,
+        sb: &CpuStorage,
+        lb: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (x, w, b) = (values(sx, lx)?, values(sw, lw)?, values(sb, lb)?);
+        let (c, len) = self.dims(lx)?;
+        let per = (c / self.groups) * len;
+        let mut out = Vec::with_capacity(x.len());
+        for (gi, g) in x.chunks(per).enumerate() {
+            let (mean, inv) = moments(g);
+            let c0 = (gi % self.groups) * (c / self.groups);
+            out.extend(g.iter().enumerate().map(|(k, v)| {
+                let ch = c0 + k / len;
+                (v - mean) * inv * w[ch] + b[ch]
+            }));
+        }
+        Ok((CpuStorage::F32(out), lx.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _b: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let packed = x.contiguous()?.apply_op3_no_bwd(&w.contiguous()?, &grad.contiguous()?, &GroupNormGrad { groups: self.groups })?;
+        let (n, c) = (x.elem_count(), w.elem_count());
+        Ok((
+            Some(packed.narrow(0, 0, n)?.reshape(x.shape())?),
+            Some(packed.narrow(0, n, c)?),
+            Some(packed.narrow(0, n + c, c)?),
+        ))
+    }
+}
+
+/// The gradients of [`GroupNorm`] packed as [dx (B*C*L), dw (C), db (C)]:
+/// dx = inv (gx̂ - mean(gx̂) - x̂ mean(gx̂ x̂)) with gx̂ = g w_c, per group.
+struct GroupNormGrad {
+    groups: usize,
+}
+
+impl CustomOp3 for GroupNormGrad {
+    fn name(&self) -> &'static str {
+        "fused-group-norm-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        sx: &CpuStorage,
+        lx: &Layout,
+        sw: &CpuStorage,
+        lw: &Layout,
+        sg: &CpuStorage,
+        lg: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (x, w, gr) = (values(sx, lx)?, values(sw, lw)?, values(sg, lg)?);
+        let (c, len) = GroupNorm { groups: self.groups }.dims(lx)?;
+        let per = (c / self.groups) * len;
+        let n = x.len();
+        let mut out = vec![0f32; n + 2 * c];
+        let (dx, dwb) = out.split_at_mut(n);
+        let (dw, db) = dwb.split_at_mut(c);
+        for (gi, (g, gy)) in x.chunks(per).zip(gr.chunks(per)).enumerate() {
+            let (mean, inv) = moments(g);
+            let c0 = (gi % self.groups) * (c / self.groups);
+            let (mut m1, mut m2) = (0f32, 0f32);
+            for (k, (&v, &gv)) in g.iter().zip(gy).enumerate() {
+                let ch = c0 + k / len;
+                let xh = (v - mean) * inv;
+                let gxh = gv * w[ch];
+                m1 += gxh;
+                m2 += gxh * xh;
+                dw[ch] += gv * xh;
+                db[ch] += gv;
+            }
+            let (m1, m2) = (m1 / per as f32, m2 / per as f32);
+            let off = gi * per;
+            for (k, (&v, &gv)) in g.iter().zip(gy).enumerate() {
+                let xh = (v - mean) * inv;
+                dx[off + k] = inv * (gv * w[c0 + k / len] - m1 - xh * m2);
+            }
+        }
+        Ok((CpuStorage::F32(out), Shape::from(n + 2 * c)))
+    }
+}
+
+/// x + bias along the last dimension (any leading shape).
+pub(crate) struct BiasAdd;
+
+impl CustomOp2 for BiasAdd {
+    fn name(&self) -> &'static str {
+        "fused-bias-add"
+    }
+
+    fn cpu_fwd(&self, sx: &CpuStorage, lx: &Layout, sb: &CpuStorage, lb: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (x, b) = (values(sx, lx)?, values(sb, lb)?);
+        if lx.dims().last() != Some(&b.len()) {
+            candle_core::bail!("bias of {} values for an input of shape {:?}", b.len(), lx.dims());
+        }
+        let out = x.chunks(b.len()).flat_map(|row| row.iter().zip(b).map(|(v, bv)| v + bv)).collect();
+        Ok((CpuStorage::F32(out), lx.shape().clone()))
+    }
+
+    fn bwd(&self, _x: &Tensor, b: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let db = grad.contiguous()?.apply_op1_no_bwd(&SumRows { n: b.elem_count() })?;
+        Ok((Some(grad.clone()), Some(db)))
+    }
+}
+
+/// Sum over every dimension but the last (of size `n`).
+struct SumRows {
+    n: usize,
+}
+
+impl CustomOp1 for SumRows {
+    fn name(&self) -> &'static str {
+        "fused-sum-rows"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let mut out = vec![0f32; self.n];
+        for row in values(s, l)?.chunks(self.n) {
+            out.iter_mut().zip(row).for_each(|(o, v)| *o += v);
+        }
+        Ok((CpuStorage::F32(out), Shape::from(self.n)))
+    }
+}
