@@ -70,3 +70,21 @@ def test_missing_checkpoint_is_a_checkpoint_error(tmp_path):
 
     with pytest.raises(CheckpointError):
         models.load_policy("libero_goal", "dp", root=tmp_path)
+
+
+def test_build_reference_reuses_matching_checkpoints(demo_dir, tmp_path):
+    from prigo_harness.build_reference import main as build
+
+    args = ["--suites", "libero_goal", "--skip-demos", "--demos", str(demo_dir), "--out", str(tmp_path / "ck"),
+            "--results", str(tmp_path / "res"), "--policy-steps", "2", "--panet-steps", "2", "--no-progress", "--reuse"]
+    assert build(args) == 0
+    files = sorted((tmp_path / "ck" / "libero_goal").glob("*.safetensors"))
+    assert len(files) == 5
+    stamps = {f.name: f.stat().st_mtime_ns for f in files}
+    report = (tmp_path / "res" / "reference.md").read_text()
+    assert build(args) == 0  # same demos, same settings: nothing retrained
+    assert {f.name: f.stat().st_mtime_ns for f in files} == stamps
+    assert (tmp_path / "res" / "reference.md").read_text().split("\n", 3)[3] == report.split("\n", 3)[3]
+    assert build([*args[:-1], "--panet-steps", "3", "--reuse"]) == 0  # PANet settings changed: PANets only
+    changed = {f.name for f in files if f.stat().st_mtime_ns != stamps[f.name]}
+    assert changed == {"panet_full.safetensors", "panet_no_push_pull.safetensors", "panet_no_hybrid.safetensors"}

@@ -27,7 +27,9 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from .models import CHECKPOINTS, TAXONOMIES, meta
+from . import _core
+from .errors import PriGoError
+from .models import CHECKPOINTS, TAXONOMIES, load_panet, load_policy, meta
 from .train import KINDS, PANET_LR, PANET_STEPS, POLICY_STEPS, SUITES, DemoArrays, read_demos, train_panet, train_policy
 
 #: The paper's Fig. 3 labels of the full taxonomy.
@@ -98,14 +100,30 @@ def unguided_success(policy: Any, suite: str, inits: Sequence[int], seed: int = 
     return out
 
 
+def reusable(path: Path, load: Any, data_hash: str, steps: int, lr: Optional[float], seed: int) -> Optional[Any]:
+    """The checkpoint at ``path`` if it was trained on exactly these demos with these
+    settings (``--reuse``: a build interrupted or run lane by lane resumes), else None."""
+    try:
+        model = load(path.with_suffix(".json"))
+    except PriGoError:
+        return None
+    m = meta(model)
+    t = m["training"]
+    same = m["data_hash"] == data_hash and t["steps"] == steps and t["seed"] == seed and (lr is None or t["lr"] == lr)
+    return model if same else None
+
+
 def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     row: dict[str, Any] = {"suite": suite}
     path = ensure_demos(suite, a.demos, a.episodes, a.seed) if not a.skip_demos else a.demos / f"{suite}.hdf5"
     d: DemoArrays = read_demos(path, a.episodes)
     row["demos"] = {"episodes": len(d.episode_ends), "steps": int(len(d.actions)), "tasks": len(set(d.tasks))}
     out = a.out / suite
+    data_hash = _core.demo_hash(d.obs, d.actions, d.episode_ends, d.instructions) if a.reuse else ""
     for kind, name in KINDS.items():
-        p = train_policy(d, kind, out / name, steps=a.policy_steps, seed=a.seed, progress=not a.no_progress)
+        p = reusable(out / name, load_policy, data_hash, a.policy_steps, None, a.seed) if a.reuse else None
+        if p is None:
+            p = train_policy(d, kind, out / name, steps=a.policy_steps, seed=a.seed, progress=not a.no_progress)
         row[name] = meta(p)["training"]
         if a.eval_inits > 0:
             inits = list(range(50 - a.eval_inits, 50))  # demos use init states 0, 1, ...
@@ -114,8 +132,10 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
             row[name]["success"] = {"per_task": per_task, "mean": float(np.mean(list(per_task.values()))),
                                     "inits": inits, "seconds": time.perf_counter() - t0}
     for tax in TAXONOMIES:
-        p = train_panet(d, tax, out / f"panet_{tax}", steps=a.panet_steps, lr=a.panet_lr, seed=a.seed,
-                        progress=not a.no_progress)
+        p = reusable(out / f"panet_{tax}", load_panet, data_hash, a.panet_steps, a.panet_lr, a.seed) if a.reuse else None
+        if p is None:
+            p = train_panet(d, tax, out / f"panet_{tax}", steps=a.panet_steps, lr=a.panet_lr, seed=a.seed,
+                            progress=not a.no_progress)
         row[f"panet_{tax}"] = meta(p)["training"]
         if tax == "full":
             confusion_tables(suite, row["panet_full"]["eval"], a.results / "panet")
@@ -169,6 +189,8 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap.add_argument("--panet-lr", type=float, default=PANET_LR)
     ap.add_argument("--eval-inits", type=int, default=0, help="held-out nominal init states per task for unguided success")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--reuse", action="store_true",
+                    help="keep checkpoints already trained on the same demos with the same settings")
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)
 

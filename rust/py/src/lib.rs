@@ -22,6 +22,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<sampler::PySampler>()?;
     m.add_class::<models::PyNativePolicy>()?;
     m.add_class::<models::PyPanet>()?;
+    m.add_function(wrap_pyfunction!(models::demo_hash, m)?)?;
     m.add_function(wrap_pyfunction!(models::train_policy, m)?)?;
     m.add_function(wrap_pyfunction!(models::train_panet, m)?)?;
     m.add_function(wrap_pyfunction!(soft::hard_labels, m)?)?;

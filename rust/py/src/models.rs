@@ -57,6 +57,18 @@ fn demos(py: Python<'_>, obs: PyReadonlyArrayDyn<'_, f64>, actions: PyReadonlyAr
     Demos::new(o.data, o.shape[1], a.data, a.shape[1], episode_ends, instructions).py_err(py)
 }
 
+/// The training-data hash a checkpoint trained on these arrays records (`data_hash`).
+#[pyfunction]
+pub fn demo_hash(
+    py: Python<'_>,
+    obs: PyReadonlyArrayDyn<'_, f64>,
+    actions: PyReadonlyArrayDyn<'_, f64>,
+    episode_ends: Vec<usize>,
+    instructions: Vec<String>,
+) -> PyResult<String> {
+    guarded(py, || Ok(demos(py, obs, actions, episode_ends, instructions)?.hash()))
+}
+
 /// Runs a training closure with a progress callback `progress(step, loss)` that also
 /// lets Ctrl-C through; the callback's exception (if any) is what gets raised.
 fn with_progress<T>(py: Python<'_>, progress: Option<Bound<'_, PyAny>>, train: impl FnOnce(&mut dyn FnMut(usize, f64) -> prigo_core::Result<()>) -> prigo_core::Result<T>) -> PyResult<T> {
