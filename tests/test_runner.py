@@ -117,3 +117,34 @@ def test_an_episode_error_is_recorded_and_the_run_goes_on(checkpoints, tmp_path,
     assert len(recs) == 4 and len(errs) == 1
     assert errs[0]["error"]["type"] == "RuntimeError" and "simulated crash" in errs[0]["error"]["traceback"]
     assert "(1 err)" in (tmp_path / "err" / "tables" / "tables.md").read_text()
+
+
+def test_chains_run_records_completed_subtasks_and_table(tmp_path):
+    """A chain run end to end: one chain per arm, the chains table (Table 3 layout)."""
+    import gymnasium as gym
+
+    from prigo_harness.envs import CHAIN_SUITE, env_id
+    from prigo_harness.obs import state_vector
+
+    env = gym.make(env_id(CHAIN_SUITE), chain=0)
+    obs, info = env.reset(seed=0)
+    obs_dim = PROPRIO_DIM + len(obs["object_state"])
+    env.close()
+    root = tmp_path / "ckpt"
+    (root / CHAIN_SUITE).mkdir(parents=True)
+    rng = np.random.default_rng(1)
+    states = rng.normal(size=(40, obs_dim))
+    assert state_vector(obs, len(obs["object_state"])).shape == (obs_dim,)
+    actions = np.clip(rng.normal(size=(40, 7)) * 0.5, -1, 1)
+    ends, instr = [20, 40], [info["instruction"], "push the red block to the left"]
+    _core.train_policy(states, actions, ends, instr, kind="flow", out=str(root / CHAIN_SUITE / "fp"), config=TINY_POLICY, steps=2, batch_size=8)
+    _core.train_panet(states, actions, ends, instr, out=str(root / CHAIN_SUITE / "panet_full"), thresholds=(0.1, 0.15, 0.5), config=TINY_PANET, steps=2, batch_size=8)
+    out = tmp_path / "run"
+    assert main(["--suites", CHAIN_SUITE, "--chains", "1", "--policies", "fp", "--step-budget", "16", "--workers", "1",
+                 "--out", str(out), "--checkpoints", str(root), "--no-progress"]) == 0
+    recs = read_records(out / RECORDS)
+    assert {r["arm"] for r in recs} == {"nopg", "pg"} and all(r["chain"] == 0 and "error" not in r for r in recs)
+    assert all(0 <= r["completed"] <= 5 and r["steps"] >= 16 for r in recs)
+    md = (out / "tables" / "tables.md").read_text()
+    assert "| fp | w/ PG | 0.0 [0.0, 0.0] |" in md or "| fp | w/ PG | 100.0" in md
+    assert "Avg. Len." in md

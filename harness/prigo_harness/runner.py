@@ -42,7 +42,8 @@ def parse_args(argv: Optional[List[str]]) -> argparse.Namespace:
     p.add_argument("--policies", help="comma-separated: dp, fp")
     p.add_argument("--arms", help="comma-separated: nopg, pg")
     p.add_argument("--ablation", action="store_true", default=None, help="add PG with the no_push_pull and no_hybrid taxonomies")
-    p.add_argument("--episodes", type=int, help="init states per task (and chains per arm)")
+    p.add_argument("--episodes", type=int, help="init states per task (and chains per arm unless --chains)")
+    p.add_argument("--chains", type=int, help="chains per arm (default: the profile's, or --episodes)")
     p.add_argument("--tasks", help="comma-separated task indices (default: the profile's)")
     p.add_argument("--step-budget", type=int, help="override every suite's step budget (smoke runs)")
     p.add_argument("--workers", type=int, help="worker processes")
@@ -69,6 +70,8 @@ def overrides(a: argparse.Namespace) -> Dict[str, Any]:
     if a.episodes is not None:
         o["init_states"] = a.episodes
         o["chains"] = a.episodes
+    if a.chains is not None:
+        o["chains"] = a.chains
     return o
 
 
