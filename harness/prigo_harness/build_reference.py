@@ -29,6 +29,7 @@ import numpy as np
 
 from . import _core
 from .errors import PriGoError
+from .label_noise import noise_ceiling
 from .models import CHECKPOINTS, TAXONOMIES, load_panet, load_policy, meta
 from .train import KINDS, PANET_LR, PANET_STEPS, POLICY_STEPS, SUITES, DemoArrays, read_demos, train_panet, train_policy
 
@@ -53,7 +54,7 @@ def ensure_demos(suite: str, demos: Path, episodes: int, seed: int) -> Path:
     return path
 
 
-def confusion_tables(suite: str, ev: dict[str, Any], out: Path) -> None:
+def confusion_tables(suite: str, ev: dict[str, Any], out: Path, ceiling: Optional[float] = None) -> None:
     """Writes the held-out confusion matrix (rows true, % of the row) as CSV and Markdown."""
     out.mkdir(parents=True, exist_ok=True)
     m = np.asarray(ev["confusion"], dtype=float)
@@ -73,6 +74,10 @@ def confusion_tables(suite: str, ev: dict[str, Any], out: Path) -> None:
     lines += ["", f"Errors: {ev['errors']}; of them {ev['ambiguous_errors']} swap push and pull on a move whose forward "
               f"component is below 20% of its translation norm (Eq. 2 decides these by the sign of a near-zero x1). "
               f"Accuracy with those forgiven: {100 * ev['accuracy_ambiguity_forgiven']:.1f}%.", ""]
+    if ceiling is not None:
+        lines += [f"The demos' own action noise caps any predictor of these labels at about {100 * ceiling:.1f}% "
+                  "(estimated by `prigo_harness.label_noise`; PANet reaches "
+                  f"{100 * ev['accuracy'] / ceiling:.0f}% of it).", ""]
     (out / f"{suite}_confusion.md").write_text("\n".join(lines))
 
 
@@ -137,8 +142,9 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
             p = train_panet(d, tax, out / f"panet_{tax}", steps=a.panet_steps, lr=a.panet_lr, seed=a.seed,
                             progress=not a.no_progress)
         row[f"panet_{tax}"] = meta(p)["training"]
+        row[f"panet_{tax}"]["noise_ceiling"] = noise_ceiling(d, tax)
         if tax == "full":
-            confusion_tables(suite, row["panet_full"]["eval"], a.results / "panet")
+            confusion_tables(suite, row["panet_full"]["eval"], a.results / "panet", row["panet_full"]["noise_ceiling"])
     return row
 
 
@@ -157,14 +163,14 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float) -> s
             lines.append(f"| {r['suite']} | {name} | {t['n_params']:,} | {t['seconds']:.0f} | "
                          f"{t['losses'][0]['loss']:.4f} -> {t['losses'][-1]['loss']:.4f} | {succ} |")
     lines += ["", "## PANet (held-out episodes)", "",
-              "| suite | taxonomy | params | time (s) | loss first -> last | held-out acc. | ambiguity-forgiven acc. | train acc. |",
-              "|---|---|---|---|---|---|---|---|"]
+              "| suite | taxonomy | params | time (s) | loss first -> last | held-out acc. | noise ceiling (est.) | ambiguity-forgiven acc. | train acc. |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         for tax in TAXONOMIES:
             t = r[f"panet_{tax}"]
             ev = t["eval"]
             lines.append(f"| {r['suite']} | {tax} | {t['n_params']:,} | {t['seconds']:.0f} | {t['losses'][0]['loss']:.4f} -> "
-                         f"{t['losses'][-1]['loss']:.4f} | {100 * ev['accuracy']:.1f}% | "
+                         f"{t['losses'][-1]['loss']:.4f} | {100 * ev['accuracy']:.1f}% | {100 * t['noise_ceiling']:.1f}% | "
                          f"{100 * ev['accuracy_ambiguity_forgiven']:.1f}% | {100 * ev['train_accuracy']:.1f}% |")
     succ = [(r["suite"], n, r[n]["success"]["per_task"]) for r in rows for n in KINDS.values() if r[n].get("success")]
     if succ:

@@ -55,6 +55,8 @@ class DemoArrays:
     tasks: list[str]
     thresholds: tuple[float, float, float]
     source: str
+    #: Std of the expert's arm-action noise of each episode (0 when not recorded).
+    noise: list[float]
 
     def info(self) -> str:
         return json.dumps({"suite": self.suite, "source": self.source, "obs_keys": [*PROPRIO_KEYS, "object_state"],
@@ -73,13 +75,13 @@ def read_demos(path: Path, episodes_per_task: Optional[int] = None) -> DemoArray
     ``episodes_per_task`` of each task)."""
     import h5py
 
-    raw, acts, ends, instr, tasks = [], [], [], [], []
+    raw, acts, ends, instr, tasks, noise = [], [], [], [], [], []
     per_task: dict[str, int] = {}
     try:
         with h5py.File(path, "r") as f:
             data = f["data"]
             thr = json.loads(data.attrs.get("label_thresholds", '{"trans": 0.1, "rot": 0.15, "grip": 0.5}'))
-            suite = str(data.attrs.get("suite", path.stem))
+            suite = str(data.attrs.get("suite", Path(path).stem))
             names = sorted((k for k in data if k.startswith("demo_")), key=lambda k: int(k.split("_")[1]))
             for k in names:
                 g = data[k]
@@ -92,6 +94,7 @@ def read_demos(path: Path, episodes_per_task: Optional[int] = None) -> DemoArray
                 ends.append(sum(len(a) for a in acts))
                 instr.append(str(g.attrs["instruction"]))
                 tasks.append(task)
+                noise.append(float(g.attrs.get("noise", 0.0)))
     except (OSError, KeyError) as e:
         raise CheckpointError(f"cannot read demonstrations {path}: {e}") from e
     if not raw:
@@ -100,7 +103,7 @@ def read_demos(path: Path, episodes_per_task: Optional[int] = None) -> DemoArray
     object_dim = max(r["object_state"].shape[1] for r in raw)
     obs = [state_vectors(r, object_dim) for r in raw]
     return DemoArrays(suite, np.concatenate(obs), np.concatenate(acts), ends, instr, tasks,
-                      (float(thr["trans"]), float(thr["rot"]), float(thr["grip"])), str(path))
+                      (float(thr["trans"]), float(thr["rot"]), float(thr["grip"])), str(path), noise)
 
 
 def progress_bar(total: int, desc: str, enabled: bool = True) -> tuple[Callable[[int, float], None], Callable[[], None]]:
