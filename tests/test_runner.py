@@ -5,50 +5,13 @@ import json
 import shutil
 
 import numpy as np
-import pytest
+from conftest import SUITE, TINY_PANET, TINY_POLICY, measured
+from conftest import run_args as args
 
 from prigo_harness import _core
 from prigo_harness.obs import PROPRIO_DIM
 from prigo_harness.recordio import RECORDS, read_records
 from prigo_harness.runner import main
-
-SUITE = "libero_goal"
-OBS_DIM = PROPRIO_DIM + 24
-TINY_POLICY = json.dumps({"unet": {"down_dims": [16, 32], "time_embed_dim": 16, "n_groups": 4}, "text_dim": 8})
-TINY_PANET = json.dumps({"width": 16, "heads": 2, "queries": 2, "qformer_layers": 1, "text_layers": 1, "head_hidden": 32, "state_tokens": 2})
-
-
-@pytest.fixture(scope="module")
-def checkpoints(tmp_path_factory):
-    """fp + PANet(full) for libero_goal, trained for a few steps on synthetic demos."""
-    root = tmp_path_factory.mktemp("ckpt")
-    (root / SUITE).mkdir()
-    rng = np.random.default_rng(0)
-    obs = rng.normal(size=(60, OBS_DIM))
-    actions = np.clip(rng.normal(size=(60, 7)) * 0.5, -1, 1)
-    actions[:, 6] = np.where(np.arange(60) % 30 < 15, -1.0, 1.0)
-    ends, instr = [30, 60], ["open the top drawer of the cabinet", "press the button"]
-    _core.train_policy(obs, actions, ends, instr, kind="flow", out=str(root / SUITE / "fp"), config=TINY_POLICY, steps=3, batch_size=8)
-    _core.train_panet(obs, actions, ends, instr, out=str(root / SUITE / "panet_full"), thresholds=(0.1, 0.15, 0.5), config=TINY_PANET, steps=3, batch_size=8)
-    return root
-
-
-def args(out, ckpt, *extra):
-    return ["--suites", SUITE, "--tasks", "0,3", "--episodes", "1", "--policies", "fp", "--step-budget", "24",
-            "--out", str(out), "--checkpoints", str(ckpt), "--no-progress", *extra]
-
-
-def measured(records):
-    """Records without their timings, as a comparable set."""
-    drop = {"wall_s", "sample_ms"}
-    return sorted(json.dumps({k: v for k, v in r.items() if k not in drop}, sort_keys=True) for r in records)
-
-
-@pytest.fixture(scope="module")
-def serial_run(tmp_path_factory, checkpoints):
-    out = tmp_path_factory.mktemp("serial")
-    assert main(args(out, checkpoints, "--workers", "1")) == 0
-    return out
 
 
 def test_records_manifest_and_tables(serial_run):

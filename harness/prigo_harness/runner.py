@@ -2,12 +2,17 @@
 
     python -m prigo_harness run [--profile quick|full|nightly] [--suites ...] [--policies dp,fp]
         [--arms pg,nopg] [--ablation] [--episodes N] [--workers N] [--out DIR] [--resume] [--seed S]
+        [--executor serial|process|ray] [--address HOST:PORT]
 
 The resolved config is printed and saved in ``manifest.json`` (with its hash, package
 versions and the protocol) before any episode runs; each finished episode is appended to
 ``records.jsonl`` (flushed, fsynced). ``--resume`` skips the episodes already recorded;
 a folder holding another config's run is refused. Tables (CSV, Markdown, JSON, by the
 Rust core) and plots go to ``<out>/tables``. Bad input exits with code 2.
+
+``--executor ray`` runs one Ray actor per worker, on a local instance or, with
+``--address``, on a cluster (:mod:`prigo_harness.executor_ray`); the connection and the
+actors are checked before anything is written.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ from . import _core
 from .envs import CHAIN_SUITE
 from .envs.spec import load_suite
 from .errors import PriGoError, RecordsError
-from .executors import EXECUTORS, execute
+from .executors import EXECUTORS, connect, execute
 from .recordio import MANIFEST, RECORDS, RecordsWriter, read_records, write_json_atomic
 from .runconfig import EpisodeKey, config_hash, episodes, resolve
 
@@ -48,6 +53,8 @@ def parse_args(argv: Optional[List[str]]) -> argparse.Namespace:
     p.add_argument("--step-budget", type=int, help="override every suite's step budget (smoke runs)")
     p.add_argument("--workers", type=int, help="worker processes")
     p.add_argument("--executor", default="process", choices=EXECUTORS)
+    p.add_argument("--address", help="Ray cluster to run on, HOST:PORT of its head (--executor ray; default: a local instance)")
+    p.add_argument("--connect-timeout", type=float, help="seconds to wait for the Ray cluster to answer (default 30)")
     p.add_argument("--out", help="run folder (default runs/<profile>-<time>; nightly: results/nightly/<date>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--seed", type=int, help="run seed (replaces the profile's seeds)")
@@ -183,23 +190,36 @@ def write_tables(out: Path) -> str:
 
 def main(argv: Optional[List[str]] = None) -> int:
     a = parse_args(argv)
+    session = None
     try:
         cfg = resolve(a.profile, overrides(a))
         out = Path(a.out) if a.out else default_out(cfg)
         checkpoints = preflight(cfg, a.checkpoints)
         man = manifest(cfg, checkpoints)
         print(json.dumps({"config": cfg, "config_hash": man["config_hash"], "out": str(out)}, indent=2))
+        # Ray is connected and its workers built before the run folder is touched.
+        session = connect(a.executor, cfg["workers"], cfg, a.checkpoints, a.address, a.connect_timeout)
         done = prepare(out, man, a.resume)
     except PriGoError as e:
+        if session is not None:
+            session.close()
         print(f"error: {e}", file=sys.stderr)
         return 2
+    try:
+        return _run(a, cfg, out, done, session)
+    finally:
+        if session is not None:
+            session.close()
+
+
+def _run(a: argparse.Namespace, cfg: Dict[str, Any], out: Path, done: List[Dict[str, Any]], session: Any) -> int:
     have = {EpisodeKey.of(r) for r in done}
     todo = [k for k in episodes(cfg) if k not in have]
     print(f"{len(todo)} episodes to run ({len(have)} already recorded), {cfg['workers']} worker(s)", file=sys.stderr)
     writer = RecordsWriter(out / RECORDS)
     progress = Progress(len(todo) + len(have), len(have), not a.no_progress)
     try:
-        for rec in execute(a.executor, cfg, todo, cfg["workers"], a.checkpoints):
+        for rec in execute(a.executor, cfg, todo, cfg["workers"], a.checkpoints, session=session):
             writer.write(rec)
             progress.update(rec)
     except KeyboardInterrupt:
