@@ -235,12 +235,23 @@ def _run(a: argparse.Namespace, cfg: Dict[str, Any], out: Path, done: List[Dict[
 
 
 def tables_main(argv: Optional[List[str]] = None) -> int:
-    """`python -m prigo_harness tables RUN_DIR`: re-render tables and plots from records."""
+    """`python -m prigo_harness tables RUN_DIR`: re-render tables and plots from records;
+    `tables --trend DIR`: the nightly trend over DIR's run folders (:mod:`prigo_harness.trend`)."""
     p = argparse.ArgumentParser(prog="python -m prigo_harness tables")
-    p.add_argument("run", help="run folder holding records.jsonl")
+    p.add_argument("run", nargs="?", help="run folder holding records.jsonl")
+    p.add_argument("--trend", metavar="DIR", help="folder of nightly run folders (e.g. results/nightly): trend.md, .csv, .png")
+    p.add_argument("--alpha", type=float, default=0.05, help="significance level of the night-to-night flags (--trend)")
     a = p.parse_args(argv)
+    if (a.run is None) == (a.trend is None):
+        p.error("give either a run folder or --trend DIR")
     try:
-        print(write_tables(Path(a.run)))
+        if a.trend is not None:
+            from .trend import write_trend
+
+            print(write_trend(Path(a.trend), a.alpha))
+            print(f"trend.md, trend.csv, trend.png: {a.trend}", file=sys.stderr)
+        else:
+            print(write_tables(Path(a.run)))
     except PriGoError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
