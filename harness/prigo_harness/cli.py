@@ -15,6 +15,7 @@ COMMANDS = {
     "run": ("prigo_harness.runner", "the paired PG / no-PG benchmark (default: --profile quick)"),
     "tables": ("prigo_harness.runner:tables_main", "re-render tables and plots of a run folder"),
     "bench-runner": ("prigo_harness.bench_runner", "benchmark the full loop and the workers; writes results/bench/runner.md"),
+    "bench-scale": ("prigo_harness.bench_scale", "process pool vs Ray, and the full profile projected; writes results/bench/scale.md"),
     "bench-core": ("prigo_harness.bench_core", "benchmark the Rust core; writes results/bench/core.md"),
     "demos": ("prigo_harness.demos", "write scripted-expert demonstrations as HDF5"),
     "train-policy": ("prigo_harness.train:main_policy", "train a reference DP/FP policy (Rust, candle)"),
