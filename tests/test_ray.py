@@ -82,6 +82,13 @@ def test_ray_run_equals_serial(cluster, serial_run, checkpoints, tmp_path):
     assert not ray.is_initialized()  # disconnected at the end
 
 
+def test_without_address_a_local_instance_is_started_and_shut_down(serial_run, checkpoints, tmp_path):
+    out = tmp_path / "local"
+    assert main(run_args(out, checkpoints, "--workers", "1", "--executor", "ray")) == 0
+    assert measured(read_records(out / RECORDS)) == measured(read_records(serial_run / RECORDS))
+    assert not ray.is_initialized()
+
+
 def actor_pids(state: str) -> list:
     """Pids of this machine's episode actors whose process title is `state`
     (Ray titles a worker ``ray::Class`` when idle, ``ray::Class.method`` while in it)."""

@@ -173,7 +173,9 @@ def lost_record(key: EpisodeKey, err: BaseException) -> Dict[str, Any]:
 
 class RayExecutor:
     """A Ray connection plus ``workers`` episode actors; :meth:`close` (or ``with``)
-    kills the actors and disconnects (shutting down the instance it started)."""
+    kills the actors and disconnects (shutting down the instance it started). A
+    connection this process already holds (``ray.init`` called before) is used as it
+    is, and left open."""
 
     def __init__(self, address: Optional[str], workers: int, connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S) -> None:
         if workers < 1:
@@ -190,6 +192,7 @@ class RayExecutor:
         self.address = address
         self.workers = workers
         self.actors: List[Any] = []
+        self.pids: List[int] = []  # the actors' processes, as first started
         self.timings: Dict[str, float] = {}
         t0 = time.perf_counter()
         self.owned = not ray.is_initialized()
