@@ -71,3 +71,15 @@ fn mish_is_finite_for_large_inputs() {
     assert!(y.iter().chain(&g).all(|v| v.is_finite()), "{y:?} {g:?}");
     assert!((y[4] - 200.0).abs() < 1e-3 && (g[4] - 1.0).abs() < 1e-4 && g[0].abs() < 1e-6);
 }
+
+/// The fused Mish against x tanh(ln(1 + e^x)) in f64.
+#[test]
+fn mish_matches_its_definition() {
+    let xs: Vec<f32> = (-300..=300).map(|i| i as f32 / 10.0).collect();
+    let y = mish(&Tensor::new(xs.as_slice(), &Device::Cpu).unwrap()).unwrap().to_vec1::<f32>().unwrap();
+    for (x, y) in xs.iter().zip(y) {
+        let x = *x as f64;
+        let want = x * x.exp().ln_1p().tanh();
+        assert!((y as f64 - want).abs() < 1e-5 * want.abs().max(1.0), "mish({x}) = {y}, want {want}");
+    }
+}

@@ -187,6 +187,9 @@ impl Module for FeedForward {
 #[derive(Debug, Clone)]
 pub struct Conv1d {
     weight: Tensor,
+    /// The weight as the (k*C_in, C_out) matmul operand, laid out once when it is frozen
+    /// (inference); a trained weight is re-laid out each forward so that it gets a gradient.
+    frozen: Option<Tensor>,
     bias: Option<Tensor>,
     kernel: usize,
     padding: usize,
@@ -200,7 +203,15 @@ impl Conv1d {
         }
         let cfg = candle_nn::Conv1dConfig { stride, padding, ..Default::default() };
         let conv = candle_nn::conv1d(c_in, c_out, kernel, cfg, vb)?;
-        Ok(Conv1d { weight: conv.weight().clone(), bias: conv.bias().cloned(), kernel, padding, stride })
+        let weight = conv.weight().clone();
+        let frozen = if weight.is_variable() { None } else { Some(Self::matmul_weight(&weight)?) };
+        Ok(Conv1d { weight, frozen, bias: conv.bias().cloned(), kernel, padding, stride })
+    }
+
+    /// w[o, c, j] as rows j * C_in + c of a contiguous (k*C_in, C_out) matrix.
+    fn matmul_weight(w: &Tensor) -> Result<Tensor> {
+        let (c_out, c_in, k) = w.dims3()?;
+        w.permute((2, 1, 0))?.contiguous()?.reshape((k * c_in, c_out))
     }
 }
 
@@ -226,8 +237,10 @@ impl Module for Conv1d {
         }
         let cols = cols.reshape((b * l_out, self.kernel * c_in))?;
         let c_out = self.weight.dim(0)?;
-        let w = self.weight.permute((2, 1, 0))?.reshape((self.kernel * c_in, c_out))?;
-        let y = cols.matmul(&w)?;
+        let y = match &self.frozen {
+            Some(w) => cols.matmul(w)?,
+            None => cols.matmul(&Self::matmul_weight(&self.weight)?)?,
+        };
         let y = match &self.bias {
             Some(bias) => add_bias(&y, bias)?,
             None => y,
