@@ -243,40 +243,51 @@ class RayExecutor:
         inflight: Dict[Any, Tuple[int, EpisodeKey]] = {}
         load = [0] * len(self.actors)
         alive = set(range(len(self.actors)))
-        losses: Counter = Counter()
+        resting: Dict[int, float] = {}  # actor -> until when it gets no work (unreachable)
+        losses: Counter = Counter()  # actor deaths under an episode
+        asks: Counter = Counter()  # every time an episode came back without a record
 
         def fill() -> None:
-            # Least-loaded first, so a restarted actor picks work up again at once.
-            while queue and alive:
-                i = min(alive, key=lambda j: load[j])
+            now = time.monotonic()
+            ready = [j for j in alive if resting.get(j, 0.0) <= now]
+            while queue and ready:
+                # Least-loaded first, so a restarted actor picks work up again at once.
+                i = min(ready, key=lambda j: load[j])
                 if load[i] >= IN_FLIGHT:
                     return
                 key = queue.popleft()
                 inflight[self.actors[i].run.remote(key)] = (i, key)
                 load[i] += 1
 
-        fill()
         try:
-            while inflight:
-                done, _ = ray.wait(list(inflight), num_returns=1)
+            while inflight or (queue and alive):
+                fill()
+                if not inflight:  # every live actor is resting: wait for one
+                    time.sleep(0.2)
+                    continue
+                # A timeout, so resting actors get work again without a result arriving.
+                done, _ = ray.wait(list(inflight), num_returns=1, timeout=1.0)
                 for ref in done:
                     i, key = inflight.pop(ref)
                     load[i] -= 1
                     try:
                         rec = ray.get(ref)
                     except ray.exceptions.RayActorError as e:
+                        asks[key] += 1
                         if isinstance(e, ray.exceptions.ActorDiedError):
                             # Out of restarts: this actor is gone; its episodes go elsewhere.
                             alive.discard(i)
-                        # (else only unreachable for a moment, e.g. restarting: ask again)
-                        losses[key] += 1
-                        if losses[key] >= MAX_LOSSES:
+                            losses[key] += 1
+                        else:
+                            # Unreachable for now (its death not yet known, or restarting):
+                            # give the episode to another actor, and this one a rest.
+                            resting[i] = time.monotonic() + 2.0
+                        if losses[key] >= MAX_LOSSES or asks[key] > 5 * MAX_LOSSES:
                             yield lost_record(key, e)
                         else:
                             queue.appendleft(key)
                         continue
                     yield rec
-                fill()
             if queue:
                 raise RuntimeError(f"every Ray worker died; {len(queue)} episodes were not run (rerun with --resume)")
         finally:
