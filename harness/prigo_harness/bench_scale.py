@@ -118,7 +118,9 @@ def report(a: argparse.Namespace, n: int, steps: int, pool: Dict, r2: Dict, r1: 
         "# Scale-out benchmark: process pool vs Ray",
         "",
         f"Command: `python -m prigo_harness bench-scale --suites {a.suites} --tasks {a.tasks} --episodes {a.episodes} "
-        f"--policies {a.policies} --step-budget {a.step_budget}` ({time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores, "
+        f"--policies {a.policies} --step-budget {a.step_budget}"
+        + (f" --checkpoints {a.checkpoints}" if a.checkpoints else "")
+        + f"` ({time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores, "
         f"load average {os.getloadavg()[0]:.1f} at the end; {elapsed:.0f} s).",
         "",
         f"## 1. Episodes per minute: the same {n} episodes ({steps} env steps, both arms), cold starts",
