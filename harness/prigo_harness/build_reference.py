@@ -28,6 +28,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from . import _core
+from .envs import CHAIN_SUITE
 from .errors import PriGoError
 from .label_noise import noise_ceiling
 from .models import CHECKPOINTS, TAXONOMIES, load_panet, load_policy, meta
@@ -37,15 +38,28 @@ from .train import KINDS, PANET_LR, PANET_STEPS, POLICY_STEPS, SUITES, DemoArray
 FIG3 = ["Idle", "Grasp", "Rel.", "Push", "Pull", "Rot.", "Push+Rot.", "Pull+Rot."]
 
 
+def demo_count(path: Path, suite: str) -> int:
+    """Demos per task in a demo file (its least covered task), or chains in a chain file."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        groups = [f["data"][k] for k in f["data"] if k.startswith("demo_")]
+        if suite == CHAIN_SUITE:
+            return len({int(g.attrs["chain"]) for g in groups})
+        counts: dict[str, int] = {}
+        for g in groups:
+            counts[str(g.attrs["task"])] = counts.get(str(g.attrs["task"]), 0) + 1
+    from .envs.spec import load_suite
+
+    return min(counts.values()) if len(counts) == len(load_suite(suite).tasks) else 0
+
+
 def ensure_demos(suite: str, demos: Path, episodes: int, seed: int) -> Path:
-    """``demos/<suite>.hdf5`` with at least ``episodes`` demos per task (written if not)."""
+    """``demos/<suite>.hdf5`` with at least ``episodes`` demos per task (for the chains:
+    ``episodes`` chains, cut into subtask segments), written if not."""
     path = demos / f"{suite}.hdf5"
     if path.is_file():
-        d = read_demos(path)
-        counts = {t: d.tasks.count(t) for t in set(d.tasks)}
-        from .envs.spec import load_suite
-
-        if len(counts) == len(load_suite(suite).tasks) and min(counts.values()) >= episodes:
+        if demo_count(path, suite) >= episodes:
             return path
         path.unlink()
     from .demos import main as write_demos
@@ -120,8 +134,10 @@ def reusable(path: Path, load: Any, data_hash: str, steps: int, lr: Optional[flo
 
 def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     row: dict[str, Any] = {"suite": suite}
-    path = ensure_demos(suite, a.demos, a.episodes, a.seed) if not a.skip_demos else a.demos / f"{suite}.hdf5"
-    d: DemoArrays = read_demos(path, a.episodes)
+    chains = suite == CHAIN_SUITE
+    n = a.chain_demos if chains else a.episodes
+    path = ensure_demos(suite, a.demos, n, a.seed) if not a.skip_demos else a.demos / f"{suite}.hdf5"
+    d: DemoArrays = read_demos(path, None if chains else a.episodes)
     row["demos"] = {"episodes": len(d.episode_ends), "steps": int(len(d.actions)), "tasks": len(set(d.tasks))}
     out = a.out / suite
     data_hash = _core.demo_hash(d.obs, d.actions, d.episode_ends, d.instructions) if a.reuse else ""
@@ -186,6 +202,7 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="prigo_harness build-reference", description=__doc__.split("\n\n")[0])
     ap.add_argument("--suites", nargs="*", default=list(SUITES), choices=SUITES)
     ap.add_argument("--episodes", type=int, default=12, help="demos per task")
+    ap.add_argument("--chain-demos", type=int, default=60, help="chains cut into subtask demos (chains suite)")
     ap.add_argument("--demos", type=Path, default=Path("demos"))
     ap.add_argument("--skip-demos", action="store_true", help="use the demo files as they are")
     ap.add_argument("--out", type=Path, default=CHECKPOINTS)
