@@ -165,8 +165,10 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
 
 
 def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float) -> str:
+    trained = sum(r[n]["seconds"] for r in rows for n in [*KINDS.values(), *(f"panet_{t}" for t in TAXONOMIES)])
     lines = ["# Reference checkpoints", "",
-             f"Built by `python -m prigo_harness build-reference` in {total / 60:.1f} min on this machine "
+             f"Built by `python -m prigo_harness build-reference` on this machine: {trained / 60:.0f} min of training "
+             f"as recorded in the checkpoints (this invocation {total / 60:.1f} min{', reusing them' if a.reuse else ''}) "
              f"(policies {a.policy_steps} steps, PANets {a.panet_steps} steps at lr {a.panet_lr}, seed {a.seed}, "
              f"{a.episodes} demos per task). Losses are the mean of the first and last logging window.", "",
              "## Policies", "", "| suite | policy | params | time (s) | loss first -> last | unguided success |",
