@@ -7,6 +7,7 @@ An exception inside an episode becomes an error record with its traceback.
 
 from __future__ import annotations
 
+import os
 import time
 import traceback
 from typing import Any, Dict, Optional, Tuple
@@ -145,9 +146,18 @@ class Worker:
 _WORKER: Optional[Worker] = None
 
 
+def one_thread_per_worker() -> None:
+    """Worker processes run the native networks on one thread each (unless the user set
+    RAYON_NUM_THREADS): N workers on N cores would otherwise oversubscribe them, and the
+    small networks run about 2x faster single-threaded here. Must run before the first
+    candle op of the process, which sizes rayon's pool."""
+    os.environ.setdefault("RAYON_NUM_THREADS", "1")
+
+
 def init_worker(cfg: Dict[str, Any], checkpoints: Optional[str]) -> None:
     """Pool initializer: one Worker (models, envs) per process."""
     global _WORKER
+    one_thread_per_worker()
     _WORKER = Worker(cfg, checkpoints)
 
 

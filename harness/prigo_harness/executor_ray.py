@@ -139,8 +139,9 @@ class EpisodeActor:
     """The body of one Ray actor: a Worker built once, then one episode per call."""
 
     def __init__(self, cfg: Dict[str, Any], checkpoints: Optional[str]) -> None:
-        from .episode import Worker
+        from .episode import Worker, one_thread_per_worker
 
+        one_thread_per_worker()
         self.worker = Worker(cfg, checkpoints)
         # Load every checkpoint now: a node without them fails at start, with the
         # CheckpointError, instead of turning each of its episodes into an error record.
