@@ -11,6 +11,12 @@ Skills: ``pick_place(obj, target[, dx, dy])`` (dx, dy: offset from the target's 
 ``turn(knob, radians)``, ``press(button)``, ``push(obj, dx, dy, dist)``,
 ``slide(slider, dy)``, ``rotate(obj, radians)``, ``lift(obj, height)``.
 
+In a chain the task oracle ends a subtask mid-skill, as soon as it holds, so each subtask's
+plan starts from wherever the last one left the hand: it first lets go of what the hand
+holds (a lifted or half-rotated block, the sliding door's post), rises clear and turns the
+hand back to heading 0 (:meth:`Expert.put_down`, :meth:`Expert.clear`); at an episode's
+start both do nothing.
+
 Optional Gaussian noise on the six arm dimensions (never on the gripper, whose changes
 are the grasp/release events) makes demonstrations diverse.
 
@@ -41,8 +47,14 @@ ROT_SCALE = 0.5  # radians per unit action
 R_DOWN = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 OPEN, CLOSE = -1.0, 1.0
 CARRY_Z = 0.22  # carrying height above the table (clears the cabinet and basket)
+CLEAR_Z = 0.12  # a subtask starts with the hand at least this high above the table
 FAST, SLOW = 0.9, 0.35  # speed caps (norm of the translation action)
 FLOOR = 0.008  # thickness of the plate, the basket's and the drawer's floors (m)
+# The Panda hand's bounding box around the end effector pointing down: half-lengths along
+# and across the fingers' closing axis, and its height range above the fingertips (m).
+HAND_HALF = (0.105, 0.045)
+HAND_Z = (0.022, 0.127)
+ROOF_CLEAR = 0.035  # a drawer place point stays this far in front of the cabinet's roof (m)
 
 Action = np.ndarray
 Gen = Iterator[Action]
@@ -137,29 +149,110 @@ class Expert:
 
     # -------------------------------------------------------------- skills
     def _run(self, plan: tuple[tuple[Any, ...], ...]) -> Gen:
-        # In a chain the previous subtask may end with a block in the hand (a lift).
+        # In a chain the oracle ends a subtask mid-skill, as soon as it holds: the hand may
+        # still hold a block (a lift, or a rotation past 60 degrees) or rest against the
+        # block or handle it pushed or pulled.
         yield from self.put_down()
+        yield from self.clear()
         for step in plan:
             skill = getattr(self, f"skill_{step[0]}", None)
             if skill is None:
                 raise ConfigError(f"unknown expert skill {step[0]!r}; valid: {sorted(SKILLS)}")
             yield from skill(*step[1:])
 
-    def put_down(self) -> Gen:
-        """Sets a held object back on the table below the hand and opens the gripper."""
+    def _held(self) -> list[str]:
+        """Free objects in the closed hand: lifted off the table below it, or squeezed between
+        the finger pads (centred on the fingertips: a pushed block touches both pads too, from
+        one side, 3 cm off)."""
+        if self.grip != CLOSE:
+            return []
         eef = self.sim.eef_pos()
-        held = [
-            n for n in self.sim.free_qpos
-            if np.linalg.norm(self.sim.pos(n)[:2] - eef[:2]) < 0.05 and self.sim.pos(n)[2] + self.sim.bottoms[n] > TABLE_TOP[2] + 0.02
-        ]
-        if self.grip != CLOSE or not held:
+        hand = self.sim.robots[0].gripper["right"]
+        held = []
+        for n in self.sim.free_qpos:
+            off = np.linalg.norm(self.sim.pos(n)[:2] - eef[:2])
+            lifted = self.sim.pos(n)[2] + self.sim.bottoms[n] > TABLE_TOP[2] + 0.02
+            if off < 0.05 and lifted or off < 0.015 and self.sim._check_grasp(hand, self.sim.mj_objects[n]):
+                held.append(n)
+        return held
+
+    def put_down(self) -> Gen:
+        """Sets a held object back on the table below the hand and opens the gripper.
+
+        A rotation is held only 2 cm above the table, so a grasp counts by finger contact too:
+        left closed, the hand would carry the block through the next subtask. A grasped
+        fixture (the sliding door's post) is let go where it is.
+        """
+        hand = self.sim.robots[0].gripper["right"]
+        if self.grip == CLOSE and any(
+            self.sim._check_grasp(hand, o) for n, o in self.sim.mj_objects.items() if not self.sim.kinds[n].free
+        ):
+            # A slide ends with the fingers still round the door's post.
+            yield from self.gripper(OPEN, 8)
+            return
+        held = self._held()
+        if not held:
             return
         n = held[0]
-        drop = self.sim.pos(n)[2] + self.sim.bottoms[n] - TABLE_TOP[2] - 0.005
+        eef = self.sim.eef_pos()
+        drop = max(0.0, self.sim.pos(n)[2] + self.sim.bottoms[n] - TABLE_TOP[2] - 0.005)
         yaw = self._eef_yaw()
         yield from self.move(eef - [0, 0, drop], yaw, SLOW, tol=0.008, max_steps=40)
         yield from self.gripper(OPEN, 8)
         yield from self.move(self.sim.eef_pos() + [0, 0, 0.08], yaw, FAST, tol=0.02, max_steps=30)
+
+    def clear(self) -> Gen:
+        """Rises straight up from a hand left low (at a pushed block, behind a handle), so the
+        next approach, a straight line to a point above its start, does not sweep through it;
+        then turns the hand back to heading 0, where every skill starts at an episode's start.
+
+        A rotation ends with the hand turned up to 2.3 rad; the controller turns along the
+        shorter way to the next skill's heading, which from there can run the wrist into its
+        joint limit (pi/2 from -1.9 rad goes through -pi), while the way back to 0 cannot.
+        """
+        eef = self.sim.eef_pos()
+        top = np.r_[eef[:2], max(eef[2], TABLE_TOP[2] + CLEAR_Z)]
+        if eef[2] < top[2] - 0.01:
+            yield from self.move(top, self._eef_yaw(), FAST, tol=0.02, max_steps=30)
+        if abs(self._eef_yaw()) > 0.1:
+            yield from self.move(top, 0.0, FAST, tol=0.02, max_steps=30)
+
+    def _fixture_boxes(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """World bounding boxes (low, high corners) of the fixtures' collision geoms."""
+        m, d = self.sim.sim.model, self.sim.sim.data
+        boxes = []
+        for name, obj in self.sim.mj_objects.items():
+            if self.sim.kinds[name].free:
+                continue
+            for g in obj.contact_geoms:
+                i = m.geom_name2id(g)
+                R = d.geom_xmat[i].reshape(3, 3)
+                c = d.geom_xpos[i] + R @ m.geom_aabb[i][:3]
+                ext = np.abs(R) @ m.geom_aabb[i][3:]
+                boxes.append((c - ext, c + ext))
+        return boxes
+
+    def _hand_free(self, a: np.ndarray, b: np.ndarray, yaw: float, samples: int = 8) -> float:
+        """How far (0..1) the end effector gets from ``a`` towards ``b`` before the hand (not
+        the fingers), pointing down at heading ``yaw``, would touch a fixture: the hand's
+        box (:data:`HAND_HALF`, :data:`HAND_Z`) against the fixtures' boxes."""
+        along = np.array([-np.sin(yaw), np.cos(yaw)])  # the closing axis, the hand's long side
+        across = np.array([np.cos(yaw), np.sin(yaw)])
+        boxes = self._fixture_boxes()
+        for k in range(samples + 1):
+            p = a + (b - a) * k / samples
+            for lo, hi in boxes:
+                if lo[2] >= p[2] + HAND_Z[1] or hi[2] <= p[2] + HAND_Z[0]:
+                    continue
+                # Separating axes of a rectangle and an axis-aligned box: x, y and the rectangle's own.
+                c, r = (lo[:2] + hi[:2]) / 2 - p[:2], (hi[:2] - lo[:2]) / 2
+                rect = HAND_HALF[0] * np.abs(along) + HAND_HALF[1] * np.abs(across)
+                if np.any(np.abs(c) >= rect + r):
+                    continue
+                if abs(c @ along) >= HAND_HALF[0] + r @ np.abs(along) or abs(c @ across) >= HAND_HALF[1] + r @ np.abs(across):
+                    continue
+                return k / samples
+        return 1.0
 
     def _grasp_pose(self, obj: str) -> tuple[np.ndarray, float]:
         k = self.sim.kinds[obj]
@@ -188,6 +281,12 @@ class Expert:
     def _place_point(self, obj: str, target: str) -> np.ndarray:
         if self.sim.kind_of[target] == "cabinet":
             base = self.sim.body(target, "drawer") + [0.0, 0.0, FLOOR]
+            # A chain's open_drawer ends once the drawer is 8 cm out, with the middle of its
+            # floor still under the roof: place in the part in front of the roof, where the hand fits.
+            m, d = self.sim.sim.model, self.sim.sim.data
+            roof = m.geom_name2id(f"{self.sim.mj_objects[target].naming_prefix}roof")
+            front = d.geom_xpos[roof][0] - (np.abs(d.geom_xmat[roof].reshape(3, 3)) @ m.geom_size[roof])[0]
+            base[0] = min(base[0], front - ROOF_CLEAR)
         else:
             base = self.sim.pos(target) + [0.0, 0.0, FLOOR]
         lift_off = -self.sim.bottoms[obj]
@@ -195,7 +294,10 @@ class Expert:
 
     def skill_pick_place(self, obj: str, target: str, dx: float = 0.0, dy: float = 0.0) -> Gen:
         yield from self.skill_pick(obj)
-        yield from self.move(lambda: self.sim.eef_pos() * [1, 1, 0] + [0, 0, TABLE_TOP[2] + CARRY_Z], self._eef_yaw(), FAST, 0.02, 30)
+        # Into a drawer the hand turns to heading 0 on the way up, its long side along the
+        # drawer's width: turned 45 degrees (a box's grasp) it would reach under the roof.
+        carry_yaw = 0.0 if self.sim.kind_of[target] == "cabinet" else self._eef_yaw()
+        yield from self.move(lambda: self.sim.eef_pos() * [1, 1, 0] + [0, 0, TABLE_TOP[2] + CARRY_Z], carry_yaw, FAST, 0.02, 30)
         offset = self.sim.pos(obj) - self.sim.eef_pos()
         dest = self._place_point(obj, target) + [dx, dy, 0.0] - offset
         yaw = self._eef_yaw()
@@ -268,12 +370,18 @@ class Expert:
         r = self.sim.mj_objects[obj].horizontal_radius
         z = TABLE_TOP[2] + 0.02
         start = np.r_[(p - u * (r + 0.03))[:2], z]
+        # The fingers start 3 cm short of the object, so travel that much further.
+        end = start + u * (dist + 0.03)
         yaw = 0.0 if abs(u[0]) > abs(u[1]) else np.pi / 2  # the fingers' wide side faces the push
+        if self._hand_free(start, end, yaw) < 1.0 and self._hand_free(start, end, np.pi / 2 - yaw) > self._hand_free(start, end, yaw):
+            # Across the push the hand is 21 cm long: next to the sliding door's panel or the
+            # cabinet it would catch on them, so turn it along the push if it gets further so.
+            # (A slanted hand pushes with a slanted face, and the block slides off sideways.)
+            yaw = np.pi / 2 - yaw
         yield from self.gripper(CLOSE, 1)
         yield from self.move(start + [0, 0, 0.10], yaw, FAST, tol=0.02)
         yield from self.move(start, yaw, SLOW, tol=0.008, max_steps=40)
-        # The fingers start 3 cm short of the object, so travel that much further.
-        yield from self.move(start + u * (dist + 0.03), yaw, SLOW, tol=0.01, max_steps=80)
+        yield from self.move(end, yaw, SLOW, tol=0.01, max_steps=80)
         yield from self.move(self.sim.eef_pos() - u * 0.03 + [0, 0, 0.10], yaw, FAST, tol=0.02, max_steps=30)
 
     def skill_slide(self, slider: str, dy: float) -> Gen:
