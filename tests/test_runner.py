@@ -111,3 +111,13 @@ def test_chains_run_records_completed_subtasks_and_table(tmp_path):
     md = (out / "tables" / "tables.md").read_text()
     assert "| fp | w/ PG | 0.0 [0.0, 0.0] |" in md or "| fp | w/ PG | 100.0" in md
     assert "Avg. Len." in md
+
+
+def test_guidance_overrides_reach_the_manifest_or_exit_2(checkpoints, tmp_path):
+    out = tmp_path / "eta"
+    assert main(args(out, checkpoints, "--tasks", "0", "--guidance", "eta=0.5", "--guidance", "temperature=0.25")) == 0
+    g = json.loads((out / "manifest.json").read_text())["config"]["guidance"]
+    assert g["eta"] == 0.5 and g["temperature"] == 0.25 and g["scores"] == "paper"  # the rest from the profile
+    for bad in (["--guidance", "eta=-1"], ["--guidance", "temperature=0"], ["--guidance", "bogus=1"], ["--guidance", "eta"]):
+        assert main(args(tmp_path / "bad", checkpoints, "--tasks", "0", *bad)) == 2
+    assert not (tmp_path / "bad").exists()

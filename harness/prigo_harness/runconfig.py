@@ -53,7 +53,9 @@ def resolve(profile: str, overrides: Optional[Dict[str, Any]] = None) -> Dict[st
     cfg["profile"] = profile
     cfg["guidance"] = dict(cfg.get("guidance", raw.get("guidance", {})))
     for k, v in (overrides or {}).items():
-        if v is not None:
+        if k == "guidance" and v is not None:
+            cfg["guidance"].update(v)  # single settings on top of the profile's
+        elif v is not None:
             cfg[k] = v
     validate(cfg)
     return cfg

@@ -30,7 +30,8 @@ from typing import Any, Dict, List, Optional
 from . import _core
 from .envs import CHAIN_SUITE
 from .envs.spec import load_suite
-from .errors import PriGoError, RecordsError
+from .episode import guidance_for
+from .errors import ConfigError, PriGoError, RecordsError
 from .executors import EXECUTORS, connect, execute
 from .recordio import MANIFEST, RECORDS, RecordsWriter, read_records, write_json_atomic
 from .runconfig import EpisodeKey, config_hash, episodes, resolve
@@ -51,6 +52,8 @@ def parse_args(argv: Optional[List[str]]) -> argparse.Namespace:
     p.add_argument("--chains", type=int, help="chains per arm (default: the profile's, or --episodes)")
     p.add_argument("--tasks", help="comma-separated task indices (default: the profile's)")
     p.add_argument("--step-budget", type=int, help="override every suite's step budget (smoke runs)")
+    p.add_argument("--guidance", action="append", metavar="KEY=VALUE",
+                   help="override one [guidance] setting of suites/profiles.toml, e.g. eta=0.5 (repeatable)")
     p.add_argument("--workers", type=int, help="worker processes")
     p.add_argument("--executor", default="process", choices=EXECUTORS)
     p.add_argument("--address", help="Ray cluster to run on, HOST:PORT of its head (--executor ray; default: a local instance)")
@@ -79,7 +82,20 @@ def overrides(a: argparse.Namespace) -> Dict[str, Any]:
         o["chains"] = a.episodes
     if a.chains is not None:
         o["chains"] = a.chains
+    if a.guidance:
+        o["guidance"] = dict(_setting(kv) for kv in a.guidance)
     return o
+
+
+def _setting(kv: str) -> tuple:
+    """KEY=VALUE with VALUE read as JSON where it parses (numbers, lists), else a string."""
+    key, sep, value = kv.partition("=")
+    if not sep or not key:
+        raise ConfigError(f"--guidance expects KEY=VALUE, got {kv!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
 
 
 def versions() -> Dict[str, str]:
@@ -129,6 +145,7 @@ def preflight(cfg: Dict[str, Any], root: Optional[str]) -> Dict[str, Any]:
             for t in taxes:
                 n = models.load_panet(suite, t, root=root)
                 info[f"{suite}/panet_{t}"] = {"thresholds": list(n.thresholds), "horizon": n.horizon}
+                guidance_for(cfg, t, tuple(n.thresholds))  # bad settings fail here, not per episode
     return info
 
 
