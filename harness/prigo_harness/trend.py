@@ -306,7 +306,7 @@ def plot(nights: List[Night], rows: List[Row], path: Path) -> None:
         ax.set_ylabel("avg. length (subtasks)" if chains else "success (%)")
         ax.set_title(suite, fontsize=10)
         ax.legend(fontsize=6, ncol=2)
-    fig.suptitle("Nightly trend, 95% intervals; circled: significant change from the previous night", fontsize=9)
+    fig.suptitle("Nightly trend, 95% intervals\ncircled: significant change from the previous night", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
