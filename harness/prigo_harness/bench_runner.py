@@ -87,7 +87,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         [
             "# Runner benchmark",
             "",
-            f"Command: `python -m prigo_harness bench-runner --suite {a.suite} --policy {a.policy}` "
+            f"Command: `python -m prigo_harness bench-runner --suite {a.suite} --policy {a.policy} --episodes {a.episodes} --steps {a.steps}` "
             f"({time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores; {time.perf_counter() - t0:.0f} s).",
             "",
             f"## 1. Full loop vs raw env ({a.suite} task 0, {a.rounds} episodes of {a.steps} steps each, interleaved)",
