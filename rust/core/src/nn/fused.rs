@@ -79,13 +79,30 @@ pub(crate) struct GroupNorm {
     pub groups: usize,
 }
 
-impl GroupNorm {
-    /// (channels, L) of a contiguous (B, C, L) input.
-    fn dims(&self, l: &Layout) -> Result<(usize, usize)> {
+/// Where the groups of a contiguous (B, C, L) input lie: consecutive runs of `per`
+/// values, each C/groups channels x L.
+struct Groups {
+    groups: usize,
+    channels: usize,
+    len: usize,
+}
+
+impl Groups {
+    fn of(groups: usize, l: &Layout) -> Result<Self> {
         match l.dims() {
-            [_, c, len] if c % self.groups == 0 => Ok((*c, *len)),
-            d => candle_core::bail!("group norm of {d:?} into {} groups", self.groups),
+            [_, c, len] if c % groups == 0 => Ok(Groups { groups, channels: *c, len: *len }),
+            d => candle_core::bail!("group norm of {d:?} into {groups} groups"),
         }
+    }
+
+    /// Values per group.
+    fn per(&self) -> usize {
+        self.channels / self.groups * self.len
+    }
+
+    /// The channel of value `k` of the `gi`-th group (counted over the batch).
+    fn channel(&self, gi: usize, k: usize) -> usize {
+        (gi % self.groups) * (self.channels / self.groups) + k / self.len
     }
 }
 
@@ -104,14 +121,12 @@ impl CustomOp3 for GroupNorm {
         lb: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let (x, w, b) = (values(sx, lx)?, values(sw, lw)?, values(sb, lb)?);
-        let (c, len) = self.dims(lx)?;
-        let per = (c / self.groups) * len;
+        let gs = Groups::of(self.groups, lx)?;
         let mut out = Vec::with_capacity(x.len());
-        for (gi, g) in x.chunks(per).enumerate() {
+        for (gi, g) in x.chunks(gs.per()).enumerate() {
             let (mean, inv) = moments(g);
-            let c0 = (gi % self.groups) * (c / self.groups);
             out.extend(g.iter().enumerate().map(|(k, v)| {
-                let ch = c0 + k / len;
+                let ch = gs.channel(gi, k);
                 (v - mean) * inv * w[ch] + b[ch]
             }));
         }
@@ -157,18 +172,16 @@ impl CustomOp3 for GroupNormGrad {
         lg: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let (x, w, gr) = (values(sx, lx)?, values(sw, lw)?, values(sg, lg)?);
-        let (c, len) = GroupNorm { groups: self.groups }.dims(lx)?;
-        let per = (c / self.groups) * len;
-        let n = x.len();
+        let gs = Groups::of(self.groups, lx)?;
+        let (per, c, n) = (gs.per(), gs.channels, x.len());
         let mut out = vec![0f32; n + 2 * c];
         let (dx, dwb) = out.split_at_mut(n);
         let (dw, db) = dwb.split_at_mut(c);
         for (gi, (g, gy)) in x.chunks(per).zip(gr.chunks(per)).enumerate() {
             let (mean, inv) = moments(g);
-            let c0 = (gi % self.groups) * (c / self.groups);
             let (mut m1, mut m2) = (0f32, 0f32);
             for (k, (&v, &gv)) in g.iter().zip(gy).enumerate() {
-                let ch = c0 + k / len;
+                let ch = gs.channel(gi, k);
                 let xh = (v - mean) * inv;
                 let gxh = gv * w[ch];
                 m1 += gxh;
@@ -180,7 +193,7 @@ impl CustomOp3 for GroupNormGrad {
             let off = gi * per;
             for (k, (&v, &gv)) in g.iter().zip(gy).enumerate() {
                 let xh = (v - mean) * inv;
-                dx[off + k] = inv * (gv * w[c0 + k / len] - m1 - xh * m2);
+                dx[off + k] = inv * (gv * w[gs.channel(gi, k)] - m1 - xh * m2);
             }
         }
         Ok((CpuStorage::F32(out), Shape::from(n + 2 * c)))

@@ -1,10 +1,8 @@
-//! Small building blocks shared by the policy U-Net and PANet, written with candle ops
-//! that all have a backward pass (candle's fused layer-norm and `mish` either lack one
-//! or overflow for large inputs).
-//!
-//! Sampling a chunk runs a forward pass per denoising step on tiny tensors, where the
-//! cost is the number of ops rather than arithmetic; so Mish and GroupNorm also have a
-//! fused single-op path, taken whenever no gradient is tracked (frozen weights).
+//! Small building blocks shared by the policy U-Net and PANet, with backward passes for
+//! training (candle's fused layer-norm and `mish` either lack one or overflow for large
+//! inputs). Mish, GroupNorm and the bias adds are single custom ops with hand-written
+//! gradients ([`fused`]): few ops matter both when sampling (a forward pass per
+//! denoising step on tiny tensors) and when training.
 
 use crate::nn::fused;
 use candle_core::{DType, Result, Tensor, D};
