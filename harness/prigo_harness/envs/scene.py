@@ -28,7 +28,9 @@ from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.arenas import TableArena
 from robosuite.models.tasks import ManipulationTask
 
+from ..errors import SimulationError
 from .init_states import InitState
+from .native_stepping import NativeStepping, check_stepping, unsupported_reason
 from .objects import Kind, build_object, kind, place_fixture
 from .spec import ObjectSpec
 
@@ -49,9 +51,15 @@ class SceneEnv(ManipulationEnv):
         objects: the scene's objects (free objects and fixtures).
         render: whether to produce ``agentview_image`` observations (offscreen).
         camera_size: image height and width when rendering.
+        stepping: ``"native"`` runs the control step in the Rust core
+            (:mod:`~prigo_harness.envs.native_stepping`), ``"robosuite"`` in robosuite's
+            Python, ``"auto"`` native where it is supported. :attr:`stepping` is the one in use.
     """
 
-    def __init__(self, objects: Sequence[ObjectSpec], render: bool = False, camera_size: int = 128) -> None:
+    def __init__(
+        self, objects: Sequence[ObjectSpec], render: bool = False, camera_size: int = 128, stepping: str = "auto"
+    ) -> None:
+        requested = check_stepping(stepping)
         self.specs: tuple[ObjectSpec, ...] = tuple(objects)
         self.kinds: dict[str, Kind] = {o.name: kind(o.kind) for o in self.specs}
         self.kind_of: dict[str, str] = {o.name: o.kind for o in self.specs}
@@ -72,6 +80,16 @@ class SceneEnv(ManipulationEnv):
             camera_heights=camera_size,
             camera_widths=camera_size,
         )
+        reason = unsupported_reason(self) if requested != "robosuite" else "robosuite stepping requested"
+        if requested == "native" and reason is not None:
+            raise SimulationError(f"native stepping is not available: {reason}")
+        self.native: NativeStepping | None = NativeStepping(self) if reason is None else None
+        self.stepping = "native" if self.native is not None else "robosuite"
+
+    def step(self, action: np.ndarray) -> tuple[dict[str, Any], float, bool, dict[str, Any]]:
+        if self.native is not None:
+            return self.native.step(action)
+        return super().step(action)
 
     # ----------------------------------------------------------------- model
     def _load_model(self) -> None:

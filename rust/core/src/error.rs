@@ -33,6 +33,10 @@ pub enum Error {
     /// another format or architecture), or a network that fails on its weights.
     #[error("checkpoint: {0}")]
     Checkpoint(String),
+    /// The simulator cannot be driven: a MuJoCo library that does not load or does not
+    /// match the Python package, or a model the native step does not support.
+    #[error("simulation: {0}")]
+    Simulation(String),
 }
 
 /// Result alias of the core.

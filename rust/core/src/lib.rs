@@ -5,6 +5,7 @@
 //! - [`scores`], [`soft`]: soft classification and the guidance loss with its gradient.
 //! - [`schedule`], [`ddpm`], [`ddim`], [`flow`], [`sampler`], [`guidance`]: samplers.
 //! - [`pose`]: absolute end-effector poses to delta actions.
+//! - [`stepping`]: robosuite's OSC_POSE control step run natively on MuJoCo.
 
 pub mod agreement;
 pub mod ddim;
@@ -23,6 +24,7 @@ pub mod schedule;
 pub mod scores;
 pub mod soft;
 pub mod stats;
+pub mod stepping;
 pub mod tables;
 
 pub use error::{Error, Result};

@@ -26,6 +26,7 @@ pub fn class_of(err: &Error) -> &'static str {
         Error::Denoiser { .. } => "DenoiserError",
         Error::Records(_) => "RecordsError",
         Error::Checkpoint(_) => "CheckpointError",
+        Error::Simulation(_) => "SimulationError",
     }
 }
 

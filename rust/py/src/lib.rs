@@ -10,6 +10,7 @@ mod models;
 mod pose;
 mod sampler;
 mod soft;
+mod stepping;
 mod tables;
 
 use pyo3::prelude::*;
@@ -22,6 +23,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<sampler::PySampler>()?;
     m.add_class::<models::PyNativePolicy>()?;
     m.add_class::<models::PyPanet>()?;
+    m.add_class::<stepping::PyNativeStepper>()?;
     m.add_function(wrap_pyfunction!(models::demo_hash, m)?)?;
     m.add_function(wrap_pyfunction!(models::train_policy, m)?)?;
     m.add_function(wrap_pyfunction!(models::train_panet, m)?)?;
