@@ -57,12 +57,13 @@ class Worker:
 
     def env(self, key: EpisodeKey) -> Tuple[gym.Env, bool]:
         """The episode's env, and whether the caller owns (and closes) it."""
-        budget = {"step_budget": self.cfg["step_budget"]} if self.cfg.get("step_budget") else {}
+        kwargs: Dict[str, Any] = {"step_budget": self.cfg["step_budget"]} if self.cfg.get("step_budget") else {}
+        kwargs["stepping"] = self.cfg.get("stepping", "native")
         if key.suite == CHAIN_SUITE:
             # A chain env is bound to its chain; chains are not revisited, so no cache.
-            return gym.make(env_id(CHAIN_SUITE), chain=key.chain, **budget), True
+            return gym.make(env_id(CHAIN_SUITE), chain=key.chain, **kwargs), True
         if (key.suite, key.task) not in self._envs:
-            self._envs[(key.suite, key.task)] = gym.make(env_id(key.suite), task=key.task, **budget)
+            self._envs[(key.suite, key.task)] = gym.make(env_id(key.suite), task=key.task, **kwargs)
         return self._envs[(key.suite, key.task)], False
 
     def run(self, key: EpisodeKey) -> Dict[str, Any]:

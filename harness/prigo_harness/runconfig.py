@@ -31,6 +31,9 @@ ARMS = ("nopg", "pg")
 ABLATION_TAXONOMIES = ("no_push_pull", "no_hybrid")
 #: Keys that change how a run executes, not what it measures: not hashed.
 RUNTIME_KEYS = ("workers",)
+#: Physics stepping of the envs (``prigo_harness.envs.native_stepping``); hashed, since
+#: the two differ by floating-point rounding.
+STEPPINGS = ("native", "robosuite")
 GUIDANCE_KEYS = ("eta", "eta_schedule", "temperature", "scores", "window", "repeats", "clip_grad_norm", "normalize_grad")
 
 
@@ -52,6 +55,7 @@ def resolve(profile: str, overrides: Optional[Dict[str, Any]] = None) -> Dict[st
     cfg = dict(profiles[profile])
     cfg["profile"] = profile
     cfg["guidance"] = dict(cfg.get("guidance", raw.get("guidance", {})))
+    cfg.setdefault("stepping", "native")
     for k, v in (overrides or {}).items():
         if k == "guidance" and v is not None:
             cfg["guidance"].update(v)  # single settings on top of the profile's
@@ -73,6 +77,8 @@ def validate(cfg: Dict[str, Any]) -> None:
             raise ConfigError(f"config lacks {key!r}")
     _names(cfg, "suites", (*LIBERO_SUITES, CHAIN_SUITE))
     _names(cfg, "policies", POLICIES)
+    if cfg.get("stepping", "native") not in STEPPINGS:
+        raise ConfigError(f"unknown stepping {cfg['stepping']!r}; valid: {', '.join(STEPPINGS)}")
     _names(cfg, "arms", ARMS)
     for key in ("init_states", "chains", "workers", "n_action_steps"):
         if not isinstance(cfg[key], int) or cfg[key] < (0 if key == "chains" else 1):

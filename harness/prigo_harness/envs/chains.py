@@ -83,14 +83,19 @@ class ChainEnv(SuiteEnv):
         step_budget: steps per subtask (default 360, CALVIN's).
     """
 
-    def __init__(self, chain: int = 0, variant: str = "nominal", render: bool = False, step_budget: int | None = None) -> None:
+    def __init__(
+        self, chain: int = 0, variant: str = "nominal", render: bool = False, step_budget: int | None = None,
+        stepping: str = "auto",
+    ) -> None:
         self.chains = load_chains()
         self.chain_index = self._check_chain(chain)
         self.subtask_index = 0
         self.completed_now = 0
-        super().__init__(SUITE, 0, variant=variant, render=render, step_budget=step_budget)
+        super().__init__(SUITE, 0, variant=variant, render=render, step_budget=step_budget, stepping=stepping)
         # Record this class's own arguments (SuiteEnv recorded suite/task).
-        RecordConstructorArgs.__init__(self, chain=chain, variant=variant, render=render, step_budget=step_budget)
+        RecordConstructorArgs.__init__(
+            self, chain=chain, variant=variant, render=render, step_budget=step_budget, stepping=stepping
+        )
         for t in self.suite.tasks:
             P.validate(t.success, [o.name for o in self.scene_specs])
         self._bulb = self.sim_env.sim.model.geom_name2id(f"{self.sim_env.mj_objects['lamp'].naming_prefix}bulb")

@@ -66,6 +66,9 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
         variant: ``"nominal"`` or ``"shifted"`` (wider placement, distractors, observation noise).
         render: add ``agentview_image`` observations (needs MUJOCO_GL=egl or osmesa).
         step_budget: override the suite's budget (``None`` keeps LIBERO's).
+        stepping: ``"native"`` (the control step in the Rust core, equal to robosuite's to
+            ~1e-15), ``"robosuite"`` (robosuite's Python controller) or ``"auto"``
+            (native where supported); see :mod:`~prigo_harness.envs.native_stepping`.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
@@ -77,8 +80,11 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
         variant: str = "nominal",
         render: bool = False,
         step_budget: int | None = None,
+        stepping: str = "auto",
     ) -> None:
-        RecordConstructorArgs.__init__(self, suite=suite, task=task, variant=variant, render=render, step_budget=step_budget)
+        RecordConstructorArgs.__init__(
+            self, suite=suite, task=task, variant=variant, render=render, step_budget=step_budget, stepping=stepping
+        )
         self.suite: SuiteSpec = load_suite(suite)
         self.task_spec: TaskSpec = self.suite.task(task)
         self.variant = variant
@@ -90,7 +96,8 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
         self.obs_noise = self.suite.shifted.obs_noise if shifted else 0.0
         self.region_grow = self.suite.shifted.region_grow if shifted else 0.0
         self.scene_specs = objects
-        self.sim_env = SceneEnv(objects, render=render)
+        self.sim_env = SceneEnv(objects, render=render, stepping=stepping)
+        self.stepping = self.sim_env.stepping
         P.validate(self.success_predicates(), [o.name for o in objects])
         self.footprints = {
             n: Footprint(radius=float(o.horizontal_radius), origin_z=-self.sim_env.bottoms[n] + 0.001)
