@@ -21,6 +21,8 @@ COMMANDS = {
     "train-policy": ("prigo_harness.train:main_policy", "train a reference DP/FP policy (Rust, candle)"),
     "train-panet": ("prigo_harness.train:main_panet", "train a PANet primitive classifier (Rust, candle)"),
     "build-reference": ("prigo_harness.train:main", "rebuild every shipped checkpoint and results/reference.md"),
+    "verify-stepping": ("prigo_harness.verify_stepping", "native vs robosuite stepping on every suite; writes results/stepping_equality.md"),
+    "bench-stepping": ("prigo_harness.bench_stepping", "env steps/s native vs robosuite stepping; writes results/bench/stepping.md"),
     "bench-models": ("prigo_harness.bench_models", "benchmark the native networks; writes results/bench/models.md"),
 }
 

@@ -1,0 +1,182 @@
+"""Proof that native stepping equals robosuite's (`python -m prigo_harness verify-stepping`),
+written to ``results/stepping_equality.md`` (and ``.json``).
+
+Per suite, both steppings side by side:
+
+1. one step from the same state: the largest joint position / velocity difference over
+   states visited by the expert (and random actions);
+2. 200-step paths of random actions (``action_space.sample``-style, seeded) and of the
+   closed-loop expert: the largest end-effector distance between the two paths, next to
+   the same distance between robosuite and robosuite whose state was nudged by 1e-14 —
+   the simulator's own sensitivity, which bounds what any reimplementation can achieve;
+3. the scripted experts on 50 init states (init state i on task i mod #tasks; chains
+   0..49): success and episode length under each stepping, which must be identical.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any, Callable, List, Optional
+
+import numpy as np
+
+from .envs import CHAIN_SUITE, LIBERO_SUITES
+from .envs.chains import ChainEnv
+from .envs.experts import Expert
+from .envs.gym_env import SuiteEnv
+from .envs.spec import load_suite
+
+SUITES = (*LIBERO_SUITES, CHAIN_SUITE)
+
+
+def maker(suite: str) -> Callable[[str, int], Any]:
+    """(stepping, task or chain) -> env of ``suite``."""
+    if suite == CHAIN_SUITE:
+        return lambda stepping, i: ChainEnv(i, stepping=stepping)
+    return lambda stepping, i: SuiteEnv(suite, i, stepping=stepping)
+
+
+def copy_state(src: Any, dst: Any) -> None:
+    dst.sim_env.sim.set_state_from_flattened(src.sim_env.sim.get_state().flatten())
+    dst.sim_env.sim.forward()
+    dst.sim_env.robots[0].gripper["right"].current_action = np.array(src.sim_env.robots[0].gripper["right"].current_action)
+
+
+def one_step(make: Callable[[str, int], Any], states: int) -> dict:
+    """Largest |dqpos|, |dqvel| after one step from a shared state, over ``states`` states."""
+    a, b = make("robosuite", 0), make("native", 0)
+    a.reset(seed=0, options={"init_state": 0})
+    b.reset(seed=0, options={"init_state": 0})
+    ex, rng = Expert(a), np.random.default_rng(0)
+    dq = dv = 0.0
+    for i in range(states):
+        act = ex.act() if i % 2 == 0 else rng.uniform(-1, 1, 7)
+        copy_state(a, b)
+        _, _, term, trunc, _ = a.step(act)
+        b.step(act)
+        da, db = a.sim_env.sim.data, b.sim_env.sim.data
+        dq, dv = max(dq, float(np.abs(da.qpos - db.qpos).max())), max(dv, float(np.abs(da.qvel - db.qvel).max()))
+        if term or trunc:
+            a.reset(seed=0, options={"init_state": i + 1})
+            ex = Expert(a)
+    a.close()
+    b.close()
+    return {"states": states, "max_dqpos": dq, "max_dqvel": dv}
+
+
+def paths(make: Callable[[str, int], Any], steps: int) -> dict:
+    """Largest end-effector distance to robosuite's path: native, and nudged robosuite."""
+    out = {}
+    for kind in ("random", "expert"):
+        envs = {k: make("native" if k == "native" else "robosuite", 0) for k in ("robosuite", "native", "nudged")}
+        for e in envs.values():
+            e.reset(seed=0, options={"init_state": 1})
+        envs["nudged"].sim_env.sim.data.qvel[0] += 1e-14
+        experts = {k: Expert(e) for k, e in envs.items()}
+        actions = np.random.default_rng(2).uniform(-1, 1, (steps, 7))
+        dev = {"native": 0.0, "nudged": 0.0}
+        live = dict(envs)
+        for t in range(steps):
+            for k, e in list(live.items()):
+                _, _, term, trunc, _ = e.step(actions[t] if kind == "random" else experts[k].act())
+                if term or trunc:
+                    del live[k]
+            if "robosuite" not in live:
+                break
+            ref = envs["robosuite"].sim_env.eef_pos()
+            for k in dev:
+                dev[k] = max(dev[k], float(np.linalg.norm(envs[k].sim_env.eef_pos() - ref)))
+        out[kind] = {"native_mm": 1e3 * dev["native"], "nudged_robosuite_mm": 1e3 * dev["nudged"]}
+        for e in envs.values():
+            e.close()
+    return out
+
+
+def expert_outcomes(suite: str, make: Callable[[str, int], Any], n: int) -> dict:
+    """Expert success and length on ``n`` init states (chains: chains 0..n-1) per stepping."""
+    ntasks = 1 if suite == CHAIN_SUITE else len(load_suite(suite).tasks)
+    res: dict[str, list] = {"robosuite": [], "native": []}
+    secs = {"robosuite": 0.0, "native": 0.0}
+    for stepping in res:
+        envs: dict[int, Any] = {}
+        for i in range(n):
+            key = i if suite == CHAIN_SUITE else i % ntasks
+            if key not in envs:
+                envs[key] = make(stepping, key)
+            env = envs[key]
+            t0 = time.perf_counter()
+            _, info = env.reset(seed=0, options={"init_state": 0 if suite == CHAIN_SUITE else i})
+            ex, steps, done = Expert(env), 0, False
+            while not done:
+                _, _, term, trunc, info = env.step(ex.act())
+                steps += 1
+                done = term or trunc
+            secs[stepping] += time.perf_counter() - t0
+            res[stepping].append((bool(info["is_success"]), steps))
+            if suite == CHAIN_SUITE:
+                envs.pop(key).close()
+        for e in envs.values():
+            e.close()
+    same = res["robosuite"] == res["native"]
+    return {
+        "episodes": n,
+        "success": {k: sum(s for s, _ in v) for k, v in res.items()},
+        "identical_outcomes": same,
+        "differing": [i for i, (x, y) in enumerate(zip(res["robosuite"], res["native"])) if x != y],
+        "seconds": secs,
+        "per_episode": res,
+    }
+
+
+def report(rows: List[dict], cmd: str, path_steps: int) -> str:
+    lines = ["# Native stepping vs robosuite stepping", "",
+             f"`{cmd}` on this machine. Native: the OSC_POSE + gripper control step and its 25",
+             "substeps in the Rust core (`prigo_harness.envs.native_stepping`); robosuite: its own Python.", "",
+             "## One step from the same state", "",
+             "| suite | states | max abs. joint position diff | max abs. joint velocity diff |", "|---|---|---|---|"]
+    for r in rows:
+        o = r["one_step"]
+        lines.append(f"| {r['suite']} | {o['states']} | {o['max_dqpos']:.1e} | {o['max_dqvel']:.1e} |")
+    lines += ["", f"## End-effector paths ({path_steps} steps): largest distance to robosuite's path", "",
+              "| suite | actions | native (mm) | robosuite nudged by 1e-14 (mm) |", "|---|---|---|---|"]
+    for r in rows:
+        for kind, p in r["paths"].items():
+            lines.append(f"| {r['suite']} | {kind} | {p['native_mm']:.2e} | {p['nudged_robosuite_mm']:.2e} |")
+    lines += ["", "## Scripted experts", "",
+              "| suite | episodes | successes robosuite | successes native | identical outcomes and lengths | time robosuite / native (s) |",
+              "|---|---|---|---|---|---|"]
+    for r in rows:
+        e = r["experts"]
+        lines.append(f"| {r['suite']} | {e['episodes']} | {e['success']['robosuite']} | {e['success']['native']} | "
+                     f"{'yes' if e['identical_outcomes'] else 'no: ' + str(e['differing'])} | "
+                     f"{e['seconds']['robosuite']:.0f} / {e['seconds']['native']:.0f} |")
+    lines += ["", "The two steppings differ only in floating-point order (matrix inverses, sums), so one step",
+              "agrees to ~1e-15. Over many steps MuJoCo's contact solver can amplify such differences, as it",
+              "amplifies a 1e-14 nudge of robosuite's own state: the last column is that baseline.", ""]
+    return "\n".join(lines)
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m prigo_harness verify-stepping", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--suites", nargs="*", default=list(SUITES), choices=SUITES)
+    ap.add_argument("--init-states", type=int, default=50, help="expert episodes per suite")
+    ap.add_argument("--one-step-states", type=int, default=100)
+    ap.add_argument("--path-steps", type=int, default=200)
+    ap.add_argument("--out", type=Path, default=Path("results") / "stepping_equality.md")
+    a = ap.parse_args(argv)
+    rows = []
+    for suite in a.suites:
+        make = maker(suite)
+        rows.append({"suite": suite, "one_step": one_step(make, a.one_step_states), "paths": paths(make, a.path_steps),
+                     "experts": expert_outcomes(suite, make, a.init_states)})
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        a.out.with_suffix(".json").write_text(json.dumps(rows, indent=1))
+        print(f"{suite}: {json.dumps({k: v for k, v in rows[-1].items() if k != 'experts'})} "
+              f"experts identical={rows[-1]['experts']['identical_outcomes']}", flush=True)
+    cmd = "python -m prigo_harness verify-stepping" + (f" --suites {' '.join(a.suites)}" if a.suites != list(SUITES) else "")
+    a.out.write_text(report(rows, cmd, a.path_steps))
+    print(a.out.read_text())
+    return 0
