@@ -16,6 +16,7 @@ from prigo_harness.envs.experts import Expert
 from prigo_harness.envs.gym_env import SuiteEnv
 from prigo_harness.envs.native_stepping import NativeStepping, unsupported_reason
 from prigo_harness.errors import ConfigError, NonFiniteError, ShapeError, SimulationError
+from prigo_harness.verify_stepping import FreeSpaceRandom
 
 SUITES = (*LIBERO_SUITES, CHAIN_SUITE)
 
@@ -70,14 +71,12 @@ def test_one_step_from_the_same_state_matches_within_1e9(pair):
     assert worst <= 1e-9, worst
 
 
-def _eef_path(env, actions=None, expert=False, steps=200, init=0):
+def _eef_path(env, agent, steps=200, init=0):
     env.reset(seed=0, options={"init_state": init})
-    ex = Expert(env) if expert else None
-    path, taken, success = [], [], False
-    for t in range(steps):
-        a = ex.act() if ex is not None else actions[t]
-        _, _, term, trunc, info = env.step(a)
-        taken.append(np.asarray(a, dtype=np.float64))
+    agent = agent(env)
+    path, success = [], False
+    for _ in range(steps):
+        _, _, term, trunc, info = env.step(agent.act())
         path.append(env.sim_env.eef_pos())
         success = success or info["is_success"]
         if term or trunc:
@@ -85,19 +84,19 @@ def _eef_path(env, actions=None, expert=False, steps=200, init=0):
     return np.array(path), success
 
 
-def test_200_step_paths_stay_within_1mm(pair):
+@pytest.mark.parametrize("agent", ["free_random", "expert"])
+def test_200_step_paths_stay_within_1mm(pair, agent):
+    # Random actions that keep the hand in free space, and the closed-loop expert.
+    # (Random actions that hit the table and objects are chaotic in MuJoCo itself: a 1e-14
+    # nudge of robosuite's own state moves the hand by millimetres; verify-stepping
+    # reports that case beside its baseline.)
     a, b = pair
-    # Random actions as action_space.sample() draws them, and the closed-loop expert.
-    # (Contact-rich random motion is chaotic in MuJoCo itself: a 1e-14 nudge of robosuite's
-    # own state can move the hand by millimetres; verify-stepping reports that baseline.)
-    actions = np.random.default_rng(2).uniform(-1, 1, (200, 7))
-    pa, _ = _eef_path(a, actions)
-    pb, _ = _eef_path(b, actions)
+    noise = np.random.default_rng(2).uniform(-1, 1, (200, 7))
+    make = (lambda env: FreeSpaceRandom(env, noise)) if agent == "free_random" else Expert
+    pa, sa = _eef_path(a, make, init=1)
+    pb, sb = _eef_path(b, make, init=1)
+    assert len(pa) == len(pb) and sa == sb
     assert np.linalg.norm(pa - pb, axis=1).max() < 1e-3
-    ea, sa = _eef_path(a, expert=True, init=1)
-    eb, sb = _eef_path(b, expert=True, init=1)
-    assert len(ea) == len(eb) and sa == sb
-    assert np.linalg.norm(ea - eb, axis=1).max() < 1e-3
 
 
 def test_rebuilds_after_robosuite_replaces_the_controller():

@@ -5,10 +5,11 @@ Per suite, both steppings side by side:
 
 1. one step from the same state: the largest joint position / velocity difference over
    states visited by the expert (and random actions);
-2. 200-step paths of random actions (``action_space.sample``-style, seeded) and of the
-   closed-loop expert: the largest end-effector distance between the two paths, next to
-   the same distance between robosuite and robosuite whose state was nudged by 1e-14 —
-   the simulator's own sensitivity, which bounds what any reimplementation can achieve;
+2. 200-step paths of random actions in free space, of uniform random actions that hit
+   the table and objects, and of the closed-loop expert: the largest end-effector
+   distance between the two paths, next to the same distance between robosuite and
+   robosuite whose state was nudged by 1e-14 — the simulator's own sensitivity, which
+   bounds what any reimplementation can achieve;
 3. the scripted experts on 50 init states (init state i on task i mod #tasks; chains
    0..49): success and episode length under each stepping, which must be identical.
 """
@@ -67,21 +68,46 @@ def one_step(make: Callable[[str, int], Any], states: int) -> dict:
     return {"states": states, "max_dqpos": dq, "max_dqvel": dv}
 
 
+class FreeSpaceRandom:
+    """Random actions that keep the hand in free space: uniform noise on every dimension
+    plus a pull back toward the start pose (full action at 5 cm / 0.5 rad off), so the
+    hand wanders within ~10 cm of where it started, above the objects."""
+
+    def __init__(self, env: Any, noise: np.ndarray) -> None:
+        self.env, self.noise, self.t = env, noise, 0
+        self.p0, self.r0 = env.sim_env.eef_pos(), env.sim_env.eef_mat()
+
+    def act(self) -> np.ndarray:
+        u = self.noise[self.t]
+        self.t += 1
+        p, r = self.env.sim_env.eef_pos(), self.env.sim_env.eef_mat()
+        back_rot = 0.5 * sum(np.cross(r[:, i], self.r0[:, i]) for i in range(3))
+        a = np.concatenate([0.6 * u[:3] + (self.p0 - p) / 0.05, 0.6 * u[3:6] + back_rot / 0.5, [np.sign(u[6])]])
+        return np.clip(a, -1.0, 1.0)
+
+
 def paths(make: Callable[[str, int], Any], steps: int) -> dict:
-    """Largest end-effector distance to robosuite's path: native, and nudged robosuite."""
+    """Largest end-effector distance to robosuite's path: native, and nudged robosuite.
+
+    ``free_random``: :class:`FreeSpaceRandom`; ``iid_random``: uniform actions with no
+    pull back (the hand hits the table and the objects); ``expert``: the scripted expert.
+    """
     out = {}
-    for kind in ("random", "expert"):
+    for kind in ("free_random", "iid_random", "expert"):
         envs = {k: make("native" if k == "native" else "robosuite", 0) for k in ("robosuite", "native", "nudged")}
         for e in envs.values():
             e.reset(seed=0, options={"init_state": 1})
         envs["nudged"].sim_env.sim.data.qvel[0] += 1e-14
-        experts = {k: Expert(e) for k, e in envs.items()}
-        actions = np.random.default_rng(2).uniform(-1, 1, (steps, 7))
+        noise = np.random.default_rng(2).uniform(-1, 1, (steps, 7))
+        if kind == "expert":
+            agents = {k: Expert(e) for k, e in envs.items()}
+        elif kind == "free_random":
+            agents = {k: FreeSpaceRandom(e, noise) for k, e in envs.items()}
         dev = {"native": 0.0, "nudged": 0.0}
         live = dict(envs)
         for t in range(steps):
             for k, e in list(live.items()):
-                _, _, term, trunc, _ = e.step(actions[t] if kind == "random" else experts[k].act())
+                _, _, term, trunc, _ = e.step(noise[t] if kind == "iid_random" else agents[k].act())
                 if term or trunc:
                     del live[k]
             if "robosuite" not in live:
@@ -155,7 +181,9 @@ def report(rows: List[dict], cmd: str, path_steps: int) -> str:
                      f"{e['seconds']['robosuite']:.0f} / {e['seconds']['native']:.0f} |")
     lines += ["", "The two steppings differ only in floating-point order (matrix inverses, sums), so one step",
               "agrees to ~1e-15. Over many steps MuJoCo's contact solver can amplify such differences, as it",
-              "amplifies a 1e-14 nudge of robosuite's own state: the last column is that baseline.", ""]
+              "amplifies a 1e-14 nudge of robosuite's own state: the last column is that baseline. free_random:",
+              "uniform noise plus a pull back to the start pose (the hand stays in free space); iid_random:",
+              "uniform actions with no pull back, which drive the hand into the table and the objects.", ""]
     return "\n".join(lines)
 
 
