@@ -1,6 +1,6 @@
 # Type stubs of the native module prigo_harness._core (rust/py). tests/test_stubs.py
 # checks that every public name and every parameter here matches the extension.
-from typing import Callable, Optional, Sequence, Tuple
+from typing import Any, Callable, Optional, Sequence, Tuple
 
 import numpy as np
 import numpy.typing as npt
@@ -263,3 +263,41 @@ def train_panet(
     progress: Optional[Callable[[int, float], None]] = None,
     info: Optional[str] = None,
 ) -> PANet: ...
+
+class NativeStepper:
+    """robosuite's OSC_POSE + Panda gripper control step run natively on an MjModel/MjData."""
+
+    def __init__(
+        self,
+        model: Any,
+        data: Any,
+        *,
+        qpos_index: Sequence[int],
+        qvel_index: Sequence[int],
+        arm_actuators: Sequence[int],
+        gripper_actuators: Sequence[int],
+        eef_site: int,
+        base_site: int,
+        kp: Sequence[float],
+        kd: Sequence[float],
+        input_min: Sequence[float],
+        input_max: Sequence[float],
+        output_min: Sequence[float],
+        output_max: Sequence[float],
+        nullspace_kp: float,
+        gripper_signs: Sequence[float],
+        gripper_speed: float,
+    ) -> None: ...
+    def set_action(
+        self,
+        action: Sequence[float],
+        initial_joint: Sequence[float],
+        gripper_action: Sequence[float],
+        cached: Optional[Sequence[float]] = None,
+    ) -> None: ...
+    def substeps(self, n: int) -> None: ...
+    def goal(self) -> Tuple[F64, F64]: ...
+    def torques(self) -> F64: ...
+    def gripper_action(self) -> F64: ...
+    @property
+    def mujoco_version(self) -> int: ...

@@ -108,7 +108,7 @@ class NativeStepping:
         self.env = env
         self.no_delay = NO_DELAY
         self.substeps = int(env.control_timestep / env.model_timestep)
-        self._key: tuple[int, int] = (0, 0)
+        self._bound: tuple[Any, Any] = (None, None)
         self.stepper: Any = None
 
     def _bind(self) -> Any:
@@ -117,11 +117,12 @@ class NativeStepping:
 
         env, robot = self.env, self.env.robots[0]
         arm = robot.part_controllers["right"]
-        key = (id(env.sim), id(arm))
-        if self.stepper is None or key != self._key:
+        data = env.sim.data._data
+        # Compared by identity; holding them keeps a replaced pair from being reused.
+        if self.stepper is None or self._bound[0] is not data or self._bound[1] is not arm:
             m = env.sim.model
             self.stepper = _core.NativeStepper(
-                m._model, env.sim.data._data,
+                m._model, data,
                 qpos_index=[int(i) for i in arm.qpos_index], qvel_index=[int(i) for i in arm.qvel_index],
                 arm_actuators=[int(i) for i in robot._ref_actuators_indexes_dict["right"]],
                 gripper_actuators=[int(i) for i in robot._ref_actuators_indexes_dict["right_gripper"]],
@@ -133,7 +134,7 @@ class NativeStepping:
                 nullspace_kp=10.0,  # control_utils.nullspace_torques' default joint_kp
                 gripper_signs=[-1.0, 1.0], gripper_speed=float(robot.gripper["right"].speed),
             )
-            self._key = key
+            self._bound = (data, arm)
         return self.stepper
 
     def segments(self) -> list[int]:
