@@ -16,7 +16,7 @@ from prigo_harness.envs.experts import Expert
 from prigo_harness.envs.gym_env import SuiteEnv
 from prigo_harness.envs.native_stepping import NativeStepping, unsupported_reason
 from prigo_harness.errors import ConfigError, NonFiniteError, ShapeError, SimulationError
-from prigo_harness.verify_stepping import FreeSpaceRandom
+from prigo_harness.verify_stepping import FreeSpaceRandom, copy_state
 
 SUITES = (*LIBERO_SUITES, CHAIN_SUITE)
 
@@ -25,14 +25,6 @@ def make(suite, stepping, task=0):
     if suite == CHAIN_SUITE:
         return ChainEnv(0, stepping=stepping)
     return SuiteEnv(suite, task, stepping=stepping)
-
-
-def copy_state(src, dst):
-    """dst's physics and controller memory set to src's."""
-    dst.sim_env.sim.set_state_from_flattened(src.sim_env.sim.get_state().flatten())
-    dst.sim_env.sim.forward()
-    g_src, g_dst = src.sim_env.robots[0].gripper["right"], dst.sim_env.robots[0].gripper["right"]
-    g_dst.current_action = np.array(g_src.current_action, copy=True)
 
 
 @pytest.fixture(scope="module", params=SUITES)

@@ -41,31 +41,41 @@ def maker(suite: str) -> Callable[[str, int], Any]:
 
 
 def copy_state(src: Any, dst: Any) -> None:
+    """dst's physics, solver warm start and gripper command memory set to src's."""
     dst.sim_env.sim.set_state_from_flattened(src.sim_env.sim.get_state().flatten())
+    # The constraint solver starts from the last accelerations: without them the two
+    # solves stop at different points within the solver's tolerance (~1e-7 in qvel).
+    dst.sim_env.sim.data.qacc_warmstart[:] = src.sim_env.sim.data.qacc_warmstart
     dst.sim_env.sim.forward()
     dst.sim_env.robots[0].gripper["right"].current_action = np.array(src.sim_env.robots[0].gripper["right"].current_action)
 
 
 def one_step(make: Callable[[str, int], Any], states: int) -> dict:
-    """Largest |dqpos|, |dqvel| after one step from a shared state, over ``states`` states."""
+    """|dqpos|, |dqvel| after one step from a shared state, over ``states`` states."""
     a, b = make("robosuite", 0), make("native", 0)
     a.reset(seed=0, options={"init_state": 0})
     b.reset(seed=0, options={"init_state": 0})
     ex, rng = Expert(a), np.random.default_rng(0)
-    dq = dv = 0.0
+    diffs = []
     for i in range(states):
         act = ex.act() if i % 2 == 0 else rng.uniform(-1, 1, 7)
         copy_state(a, b)
         _, _, term, trunc, _ = a.step(act)
         b.step(act)
         da, db = a.sim_env.sim.data, b.sim_env.sim.data
-        dq, dv = max(dq, float(np.abs(da.qpos - db.qpos).max())), max(dv, float(np.abs(da.qvel - db.qvel).max()))
+        diffs.append((float(np.abs(da.qpos - db.qpos).max()), float(np.abs(da.qvel - db.qvel).max()), da.ncon != db.ncon))
         if term or trunc:
+            # Both: after a reset robosuite's controller computes its first substep from the
+            # state it cached at the reset, which the native step reproduces.
             a.reset(seed=0, options={"init_state": i + 1})
+            b.reset(seed=0, options={"init_state": i + 1})
             ex = Expert(a)
     a.close()
     b.close()
-    return {"states": states, "max_dqpos": dq, "max_dqvel": dv}
+    worst = [max(q, v) for q, v, _ in diffs]
+    return {"states": states, "max_dqpos": max(q for q, _, _ in diffs), "max_dqvel": max(v for _, v, _ in diffs),
+            "median": float(np.median(worst)), "within_1e9": sum(w <= 1e-9 for w in worst),
+            "contact_count_differs": sum(c for _, _, c in diffs)}
 
 
 class FreeSpaceRandom:
@@ -162,10 +172,12 @@ def report(rows: List[dict], cmd: str, path_steps: int) -> str:
              f"`{cmd}` on this machine. Native: the OSC_POSE + gripper control step and its 25",
              "substeps in the Rust core (`prigo_harness.envs.native_stepping`); robosuite: its own Python.", "",
              "## One step from the same state", "",
-             "| suite | states | max abs. joint position diff | max abs. joint velocity diff |", "|---|---|---|---|"]
+             "| suite | states | median max abs. diff | states within 1e-9 | max abs. joint position diff | max abs. joint velocity diff | states where the contact count differs after the step |",
+             "|---|---|---|---|---|---|---|"]
     for r in rows:
         o = r["one_step"]
-        lines.append(f"| {r['suite']} | {o['states']} | {o['max_dqpos']:.1e} | {o['max_dqvel']:.1e} |")
+        lines.append(f"| {r['suite']} | {o['states']} | {o['median']:.1e} | {o['within_1e9']} | {o['max_dqpos']:.1e} | "
+                     f"{o['max_dqvel']:.1e} | {o['contact_count_differs']} |")
     lines += ["", f"## End-effector paths ({path_steps} steps): largest distance to robosuite's path", "",
               "| suite | actions | native (mm) | robosuite nudged by 1e-14 (mm) |", "|---|---|---|---|"]
     for r in rows:
@@ -180,7 +192,8 @@ def report(rows: List[dict], cmd: str, path_steps: int) -> str:
                      f"{'yes' if e['identical_outcomes'] else 'no: ' + str(e['differing'])} | "
                      f"{e['seconds']['robosuite']:.0f} / {e['seconds']['native']:.0f} |")
     lines += ["", "The two steppings differ only in floating-point order (matrix inverses, sums), so one step",
-              "agrees to ~1e-15. Over many steps MuJoCo's contact solver can amplify such differences, as it",
+              "agrees to ~1e-15, except where a contact appears or vanishes within the step at its distance",
+              "threshold in one run and not in the other (last column of the first table). Over many steps MuJoCo's contact solver can amplify such differences, as it",
               "amplifies a 1e-14 nudge of robosuite's own state: the last column is that baseline. free_random:",
               "uniform noise plus a pull back to the start pose (the hand stays in free space); iid_random:",
               "uniform actions with no pull back, which drive the hand into the table and the objects.", ""]
