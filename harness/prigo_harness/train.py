@@ -38,7 +38,7 @@ from .obs import PROPRIO_KEYS, state_vectors
 SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_long", "chains")
 KINDS = {"diffusion": "dp", "flow": "fp"}
 #: Training defaults of the shipped checkpoints (see results/reference.md).
-POLICY_STEPS = 1500
+POLICY_STEPS = 4000
 PANET_STEPS = 1000
 PANET_LR = 1e-3
 

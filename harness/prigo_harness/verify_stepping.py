@@ -156,12 +156,13 @@ def expert_outcomes(suite: str, make: Callable[[str, int], Any], n: int) -> dict
                 envs.pop(key).close()
         for e in envs.values():
             e.close()
-    same = res["robosuite"] == res["native"]
+    pairs = list(zip(res["robosuite"], res["native"]))
     return {
         "episodes": n,
         "success": {k: sum(s for s, _ in v) for k, v in res.items()},
-        "identical_outcomes": same,
-        "differing": [i for i, (x, y) in enumerate(zip(res["robosuite"], res["native"])) if x != y],
+        "identical_success": all(x[0] == y[0] for x, y in pairs),
+        "length_differs": [i for i, (x, y) in enumerate(pairs) if x[1] != y[1]],
+        "max_length_difference": max(abs(x[1] - y[1]) for x, y in pairs),
         "seconds": secs,
         "per_episode": res,
     }
@@ -184,12 +185,12 @@ def report(rows: List[dict], cmd: str, path_steps: int) -> str:
         for kind, p in r["paths"].items():
             lines.append(f"| {r['suite']} | {kind} | {p['native_mm']:.2e} | {p['nudged_robosuite_mm']:.2e} |")
     lines += ["", "## Scripted experts", "",
-              "| suite | episodes | successes robosuite | successes native | identical outcomes and lengths | time robosuite / native (s) |",
-              "|---|---|---|---|---|---|"]
+              "| suite | episodes | successes robosuite | successes native | identical success per episode | episodes whose length differs (max steps) | time robosuite / native (s) |",
+              "|---|---|---|---|---|---|---|"]
     for r in rows:
         e = r["experts"]
         lines.append(f"| {r['suite']} | {e['episodes']} | {e['success']['robosuite']} | {e['success']['native']} | "
-                     f"{'yes' if e['identical_outcomes'] else 'no: ' + str(e['differing'])} | "
+                     f"{'yes' if e['identical_success'] else 'no'} | {len(e['length_differs'])} ({e['max_length_difference']}) | "
                      f"{e['seconds']['robosuite']:.0f} / {e['seconds']['native']:.0f} |")
     lines += ["", "The two steppings differ only in floating-point order (matrix inverses, sums), so one step",
               "agrees to ~1e-15, except where a contact appears or vanishes within the step at its distance",
@@ -216,7 +217,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         a.out.parent.mkdir(parents=True, exist_ok=True)
         a.out.with_suffix(".json").write_text(json.dumps(rows, indent=1))
         print(f"{suite}: {json.dumps({k: v for k, v in rows[-1].items() if k != 'experts'})} "
-              f"experts identical={rows[-1]['experts']['identical_outcomes']}", flush=True)
+              f"experts: identical success={rows[-1]['experts']['identical_success']}", flush=True)
     cmd = "python -m prigo_harness verify-stepping" + (f" --suites {' '.join(a.suites)}" if a.suites != list(SUITES) else "")
     a.out.write_text(report(rows, cmd, a.path_steps))
     print(a.out.read_text())
