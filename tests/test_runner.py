@@ -121,3 +121,14 @@ def test_guidance_overrides_reach_the_manifest_or_exit_2(checkpoints, tmp_path):
     for bad in (["--guidance", "eta=-1"], ["--guidance", "temperature=0"], ["--guidance", "bogus=1"], ["--guidance", "eta"]):
         assert main(args(tmp_path / "bad", checkpoints, "--tasks", "0", *bad)) == 2
     assert not (tmp_path / "bad").exists()
+
+
+def test_stepping_is_part_of_the_config_and_both_give_the_same_outcomes(serial_run, checkpoints, tmp_path):
+    out = tmp_path / "robosuite"
+    assert main(args(out, checkpoints, "--workers", "1", "--stepping", "robosuite")) == 0
+    ma, mb = (json.loads((d / "manifest.json").read_text()) for d in (serial_run, out))
+    assert (ma["config"]["stepping"], mb["config"]["stepping"]) == ("native", "robosuite")
+    assert ma["config_hash"] != mb["config_hash"]
+    outcome = lambda d: sorted((r["task"], r["arm"], r["success"], r["steps"]) for r in read_records(d / RECORDS))  # noqa: E731
+    assert outcome(out) == outcome(serial_run)
+    assert main(args(tmp_path / "bad", checkpoints, "--stepping", "fast")) == 2

@@ -52,8 +52,8 @@ def parse_args(argv: Optional[List[str]]) -> argparse.Namespace:
     p.add_argument("--chains", type=int, help="chains per arm (default: the profile's, or --episodes)")
     p.add_argument("--tasks", help="comma-separated task indices (default: the profile's)")
     p.add_argument("--step-budget", type=int, help="override every suite's step budget (smoke runs)")
-    p.add_argument("--stepping", choices=("native", "robosuite"),
-                   help="physics stepping: the control step in the Rust core (default) or robosuite's Python")
+    p.add_argument("--stepping",
+                   help="native (default: the control step in the Rust core) or robosuite (its Python controller)")
     p.add_argument("--guidance", action="append", metavar="KEY=VALUE",
                    help="override one [guidance] setting of suites/profiles.toml, e.g. eta=0.5 (repeatable)")
     p.add_argument("--workers", type=int, help="worker processes")

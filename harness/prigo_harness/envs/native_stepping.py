@@ -53,8 +53,8 @@ def unsupported_reason(env: Any) -> Optional[str]:
 
     if not env.lite_physics:
         return "lite_physics=False (robosuite then calls mj_forward per substep)"
-    if env.viewer is not None:
-        return "an on-screen viewer is attached"
+    if env.viewer is not None or env.has_renderer:
+        return "an on-screen renderer is attached"
     if len(env.robots) != 1:
         return f"{len(env.robots)} robots (native stepping drives one arm)"
     robot = env.robots[0]
