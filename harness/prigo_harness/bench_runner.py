@@ -2,7 +2,8 @@
 ``results/bench/runner.md``; every ratio is measured side by side in this one run.
 
 1. env steps per second of the full loop (native FP + PANet + guidance + env) against
-   the same env stepped with zero actions, interleaved episode by episode;
+   the same env stepped with zero actions, interleaved episode by episode, with native
+   and with robosuite stepping;
 2. episodes per minute with ``--workers 2`` against ``--workers 1`` on the same episodes.
 """
 
@@ -27,14 +28,14 @@ from .runconfig import episodes, resolve
 from .wrapper import PrimitiveGuidanceWrapper
 
 
-def loop_vs_raw(suite: str, policy: str, steps: int, rounds: int, root: Optional[str]) -> dict:
+def loop_vs_raw(suite: str, policy: str, steps: int, rounds: int, root: Optional[str], stepping: str) -> dict:
     cfg = resolve("quick", {"suites": [suite]})
     pol = NativeChunkPolicy(models.load_policy(suite, policy, root=root))
     pan = NativePredictor(models.load_panet(suite, "full", root=root))
     g = guidance_for(cfg, "full", tuple(pan.model.thresholds))
-    env = gym.make(env_id(suite), task=0, step_budget=steps)
+    env = gym.make(env_id(suite), task=0, step_budget=steps, stepping=stepping)
     w = PrimitiveGuidanceWrapper(env, pol, pan, g, thresholds=tuple(pan.model.thresholds))
-    raw = gym.make(env_id(suite), task=0, step_budget=steps)
+    raw = gym.make(env_id(suite), task=0, step_budget=steps, stepping=stepping)
     zero = np.zeros(7)
     t_loop = t_raw = 0.0
     n_loop = n_raw = 0
@@ -81,7 +82,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--out", default="results/bench/runner.md")
     a = p.parse_args(argv)
     t0 = time.perf_counter()
-    lr = loop_vs_raw(a.suite, a.policy, a.steps, a.rounds, a.checkpoints)
+    lrs = {st: loop_vs_raw(a.suite, a.policy, a.steps, a.rounds, a.checkpoints, st) for st in ("native", "robosuite")}
     wk = workers(a.suite, a.policy, a.episodes, a.steps, a.checkpoints)
     text = "\n".join(
         [
@@ -92,9 +93,12 @@ def main(argv: Optional[List[str]] = None) -> int:
             "",
             f"## 1. Full loop vs raw env ({a.suite} task 0, {a.rounds} episodes of {a.steps} steps each, interleaved)",
             "",
-            "| full loop (steps/s) | zero actions (steps/s) | ratio |",
-            "|---|---|---|",
-            f"| {lr['loop_sps']:.1f} | {lr['raw_sps']:.1f} | {lr['loop_sps'] / lr['raw_sps']:.2f} |",
+            "| env stepping | full loop (steps/s) | zero actions (steps/s) | ratio |",
+            "|---|---|---|---|",
+            *(f"| {st} | {lr['loop_sps']:.1f} | {lr['raw_sps']:.1f} | {lr['loop_sps'] / lr['raw_sps']:.2f} |" for st, lr in lrs.items()),
+            "",
+            "With native stepping the env is several times faster, so the policy's sampling (10 U-Net",
+            "evaluations per chunk of 8 steps) takes the larger share of the loop.",
             "",
             f"## 2. Process pool: {wk['episodes']} episodes (both arms), --workers 2 vs 1",
             "",
