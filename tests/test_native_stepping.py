@@ -190,3 +190,16 @@ def test_env_rejects_non_finite_actions_before_the_native_step(scene):
     with pytest.raises(NonFiniteError):
         scene.step(np.array([0, 0, np.inf, 0, 0, 0, 0.0]))
     np.testing.assert_array_equal(scene.sim_env.sim.data.qpos, qpos)
+
+
+def test_verify_and_bench_commands_write_their_reports(tmp_path):
+    from prigo_harness import bench_stepping, verify_stepping
+
+    eq = tmp_path / "eq.md"
+    assert verify_stepping.main(["--suites", "libero_goal", "--init-states", "2", "--one-step-states", "3",
+                                 "--path-steps", "5", "--out", str(eq)]) == 0
+    text = eq.read_text()
+    assert "| libero_goal | 3 |" in text and "| libero_goal | 2 | 2 | 2 | yes |" in text
+    bench = tmp_path / "bench.md"
+    assert bench_stepping.main(["--suites", "libero_goal", "--steps", "5", "--rounds", "1", "--out", str(bench)]) == 0
+    assert "| libero_goal | 5 |" in bench.read_text()
