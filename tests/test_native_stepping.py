@@ -14,7 +14,7 @@ from prigo_harness.envs import CHAIN_SUITE, LIBERO_SUITES
 from prigo_harness.envs.chains import ChainEnv
 from prigo_harness.envs.experts import Expert
 from prigo_harness.envs.gym_env import SuiteEnv
-from prigo_harness.envs.native_stepping import NativeStepping, unsupported_reason
+from prigo_harness.envs.native_stepping import NativeStepping, stepper_kwargs, unsupported_reason
 from prigo_harness.errors import ConfigError, NonFiniteError, ShapeError, SimulationError
 from prigo_harness.verify_stepping import FreeSpaceRandom, copy_state
 
@@ -126,24 +126,8 @@ def scene():
     env.close()
 
 
-def _kwargs(scene):
-    """The stepper arguments of the scene, as NativeStepping builds them."""
-    arm = scene.sim_env.robots[0].part_controllers["right"]
-    m = scene.sim_env.sim.model
-    robot = scene.sim_env.robots[0]
-    return dict(
-        qpos_index=list(map(int, arm.qpos_index)), qvel_index=list(map(int, arm.qvel_index)),
-        arm_actuators=list(map(int, robot._ref_actuators_indexes_dict["right"])),
-        gripper_actuators=list(map(int, robot._ref_actuators_indexes_dict["right_gripper"])),
-        eef_site=int(m.site_name2id(arm.ref_name)), base_site=int(m.site_name2id("robot0_right_center")),
-        kp=list(arm.kp), kd=list(arm.kd), input_min=list(arm.input_min), input_max=list(arm.input_max),
-        output_min=list(arm.output_min), output_max=list(arm.output_max), nullspace_kp=10.0,
-        gripper_signs=[-1.0, 1.0], gripper_speed=0.2,
-    )
-
-
 def test_stepper_rejects_objects_that_are_not_mujoco_structs(scene):
-    kw = _kwargs(scene)
+    kw = stepper_kwargs(scene.sim_env)
     data = scene.sim_env.sim.data._data
     with pytest.raises(ConfigError, match="MjModel and a mujoco.MjData"):
         _core.NativeStepper(12345, data, **kw)
@@ -154,7 +138,7 @@ def test_stepper_rejects_objects_that_are_not_mujoco_structs(scene):
 def test_stepper_rejects_data_of_another_model(scene):
     other = mujoco.MjModel.from_xml_string("<mujoco><worldbody><body><joint/><geom size='.1'/></body></worldbody></mujoco>")
     with pytest.raises(ConfigError, match="another MjModel"):
-        _core.NativeStepper(other, scene.sim_env.sim.data._data, **_kwargs(scene))
+        _core.NativeStepper(other, scene.sim_env.sim.data._data, **stepper_kwargs(scene.sim_env))
 
 
 @pytest.mark.parametrize("field,value,match", [
@@ -164,21 +148,21 @@ def test_stepper_rejects_data_of_another_model(scene):
     ("arm_actuators", [0, 1, 2, 3, 4, 5, 99], "outside the model"),
 ])
 def test_stepper_rejects_indices_outside_the_model(scene, field, value, match):
-    kw = _kwargs(scene)
+    kw = stepper_kwargs(scene.sim_env)
     kw[field] = value
     with pytest.raises(ConfigError, match=match):
         _core.NativeStepper(scene.sim_env.sim.model._model, scene.sim_env.sim.data._data, **kw)
 
 
 def test_stepper_rejects_wrong_lengths_and_non_finite_values(scene):
-    s = _core.NativeStepper(scene.sim_env.sim.model._model, scene.sim_env.sim.data._data, **_kwargs(scene))
+    s = _core.NativeStepper(scene.sim_env.sim.model._model, scene.sim_env.sim.data._data, **stepper_kwargs(scene.sim_env))
     assert s.mujoco_version == mujoco.mj_version()
     with pytest.raises(ConfigError, match="before set_action"):
         s.substeps(1)
     with pytest.raises(ShapeError, match="action: expected 7"):
         s.set_action([0.0] * 6, [0.0] * 7, [0.0, 0.0])
     with pytest.raises(ShapeError, match="kp: expected 6"):
-        _core.NativeStepper(scene.sim_env.sim.model._model, scene.sim_env.sim.data._data, **{**_kwargs(scene), "kp": [1.0]})
+        _core.NativeStepper(scene.sim_env.sim.model._model, scene.sim_env.sim.data._data, **{**stepper_kwargs(scene.sim_env), "kp": [1.0]})
     with pytest.raises(NonFiniteError):
         s.set_action([0.0, np.nan, 0, 0, 0, 0, 0], [0.0] * 7, [0.0, 0.0])
     with pytest.raises(ShapeError, match="cached controller state"):

@@ -58,7 +58,7 @@ class Worker:
     def env(self, key: EpisodeKey) -> Tuple[gym.Env, bool]:
         """The episode's env, and whether the caller owns (and closes) it."""
         kwargs: Dict[str, Any] = {"step_budget": self.cfg["step_budget"]} if self.cfg.get("step_budget") else {}
-        kwargs["stepping"] = self.cfg.get("stepping", "native")
+        kwargs["stepping"] = self.cfg["stepping"]
         if key.suite == CHAIN_SUITE:
             # A chain env is bound to its chain; chains are not revisited, so no cache.
             return gym.make(env_id(CHAIN_SUITE), chain=key.chain, **kwargs), True

@@ -72,12 +72,12 @@ def _names(cfg: Dict[str, Any], key: str, valid: tuple) -> None:
 
 
 def validate(cfg: Dict[str, Any]) -> None:
-    for key in ("suites", "policies", "arms", "seeds", "tasks", "init_states", "chains", "n_action_steps", "workers"):
+    for key in ("suites", "policies", "arms", "seeds", "tasks", "init_states", "chains", "n_action_steps", "workers", "stepping"):
         if key not in cfg:
             raise ConfigError(f"config lacks {key!r}")
     _names(cfg, "suites", (*LIBERO_SUITES, CHAIN_SUITE))
     _names(cfg, "policies", POLICIES)
-    if cfg.get("stepping", "native") not in STEPPINGS:
+    if cfg["stepping"] not in STEPPINGS:
         raise ConfigError(f"unknown stepping {cfg['stepping']!r}; valid: {', '.join(STEPPINGS)}")
     _names(cfg, "arms", ARMS)
     for key in ("init_states", "chains", "workers", "n_action_steps"):

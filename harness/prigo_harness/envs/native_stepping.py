@@ -89,6 +89,28 @@ def unsupported_reason(env: Any) -> Optional[str]:
     return None
 
 
+def stepper_kwargs(env: Any) -> dict[str, Any]:
+    """The keyword arguments of :class:`prigo_harness._core.NativeStepper` for ``env``'s
+    robot: its indices in the model and its controllers' gains and ranges."""
+    robot = env.robots[0]
+    arm = robot.part_controllers["right"]
+    m = env.sim.model
+    floats = lambda v: [float(x) for x in v]  # noqa: E731
+    ints = lambda v: [int(x) for x in v]  # noqa: E731
+    return dict(
+        qpos_index=ints(arm.qpos_index), qvel_index=ints(arm.qvel_index),
+        arm_actuators=ints(robot._ref_actuators_indexes_dict["right"]),
+        gripper_actuators=ints(robot._ref_actuators_indexes_dict["right_gripper"]),
+        eef_site=int(m.site_name2id(arm.ref_name)),
+        base_site=int(m.site_name2id(f"{arm.naming_prefix}{arm.part_name}_center")),
+        kp=floats(arm.kp), kd=floats(arm.kd),
+        input_min=floats(arm.input_min), input_max=floats(arm.input_max),
+        output_min=floats(arm.output_min), output_max=floats(arm.output_max),
+        nullspace_kp=10.0,  # control_utils.nullspace_torques' default joint_kp
+        gripper_signs=[-1.0, 1.0], gripper_speed=float(robot.gripper["right"].speed),
+    )
+
+
 class NativeStepping:
     """The native control step of one robosuite env (see the module docstring).
 
@@ -115,25 +137,12 @@ class NativeStepping:
         """The stepper for the env's current sim and controller (rebuilt if robosuite replaced either)."""
         from .. import _core
 
-        env, robot = self.env, self.env.robots[0]
-        arm = robot.part_controllers["right"]
+        env = self.env
+        arm = env.robots[0].part_controllers["right"]
         data = env.sim.data._data
         # Compared by identity; holding them keeps a replaced pair from being reused.
         if self.stepper is None or self._bound[0] is not data or self._bound[1] is not arm:
-            m = env.sim.model
-            self.stepper = _core.NativeStepper(
-                m._model, data,
-                qpos_index=[int(i) for i in arm.qpos_index], qvel_index=[int(i) for i in arm.qvel_index],
-                arm_actuators=[int(i) for i in robot._ref_actuators_indexes_dict["right"]],
-                gripper_actuators=[int(i) for i in robot._ref_actuators_indexes_dict["right_gripper"]],
-                eef_site=int(m.site_name2id(arm.ref_name)),
-                base_site=int(m.site_name2id(f"{arm.naming_prefix}{arm.part_name}_center")),
-                kp=[float(v) for v in arm.kp], kd=[float(v) for v in arm.kd],
-                input_min=[float(v) for v in arm.input_min], input_max=[float(v) for v in arm.input_max],
-                output_min=[float(v) for v in arm.output_min], output_max=[float(v) for v in arm.output_max],
-                nullspace_kp=10.0,  # control_utils.nullspace_torques' default joint_kp
-                gripper_signs=[-1.0, 1.0], gripper_speed=float(robot.gripper["right"].speed),
-            )
+            self.stepper = _core.NativeStepper(env.sim.model._model, data, **stepper_kwargs(env))
             self._bound = (data, arm)
         return self.stepper
 

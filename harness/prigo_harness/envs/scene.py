@@ -30,7 +30,7 @@ from robosuite.models.tasks import ManipulationTask
 
 from ..errors import SimulationError
 from .init_states import InitState
-from .native_stepping import NativeStepping, check_stepping, unsupported_reason
+from .native_stepping import NativeStepping, check_stepping
 from .objects import Kind, build_object, kind, place_fixture
 from .spec import ObjectSpec
 
@@ -80,10 +80,13 @@ class SceneEnv(ManipulationEnv):
             camera_heights=camera_size,
             camera_widths=camera_size,
         )
-        reason = unsupported_reason(self) if requested != "robosuite" else "robosuite stepping requested"
-        if requested == "native" and reason is not None:
-            raise SimulationError(f"native stepping is not available: {reason}")
-        self.native: NativeStepping | None = NativeStepping(self) if reason is None else None
+        self.native: NativeStepping | None = None
+        if requested != "robosuite":
+            try:
+                self.native = NativeStepping(self)
+            except SimulationError:  # not supported here: names the reason
+                if requested == "native":
+                    raise
         self.stepping = "native" if self.native is not None else "robosuite"
 
     def step(self, action: np.ndarray) -> tuple[dict[str, Any], float, bool, dict[str, Any]]:
