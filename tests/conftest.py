@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from prigo_harness import _core
-from prigo_harness.obs import PROPRIO_DIM
-from prigo_harness.runner import main
+from prigo_harness.policies.obs import PROPRIO_DIM
+from prigo_harness.run.runner import main
 
 SUITE = "libero_goal"
 OBS_DIM = PROPRIO_DIM + 24

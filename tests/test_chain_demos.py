@@ -2,7 +2,7 @@
 
 import h5py
 
-from prigo_harness.demos import main
+from prigo_harness.training.demos import main
 from prigo_harness.envs.chains import load_chains
 
 

@@ -8,7 +8,7 @@ import h5py
 import numpy as np
 import pytest
 
-from prigo_harness import demos
+from prigo_harness.training import demos
 
 
 def write(tmp_path, *extra):

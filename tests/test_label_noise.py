@@ -1,9 +1,9 @@
-"""The label-noise ceiling of PANet's accuracy (prigo_harness.label_noise)."""
+"""The label-noise ceiling of PANet's accuracy (prigo_harness.training.label_noise)."""
 
 import numpy as np
 
-from prigo_harness.label_noise import held_out, noise_ceiling, smoothed
-from prigo_harness.train import DemoArrays
+from prigo_harness.training.label_noise import held_out, noise_ceiling, smoothed
+from prigo_harness.training.train import DemoArrays
 
 
 def demos(actions, noise):

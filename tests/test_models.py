@@ -6,8 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from prigo_harness.obs import ObsHistory, state_vector
-from prigo_harness import _core, models
+from prigo_harness.policies.obs import ObsHistory, state_vector
+from prigo_harness import _core
+from prigo_harness.policies import checkpoints
 from prigo_harness.core import Guidance
 from prigo_harness.errors import CheckpointError, ConfigError, ShapeError
 
@@ -51,7 +52,7 @@ def test_training_logs_falling_loss_and_progress(data, tmp_path):
     p = _core.train_policy(*data, kind="diffusion", out=str(tmp_path / "dp"), config=json.dumps(TINY_POLICY), steps=40,
                            batch_size=16, log_every=10, progress=lambda s, l: seen.append((s, l)))
     assert [s for s, _ in seen] == [10, 20, 30, 40]
-    losses = [pt["loss"] for pt in models.meta(p)["training"]["losses"]]
+    losses = [pt["loss"] for pt in checkpoints.meta(p)["training"]["losses"]]
     assert losses[-1] < losses[0]
     assert (tmp_path / "dp.json").is_file() and (tmp_path / "dp.safetensors").is_file()
 
@@ -72,7 +73,7 @@ def test_sample_round_trip_and_guidance(fp, data):
     instr = ["push the bowl forward", "pull the bowl back", "an unseen instruction"]
     a, stats = policy.sample_chunk(obs, instr, seed=4)
     assert a.shape == (3, 8, 7) and stats == {}
-    back = models.load_policy(out.with_suffix(".json"))
+    back = checkpoints.load_policy(out.with_suffix(".json"))
     b, _ = back.sample_chunk(obs, instr, seed=4)
     np.testing.assert_array_equal(a, b)
     target = np.zeros((3, 8, 8))
@@ -90,24 +91,24 @@ def test_sample_round_trip_and_guidance(fp, data):
 def test_bad_checkpoints_raise_checkpoint_error(fp, tmp_path):
     _, out = fp
     with pytest.raises(CheckpointError):
-        models.load_policy(tmp_path / "nothing.json")
+        checkpoints.load_policy(tmp_path / "nothing.json")
     st = out.with_suffix(".safetensors").read_bytes()
     js = out.with_suffix(".json").read_text()
     (tmp_path / "t.safetensors").write_bytes(st[: len(st) // 3])
     (tmp_path / "t.json").write_text(js)
     with pytest.raises(CheckpointError):
-        models.load_policy(tmp_path / "t.json")
+        checkpoints.load_policy(tmp_path / "t.json")
     (tmp_path / "t.safetensors").write_bytes(st)
     (tmp_path / "t.json").write_text(js[:100])
     with pytest.raises(CheckpointError):
-        models.load_policy(tmp_path / "t.json")
+        checkpoints.load_policy(tmp_path / "t.json")
     cfg = json.loads(js)
     cfg["config"]["obs_dim"] += 1
     (tmp_path / "t.json").write_text(json.dumps(cfg))
     with pytest.raises(CheckpointError):
-        models.load_policy(tmp_path / "t.json")
+        checkpoints.load_policy(tmp_path / "t.json")
     with pytest.raises(CheckpointError):
-        models.load_panet(out.with_suffix(".json"))
+        checkpoints.load_panet(out.with_suffix(".json"))
 
 
 def test_panet_trains_predicts_and_is_deterministic(data, tmp_path):
@@ -115,13 +116,13 @@ def test_panet_trains_predicts_and_is_deterministic(data, tmp_path):
     a = _core.train_panet(*data, out=str(tmp_path / "a"), **kw)
     b = _core.train_panet(*data, out=str(tmp_path / "b"), **kw)
     assert (tmp_path / "a.safetensors").read_bytes() == (tmp_path / "b.safetensors").read_bytes()
-    ev = models.meta(a)["training"]["eval"]
+    ev = checkpoints.meta(a)["training"]["eval"]
     assert len(ev["confusion"]) == 8 and ev["n"] == 20
     obs = np.repeat(data[0][None, :2], 2, axis=0)
     p = a.predict(obs, ["push the bowl forward", "zzz"])
     assert p.shape == (2, 1, 8)
     np.testing.assert_allclose(p.sum(-1), 1.0, rtol=1e-5)
-    np.testing.assert_array_equal(models.load_panet(tmp_path / "a").predict(obs, ["zzz", "zzz"])[0], a.predict(obs, ["zzz", "zzz"])[0])
+    np.testing.assert_array_equal(checkpoints.load_panet(tmp_path / "a").predict(obs, ["zzz", "zzz"])[0], a.predict(obs, ["zzz", "zzz"])[0])
     c = _core.train_panet(*data, out=str(tmp_path / "c"), taxonomy="no_push_pull", **kw)
     assert c.class_names == _core.class_names("no_push_pull") and c.predict(obs, ["x", "y"]).shape == (2, 1, 6)
 

@@ -5,9 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from prigo_harness import cli, models
-from prigo_harness.build_reference import confusion_tables
-from prigo_harness.train import read_demos
+from prigo_harness import cli
+from prigo_harness.policies import checkpoints
+from prigo_harness.training.build_reference import confusion_tables
+from prigo_harness.training.train import read_demos
 
 h5py = pytest.importorskip("h5py")
 
@@ -47,13 +48,13 @@ def test_train_commands(demo_dir, tmp_path):
     out = tmp_path / "fp.json"
     assert cli.main(["train-policy", "--suite", "libero_goal", "--kind", "flow", "--demos", str(demo_dir), "--out", str(out),
                      "--steps", "4", "--batch-size", "8", "--config", json.dumps(TINY_POLICY), "--no-progress"]) == 0
-    p = models.load_policy(out)
-    assert p.kind == "flow" and models.meta(p)["info"]["suite"] == "libero_goal"
+    p = checkpoints.load_policy(out)
+    assert p.kind == "flow" and checkpoints.meta(p)["info"]["suite"] == "libero_goal"
     pn = tmp_path / "pn"
     assert cli.main(["train-panet", "--suite", "libero_goal", "--taxonomy", "no_hybrid", "--demos", str(demo_dir),
                      "--out", str(pn), "--steps", "4", "--batch-size", "8", "--config", json.dumps(TINY_PANET),
                      "--no-progress"]) == 0
-    assert models.load_panet(pn).taxonomy == "no_hybrid"
+    assert checkpoints.load_panet(pn).taxonomy == "no_hybrid"
 
 
 def test_confusion_tables(tmp_path):
@@ -69,11 +70,11 @@ def test_missing_checkpoint_is_a_checkpoint_error(tmp_path):
     from prigo_harness.errors import CheckpointError
 
     with pytest.raises(CheckpointError):
-        models.load_policy("libero_goal", "dp", root=tmp_path)
+        checkpoints.load_policy("libero_goal", "dp", root=tmp_path)
 
 
 def test_build_reference_reuses_matching_checkpoints(demo_dir, tmp_path):
-    from prigo_harness.build_reference import main as build
+    from prigo_harness.training.build_reference import main as build
 
     args = ["--suites", "libero_goal", "--skip-demos", "--demos", str(demo_dir), "--out", str(tmp_path / "ck"),
             "--results", str(tmp_path / "res"), "--policy-steps", "2", "--panet-steps", "2", "--no-progress", "--reuse"]

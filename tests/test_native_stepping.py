@@ -16,7 +16,7 @@ from prigo_harness.envs.experts import Expert
 from prigo_harness.envs.gym_env import SuiteEnv
 from prigo_harness.envs.native_stepping import NativeStepping, stepper_kwargs, unsupported_reason
 from prigo_harness.errors import ConfigError, NonFiniteError, ShapeError, SimulationError
-from prigo_harness.verify_stepping import FreeSpaceRandom, copy_state
+from prigo_harness.tools.verify_stepping import FreeSpaceRandom, copy_state
 
 SUITES = (*LIBERO_SUITES, CHAIN_SUITE)
 
@@ -177,7 +177,7 @@ def test_env_rejects_non_finite_actions_before_the_native_step(scene):
 
 
 def test_verify_and_bench_commands_write_their_reports(tmp_path):
-    from prigo_harness import bench_stepping, verify_stepping
+    from prigo_harness.tools import bench_stepping, verify_stepping
 
     eq = tmp_path / "eq.md"
     assert verify_stepping.main(["--suites", "libero_goal", "--init-states", "2", "--one-step-states", "3",

@@ -20,9 +20,9 @@ os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 ray = pytest.importorskip("ray")
 
 from prigo_harness.errors import ConfigError  # noqa: E402
-from prigo_harness.executor_ray import explain_connect_error, parse_address  # noqa: E402
-from prigo_harness.recordio import RECORDS, read_records  # noqa: E402
-from prigo_harness.runner import main  # noqa: E402
+from prigo_harness.run.executors.ray import explain_connect_error, parse_address  # noqa: E402
+from prigo_harness.run.records import RECORDS, read_records  # noqa: E402
+from prigo_harness.run.runner import main  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -134,7 +134,7 @@ def test_an_actor_out_of_restarts_has_its_episodes_resubmitted(cluster, serial_r
     """No Ray restarts: the driver itself moves the lost episodes to the surviving actor."""
     import threading
 
-    from prigo_harness import executor_ray
+    from prigo_harness.run.executors import ray
 
     monkeypatch.setattr(executor_ray, "MAX_RESTARTS", 0)
     monkeypatch.setattr(executor_ray, "MAX_TASK_RETRIES", 0)

@@ -9,9 +9,9 @@ from conftest import SUITE, TINY_PANET, TINY_POLICY, measured
 from conftest import run_args as args
 
 from prigo_harness import _core
-from prigo_harness.obs import PROPRIO_DIM
-from prigo_harness.recordio import RECORDS, read_records
-from prigo_harness.runner import main
+from prigo_harness.policies.obs import PROPRIO_DIM
+from prigo_harness.run.records import RECORDS, read_records
+from prigo_harness.run.runner import main
 
 
 def test_records_manifest_and_tables(serial_run):
@@ -64,16 +64,16 @@ def test_refusals_exit_2_and_change_nothing(serial_run, checkpoints, tmp_path, c
 
 
 def test_an_episode_error_is_recorded_and_the_run_goes_on(checkpoints, tmp_path, monkeypatch):
-    from prigo_harness import episode
+    from prigo_harness.run import worker
 
-    real = episode.Worker._episode
+    real = worker.Worker._episode
 
     def flaky(self, key):
         if key.task == 3 and key.arm == "pg":
             raise RuntimeError("simulated crash")
         return real(self, key)
 
-    monkeypatch.setattr(episode.Worker, "_episode", flaky)
+    monkeypatch.setattr(worker.Worker, "_episode", flaky)
     assert main(args(tmp_path / "err", checkpoints, "--workers", "1", "--executor", "serial")) == 0
     recs = read_records(tmp_path / "err" / RECORDS)
     errs = [r for r in recs if "error" in r]
@@ -87,7 +87,7 @@ def test_chains_run_records_completed_subtasks_and_table(tmp_path):
     import gymnasium as gym
 
     from prigo_harness.envs import CHAIN_SUITE, env_id
-    from prigo_harness.obs import state_vector
+    from prigo_harness.policies.obs import state_vector
 
     env = gym.make(env_id(CHAIN_SUITE), chain=0)
     obs, info = env.reset(seed=0)

@@ -6,10 +6,10 @@ import json
 
 import pytest
 
-from prigo_harness.recordio import MANIFEST, RECORDS, RecordsWriter, write_json_atomic
-from prigo_harness.runconfig import EpisodeKey
-from prigo_harness.runner import tables_main
-from prigo_harness.trend import fisher_exact, mcnemar_exact, welch_p
+from prigo_harness.run.records import MANIFEST, RECORDS, RecordsWriter, write_json_atomic
+from prigo_harness.run.config import EpisodeKey
+from prigo_harness.run.runner import tables_main
+from prigo_harness.run.trend import fisher_exact, mcnemar_exact, welch_p
 
 
 def write_night(root, name, outcomes, config_hash="abc123", errors=()):

@@ -6,8 +6,8 @@ import pytest
 
 import prigo_harness.envs  # noqa: F401  (registers the ids)
 from prigo_harness import core, errors
-from prigo_harness.policy import SamplingPolicyAdapter
-from prigo_harness.wrapper import PrimitiveGuidanceWrapper, make_pair
+from prigo_harness.policies.protocols import SamplingPolicyAdapter
+from prigo_harness.policies.wrapper import PrimitiveGuidanceWrapper, make_pair
 
 H, A = 16, 7
 

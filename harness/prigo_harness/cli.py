@@ -12,18 +12,18 @@ from typing import List, Optional
 
 # command -> (module or "module:function", one-line help); the function defaults to main
 COMMANDS = {
-    "run": ("prigo_harness.runner", "the paired PG / no-PG benchmark (default: --profile quick)"),
-    "tables": ("prigo_harness.runner:tables_main", "re-render tables and plots of a run folder; --trend DIR: the nightly trend"),
-    "bench-runner": ("prigo_harness.bench_runner", "benchmark the full loop and the workers; writes results/bench/runner.md"),
-    "bench-scale": ("prigo_harness.bench_scale", "process pool vs Ray, and the full profile projected; writes results/bench/scale.md"),
-    "bench-core": ("prigo_harness.bench_core", "benchmark the Rust core; writes results/bench/core.md"),
-    "demos": ("prigo_harness.demos", "write scripted-expert demonstrations as HDF5"),
-    "train-policy": ("prigo_harness.train:main_policy", "train a reference DP/FP policy (Rust, candle)"),
-    "train-panet": ("prigo_harness.train:main_panet", "train a PANet primitive classifier (Rust, candle)"),
-    "build-reference": ("prigo_harness.train:main", "rebuild every shipped checkpoint and results/reference.md"),
-    "verify-stepping": ("prigo_harness.verify_stepping", "native vs robosuite stepping on every suite; writes results/stepping_equality.md"),
-    "bench-stepping": ("prigo_harness.bench_stepping", "env steps/s native vs robosuite stepping; writes results/bench/stepping.md"),
-    "bench-models": ("prigo_harness.bench_models", "benchmark the native networks; writes results/bench/models.md"),
+    "run": ("prigo_harness.run.runner", "the paired PG / no-PG benchmark (default: --profile quick)"),
+    "tables": ("prigo_harness.run.runner:tables_main", "re-render tables and plots of a run folder; --trend DIR: the nightly trend"),
+    "bench-runner": ("prigo_harness.tools.bench_runner", "benchmark the full loop and the workers; writes results/bench/runner.md"),
+    "bench-scale": ("prigo_harness.tools.bench_scale", "process pool vs Ray, and the full profile projected; writes results/bench/scale.md"),
+    "bench-core": ("prigo_harness.tools.bench_core", "benchmark the Rust core; writes results/bench/core.md"),
+    "demos": ("prigo_harness.training.demos", "write scripted-expert demonstrations as HDF5"),
+    "train-policy": ("prigo_harness.training.train:main_policy", "train a reference DP/FP policy (Rust, candle)"),
+    "train-panet": ("prigo_harness.training.train:main_panet", "train a PANet primitive classifier (Rust, candle)"),
+    "build-reference": ("prigo_harness.training.train:main", "rebuild every shipped checkpoint and results/reference.md"),
+    "verify-stepping": ("prigo_harness.tools.verify_stepping", "native vs robosuite stepping on every suite; writes results/stepping_equality.md"),
+    "bench-stepping": ("prigo_harness.tools.bench_stepping", "env steps/s native vs robosuite stepping; writes results/bench/stepping.md"),
+    "bench-models": ("prigo_harness.tools.bench_models", "benchmark the native networks; writes results/bench/models.md"),
 }
 
 

@@ -1,27 +1,37 @@
 """LIBERO-style suites and CALVIN-like chains on robosuite, as Gymnasium environments.
 
-Importing this package registers one versioned id per suite, with lazy entry points
-(nothing heavy is imported until :func:`gymnasium.make`):
+:func:`make` is the one way the harness builds an env (the runner's workers, the demos,
+the reference build, the benchmarks and the stepping verification all use it). Importing
+this package also registers one versioned Gymnasium id per suite, with lazy entry points
+(nothing heavy is imported until an env is made):
 
 - ``prigo/libero_spatial-v0``, ``prigo/libero_object-v0``, ``prigo/libero_goal-v0``,
   ``prigo/libero_long-v0``: keyword ``task`` (index or name), ``variant``
-  (``"nominal"``/``"shifted"``), ``render``, ``step_budget``;
+  (``"nominal"``/``"shifted"``), ``render``, ``step_budget``, ``stepping``;
 - ``prigo/chains-v0``: keyword ``chain`` (index into ``suites/chains.json``), ``variant``,
-  ``render``, ``step_budget`` (per subtask).
+  ``render``, ``step_budget`` (per subtask), ``stepping``.
 
 Example:
     >>> import gymnasium as gym
-    >>> import prigo_harness.envs
+    >>> from prigo_harness import envs
     >>> "prigo/libero_spatial-v0" in gym.registry
     True
+    >>> env = envs.make("libero_goal", task="press_the_button", step_budget=5)
+    >>> obs, info = env.reset(seed=0, options={"init_state": 0})
+    >>> info["task"], info["step_budget"], env.unwrapped.stepping
+    ('press_the_button', 5, 'native')
+    >>> env.close()
 """
 
 from __future__ import annotations
 
+from typing import Optional, Union
+
 import gymnasium as gym
 
-LIBERO_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_long")
-CHAIN_SUITE = "chains"
+from ..errors import ConfigError
+from ..vocabulary import CHAIN_SUITE, DEFAULT_STEPPING, LIBERO_SUITES, SUITES
+
 VERSION = "v0"
 
 
@@ -39,6 +49,43 @@ def register_all() -> None:
         gym.register(id=env_id(CHAIN_SUITE), entry_point="prigo_harness.envs.chains:ChainEnv")
 
 
+def make(
+    suite: str,
+    task: Union[int, str, None] = None,
+    *,
+    chain: Optional[int] = None,
+    variant: str = "nominal",
+    stepping: str = DEFAULT_STEPPING,
+    step_budget: Optional[int] = None,
+    render: bool = False,
+) -> gym.Env:
+    """The env of one task of a suite, or of one chain (``suite="chains"``).
+
+    Args:
+        suite: one of :data:`prigo_harness.vocabulary.SUITES`.
+        task: task index or name (suites; default 0). Not for chains.
+        chain: chain index into ``suites/chains.json`` (chains only; default 0).
+        variant: ``"nominal"`` or ``"shifted"``.
+        stepping: ``"native"`` (the control step in the Rust core), ``"robosuite"``
+            or ``"auto"`` (native where supported).
+        step_budget: override the suite's budget (per subtask for chains).
+        render: add ``agentview_image`` observations (needs ``MUJOCO_GL``).
+
+    Returns the env made by :func:`gymnasium.make` (with Gymnasium's order and passive
+    checks); ``env.unwrapped`` is the :class:`~prigo_harness.envs.gym_env.SuiteEnv`.
+    """
+    if suite not in SUITES:
+        raise ConfigError(f"unknown suite {suite!r}; valid: {', '.join(SUITES)}")
+    kwargs = {"variant": variant, "stepping": stepping, "step_budget": step_budget, "render": render}
+    if suite == CHAIN_SUITE:
+        if task is not None:
+            raise ConfigError("a chain env takes chain=, not task=")
+        return gym.make(env_id(suite), chain=0 if chain is None else chain, **kwargs)
+    if chain is not None:
+        raise ConfigError(f"{suite} takes task=, not chain= (only {CHAIN_SUITE!r} has chains)")
+    return gym.make(env_id(suite), task=0 if task is None else task, **kwargs)
+
+
 register_all()
 
-__all__ = ["LIBERO_SUITES", "CHAIN_SUITE", "env_id", "register_all"]
+__all__ = ["LIBERO_SUITES", "CHAIN_SUITE", "SUITES", "env_id", "make", "register_all"]

@@ -35,12 +35,12 @@ import numpy as np
 from gymnasium.utils import RecordConstructorArgs
 
 from ..errors import ConfigError
+from ..vocabulary import CHAIN_LENGTH, CHAIN_SUITE, DEFAULT_STEPPING
 from . import predicates as P
 from .gym_env import SuiteEnv
 from .spec import SuiteSpec, TaskSpec, load_suite, suites_dir
 
-SUITE = "chains"
-CHAIN_LENGTH = 5
+SUITE = CHAIN_SUITE
 NUM_CHAINS = 1000
 CHAIN_SEED = 20240607
 INITIAL_SYMBOLS = {"drawer": "closed", "slider": "right", "light": "off", "red": "table", "green": "table", "blue": "table"}
@@ -85,7 +85,7 @@ class ChainEnv(SuiteEnv):
 
     def __init__(
         self, chain: int = 0, variant: str = "nominal", render: bool = False, step_budget: int | None = None,
-        stepping: str = "auto",
+        stepping: str = DEFAULT_STEPPING,
     ) -> None:
         self.chains = load_chains()
         self.chain_index = self._check_chain(chain)

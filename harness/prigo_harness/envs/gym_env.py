@@ -38,6 +38,7 @@ from gymnasium import spaces
 from gymnasium.utils import RecordConstructorArgs
 
 from ..errors import NonFiniteError, ShapeError, SimulationError
+from ..vocabulary import DEFAULT_STEPPING
 from . import predicates as P
 from .init_states import Footprint, InitState, check_index, check_variant, sample_init_state
 from .scene import TABLE_TOP, SceneEnv
@@ -80,7 +81,7 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
         variant: str = "nominal",
         render: bool = False,
         step_budget: int | None = None,
-        stepping: str = "auto",
+        stepping: str = DEFAULT_STEPPING,
     ) -> None:
         RecordConstructorArgs.__init__(
             self, suite=suite, task=task, variant=variant, render=render, step_budget=step_budget, stepping=stepping

@@ -33,14 +33,14 @@ from typing import Any, Optional
 import numpy as np
 
 from ..errors import ConfigError, SimulationError
+from ..vocabulary import ENV_STEPPINGS
 
-STEPPINGS = ("auto", "native", "robosuite")
 
 
 def check_stepping(stepping: str) -> str:
-    """``stepping`` if it is one of :data:`STEPPINGS`, else a ConfigError naming them."""
-    if stepping not in STEPPINGS:
-        raise ConfigError(f"unknown stepping {stepping!r}; valid: {', '.join(STEPPINGS)}")
+    """``stepping`` if it is one of :data:`~prigo_harness.vocabulary.ENV_STEPPINGS`, else a ConfigError naming them."""
+    if stepping not in ENV_STEPPINGS:
+        raise ConfigError(f"unknown stepping {stepping!r}; valid: {', '.join(ENV_STEPPINGS)}")
     return stepping
 
 

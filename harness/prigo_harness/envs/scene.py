@@ -29,6 +29,7 @@ from robosuite.models.arenas import TableArena
 from robosuite.models.tasks import ManipulationTask
 
 from ..errors import SimulationError
+from ..vocabulary import DEFAULT_STEPPING
 from .init_states import InitState
 from .native_stepping import NativeStepping, check_stepping
 from .objects import Kind, build_object, kind, place_fixture
@@ -57,7 +58,7 @@ class SceneEnv(ManipulationEnv):
     """
 
     def __init__(
-        self, objects: Sequence[ObjectSpec], render: bool = False, camera_size: int = 128, stepping: str = "auto"
+        self, objects: Sequence[ObjectSpec], render: bool = False, camera_size: int = 128, stepping: str = DEFAULT_STEPPING
     ) -> None:
         requested = check_stepping(stepping)
         self.specs: tuple[ObjectSpec, ...] = tuple(objects)

@@ -1,7 +1,7 @@
 """One episode (or one chain) of one arm, run inside a worker process.
 
 A :class:`Worker` loads each checkpoint once and keeps one env per (suite, task);
-:meth:`Worker.run` turns an :class:`~prigo_harness.runconfig.EpisodeKey` into a record.
+:meth:`Worker.run` turns an :class:`~prigo_harness.run.config.EpisodeKey` into a record.
 An exception inside an episode becomes an error record with its traceback.
 """
 
@@ -15,12 +15,12 @@ from typing import Any, Dict, Optional, Tuple
 import gymnasium as gym
 import numpy as np
 
-from . import core
-from .demos import DEFAULT_THRESHOLDS
-from .envs import CHAIN_SUITE, env_id
-from .native import NativeChunkPolicy, NativePredictor, check_compatible
-from .runconfig import EpisodeKey
-from .wrapper import PrimitiveGuidanceWrapper
+from .. import core
+from ..training.demos import DEFAULT_THRESHOLDS
+from ..envs import CHAIN_SUITE, env_id
+from ..policies.native import NativeChunkPolicy, NativePredictor, check_compatible
+from .config import EpisodeKey
+from ..policies.wrapper import PrimitiveGuidanceWrapper
 
 
 def guidance_for(cfg: Dict[str, Any], taxonomy: str, thresholds: Optional[Tuple[float, float, float]]) -> core.Guidance:
@@ -36,10 +36,10 @@ class Worker:
     """Per-process state: loaded models and open envs."""
 
     def __init__(self, cfg: Dict[str, Any], checkpoints: Optional[str] = None) -> None:
-        from . import models  # the native extension; loaded in the worker, not at import
+        from ..policies import checkpoints  # the native extension; loaded in the worker, not at import
 
         self.cfg = cfg
-        self.models = models
+        self.models = checkpoints
         self.root = checkpoints
         self._policies: Dict[Tuple[str, str], NativeChunkPolicy] = {}
         self._panets: Dict[Tuple[str, str], NativePredictor] = {}

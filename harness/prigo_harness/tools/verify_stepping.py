@@ -24,11 +24,11 @@ from typing import Any, Callable, List, Optional
 
 import numpy as np
 
-from .envs import CHAIN_SUITE, LIBERO_SUITES
-from .envs.chains import ChainEnv
-from .envs.experts import Expert
-from .envs.gym_env import SuiteEnv
-from .envs.spec import load_suite
+from ..envs import CHAIN_SUITE, LIBERO_SUITES
+from ..envs.chains import ChainEnv
+from ..envs.experts import Expert
+from ..envs.gym_env import SuiteEnv
+from ..envs.spec import load_suite
 
 SUITES = (*LIBERO_SUITES, CHAIN_SUITE)
 

@@ -16,8 +16,8 @@ clips. It is an estimate: the average keeps a residual noise of about noise/sqrt
 and blurs the first steps of a move.
 
 Example:
-    >>> from prigo_harness.train import read_demos
-    >>> from prigo_harness.label_noise import noise_ceiling
+    >>> from prigo_harness.training.train import read_demos
+    >>> from prigo_harness.training.label_noise import noise_ceiling
     >>> d = read_demos("demos/libero_goal.hdf5")                      # doctest: +SKIP
     >>> round(noise_ceiling(d, "full"), 2)                            # doctest: +SKIP
     0.7
@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from . import core
+from .. import core
 
 if TYPE_CHECKING:
     from .train import DemoArrays

@@ -6,7 +6,7 @@ Example:
     >>> import prigo_harness.envs
     >>> from prigo_harness import core
     >>> from prigo_harness import models
-    >>> from prigo_harness.native import NativeChunkPolicy, NativePredictor
+    >>> from prigo_harness.policies.native import NativeChunkPolicy, NativePredictor
     >>> policy = NativeChunkPolicy(models.load_policy("libero_goal", "fp"))  # doctest: +SKIP
     >>> panet = NativePredictor(models.load_panet("libero_goal", "full"))  # doctest: +SKIP
     >>> guided, plain = make_pair(lambda: gym.make("prigo/libero_goal-v0", task=0), policy, panet,
@@ -26,10 +26,10 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import RecordConstructorArgs
 
-from . import core
-from .demos import DEFAULT_THRESHOLDS
-from .errors import ConfigError, NonFiniteError, ShapeError
-from .policy import ChunkPolicy, Obs, SamplingPolicy, SamplingPolicyAdapter
+from .. import core
+from ..training.demos import DEFAULT_THRESHOLDS
+from ..errors import ConfigError, NonFiniteError, ShapeError
+from .protocols import ChunkPolicy, Obs, SamplingPolicy, SamplingPolicyAdapter
 
 # LIBERO episodes start with the gripper open: command -1, width 1 (close_positive).
 OPEN_WIDTH = 1.0
@@ -76,8 +76,8 @@ class PrimitiveGuidanceWrapper(gym.Wrapper, RecordConstructorArgs):
 
     Args:
         env: a prigo suite or chain env (its info must carry ``instruction``).
-        policy: a :class:`~prigo_harness.policy.ChunkPolicy` (native reference policies)
-            or a :class:`~prigo_harness.policy.SamplingPolicy`.
+        policy: a :class:`~prigo_harness.policies.protocols.ChunkPolicy` (native reference policies)
+            or a :class:`~prigo_harness.policies.protocols.SamplingPolicy`.
         panet: the primitive predictor; required when ``guidance`` is given.
         guidance: a :class:`prigo_harness.core.Guidance`; ``None`` samples unguided.
         n_action_steps: actions executed per chunk (at most the horizon).

@@ -19,19 +19,19 @@ import gymnasium as gym
 import numpy as np
 
 import prigo_harness.envs  # noqa: F401  (registers the ids)
-from . import models
-from .envs import env_id
-from .episode import guidance_for
-from .executors import execute
-from .native import NativeChunkPolicy, NativePredictor
-from .runconfig import episodes, resolve
-from .wrapper import PrimitiveGuidanceWrapper
+from ..policies import checkpoints
+from ..envs import env_id
+from ..run.worker import guidance_for
+from ..run.executors import execute
+from ..policies.native import NativeChunkPolicy, NativePredictor
+from ..run.config import episodes, resolve
+from ..policies.wrapper import PrimitiveGuidanceWrapper
 
 
 def loop_vs_raw(suite: str, policy: str, steps: int, rounds: int, root: Optional[str], stepping: str) -> dict:
     cfg = resolve("quick", {"suites": [suite]})
-    pol = NativeChunkPolicy(models.load_policy(suite, policy, root=root))
-    pan = NativePredictor(models.load_panet(suite, "full", root=root))
+    pol = NativeChunkPolicy(checkpoints.load_policy(suite, policy, root=root))
+    pan = NativePredictor(checkpoints.load_panet(suite, "full", root=root))
     g = guidance_for(cfg, "full", tuple(pan.model.thresholds))
     env = gym.make(env_id(suite), task=0, step_budget=steps, stepping=stepping)
     w = PrimitiveGuidanceWrapper(env, pol, pan, g, thresholds=tuple(pan.model.thresholds))

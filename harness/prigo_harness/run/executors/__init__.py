@@ -1,6 +1,6 @@
 """Where episodes run: in this process, in a pool of spawned worker processes (one
 Worker, hence one set of envs and loaded models, per process), or on Ray actors (one
-Worker per actor, local or on a cluster: :mod:`prigo_harness.executor_ray`). All yield
+Worker per actor, local or on a cluster: :mod:`prigo_harness.run.executors.ray`). All yield
 records as episodes finish; the caller alone writes them.
 
 Ray is optional (the ``[ray]`` extra) and imported only when ``ray`` is asked for.
@@ -8,7 +8,7 @@ Ray is optional (the ``[ray]`` extra) and imported only when ``ray`` is asked fo
 fails up front; :func:`execute` runs on it (or connects by itself when given none).
 
 Example:
-    >>> from prigo_harness.executors import connect
+    >>> from prigo_harness.run.executors import connect
     >>> connect("process", workers=2) is None      # nothing to open for a pool
     True
 """
@@ -19,12 +19,12 @@ import multiprocessing as mp
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import TYPE_CHECKING, Any, Dict, Iterator, List, Optional
 
-from .episode import Worker, init_worker, run_in_worker
-from .errors import ConfigError
-from .runconfig import EpisodeKey
+from ..worker import Worker, init_worker, run_in_worker
+from ...errors import ConfigError
+from ..config import EpisodeKey
 
 if TYPE_CHECKING:
-    from .executor_ray import RayExecutor
+    from .ray import RayExecutor
 
 EXECUTORS = ("serial", "process", "ray")
 
@@ -74,7 +74,7 @@ def connect(
         if address is not None:
             raise ConfigError("--address is the Ray cluster's; it needs --executor ray")
         return None
-    from .executor_ray import DEFAULT_CONNECT_TIMEOUT_S, RayExecutor  # Ray only when asked for
+    from .ray import DEFAULT_CONNECT_TIMEOUT_S, RayExecutor  # Ray only when asked for
 
     rx = RayExecutor(address, workers, DEFAULT_CONNECT_TIMEOUT_S if connect_timeout_s is None else connect_timeout_s)
     if cfg is not None:
@@ -99,7 +99,7 @@ def execute(
     if name == "ray":
         if session is not None:
             return session.run(keys)
-        from .executor_ray import ray_pool
+        from .ray import ray_pool
 
         return ray_pool(cfg, keys, workers, checkpoints)
     raise ConfigError(f"unknown executor {name!r}; valid: {', '.join(EXECUTORS)}")

@@ -1,12 +1,12 @@
 """The native (candle) reference models behind the wrapper's protocols: a
-:class:`~prigo_harness.policy.ChunkPolicy` over ``_core.NativePolicy`` and a
-:class:`~prigo_harness.wrapper.PrimitivePredictor` over ``_core.PANet``. Each keeps its
+:class:`~prigo_harness.policies.protocols.ChunkPolicy` over ``_core.NativePolicy`` and a
+:class:`~prigo_harness.policies.wrapper.PrimitivePredictor` over ``_core.PANet``. Each keeps its
 own observation history; ``fork()`` gives a twin with fresh history over the same
 weights (for the other arm of a pair).
 
 Example:
     >>> from prigo_harness import models
-    >>> from prigo_harness.native import NativeChunkPolicy
+    >>> from prigo_harness.policies.native import NativeChunkPolicy
     >>> policy = NativeChunkPolicy(models.load_policy("libero_goal", "fp"))  # doctest: +SKIP
 """
 
@@ -16,10 +16,10 @@ from typing import Optional
 
 import numpy as np
 
-from . import _core, core
+from .. import _core, core
 from .obs import PROPRIO_DIM, ObsHistory
-from .policy import Obs
-from .errors import ConfigError
+from .protocols import Obs
+from ..errors import ConfigError
 
 
 class NativeChunkPolicy:

@@ -12,7 +12,7 @@ The HDF5 files are read here with h5py (``demos.py`` writes them); the arrays go
 :func:`prigo_harness._core.train_policy` / ``train_panet``, which run the whole loop.
 
 Example:
-    >>> from prigo_harness.train import main_policy
+    >>> from prigo_harness.training.train import main_policy
     >>> main_policy(["--suite", "libero_goal", "--kind", "flow", "--demos", "demos",
     ...              "--out", "/tmp/fp.json", "--steps", "50"])  # doctest: +SKIP
     0
@@ -30,10 +30,10 @@ from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
-from . import _core
-from .errors import CheckpointError, ConfigError
-from .models import TAXONOMIES, meta
-from .obs import PROPRIO_KEYS, state_vectors
+from .. import _core
+from ..errors import CheckpointError, ConfigError
+from ..policies.checkpoints import TAXONOMIES, meta
+from ..policies.obs import PROPRIO_KEYS, state_vectors
 
 SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_long", "chains")
 KINDS = {"diffusion": "dp", "flow": "fp"}
@@ -197,7 +197,7 @@ def main_panet(argv: Optional[Sequence[str]] = None) -> int:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """``build-reference`` (see :mod:`prigo_harness.build_reference`)."""
+    """``build-reference`` (see :mod:`prigo_harness.training.build_reference`)."""
     from .build_reference import main as build
 
     return build(argv)

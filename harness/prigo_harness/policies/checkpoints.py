@@ -6,10 +6,10 @@ plus ``<stem>.safetensors`` (weights); ``checkpoints/<suite>/`` holds ``dp``, ``
 corrupt or mismatched file raises :class:`~prigo_harness.errors.CheckpointError`.
 
 Observations are the environment's dict; the networks see
-:func:`prigo_harness.obs.state_vector` of it (end-effector position and quaternion,
+:func:`prigo_harness.policies.obs.state_vector` of it (end-effector position and quaternion,
 finger positions, object state zero-padded to the model's width), the last
-``n_obs_steps`` of them (:class:`prigo_harness.obs.ObsHistory`); at evaluation
-:mod:`prigo_harness.native` puts them behind the wrapper's protocols.
+``n_obs_steps`` of them (:class:`prigo_harness.policies.obs.ObsHistory`); at evaluation
+:mod:`prigo_harness.policies.native` puts them behind the wrapper's protocols.
 
 Example:
     >>> from prigo_harness import models
@@ -26,8 +26,8 @@ from typing import Any, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
-from . import _core
-from .errors import CheckpointError, ConfigError
+from .. import _core
+from ..errors import CheckpointError, ConfigError
 
 NativePolicy = _core.NativePolicy
 PANet = _core.PANet

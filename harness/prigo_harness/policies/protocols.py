@@ -6,13 +6,13 @@ Two protocols:
   policy: the network's prediction per denoising step, the sampler schedule and the
   action normalizer. :class:`SamplingPolicyAdapter` runs it with the Rust core's loop.
 * :class:`ChunkPolicy` — what the guidance wrapper calls once per chunk. The native
-  reference policies (:mod:`prigo_harness.models`) implement it directly, so their whole
+  reference policies (:mod:`prigo_harness.policies.checkpoints`) implement it directly, so their whole
   sampling loop stays in Rust.
 
 Example (a toy flow policy that flows towards "push forward"):
     >>> import numpy as np
     >>> from prigo_harness import core
-    >>> from prigo_harness.policy import SamplingPolicyAdapter
+    >>> from prigo_harness.policies.protocols import SamplingPolicyAdapter
     >>> class Forward:
     ...     kind, horizon, action_dim = "flow", 16, 7
     ...     normalizer = (np.ones(7), np.zeros(7))
@@ -33,8 +33,8 @@ from typing import Any, Mapping, Optional, Protocol, Tuple, runtime_checkable
 
 import numpy as np
 
-from . import core
-from .errors import ConfigError, ShapeError
+from .. import core
+from ..errors import ConfigError, ShapeError
 
 Obs = Mapping[str, np.ndarray]
 
@@ -67,7 +67,7 @@ class SamplingPolicy(Protocol):
 
 @runtime_checkable
 class ChunkPolicy(Protocol):
-    """What :class:`~prigo_harness.wrapper.PrimitiveGuidanceWrapper` drives."""
+    """What :class:`~prigo_harness.policies.wrapper.PrimitiveGuidanceWrapper` drives."""
 
     horizon: int
     action_dim: int

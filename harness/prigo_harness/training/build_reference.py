@@ -9,7 +9,7 @@ policies on held-out nominal init states, and ``results/reference.md`` with time
 losses and accuracies. Same seeds, same demos -> same weights.
 
 Example:
-    >>> from prigo_harness.build_reference import main
+    >>> from prigo_harness.training.build_reference import main
     >>> main(["--suites", "libero_goal", "--policy-steps", "50", "--panet-steps", "50",
     ...       "--out", "/tmp/ck", "--results", "/tmp/res"])  # doctest: +SKIP
     0
@@ -27,11 +27,11 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from . import _core
-from .envs import CHAIN_SUITE
-from .errors import PriGoError
+from .. import _core
+from ..envs import CHAIN_SUITE
+from ..errors import PriGoError
 from .label_noise import noise_ceiling
-from .models import CHECKPOINTS, TAXONOMIES, load_panet, load_policy, meta
+from ..policies.checkpoints import CHECKPOINTS, TAXONOMIES, load_panet, load_policy, meta
 from .train import KINDS, PANET_LR, PANET_STEPS, POLICY_STEPS, SUITES, DemoArrays, read_demos, train_panet, train_policy
 
 #: The paper's Fig. 3 labels of the full taxonomy.
@@ -49,7 +49,7 @@ def demo_count(path: Path, suite: str) -> int:
         counts: dict[str, int] = {}
         for g in groups:
             counts[str(g.attrs["task"])] = counts.get(str(g.attrs["task"]), 0) + 1
-    from .envs.spec import load_suite
+    from ..envs.spec import load_suite
 
     return min(counts.values()) if len(counts) == len(load_suite(suite).tasks) else 0
 
@@ -90,7 +90,7 @@ def confusion_tables(suite: str, ev: dict[str, Any], out: Path, ceiling: Optiona
               f"Accuracy with those forgiven: {100 * ev['accuracy_ambiguity_forgiven']:.1f}%.", ""]
     if ceiling is not None:
         lines += [f"The demos' own action noise caps any predictor of these labels at about {100 * ceiling:.1f}% "
-                  "(estimated by `prigo_harness.label_noise`; PANet reaches "
+                  "(estimated by `prigo_harness.training.label_noise`; PANet reaches "
                   f"{100 * ev['accuracy'] / ceiling:.0f}% of it).", ""]
     (out / f"{suite}_confusion.md").write_text("\n".join(lines))
 
@@ -98,10 +98,10 @@ def confusion_tables(suite: str, ev: dict[str, Any], out: Path, ceiling: Optiona
 def unguided_success(policy: Any, suite: str, inits: Sequence[int], seed: int = 0) -> dict[str, float]:
     """Success rate per task of ``policy`` (unguided, through the harness's wrapper with
     its default sampler: DDIM-10 / Euler-10) on the given nominal init states."""
-    from .envs.gym_env import SuiteEnv
-    from .envs.spec import load_suite
-    from .native import NativeChunkPolicy
-    from .wrapper import PrimitiveGuidanceWrapper
+    from ..envs.gym_env import SuiteEnv
+    from ..envs.spec import load_suite
+    from ..policies.native import NativeChunkPolicy
+    from ..policies.wrapper import PrimitiveGuidanceWrapper
 
     out = {}
     for task in load_suite(suite).tasks:

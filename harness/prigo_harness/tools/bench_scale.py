@@ -23,10 +23,10 @@ from collections import Counter
 from pathlib import Path
 from typing import Any, Dict, List, Optional
 
-from .envs import CHAIN_SUITE
-from .envs.spec import load_suite
-from .executors import execute
-from .runconfig import EpisodeKey, episodes, resolve
+from ..envs import CHAIN_SUITE
+from ..envs.spec import load_suite
+from ..run.executors import execute
+from ..run.config import EpisodeKey, episodes, resolve
 
 CHAIN_LEN = 5  # subtasks per chain: a chain's step budget is 5 x the per-subtask one
 CORES = (1, 8, 64)
@@ -56,7 +56,7 @@ def time_pool(cfg: Dict[str, Any], keys: List[EpisodeKey], root: Optional[str]) 
 def time_ray(cfg: Dict[str, Any], keys: List[EpisodeKey], workers: int, root: Optional[str], calls: int) -> Dict[str, Any]:
     """A fresh local Ray instance with `workers` actors: startup, episodes, and (with
     `calls` > 0) the dispatch cost of an echo actor on the same instance."""
-    from .executor_ray import IN_FLIGHT, RayExecutor
+    from ..run.executors.ray import IN_FLIGHT, RayExecutor
 
     t = time.perf_counter()
     with RayExecutor(None, workers) as rx:

@@ -11,7 +11,7 @@ a folder holding another config's run is refused. Tables (CSV, Markdown, JSON, b
 Rust core) and plots go to ``<out>/tables``. Bad input exits with code 2.
 
 ``--executor ray`` runs one Ray actor per worker, on a local instance or, with
-``--address``, on a cluster (:mod:`prigo_harness.executor_ray`); the connection and the
+``--address``, on a cluster (:mod:`prigo_harness.run.executors.ray`); the connection and the
 actors are checked before anything is written.
 """
 
@@ -27,14 +27,14 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any, Dict, List, Optional
 
-from . import _core
-from .envs import CHAIN_SUITE
-from .envs.spec import load_suite
-from .episode import guidance_for
-from .errors import ConfigError, PriGoError, RecordsError
+from .. import _core
+from ..envs import CHAIN_SUITE
+from ..envs.spec import load_suite
+from .worker import guidance_for
+from ..errors import ConfigError, PriGoError, RecordsError
 from .executors import EXECUTORS, connect, execute
-from .recordio import MANIFEST, RECORDS, RecordsWriter, read_records, write_json_atomic
-from .runconfig import EpisodeKey, config_hash, episodes, resolve
+from .records import MANIFEST, RECORDS, RecordsWriter, read_records, write_json_atomic
+from .config import EpisodeKey, config_hash, episodes, resolve
 
 
 def _list(s: Optional[str]) -> Optional[List[str]]:
@@ -136,17 +136,17 @@ def manifest(cfg: Dict[str, Any], checkpoints: Dict[str, Any]) -> Dict[str, Any]
 def preflight(cfg: Dict[str, Any], root: Optional[str]) -> Dict[str, Any]:
     """Loads every needed checkpoint once before any episode (a bad one fails the run
     up front, exit 2) and returns their thresholds and training-data hashes."""
-    from . import models
+    from ..policies import checkpoints
 
     info: Dict[str, Any] = {}
     for suite in cfg["suites"]:
         for name in cfg["policies"]:
-            p = models.load_policy(suite, name, root=root)
+            p = checkpoints.load_policy(suite, name, root=root)
             info[f"{suite}/{name}"] = {"horizon": p.horizon, "action_dim": p.action_dim}
         if "pg" in cfg["arms"]:
             taxes = ["full"] + (["no_push_pull", "no_hybrid"] if cfg.get("ablation") else [])
             for t in taxes:
-                n = models.load_panet(suite, t, root=root)
+                n = checkpoints.load_panet(suite, t, root=root)
                 info[f"{suite}/panet_{t}"] = {"thresholds": list(n.thresholds), "horizon": n.horizon}
                 guidance_for(cfg, t, tuple(n.thresholds))  # bad settings fail here, not per episode
     return info
@@ -200,7 +200,7 @@ def prepare(out: Path, man: Dict[str, Any], resume: bool) -> List[Dict[str, Any]
 def write_tables(out: Path) -> str:
     md_text = _core.write_tables(str(out / RECORDS), str(out / "tables"))
     try:
-        from .report import plot_all
+        from .plots import plot_all
 
         plot_all(out)
     except ImportError:  # matplotlib is optional for the tables themselves
@@ -256,7 +256,7 @@ def _run(a: argparse.Namespace, cfg: Dict[str, Any], out: Path, done: List[Dict[
 
 def tables_main(argv: Optional[List[str]] = None) -> int:
     """`python -m prigo_harness tables RUN_DIR`: re-render tables and plots from records;
-    `tables --trend DIR`: the nightly trend over DIR's run folders (:mod:`prigo_harness.trend`)."""
+    `tables --trend DIR`: the nightly trend over DIR's run folders (:mod:`prigo_harness.run.trend`)."""
     p = argparse.ArgumentParser(prog="python -m prigo_harness tables")
     p.add_argument("run", nargs="?", help="run folder holding records.jsonl")
     p.add_argument("--trend", metavar="DIR", help="folder of nightly run folders (e.g. results/nightly): trend.md, .csv, .png")

@@ -20,7 +20,7 @@ import os
 from pathlib import Path
 from typing import Any, Dict, List
 
-from .errors import RecordsError
+from ..errors import RecordsError
 
 MANIFEST = "manifest.json"
 RECORDS = "records.jsonl"

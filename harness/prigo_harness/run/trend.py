@@ -30,10 +30,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple
 
-from ._core import wilson_interval
-from .envs import CHAIN_SUITE
-from .errors import RecordsError
-from .recordio import MANIFEST, RECORDS, read_records
+from .._core import wilson_interval
+from ..envs import CHAIN_SUITE
+from ..errors import RecordsError
+from .records import MANIFEST, RECORDS, read_records
 
 #: (suite, policy, arm)
 Group = Tuple[str, str, str]

@@ -17,8 +17,8 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from .core import Guidance
-from .models import CHECKPOINTS, TAXONOMIES, load_panet, load_policy, meta
+from ..core import Guidance
+from ..policies.checkpoints import CHECKPOINTS, TAXONOMIES, load_panet, load_policy, meta
 
 CASES = (("dp", "ddpm", 100), ("dp", "ddim", 10), ("fp", "euler", 10))
 

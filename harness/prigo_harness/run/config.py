@@ -6,7 +6,7 @@ episode and its no-PG twin differ only in arm (and taxonomy), share init state, 
 seed and initial noise, and so pair exactly (common random numbers).
 
 Example:
-    >>> from prigo_harness.runconfig import resolve, episodes
+    >>> from prigo_harness.run.config import resolve, episodes
     >>> cfg = resolve("quick", {"suites": ["libero_goal"], "init_states": 1, "policies": ["fp"]})
     >>> len(episodes(cfg))   # 10 tasks x 1 init state x 1 policy x 2 arms
     20
@@ -22,9 +22,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Dict, List, Optional
 
-from .envs import CHAIN_SUITE, LIBERO_SUITES
-from .envs.spec import load_suite, suites_dir
-from .errors import ConfigError
+from ..envs import CHAIN_SUITE, LIBERO_SUITES
+from ..envs.spec import load_suite, suites_dir
+from ..errors import ConfigError
 
 POLICIES = ("dp", "fp")
 ARMS = ("nopg", "pg")

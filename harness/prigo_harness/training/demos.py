@@ -26,7 +26,7 @@ stay near 0.09 (median rotation norm) while deliberate turns run at 0.5 (95th pe
 0.32); gripper commands switch between -1 and +1, a width change of 1.
 
 Example:
-    >>> from prigo_harness.demos import main
+    >>> from prigo_harness.training.demos import main
     >>> main(["--suite", "libero_goal", "--tasks", "press_the_button", "--episodes", "1",
     ...       "--out", "/tmp/demos"])  # doctest: +SKIP
     0
@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError, PriGoError
+from ..errors import ConfigError, PriGoError
 
 DEFAULT_THRESHOLDS = {"trans": 0.1, "rot": 0.15, "grip": 0.5}
 
@@ -50,7 +50,7 @@ DEFAULT_THRESHOLDS = {"trans": 0.1, "rot": 0.15, "grip": 0.5}
 def label_actions(actions: np.ndarray, trans: float, rot: float, grip: float) -> np.ndarray:
     """Hard primitive labels of one trajectory from the native core (imported lazily)."""
     try:
-        from .core import hard_labels
+        from ..core import hard_labels
     except ImportError as e:  # the native extension is not built
         raise PriGoError("hard labels need the native core (prigo_harness._core); build it or pass --no-labels") from e
     return np.asarray(hard_labels(actions, trans=trans, rot=rot, grip=grip, gripper="close_positive"), dtype=np.uint8)
@@ -58,7 +58,7 @@ def label_actions(actions: np.ndarray, trans: float, rot: float, grip: float) ->
 
 def record_episode(env: Any, init_state: int, noise: float, seed: int) -> dict[str, Any]:
     """Runs the expert once; returns the episode's arrays and whether it succeeded."""
-    from .envs.experts import Expert
+    from ..envs.experts import Expert
 
     obs, info = env.reset(seed=seed, options={"init_state": init_state})
     expert = Expert(env, noise=noise, seed=seed)
@@ -86,7 +86,7 @@ def chain_segments(env: Any, noise: float, seed: int) -> list[dict[str, Any]]:
     """Runs the subtask experts through the env's chain and cuts the episode at subtask
     boundaries: one demo per completed subtask, with that subtask's instruction (as
     CALVIN trains on single-instruction segments)."""
-    from .envs.experts import Expert
+    from ..envs.experts import Expert
 
     obs, info = env.reset(seed=seed, options={"init_state": 0})
     expert = Expert(env, noise=noise, seed=seed)
@@ -153,8 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     import h5py
     from tqdm import tqdm
 
-    from .envs.gym_env import SuiteEnv
-    from .envs.spec import load_suite
+    from ..envs.gym_env import SuiteEnv
+    from ..envs.spec import load_suite
 
     if args.episodes <= 0:
         raise ConfigError(f"--episodes must be positive, got {args.episodes}")
@@ -221,7 +221,7 @@ def chains_main(args: argparse.Namespace) -> int:
     import h5py
     from tqdm import tqdm
 
-    from .envs.chains import ChainEnv, load_chains
+    from ..envs.chains import ChainEnv, load_chains
 
     thr = {k: getattr(args, k) for k in DEFAULT_THRESHOLDS}
     args.out.mkdir(parents=True, exist_ok=True)

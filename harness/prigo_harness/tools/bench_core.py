@@ -30,8 +30,8 @@ from typing import Callable, Dict, List
 
 import numpy as np
 
-from . import _core, core
-from .reference import paper_loss_grad
+from .. import _core, core
+from ..reference import paper_loss_grad
 
 H, A, C = 16, 7, 8
 

@@ -9,8 +9,8 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any, Dict, List
 
-from ._core import wilson_interval
-from .recordio import RECORDS, read_records
+from .._core import wilson_interval
+from .records import RECORDS, read_records
 
 CLASSES = ["idle", "grasp", "release", "push", "pull", "rotation", "push+rot", "pull+rot"]
 def plot_success(records: List[Dict[str, Any]], path: Path) -> bool:

@@ -1,7 +1,7 @@
-"""Episodes on Ray: one actor per worker, each holding one :class:`~prigo_harness.episode.Worker`
+"""Episodes on Ray: one actor per worker, each holding one :class:`~prigo_harness.run.worker.Worker`
 (its envs and loaded checkpoints), on a local instance or on a multi-node cluster.
 
-The driver dispatches :class:`~prigo_harness.runconfig.EpisodeKey` s to the actors, at
+The driver dispatches :class:`~prigo_harness.run.config.EpisodeKey` s to the actors, at
 most :data:`IN_FLIGHT` per actor, and yields records as they finish; it alone writes
 them (``runner.main``), so resume, error isolation and tables are those of the other
 executors. A worker process that dies mid-episode (SIGKILL, OOM) costs a retry: Ray
@@ -17,8 +17,8 @@ answering within the timeout, a Ray or Python version other than the cluster's, 
 CPUs than workers, or a worker that cannot build its Worker.
 
 Example (a local instance with 2 actors; ``ray`` must be installed):
-    >>> from prigo_harness.executor_ray import RayExecutor
-    >>> from prigo_harness.runconfig import resolve, episodes
+    >>> from prigo_harness.run.executors.ray import RayExecutor
+    >>> from prigo_harness.run.config import resolve, episodes
     >>> cfg = resolve("quick", {"suites": ["libero_goal"], "tasks": [0], "init_states": 1})
     >>> with RayExecutor(None, workers=2) as rx:          # doctest: +SKIP
     ...     rx.start(cfg, checkpoints=None)
@@ -38,8 +38,8 @@ import time
 from collections import Counter, deque
 from typing import Any, Deque, Dict, Iterator, List, Optional, Tuple
 
-from .errors import ConfigError
-from .runconfig import EpisodeKey, arms_of
+from ...errors import ConfigError
+from ..config import EpisodeKey, arms_of
 
 #: Calls queued per actor: one running, one ready to start, so an actor never waits
 #: for the driver, and an interrupt or a lost actor costs at most two episodes each.
@@ -139,7 +139,7 @@ class EpisodeActor:
     """The body of one Ray actor: a Worker built once, then one episode per call."""
 
     def __init__(self, cfg: Dict[str, Any], checkpoints: Optional[str]) -> None:
-        from .episode import Worker, one_thread_per_worker
+        from ..worker import Worker, one_thread_per_worker
 
         one_thread_per_worker()
         self.worker = Worker(cfg, checkpoints)

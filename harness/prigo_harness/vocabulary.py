@@ -1,0 +1,80 @@
+"""The harness's vocabulary, defined once: suites, policies, arms, taxonomies, steppings,
+primitive classes, the chain length and the default label thresholds.
+
+Every other module imports these names instead of spelling them out. Values that the
+Rust core also needs (the class names, the chain length, the guidance defaults) come
+from the core, so the two languages cannot disagree.
+
+Example:
+    >>> from prigo_harness import vocabulary as V
+    >>> V.SUITES[-1], V.CHAIN_LENGTH, V.arm_label("pg", "no_hybrid")
+    ('chains', 5, 'pg/no_hybrid')
+    >>> V.CLASS_NAMES[3], V.DEFAULT_THRESHOLDS
+    ('push', Thresholds(trans=0.1, rot=0.15, grip=0.5))
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Sequence
+
+from . import _core
+from .errors import ConfigError
+
+#: The four LIBERO-style suites (``suites/<name>.toml``).
+LIBERO_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_long")
+#: The CALVIN-like five-step chains (``suites/chains.toml`` and ``suites/chains.json``).
+CHAIN_SUITE = "chains"
+SUITES = (*LIBERO_SUITES, CHAIN_SUITE)
+#: Subtasks per chain (owned by the core's record schema).
+CHAIN_LENGTH: int = int(getattr(_core, "CHAIN_LENGTH", 5))  # TODO-HELPER
+#: Scene variants: the nominal one and the distribution-shifted one.
+VARIANTS = ("nominal", "shifted")
+
+#: The reference policies: a diffusion policy (DDIM-10 by default) and a flow policy.
+POLICIES = ("dp", "fp")
+#: Arms of a paired run: without and with primitive guidance.
+ARMS = ("nopg", "pg")
+#: Primitive taxonomies: the paper's eight classes and the two ablations (Table 6).
+TAXONOMIES = ("full", "no_push_pull", "no_hybrid")
+ABLATION_TAXONOMIES = TAXONOMIES[1:]
+#: The eight primitive classes of the full taxonomy, by id (Eq. 2).
+CLASS_NAMES: tuple[str, ...] = tuple(_core.class_names("full"))
+
+#: Physics stepping of the envs: the control step in the Rust core or robosuite's own
+#: Python controller; ``auto`` (envs only) picks native wherever it is supported.
+STEPPINGS = ("native", "robosuite")
+ENV_STEPPINGS = ("auto", *STEPPINGS)
+DEFAULT_STEPPING = "native"
+
+#: Where episodes run.
+EXECUTORS = ("serial", "process", "ray")
+
+#: A gripper width of 1: every episode starts with the gripper open (command -1).
+OPEN_WIDTH = 1.0
+
+
+class Thresholds(NamedTuple):
+    """Hard-label thresholds (Eq. 2) in normalized action units."""
+
+    trans: float
+    rot: float
+    grip: float
+
+
+#: From the measured expert actions (results/primitive_histograms.md): holding phases
+#: move < 0.05 (0.09 with the demos' noise), moving phases >= 0.3; wrist corrections
+#: ~0.09, deliberate turns ~0.5; gripper commands switch by a width change of 1.
+DEFAULT_THRESHOLDS = Thresholds(trans=0.1, rot=0.15, grip=0.5)
+
+
+def arm_label(arm: str, taxonomy: str) -> str:
+    """The label of an arm in tables and progress bars: ``nopg`` or ``pg/<taxonomy>``."""
+    return arm if arm == "nopg" else f"{arm}/{taxonomy}"
+
+
+def check_names(what: str, values: Sequence[str], valid: Sequence[str]) -> tuple[str, ...]:
+    """``values`` as a tuple if non-empty and all in ``valid``, else a ConfigError naming both."""
+    bad = [v for v in values if v not in valid]
+    if bad or not values:
+        raise ConfigError(f"unknown {what} {bad or list(values)!r}; valid: {', '.join(valid)}")
+    return tuple(values)
