@@ -13,7 +13,7 @@ from typing import List, Optional
 # command -> (module or "module:function", one-line help); the function defaults to main
 COMMANDS = {
     "run": ("prigo_harness.run.runner", "the paired PG / no-PG benchmark (default: --profile quick)"),
-    "tables": ("prigo_harness.run.runner:tables_main", "re-render tables and plots of a run folder; --trend DIR: the nightly trend"),
+    "tables": ("prigo_harness.run.tables", "re-render tables and plots of a run folder; --trend DIR: the nightly trend"),
     "bench-runner": ("prigo_harness.tools.bench_runner", "benchmark the full loop and the workers; writes results/bench/runner.md"),
     "bench-scale": ("prigo_harness.tools.bench_scale", "process pool vs Ray, and the full profile projected; writes results/bench/scale.md"),
     "bench-core": ("prigo_harness.tools.bench_core", "benchmark the Rust core; writes results/bench/core.md"),

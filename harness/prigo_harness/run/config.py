@@ -1,42 +1,188 @@
-"""Benchmark run configuration: profiles from ``suites/profiles.toml``, CLI overrides,
-validation, the config hash and the episode keys.
+"""The typed run configuration: what a benchmark run measures (:class:`RunConfig`, with
+its :class:`GuidanceSettings`) and how it executes (:class:`Runtime`).
 
-An episode key is (suite, task, init_state, seed, policy, arm, taxonomy, chain); a PG
-episode and its no-PG twin differ only in arm (and taxonomy), share init state, env
-seed and initial noise, and so pair exactly (common random numbers).
+A config is built once — :func:`load` reads a profile of ``suites/profiles.toml`` and
+applies the command line's overrides — and validated once, in ``__post_init__``: every
+value is type-checked where it enters (a TOML value or a ``--guidance KEY=VALUE``
+string), names are checked against :mod:`prigo_harness.vocabulary`, counts against the
+suites, and the guidance settings by building the core's ``Guidance`` from them. The
+measured part is serialised into the run's manifest and hashed; the runtime part is
+recorded beside it, unhashed.
+
+Defaults exist once: the guidance defaults are the core's (``Guidance.defaults()``),
+everything else is a field default here; a profile lists only what differs.
 
 Example:
-    >>> from prigo_harness.run.config import resolve, episodes
-    >>> cfg = resolve("quick", {"suites": ["libero_goal"], "init_states": 1, "policies": ["fp"]})
-    >>> len(episodes(cfg))   # 10 tasks x 1 init state x 1 policy x 2 arms
-    20
+    >>> from prigo_harness.run.config import load
+    >>> cfg = load("quick", suites=("libero_goal",), policies=("fp",))
+    >>> cfg.n_init_states, cfg.guidance.eta, cfg.stepping
+    (1, 0.05, 'native')
+    >>> load("quick", guidance={"eta": "abc"})
+    Traceback (most recent call last):
+    ...
+    prigo_harness.errors.ConfigError: guidance.eta must be a number, got 'abc'
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import tomllib
-import zlib
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, Mapping, Optional, Tuple, Union, get_args, get_origin, get_type_hints
 
-from ..envs import CHAIN_SUITE, LIBERO_SUITES
+from .. import _core, core
 from ..envs.spec import load_suite, suites_dir
-from ..errors import ConfigError
+from ..errors import ConfigError, PriGoError
+from ..vocabulary import (
+    ABLATION_TAXONOMIES, ARMS, CHAIN_SUITE, DEFAULT_STEPPING, DEFAULT_THRESHOLDS, EXECUTORS, POLICIES, STEPPINGS,
+    SUITES, Thresholds, check_names,
+)
 
-POLICIES = ("dp", "fp")
-ARMS = ("nopg", "pg")
-ABLATION_TAXONOMIES = ("no_push_pull", "no_hybrid")
-#: Keys that change how a run executes, not what it measures: not hashed.
-RUNTIME_KEYS = ("workers",)
-#: Physics stepping of the envs (``prigo_harness.envs.native_stepping``); hashed, since
-#: the two differ by floating-point rounding.
-STEPPINGS = ("native", "robosuite")
-GUIDANCE_KEYS = ("eta", "eta_schedule", "temperature", "scores", "window", "repeats", "clip_grad_norm", "normalize_grad")
+#: The core's guidance defaults, the only ones (the binding's signature equals them).
+_G = _core.Guidance.defaults() if hasattr(_core.Guidance, "defaults") else dict(eta=0.05, eta_schedule="constant", temperature=0.5, scores="paper", window=(0.0, 1.0), repeats=1, clip_grad_norm=None, normalize_grad=False)  # TODO-HELPER
 
 
+@dataclass(frozen=True)
+class GuidanceSettings:
+    """PriGo's guided update (paper Eq. primdf / primfp): the ``[guidance]`` table of a
+    profile and ``run --guidance KEY=VALUE``."""
+
+    eta: float = _G["eta"]
+    """Guidance strength: after each denoising step the sample moves by -eta * grad L."""
+    eta_schedule: str = _G["eta_schedule"]
+    """``constant``, or ``noise_level`` (eta scaled by the step's noise level)."""
+    temperature: float = _G["temperature"]
+    """Softmax temperature of the soft classification (Def. 3.2)."""
+    scores: str = _G["scores"]
+    """``paper`` (Def. 3.2 exactly) or ``calibrated`` (Eq. 2 margins in threshold units)."""
+    window: Tuple[float, float] = tuple(_G["window"])
+    """Fraction of the denoising trajectory (start, end) in which guidance acts."""
+    repeats: int = _G["repeats"]
+    """Guided updates per denoising step."""
+    clip_grad_norm: Optional[float] = _G["clip_grad_norm"]
+    """Clip each update's gradient to this norm (None: no clipping)."""
+    normalize_grad: bool = _G["normalize_grad"]
+    """Divide the gradient by its norm (the step length is then eta)."""
+
+    def build(self, taxonomy: str, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> core.Guidance:
+        """The core's ``Guidance`` for one taxonomy; ``thresholds`` (the PANet's) feed the
+        calibrated scores."""
+        kwargs = dataclasses.asdict(self)
+        kwargs["window"] = tuple(self.window)
+        thr = tuple(thresholds) if self.scores == "calibrated" else None
+        return core.Guidance(taxonomy=taxonomy, thresholds=thr, **kwargs)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """What a run measures: hashed into the manifest; two runs of one hash pair up."""
+
+    profile: str = "quick"
+    """The profile of ``suites/profiles.toml`` it started from (quick, full, nightly)."""
+    suites: Tuple[str, ...] = SUITES
+    """Suites to run (``chains`` runs chains instead of tasks)."""
+    tasks: Union[Tuple[int, ...], str] = "all"
+    """``all`` or task indices (the same indices in every suite)."""
+    n_init_states: int = 1
+    """Init states per task: indices 0 .. n-1 (the evaluation protocol uses 0..49)."""
+    n_chains: int = 5
+    """Chains per arm: the first n of ``suites/chains.json``."""
+    policies: Tuple[str, ...] = POLICIES
+    """Reference policies to run."""
+    arms: Tuple[str, ...] = ARMS
+    """``nopg`` (unguided) and ``pg`` (guided by PANet, full taxonomy)."""
+    ablation: bool = False
+    """Add PG with each ablated taxonomy (w/o push/pull, w/o hybrid)."""
+    seeds: Tuple[int, ...] = (0,)
+    """Run seeds; each episode's env and noise seed mixes its seed with its identity."""
+    n_action_steps: int = 8
+    """Actions executed per sampled chunk."""
+    stepping: str = DEFAULT_STEPPING
+    """Env physics: ``native`` (the control step in the Rust core) or ``robosuite``."""
+    step_budget: Optional[int] = None
+    """Override every suite's step budget (smoke runs); None keeps the suites' own."""
+    guidance: GuidanceSettings = field(default_factory=GuidanceSettings)
+    """The guided update's settings (the same for every guided arm)."""
+
+    def __post_init__(self) -> None:
+        _check_types(self, "")
+        check_names("suites", self.suites, SUITES)
+        check_names("policies", self.policies, POLICIES)
+        check_names("arms", self.arms, ARMS)
+        if self.stepping not in STEPPINGS:
+            raise ConfigError(f"unknown stepping {self.stepping!r}; valid: {', '.join(STEPPINGS)}")
+        _at_least("n_init_states", self.n_init_states, 1)
+        _at_least("n_chains", self.n_chains, 0)
+        _at_least("n_action_steps", self.n_action_steps, 1)
+        if self.step_budget is not None:
+            _at_least("step_budget", self.step_budget, 1)
+        if not self.seeds or any(s < 0 for s in self.seeds):
+            raise ConfigError(f"seeds must be non-negative integers, got {list(self.seeds)!r}")
+        if isinstance(self.tasks, str) and self.tasks != "all":
+            raise ConfigError(f"tasks must be 'all' or a list of task indices, got {self.tasks!r}")
+        for suite in self.suites:
+            if suite != CHAIN_SUITE:
+                _check_suite(suite, self)
+        for taxonomy in self.taxonomies:
+            try:
+                self.guidance.build(taxonomy)
+            except PriGoError as e:
+                raise ConfigError(f"guidance: {e}") from None
+
+    @property
+    def taxonomies(self) -> Tuple[str, ...]:
+        """Taxonomies of the guided arms (empty without ``pg``)."""
+        if "pg" not in self.arms:
+            return ()
+        return ("full", *ABLATION_TAXONOMIES) if self.ablation else ("full",)
+
+    def arm_pairs(self) -> Tuple[Tuple[str, str], ...]:
+        """(arm, taxonomy) of every arm of an episode, in record order."""
+        out = [(a, "full") for a in self.arms]
+        if self.ablation and "pg" in self.arms:
+            out += [("pg", t) for t in ABLATION_TAXONOMIES]
+        return tuple(out)
+
+    def to_dict(self) -> Dict[str, Any]:
+        """JSON-ready (tuples as lists): the manifest's ``config``."""
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    def hash(self) -> str:
+        """sha256 of the canonical JSON of the config (16 hex digits)."""
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class Runtime:
+    """How a run executes: recorded in the manifest, not hashed (results do not depend
+    on it: the records of 1 and of 8 workers are identical)."""
+
+    workers: int = 2
+    """Worker processes (or Ray actors)."""
+    executor: str = "process"
+    """``serial`` (this process), ``process`` (a spawned pool) or ``ray``."""
+    address: Optional[str] = None
+    """Ray cluster head HOST:PORT (``ray`` only; None starts a local instance)."""
+    connect_timeout_s: float = 30.0
+    """Seconds to wait for the Ray cluster to answer."""
+    checkpoints: Optional[str] = None
+    """Checkpoint folder (None: the shipped ``checkpoints/``)."""
+
+    def __post_init__(self) -> None:
+        _check_types(self, "")
+        _at_least("workers", self.workers, 1)
+        if self.executor not in EXECUTORS:
+            raise ConfigError(f"unknown executor {self.executor!r}; valid: {', '.join(EXECUTORS)}")
+        if self.address is not None and self.executor != "ray":
+            raise ConfigError("--address is the Ray cluster's; it needs --executor ray")
+        if not self.connect_timeout_s > 0:
+            raise ConfigError(f"connect_timeout_s must be > 0, got {self.connect_timeout_s}")
+
+
+# ------------------------------------------------------------------ building
 def profiles_path() -> Path:
     return suites_dir() / "profiles.toml"
 
@@ -46,122 +192,120 @@ def load_profiles() -> Dict[str, Any]:
         return tomllib.load(f)
 
 
-def resolve(profile: str, overrides: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
-    """The profile's settings with `overrides` (None values ignored), validated."""
+def load(profile: str = "quick", guidance: Optional[Mapping[str, Any]] = None, **overrides: Any) -> RunConfig:
+    """The profile's config with ``overrides`` (RunConfig field names; None values are
+    ignored) and single ``guidance`` settings on top of the profile's, validated."""
     raw = load_profiles()
     profiles = raw.get("profiles", {})
     if profile not in profiles:
         raise ConfigError(f"unknown profile {profile!r}; valid: {', '.join(profiles)}")
-    cfg = dict(profiles[profile])
-    cfg["profile"] = profile
-    cfg["guidance"] = dict(cfg.get("guidance", raw.get("guidance", {})))
-    cfg.setdefault("stepping", "native")
-    for k, v in (overrides or {}).items():
-        if k == "guidance" and v is not None:
-            cfg["guidance"].update(v)  # single settings on top of the profile's
-        elif v is not None:
-            cfg[k] = v
-    validate(cfg)
-    return cfg
+    values = dict(profiles[profile])
+    g = dict(raw.get("guidance", {}))
+    g.update(values.pop("guidance", {}))
+    g.update(guidance or {})
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    values["profile"] = profile
+    values["guidance"] = build(GuidanceSettings, g, "guidance.")
+    return build(RunConfig, values, "")
 
 
-def _names(cfg: Dict[str, Any], key: str, valid: tuple) -> None:
-    bad = [v for v in cfg[key] if v not in valid]
-    if bad or not cfg[key]:
-        raise ConfigError(f"unknown {key} {bad or cfg[key]!r}; valid: {', '.join(valid)}")
-
-
-def validate(cfg: Dict[str, Any]) -> None:
-    for key in ("suites", "policies", "arms", "seeds", "tasks", "init_states", "chains", "n_action_steps", "workers", "stepping"):
-        if key not in cfg:
-            raise ConfigError(f"config lacks {key!r}")
-    _names(cfg, "suites", (*LIBERO_SUITES, CHAIN_SUITE))
-    _names(cfg, "policies", POLICIES)
-    if cfg["stepping"] not in STEPPINGS:
-        raise ConfigError(f"unknown stepping {cfg['stepping']!r}; valid: {', '.join(STEPPINGS)}")
-    _names(cfg, "arms", ARMS)
-    for key in ("init_states", "chains", "workers", "n_action_steps"):
-        if not isinstance(cfg[key], int) or cfg[key] < (0 if key == "chains" else 1):
-            raise ConfigError(f"{key} must be an integer >= {0 if key == 'chains' else 1}, got {cfg[key]!r}")
-    if not all(isinstance(s, int) and s >= 0 for s in cfg["seeds"]) or not cfg["seeds"]:
-        raise ConfigError(f"seeds must be non-negative integers, got {cfg['seeds']!r}")
-    sb = cfg.get("step_budget")
-    if sb is not None and (not isinstance(sb, int) or sb < 1):
-        raise ConfigError(f"step_budget must be a positive integer, got {sb!r}")
-    if cfg["tasks"] != "all" and not (isinstance(cfg["tasks"], list) and all(isinstance(t, int) for t in cfg["tasks"])):
-        raise ConfigError(f"tasks must be 'all' or a list of task indices, got {cfg['tasks']!r}")
-    unknown = set(cfg["guidance"]) - set(GUIDANCE_KEYS)
+def build(cls: type, values: Mapping[str, Any], prefix: str) -> Any:
+    """``cls(**values)`` with each value coerced to its field's type (strings from the
+    command line parsed), unknown keys refused."""
+    hints = get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(values) - set(names))
     if unknown:
-        raise ConfigError(f"unknown guidance keys {sorted(unknown)}; valid: {', '.join(GUIDANCE_KEYS)}")
-    for suite in cfg["suites"]:
-        if suite == CHAIN_SUITE:
-            continue
-        spec = load_suite(suite)
-        if cfg["init_states"] > spec.num_init_states:
-            raise ConfigError(f"{suite} has {spec.num_init_states} init states, asked for {cfg['init_states']}")
-        if cfg["tasks"] != "all":
-            bad = [t for t in cfg["tasks"] if not 0 <= t < len(spec.tasks)]
-            if bad:
-                raise ConfigError(f"{suite} has tasks 0..{len(spec.tasks) - 1}, asked for {bad}")
+        raise ConfigError(f"unknown {prefix.rstrip('.') or 'config'} keys {unknown}; valid: {', '.join(names)}")
+    return cls(**{k: coerce(hints[k], v, prefix + k) for k, v in values.items()})
 
 
-def config_hash(cfg: Dict[str, Any]) -> str:
-    """sha256 of the canonical JSON of what the run measures (16 hex digits)."""
-    measured = {k: v for k, v in cfg.items() if k not in RUNTIME_KEYS}
-    return hashlib.sha256(json.dumps(measured, sort_keys=True).encode()).hexdigest()[:16]
+def coerce(tp: Any, value: Any, name: str) -> Any:
+    """``value`` as type ``tp`` (int, float, str, bool, Optional, Union, Tuple), else a
+    ConfigError naming the field. Strings are parsed (``"0.5"``, ``"true"``, ``"none"``,
+    ``"0,3"`` or ``"[0, 3]"`` for tuples)."""
+    origin, args = get_origin(tp), get_args(tp)
+    if dataclasses.is_dataclass(tp):
+        return value if isinstance(value, tp) else build(tp, value, name + ".")
+    if origin is Union:
+        if value is None or (isinstance(value, str) and value.lower() in ("none", "null")):
+            if type(None) in args:
+                return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return coerce(a, value, name)
+            except ConfigError as e:
+                errors.append(str(e))
+        raise ConfigError(errors[-1] if errors else f"{name} must not be None")
+    if origin is tuple:
+        if isinstance(value, str):
+            s = value.strip()
+            value = json.loads(s) if s.startswith("[") else [v for v in s.replace(",", " ").split() if v]
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{name} must be a list, got {value!r}")
+        elem = args[:1] * len(value) if len(args) == 2 and args[1] is Ellipsis else args
+        if len(elem) != len(value):
+            raise ConfigError(f"{name} must have {len(args)} values, got {list(value)!r}")
+        return tuple(coerce(t, v, f"{name}[{i}]") for i, (t, v) in enumerate(zip(elem, value)))
+    if tp is bool:
+        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0"):
+            return value.lower() in ("true", "1")
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"{name} must be true or false, got {value!r}")
+    if tp is int:
+        if isinstance(value, str):
+            try:
+                return int(value)
+            except ValueError:
+                pass
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        raise ConfigError(f"{name} must be an integer, got {value!r}")
+    if tp is float:
+        if isinstance(value, str):
+            try:
+                value = float(value)
+            except ValueError:
+                raise ConfigError(f"{name} must be a number, got {value!r}") from None
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            if value != value or value in (float("inf"), float("-inf")):
+                raise ConfigError(f"{name} must be finite, got {value!r}")
+            return float(value)
+        raise ConfigError(f"{name} must be a number, got {value!r}")
+    if tp is str:
+        if isinstance(value, str):
+            return value
+        raise ConfigError(f"{name} must be a string, got {value!r}")
+    raise ConfigError(f"{name}: unsupported field type {tp!r}")  # a programming error, named
 
 
-@dataclass(frozen=True, order=True)
-class EpisodeKey:
-    suite: str
-    task: int
-    init_state: int
-    seed: int
-    policy: str
-    arm: str
-    taxonomy: str
-    chain: Optional[int] = None
-
-    def as_dict(self) -> Dict[str, Any]:
-        return asdict(self)
-
-    @property
-    def env_seed(self) -> int:
-        """The env and noise seed: the run seed mixed with the episode's identity (not
-        its arm), so twins share it and different tasks and init states do not."""
-        ident = f"{self.suite}/{self.task}/{self.init_state}/{self.chain}"
-        return (zlib.crc32(ident.encode()) ^ (self.seed * 0x9E3779B1)) & 0x7FFFFFFF
-
-    @staticmethod
-    def of(record: Dict[str, Any]) -> "EpisodeKey":
-        return EpisodeKey(
-            record["suite"], record["task"], record["init_state"], record["seed"], record["policy"],
-            record["arm"], record["taxonomy"], record.get("chain"),
-        )
+def _check_types(obj: Any, prefix: str) -> None:
+    """Direct constructions (not through :func:`build`) are type-checked too."""
+    hints = get_type_hints(type(obj))
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        c = coerce(hints[f.name], v, prefix + f.name)
+        if c != v or type(c) is not type(v):
+            object.__setattr__(obj, f.name, c)
 
 
-def arms_of(cfg: Dict[str, Any]) -> List[tuple]:
-    """(arm, taxonomy) pairs: no-PG, PG with the full taxonomy, and with --ablation PG
-    with each ablated taxonomy."""
-    out = [(a, "full") for a in cfg["arms"]]
-    if cfg.get("ablation") and "pg" in cfg["arms"]:
-        out += [("pg", t) for t in ABLATION_TAXONOMIES]
-    return out
+def _at_least(name: str, value: int, low: int) -> None:
+    if value < low:
+        raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
 
 
-def episodes(cfg: Dict[str, Any]) -> List[EpisodeKey]:
-    """Every episode of the run, in a fixed order (paired arms adjacent)."""
-    keys = []
-    for suite in cfg["suites"]:
-        if suite == CHAIN_SUITE:
-            units = [(0, 0, c) for c in range(cfg["chains"])]
-        else:
-            n = len(load_suite(suite).tasks)
-            tasks = range(n) if cfg["tasks"] == "all" else cfg["tasks"]
-            units = [(t, i, None) for t in tasks for i in range(cfg["init_states"])]
-        for task, init, chain in units:
-            for seed in cfg["seeds"]:
-                for policy in cfg["policies"]:
-                    for arm, tax in arms_of(cfg):
-                        keys.append(EpisodeKey(suite, task, init, seed, policy, arm, tax, chain))
-    return keys
+def _check_suite(suite: str, cfg: RunConfig) -> None:
+    spec = load_suite(suite)
+    if cfg.n_init_states > spec.num_init_states:
+        raise ConfigError(f"{suite} has {spec.num_init_states} init states, asked for {cfg.n_init_states}")
+    if cfg.tasks != "all":
+        bad = [t for t in cfg.tasks if not 0 <= t < len(spec.tasks)]
+        if bad:
+            raise ConfigError(f"{suite} has tasks 0..{len(spec.tasks) - 1}, asked for {bad}")
+
+
+__all__ = ["GuidanceSettings", "RunConfig", "Runtime", "load", "build", "coerce"]

@@ -18,13 +18,17 @@ CPUs than workers, or a worker that cannot build its Worker.
 
 Example (a local instance with 2 actors; ``ray`` must be installed):
     >>> from prigo_harness.run.executors.ray import RayExecutor
-    >>> from prigo_harness.run.config import resolve, episodes
-    >>> cfg = resolve("quick", {"suites": ["libero_goal"], "tasks": [0], "init_states": 1})
-    >>> with RayExecutor(None, workers=2) as rx:          # doctest: +SKIP
+    >>> from prigo_harness.run.config import load
+    >>> from prigo_harness.run.episodes import episode_keys
+    >>> cfg = load("quick", suites=("libero_goal",), tasks=(0,), policies=("fp",), step_budget=8)
+    >>> with RayExecutor(None, workers=2) as rx:  # doctest: +SKIP
     ...     rx.start(cfg, checkpoints=None)
-    ...     records = list(rx.run(episodes(cfg)))
-    >>> len(records)                                       # doctest: +SKIP
-    4
+    ...     records = list(rx.run(episode_keys(cfg)))
+    >>> len(records)                               # doctest: +SKIP
+    2
+
+(Skipped under pytest's doctest run: starting Ray takes ~5 s and the Ray tests in
+``tests/test_ray.py`` run this against a real loopback cluster.)
 """
 
 from __future__ import annotations
@@ -39,7 +43,8 @@ from collections import Counter, deque
 from typing import Any, Deque, Dict, Iterator, List, Optional, Tuple
 
 from ...errors import ConfigError
-from ..config import EpisodeKey, arms_of
+from ..config import RunConfig, Runtime
+from ..episodes import EpisodeKey
 
 #: Calls queued per actor: one running, one ready to start, so an actor never waits
 #: for the driver, and an interrupt or a lost actor costs at most two episodes each.
@@ -51,7 +56,7 @@ MAX_TASK_RETRIES = 3
 #: (it probably kills its worker, e.g. a segfault in the simulator) instead of
 #: taking down every actor in turn.
 MAX_LOSSES = 2
-DEFAULT_CONNECT_TIMEOUT_S = 30.0
+DEFAULT_CONNECT_TIMEOUT_S = Runtime.connect_timeout_s
 #: How long the actors may take to import the simulator and load the checkpoints.
 READY_TIMEOUT_S = 600.0
 
@@ -138,19 +143,18 @@ def probe(address: str, timeout_s: float) -> Dict[str, float]:
 class EpisodeActor:
     """The body of one Ray actor: a Worker built once, then one episode per call."""
 
-    def __init__(self, cfg: Dict[str, Any], checkpoints: Optional[str]) -> None:
+    def __init__(self, cfg: RunConfig, checkpoints: Optional[str]) -> None:
         from ..worker import Worker, one_thread_per_worker
 
         one_thread_per_worker()
         self.worker = Worker(cfg, checkpoints)
         # Load every checkpoint now: a node without them fails at start, with the
         # CheckpointError, instead of turning each of its episodes into an error record.
-        for suite in cfg["suites"]:
-            for name in cfg["policies"]:
+        for suite in cfg.suites:
+            for name in cfg.policies:
                 self.worker.policy(suite, name)
-            for arm, tax in arms_of(cfg):
-                if arm == "pg":
-                    self.worker.panet(suite, tax)
+            for tax in cfg.taxonomies:
+                self.worker.guidance(suite, tax)
 
     def pid(self) -> int:
         return os.getpid()
@@ -214,7 +218,7 @@ class RayExecutor:
                 raise explain_connect_error(address or "a local instance", f"{type(e).__name__}: {e}") from None
         self.timings["connect_s"] = time.perf_counter() - t0
 
-    def start(self, cfg: Dict[str, Any], checkpoints: Optional[str]) -> None:
+    def start(self, cfg: RunConfig, checkpoints: Optional[str]) -> None:
         """Creates the actors and waits until each has built its Worker."""
         ray = self.ray
         t0 = time.perf_counter()
@@ -319,7 +323,7 @@ class RayExecutor:
 
 
 def ray_pool(
-    cfg: Dict[str, Any], keys: List[EpisodeKey], workers: int, checkpoints: Optional[str] = None,
+    cfg: RunConfig, keys: List[EpisodeKey], workers: int, checkpoints: Optional[str] = None,
     address: Optional[str] = None, connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
 ) -> Iterator[Dict[str, Any]]:
     """Connect, start, run, close: the one-call form behind ``executors.execute``."""

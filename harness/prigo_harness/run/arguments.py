@@ -1,0 +1,82 @@
+"""The command line of ``python -m prigo_harness run``, turned into the typed config.
+
+Flags only name :class:`~prigo_harness.run.config.RunConfig` /
+:class:`~prigo_harness.run.config.Runtime` fields; the values are coerced and validated
+by the config itself, so ``--guidance eta=abc`` and ``--episodes -1`` exit 2 with a
+message like every other bad value.
+
+Example:
+    >>> from prigo_harness.run.arguments import parse
+    >>> cfg, rt, opts = parse(["--suites", "libero_goal", "--episodes", "2", "--guidance", "eta=0.5"])
+    >>> cfg.n_init_states, cfg.n_chains, cfg.guidance.eta, rt.workers, opts.resume
+    (2, 2, 0.5, 2, False)
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any, Dict, List, Optional, Tuple
+
+from ..errors import ConfigError
+from ..vocabulary import EXECUTORS
+from .config import RunConfig, Runtime, build, load
+
+USAGE = """python -m prigo_harness run [--profile quick|full|nightly] [--suites ...] [--policies dp,fp]
+    [--arms nopg,pg] [--ablation] [--episodes N | --init-states N --chains N] [--workers N]
+    [--out DIR] [--resume] [--seed S] [--guidance KEY=VALUE ...] [--executor serial|process|ray]"""
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m prigo_harness run", usage=USAGE,
+                                description="The paired PG / no-PG benchmark (default: --profile quick).")
+    p.add_argument("--profile", default="quick", help="profile in suites/profiles.toml (quick, full, nightly)")
+    p.add_argument("--suites", help="comma-separated suites (default: the profile's)")
+    p.add_argument("--policies", help="comma-separated: dp, fp")
+    p.add_argument("--arms", help="comma-separated: nopg, pg")
+    p.add_argument("--ablation", action="store_true", default=None, help="add PG with the no_push_pull and no_hybrid taxonomies")
+    p.add_argument("--episodes", help="shorthand: init states per task and chains per arm")
+    p.add_argument("--init-states", dest="n_init_states", help="init states per task (indices 0..N-1)")
+    p.add_argument("--chains", dest="n_chains", help="chains per arm")
+    p.add_argument("--tasks", help="comma-separated task indices (default: all)")
+    p.add_argument("--step-budget", help="override every suite's step budget (smoke runs)")
+    p.add_argument("--stepping", help="native (default: the control step in the Rust core) or robosuite (its Python controller)")
+    p.add_argument("--n-action-steps", help="actions executed per chunk (default 8)")
+    p.add_argument("--guidance", action="append", metavar="KEY=VALUE",
+                   help="one guidance setting over the profile's, e.g. eta=0.5 (repeatable; fields of GuidanceSettings)")
+    p.add_argument("--seed", help="run seed (replaces the profile's seeds)")
+    p.add_argument("--workers", help="worker processes (default 2)")
+    p.add_argument("--executor", choices=EXECUTORS, help="where episodes run (default process)")
+    p.add_argument("--address", help="Ray cluster to run on, HOST:PORT of its head (--executor ray; default: a local instance)")
+    p.add_argument("--connect-timeout", dest="connect_timeout_s", help="seconds to wait for the Ray cluster to answer (default 30)")
+    p.add_argument("--checkpoints", help="checkpoint folder (default: the shipped ones)")
+    p.add_argument("--out", help="run folder (default runs/<profile>-<time>; nightly: results/nightly/<date>)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--verbose", action="store_true", help="print the whole config and every robosuite log line")
+    return p
+
+
+def guidance_settings(pairs: Optional[List[str]]) -> Dict[str, str]:
+    out = {}
+    for kv in pairs or []:
+        key, sep, value = kv.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--guidance expects KEY=VALUE, got {kv!r}")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def parse(argv: Optional[List[str]]) -> Tuple[RunConfig, Runtime, argparse.Namespace]:
+    """(config, runtime, the remaining options: out, resume, no_progress, verbose)."""
+    a = parser().parse_args(argv)
+    chains = a.n_chains if a.n_chains is not None else a.episodes
+    overrides: Dict[str, Any] = {
+        "suites": a.suites, "policies": a.policies, "arms": a.arms, "ablation": a.ablation, "tasks": a.tasks,
+        "n_init_states": a.n_init_states if a.n_init_states is not None else a.episodes, "n_chains": chains,
+        "step_budget": a.step_budget, "stepping": a.stepping, "n_action_steps": a.n_action_steps,
+        "seeds": None if a.seed is None else [a.seed],
+    }
+    cfg = load(a.profile, guidance=guidance_settings(a.guidance), **overrides)
+    rt_values = {k: getattr(a, k) for k in ("workers", "executor", "address", "connect_timeout_s", "checkpoints")}
+    rt = build(Runtime, {k: v for k, v in rt_values.items() if v is not None}, "")
+    return cfg, rt, a

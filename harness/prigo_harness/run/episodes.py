@@ -1,0 +1,74 @@
+"""The episodes of a run and their keys.
+
+An episode key is (suite, task, init_state, seed, policy, arm, taxonomy, chain); a PG
+episode and its no-PG twin differ only in arm (and taxonomy), share init state, env
+seed and initial noise, and so pair exactly (common random numbers).
+
+Example:
+    >>> from prigo_harness.run.config import load
+    >>> from prigo_harness.run.episodes import episode_keys
+    >>> keys = episode_keys(load("quick", suites=("libero_goal",), policies=("fp",)))
+    >>> len(keys), keys[0].arm, keys[1].arm, keys[0].env_seed == keys[1].env_seed
+    (20, 'nopg', 'pg', True)
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import asdict, dataclass
+from typing import Any, Dict, List, Optional
+
+from ..envs.spec import load_suite
+from ..vocabulary import CHAIN_SUITE
+from .config import RunConfig
+
+#: How :attr:`EpisodeKey.env_seed` is derived (written into the manifest's protocol).
+ENV_SEED_RULE = "crc32(suite/task/init_state/chain) xor seed * 0x9E3779B1"
+
+
+@dataclass(frozen=True, order=True)
+class EpisodeKey:
+    suite: str
+    task: int
+    init_state: int
+    """The init-state index (0 for chains)."""
+    seed: int
+    policy: str
+    arm: str
+    taxonomy: str
+    chain: Optional[int] = None
+
+    def as_dict(self) -> Dict[str, Any]:
+        return asdict(self)
+
+    @property
+    def env_seed(self) -> int:
+        """The env and noise seed: the run seed mixed with the episode's identity (not
+        its arm), so twins share it and different tasks and init states do not."""
+        ident = f"{self.suite}/{self.task}/{self.init_state}/{self.chain}"
+        return (zlib.crc32(ident.encode()) ^ (self.seed * 0x9E3779B1)) & 0x7FFFFFFF
+
+    @staticmethod
+    def of(record: Dict[str, Any]) -> "EpisodeKey":
+        return EpisodeKey(
+            record["suite"], record["task"], record["init_state"], record["seed"], record["policy"],
+            record["arm"], record["taxonomy"], record.get("chain"),
+        )
+
+
+def episode_keys(cfg: RunConfig) -> List[EpisodeKey]:
+    """Every episode of the run, in a fixed order (paired arms adjacent)."""
+    keys = []
+    for suite in cfg.suites:
+        if suite == CHAIN_SUITE:
+            units = [(0, 0, c) for c in range(cfg.n_chains)]
+        else:
+            n = len(load_suite(suite).tasks)
+            tasks = range(n) if cfg.tasks == "all" else cfg.tasks
+            units = [(t, i, None) for t in tasks for i in range(cfg.n_init_states)]
+        for task, init, chain in units:
+            for seed in cfg.seeds:
+                for policy in cfg.policies:
+                    for arm, tax in cfg.arm_pairs():
+                        keys.append(EpisodeKey(suite, task, init, seed, policy, arm, tax, chain))
+    return keys

@@ -1,0 +1,51 @@
+"""Tables and plots of a run folder, and ``python -m prigo_harness tables``.
+
+The tables (CSV, Markdown, JSON) are built by the Rust core from ``records.jsonl``
+(``rust/core/src/report/tables.rs``); the plots by :mod:`prigo_harness.run.plots`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+from .. import _core
+from ..errors import PriGoError
+from .records import RECORDS
+
+
+def write_tables(out: Path) -> str:
+    """Writes ``<out>/tables`` from ``<out>/records.jsonl``; returns the Markdown."""
+    md_text = _core.write_tables(str(out / RECORDS), str(out / "tables"))
+    try:
+        from .plots import plot_all
+    except ImportError:  # matplotlib is optional for the tables themselves
+        return md_text
+    plot_all(out)
+    return md_text
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """`python -m prigo_harness tables RUN_DIR`: re-render tables and plots from records;
+    `tables --trend DIR`: the nightly trend over DIR's run folders (:mod:`prigo_harness.run.trend`)."""
+    p = argparse.ArgumentParser(prog="python -m prigo_harness tables")
+    p.add_argument("run", nargs="?", help="run folder holding records.jsonl")
+    p.add_argument("--trend", metavar="DIR", help="folder of nightly run folders (e.g. results/nightly): trend.md, .csv, .png")
+    p.add_argument("--alpha", type=float, default=0.05, help="significance level of the night-to-night flags (--trend)")
+    a = p.parse_args(argv)
+    if (a.run is None) == (a.trend is None):
+        p.error("give either a run folder or --trend DIR")
+    try:
+        if a.trend is not None:
+            from .trend import write_trend
+
+            print(write_trend(Path(a.trend), a.alpha))
+            print(f"trend.md, trend.csv, trend.png: {a.trend}", file=sys.stderr)
+        else:
+            print(write_tables(Path(a.run)))
+    except PriGoError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
