@@ -2,8 +2,9 @@
 
 import h5py
 
-from prigo_harness.training.demos import main
 from prigo_harness.envs.chains import load_chains
+from prigo_harness.training.demos import main
+from prigo_harness.vocabulary import CHAIN_LENGTH
 
 
 def test_chain_demos_are_cut_at_subtask_boundaries(tmp_path):
@@ -11,8 +12,8 @@ def test_chain_demos_are_cut_at_subtask_boundaries(tmp_path):
     chain = load_chains()[-1]
     with h5py.File(tmp_path / "chains.hdf5") as f:
         demos = [f["data"][k] for k in sorted(f["data"], key=lambda k: int(k.split("_")[1]))]
-        assert 1 <= len(demos) <= 5
-        assert [d.attrs["task"] for d in demos] == list(chain[: len(demos)])
+        # The expert completes all five subtasks of the last chain: one demo each.
+        assert [d.attrs["task"] for d in demos] == list(chain) and len(chain) == CHAIN_LENGTH
         for d in demos:
             n = d.attrs["num_samples"]
             assert d["actions"].shape == (n, 7) and d["labels"].shape == (n,)

@@ -36,11 +36,21 @@ def test_demo_file_layout_and_append(tmp_path):
 
 def test_demo_labels_from_core(tmp_path):
     pytest.importorskip("prigo_harness._core")
+    from prigo_harness import core
+    from prigo_harness.vocabulary import CLASS_NAMES, DEFAULT_THRESHOLDS
+
     path = write(tmp_path)
     with h5py.File(path, "r") as f:
         labels = f["data/demo_0/labels"][:]
-    assert labels.dtype == np.uint8 and labels.max() <= 7
-    assert (labels == 3).any() or (labels == 4).any()  # the expert translates
+        actions = f["data/demo_0/actions"][:]
+        thresholds = json.loads(f["data"].attrs["label_thresholds"])
+        assert json.loads(f["data"].attrs["labels_taxonomy"]) == list(CLASS_NAMES)
+    assert thresholds == DEFAULT_THRESHOLDS._asdict()
+    # The stored labels are Eq. 2 of the stored actions (the gripper's +1 closes).
+    expected = core.hard_labels(actions.astype(np.float64), **thresholds, gripper="close_positive")
+    assert labels.dtype == np.uint8 and labels.tolist() == expected.tolist()
+    # Pressing the button is mostly a forward move: push is the commonest label.
+    assert np.bincount(labels, minlength=8).argmax() == CLASS_NAMES.index("push")
 
 
 def test_bad_arguments_raise_config_error(tmp_path):

@@ -96,7 +96,10 @@ def test_bad_names_and_init_state_raise_config_error(goal_env):
 def test_shifted_variant_adds_distractor_noise_and_wider_placement():
     nominal = envs.gym_env.SuiteEnv("libero_goal", 5)
     shifted = envs.gym_env.SuiteEnv("libero_goal", 5, variant="shifted")
-    assert len(shifted.object_state_keys) > len(nominal.object_state_keys)
+    # The distractor (a ball) adds its pose to the object state.
+    (ball,) = shifted.suite.shifted.distractors
+    added = [k for k in shifted.object_state_keys if k not in nominal.object_state_keys]
+    assert added == [f"{ball.name}_{k}" for k in ("pos_x", "pos_y", "pos_z", "quat_x", "quat_y", "quat_z", "quat_w")]
     o1, _ = shifted.reset(seed=0, options={"init_state": 0})
     o2, _ = shifted.reset(seed=1, options={"init_state": 0})
     assert not np.allclose(o1["object_state"], o2["object_state"])  # observation noise

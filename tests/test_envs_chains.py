@@ -15,7 +15,7 @@ from prigo_harness.errors import ConfigError
 
 def test_chain_file_is_the_fixed_generation():
     suite = load_suite("chains")
-    assert len(suite.tasks) >= 12
+    assert len(suite.tasks) == 24  # 6 scene subtasks + 6 per block (lift, push x2, rotate x2, place)
     chains = load_chains()
     assert len(chains) == NUM_CHAINS
     assert [tuple(c) for c in generate_chains(suite)] == list(chains)

@@ -1,11 +1,9 @@
 """The guidance wrapper on a real suite env with a small Python sampling policy."""
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
-import prigo_harness.envs  # noqa: F401  (registers the ids)
-from prigo_harness import core, errors
+from prigo_harness import core, envs, errors
 from prigo_harness.policies.protocols import SamplingPolicyAdapter
 from prigo_harness.policies.wrapper import PrimitiveGuidanceWrapper, make_pair
 
@@ -47,10 +45,11 @@ class UniformPANet:
 
 
 def make_env():
-    return gym.make("prigo/libero_goal-v0", task=0, step_budget=40)
+    return envs.make("libero_goal", task=0, step_budget=40)
 
 
-def rollout(w, seed, chunks=3):
+def run_chunks(w, seed, chunks=3):
+    """The first ``chunks`` chunks of an episode: executed actions, labels, end positions."""
     obs, info = w.reset(seed=seed, options={"init_state": 1})
     out = []
     for _ in range(chunks):
@@ -68,7 +67,7 @@ def pair0():
 
 def test_eta_zero_pair_executes_identical_trajectories(pair0):
     guided, plain = pair0
-    a, b = rollout(guided, 5), rollout(plain, 5)
+    a, b = run_chunks(guided, 5), run_chunks(plain, 5)
     assert len(a) == 3
     for (xa, la, pa), (xb, lb, pb) in zip(a, b):
         np.testing.assert_array_equal(xa, xb)
@@ -78,8 +77,8 @@ def test_eta_zero_pair_executes_identical_trajectories(pair0):
 
 def test_same_seed_same_episode_and_info_fields(pair0):
     guided, _ = pair0
-    assert rollout(guided, 9)[0][0].tolist() == rollout(guided, 9)[0][0].tolist()
-    assert rollout(guided, 9)[0][0].tolist() != rollout(guided, 10)[0][0].tolist()
+    assert run_chunks(guided, 9)[0][0].tolist() == run_chunks(guided, 9)[0][0].tolist()
+    assert run_chunks(guided, 9)[0][0].tolist() != run_chunks(guided, 10)[0][0].tolist()
     guided.reset(seed=1, options={"init_state": 0})
     _, _, _, _, info = guided.step(None)
     assert info["executed_actions"].shape == (8, 7)
@@ -91,7 +90,7 @@ def test_same_seed_same_episode_and_info_fields(pair0):
 
 def test_guidance_changes_the_chunk_and_lowers_its_loss():
     guided, plain = make_pair(make_env, TinyFlow(), UniformPANet(), core.Guidance(eta=0.2, temperature=0.5))
-    a, b = rollout(guided, 3, chunks=1), rollout(plain, 3, chunks=1)
+    a, b = run_chunks(guided, 3, chunks=1), run_chunks(plain, 3, chunks=1)
     assert not np.array_equal(a[0][0], b[0][0])
     guided.reset(seed=3, options={"init_state": 1})
     _, _, _, _, info = guided.step(None)
@@ -123,4 +122,6 @@ def test_bad_noise_and_config_are_typed():
     w.reset(seed=0, options={"init_state": 2})
     x2 = w.step(noise)[4]["executed_actions"]
     np.testing.assert_array_equal(x1, x2)
-    assert isinstance(SamplingPolicyAdapter(TinyFlow()).horizon, int)
+    adapter = SamplingPolicyAdapter(TinyFlow())
+    assert (adapter.horizon, adapter.action_dim) == (H, A)
+    np.testing.assert_array_equal(adapter.scale, TinyFlow.normalizer[0])

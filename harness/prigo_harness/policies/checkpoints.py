@@ -12,30 +12,28 @@ finger positions, object state zero-padded to the model's width), the last
 :mod:`prigo_harness.policies.native` puts them behind the wrapper's protocols.
 
 Example:
-    >>> from prigo_harness import models
-    >>> policy = models.load_policy("libero_goal", "fp")            # doctest: +SKIP
-    >>> policy.horizon, policy.n_obs_steps                            # doctest: +SKIP
-    (16, 2)
+    >>> from prigo_harness.policies import checkpoints
+    >>> policy = checkpoints.load_policy("libero_goal", "fp")
+    >>> policy.kind, policy.horizon, policy.n_obs_steps, policy.n_action_steps
+    ('flow', 16, 2, 8)
+    >>> checkpoints.load_panet("libero_goal", "no_hybrid").class_names
+    ['idle', 'grasp', 'release', 'push', 'pull', 'rotation']
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Mapping, Optional, Sequence, Union
-
-import numpy as np
+from typing import Any, Optional, Union
 
 from .. import _core
 from ..errors import CheckpointError, ConfigError
+from ..vocabulary import POLICIES, TAXONOMIES
 
 NativePolicy = _core.NativePolicy
 PANet = _core.PANet
-
-POLICY_KINDS = ("dp", "fp")
-TAXONOMIES = ("full", "no_push_pull", "no_hybrid")
 #: The repository's checkpoint directory.
-CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
+CHECKPOINTS = Path(__file__).resolve().parents[3] / "checkpoints"
 
 PathLike = Union[str, Path]
 
@@ -56,8 +54,8 @@ def _resolve(path_or_suite: PathLike, name: Optional[str], root: Optional[PathLi
 
 def load_policy(path_or_suite: PathLike, kind: Optional[str] = None, *, root: Optional[PathLike] = None) -> NativePolicy:
     """A policy from a checkpoint path, or from ``(suite, "dp" | "fp")``."""
-    if kind is not None and kind not in POLICY_KINDS:
-        raise ConfigError(f"unknown policy {kind!r}; valid: {', '.join(POLICY_KINDS)}")
+    if kind is not None and kind not in POLICIES:
+        raise ConfigError(f"unknown policy {kind!r}; valid: {', '.join(POLICIES)}")
     return NativePolicy.load(str(_resolve(path_or_suite, kind, root)))
 
 

@@ -5,9 +5,18 @@ own observation history; ``fork()`` gives a twin with fresh history over the sam
 weights (for the other arm of a pair).
 
 Example:
-    >>> from prigo_harness import models
+    >>> import numpy as np
+    >>> from prigo_harness import envs
+    >>> from prigo_harness.policies import checkpoints
     >>> from prigo_harness.policies.native import NativeChunkPolicy
-    >>> policy = NativeChunkPolicy(models.load_policy("libero_goal", "fp"))  # doctest: +SKIP
+    >>> policy = NativeChunkPolicy(checkpoints.load_policy("libero_goal", "fp"))
+    >>> env = envs.make("libero_goal", task=0)
+    >>> obs, info = env.reset(seed=0, options={"init_state": 0})
+    >>> policy.reset(obs)
+    >>> chunk, stats = policy.sample_chunk(obs, info["instruction"], np.zeros((16, 7)), seed=0)
+    >>> chunk.shape, stats, policy.history.array().shape  # unguided: no guidance stats
+    ((16, 7), {}, (2, 33))
+    >>> env.close()
 """
 
 from __future__ import annotations

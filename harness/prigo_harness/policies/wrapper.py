@@ -1,19 +1,26 @@
 """PriGo as a Gymnasium wrapper: one wrapper step samples an action chunk (guided or
 not) from its initial noise and executes it.
 
-Example:
-    >>> import gymnasium as gym
-    >>> import prigo_harness.envs
-    >>> from prigo_harness import core
-    >>> from prigo_harness import models
+Example (the shipped libero_goal FP policy and PANet; one chunk of each arm):
+    >>> import numpy as np
+    >>> from prigo_harness import core, envs
+    >>> from prigo_harness.policies import checkpoints
     >>> from prigo_harness.policies.native import NativeChunkPolicy, NativePredictor
-    >>> policy = NativeChunkPolicy(models.load_policy("libero_goal", "fp"))  # doctest: +SKIP
-    >>> panet = NativePredictor(models.load_panet("libero_goal", "full"))  # doctest: +SKIP
-    >>> guided, plain = make_pair(lambda: gym.make("prigo/libero_goal-v0", task=0), policy, panet,
-    ...                           core.Guidance(eta=0.05, temperature=0.5))  # doctest: +SKIP
-    >>> obs, info = guided.reset(seed=0, options={"init_state": 3})  # doctest: +SKIP
-    >>> obs, reward, terminated, truncated, info = guided.step(None)  # doctest: +SKIP
-    >>> info["labels"], info["guidance"]["loss_before"]  # doctest: +SKIP
+    >>> policy = NativeChunkPolicy(checkpoints.load_policy("libero_goal", "fp"))
+    >>> panet = NativePredictor(checkpoints.load_panet("libero_goal", "full"))
+    >>> guided, plain = make_pair(lambda: envs.make("libero_goal", task=0), policy, panet,
+    ...                           core.Guidance(eta=0.05, temperature=0.5))
+    >>> _ = guided.reset(seed=0, options={"init_state": 3})
+    >>> obs, reward, terminated, truncated, info = guided.step(None)
+    >>> info["executed_actions"].shape, info["labels"].shape, info["chunk"]
+    ((8, 7), (8,), 0)
+    >>> info["guidance"]["loss_before"].shape  # one per denoising step (Euler-10)
+    (10,)
+    >>> _ = plain.reset(seed=0, options={"init_state": 3})  # same seed: same initial noise
+    >>> unguided = plain.step(None)[4]
+    >>> unguided["panet"] is None, bool(np.abs(unguided["executed_actions"] - info["executed_actions"]).max() > 0)
+    (True, True)
+    >>> guided.close(); plain.close()
 """
 
 from __future__ import annotations
@@ -27,12 +34,9 @@ from gymnasium import spaces
 from gymnasium.utils import RecordConstructorArgs
 
 from .. import core
-from ..training.demos import DEFAULT_THRESHOLDS
 from ..errors import ConfigError, NonFiniteError, ShapeError
+from ..vocabulary import DEFAULT_THRESHOLDS, OPEN_WIDTH
 from .protocols import ChunkPolicy, Obs, SamplingPolicy, SamplingPolicyAdapter
-
-# LIBERO episodes start with the gripper open: command -1, width 1 (close_positive).
-OPEN_WIDTH = 1.0
 
 
 class PrimitivePredictor(Protocol):
@@ -91,7 +95,7 @@ class PrimitiveGuidanceWrapper(gym.Wrapper, RecordConstructorArgs):
         panet: Optional[PrimitivePredictor] = None,
         guidance: Optional[core.Guidance] = None,
         n_action_steps: int = 8,
-        thresholds: Tuple[float, float, float] = tuple(DEFAULT_THRESHOLDS.values()),
+        thresholds: Tuple[float, float, float] = tuple(DEFAULT_THRESHOLDS),
     ) -> None:
         # Recorded by reference: policies carry network weights, not worth deep copies.
         RecordConstructorArgs.__init__(
@@ -119,6 +123,7 @@ class PrimitiveGuidanceWrapper(gym.Wrapper, RecordConstructorArgs):
         self._rng = np.random.default_rng()
         self._obs: Optional[Obs] = None
         self._info: dict = {}
+        # LIBERO episodes start with the gripper open (command -1, width 1).
         self._prev_width = OPEN_WIDTH
         self._chunk = 0
 

@@ -8,11 +8,25 @@ true, percentages, the paper's Fig. 3 layout), optionally the unguided success o
 policies on held-out nominal init states, and ``results/reference.md`` with times,
 losses and accuracies. Same seeds, same demos -> same weights.
 
-Example:
+Example (the whole pipeline on one task's demos, one training step per model, ~20 s):
+    >>> import contextlib, io, tempfile
+    >>> from pathlib import Path
+    >>> from prigo_harness.training import demos
     >>> from prigo_harness.training.build_reference import main
-    >>> main(["--suites", "libero_goal", "--policy-steps", "50", "--panet-steps", "50",
-    ...       "--out", "/tmp/ck", "--results", "/tmp/res"])  # doctest: +SKIP
+    >>> tmp = Path(tempfile.mkdtemp())
+    >>> demos.main(["--suite", "libero_goal", "--tasks", "press_the_button", "--episodes", "5",
+    ...             "--out", str(tmp / "demos"), "--no-progress"])
     0
+    >>> with contextlib.redirect_stdout(io.StringIO()):  # the report, with this run's times
+    ...     status = main(["--suites", "libero_goal", "--skip-demos", "--demos", str(tmp / "demos"),
+    ...                    "--policy-steps", "1", "--panet-steps", "1", "--out", str(tmp / "ck"),
+    ...                    "--results", str(tmp / "res"), "--no-progress"])
+    >>> status
+    0
+    >>> sorted(p.stem for p in (tmp / "ck" / "libero_goal").glob("*.safetensors"))
+    ['dp', 'fp', 'panet_full', 'panet_no_hybrid', 'panet_no_push_pull']
+    >>> (tmp / "res" / "reference.md").read_text().splitlines()[0]
+    '# Reference checkpoints'
 """
 
 from __future__ import annotations
@@ -28,11 +42,11 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from .. import _core
-from ..envs import CHAIN_SUITE
 from ..errors import PriGoError
+from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
+from ..vocabulary import CHAIN_SUITE, SUITES, TAXONOMIES
 from .label_noise import noise_ceiling
-from ..policies.checkpoints import CHECKPOINTS, TAXONOMIES, load_panet, load_policy, meta
-from .train import KINDS, PANET_LR, PANET_STEPS, POLICY_STEPS, SUITES, DemoArrays, read_demos, train_panet, train_policy
+from .train import KINDS, PANET_LR, PANET_STEPS, POLICY_STEPS, DemoArrays, read_demos, train_panet, train_policy
 
 #: The paper's Fig. 3 labels of the full taxonomy.
 FIG3 = ["Idle", "Grasp", "Rel.", "Push", "Pull", "Rot.", "Push+Rot.", "Pull+Rot."]
@@ -95,25 +109,30 @@ def confusion_tables(suite: str, ev: dict[str, Any], out: Path, ceiling: Optiona
     (out / f"{suite}_confusion.md").write_text("\n".join(lines))
 
 
+def task_env(suite: str, task: int) -> Any:
+    """The env of one task; for the chains suite, one subtask alone on the chain scene
+    (:func:`prigo_harness.envs.make` builds whole chains only)."""
+    from .. import envs
+
+    if suite == CHAIN_SUITE:
+        from ..envs.gym_env import SuiteEnv
+
+        return SuiteEnv(suite, task)
+    return envs.make(suite, task)
+
+
 def unguided_success(policy: Any, suite: str, inits: Sequence[int], seed: int = 0) -> dict[str, float]:
     """Success rate per task of ``policy`` (unguided, through the harness's wrapper with
     its default sampler: DDIM-10 / Euler-10) on the given nominal init states."""
-    from ..envs.gym_env import SuiteEnv
     from ..envs.spec import load_suite
     from ..policies.native import NativeChunkPolicy
     from ..policies.wrapper import PrimitiveGuidanceWrapper
+    from ..rollout import rollout
 
     out = {}
     for task in load_suite(suite).tasks:
-        w = PrimitiveGuidanceWrapper(SuiteEnv(suite, task.index), NativeChunkPolicy(policy), n_action_steps=policy.n_action_steps)
-        wins = 0
-        for i in inits:
-            w.reset(seed=seed + i, options={"init_state": i})
-            done, info = False, {}
-            while not done:
-                _, _, term, trunc, info = w.step(None)
-                done = term or trunc
-            wins += bool(info["is_success"])
+        w = PrimitiveGuidanceWrapper(task_env(suite, task.index), NativeChunkPolicy(policy), n_action_steps=policy.n_action_steps)
+        wins = sum(rollout(w, seed=seed + i, init_state=i).success for i in inits)
         w.close()
         out[task.name] = wins / max(len(inits), 1)
     return out
@@ -147,7 +166,11 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
             p = train_policy(d, kind, out / name, steps=a.policy_steps, seed=a.seed, progress=not a.no_progress)
         row[name] = meta(p)["training"]
         if a.eval_inits > 0:
-            inits = list(range(50 - a.eval_inits, 50))  # demos use init states 0, 1, ...
+            from ..envs.spec import load_suite
+
+            # The last init states: demos use 0, 1, ...
+            n_inits = load_suite(suite).num_init_states
+            inits = list(range(n_inits - a.eval_inits, n_inits))
             t0 = time.perf_counter()
             per_task = unguided_success(p, suite, inits, a.seed)
             row[name]["success"] = {"per_task": per_task, "mean": float(np.mean(list(per_task.values()))),

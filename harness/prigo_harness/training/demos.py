@@ -25,11 +25,17 @@ run at 0.3 or more (translation-norm quartiles 0.31 / 0.38 / 0.84); wrist correc
 stay near 0.09 (median rotation norm) while deliberate turns run at 0.5 (95th percentile
 0.32); gripper commands switch between -1 and +1, a width change of 1.
 
-Example:
+Example (one demo of pressing the button, about 3 s):
+    >>> import tempfile, h5py
     >>> from prigo_harness.training.demos import main
+    >>> out = tempfile.mkdtemp()
     >>> main(["--suite", "libero_goal", "--tasks", "press_the_button", "--episodes", "1",
-    ...       "--out", "/tmp/demos"])  # doctest: +SKIP
+    ...       "--out", out, "--no-progress"])
     0
+    >>> with h5py.File(f"{out}/libero_goal.hdf5") as f:
+    ...     demo = f["data/demo_0"]
+    ...     demo.attrs["task"], int(demo.attrs["num_samples"]), demo["labels"].shape, int(demo["dones"][-1])
+    ('press_the_button', 56, (56,), 1)
 """
 
 from __future__ import annotations
@@ -38,13 +44,16 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from ..errors import ConfigError, PriGoError
+from ..rollout import Transition, rollout
+from ..vocabulary import CHAIN_SUITE, CLASS_NAMES, DEFAULT_THRESHOLDS
 
-DEFAULT_THRESHOLDS = {"trans": 0.1, "rot": 0.15, "grip": 0.5}
+# Thresholds as --trans/--rot/--grip flags and as the file's label_thresholds attribute.
+THRESHOLD_FLAGS = DEFAULT_THRESHOLDS._asdict()
 
 
 def label_actions(actions: np.ndarray, trans: float, rot: float, grip: float) -> np.ndarray:
@@ -56,62 +65,81 @@ def label_actions(actions: np.ndarray, trans: float, rot: float, grip: float) ->
     return np.asarray(hard_labels(actions, trans=trans, rot=rot, grip=grip, gripper="close_positive"), dtype=np.uint8)
 
 
-def record_episode(env: Any, init_state: int, noise: float, seed: int) -> dict[str, Any]:
-    """Runs the expert once; returns the episode's arrays and whether it succeeded."""
+class Recording:
+    """One demo as it is recorded: the observation and the simulator state each action
+    is applied to, the action, and the env's reward and done flag."""
+
+    def __init__(self) -> None:
+        self.obs: dict[str, list[np.ndarray]] = {}
+        self.states: list[np.ndarray] = []
+        self.actions: list[np.ndarray] = []
+        self.rewards: list[float] = []
+        self.dones: list[int] = []
+
+    def before(self, env: Any, obs: dict[str, np.ndarray], action: np.ndarray) -> None:
+        for k, v in obs.items():
+            self.obs.setdefault(k, []).append(v)
+        # (time, qpos, qvel) before the step; the expert only reads the simulator.
+        self.states.append(env.unwrapped.sim_env.sim.get_state().flatten())
+        self.actions.append(action)
+
+    def after(self, reward: float, done: bool) -> None:
+        self.rewards.append(reward)
+        self.dones.append(int(done))
+
+    def arrays(self) -> dict[str, Any]:
+        out: dict[str, Any] = {k: np.asarray(getattr(self, k)) for k in ("actions", "states", "rewards", "dones")}
+        out["obs"] = {k: np.asarray(v) for k, v in self.obs.items()}
+        return out
+
+
+def _expert(env: Any, noise: float, seed: int) -> Any:
     from ..envs.experts import Expert
 
-    obs, info = env.reset(seed=seed, options={"init_state": init_state})
-    expert = Expert(env, noise=noise, seed=seed)
-    keys = list(obs)
-    buf: dict[str, list[Any]] = {"actions": [], "states": [], "rewards": [], "dones": []}
-    obs_buf: dict[str, list[np.ndarray]] = {k: [] for k in keys}
-    while True:
-        for k in keys:
-            obs_buf[k].append(obs[k])
-        buf["states"].append(env.sim_env.sim.get_state().flatten())
-        a = expert.act(obs)
-        obs, r, term, trunc, info = env.step(a)
-        buf["actions"].append(a)
-        buf["rewards"].append(r)
-        buf["dones"].append(int(term))
-        if term or trunc:
-            break
-    out = {k: np.asarray(v) for k, v in buf.items()}
-    out["obs"] = {k: np.asarray(v) for k, v in obs_buf.items()}
-    out["success"] = bool(info["is_success"])
+    return Expert(env.unwrapped, noise=noise, seed=seed)
+
+
+def record_episode(env: Any, init_state: int, noise: float, seed: int) -> dict[str, Any]:
+    """Runs the expert once on ``env`` (from :func:`prigo_harness.envs.make`); returns the
+    episode's arrays and whether it succeeded."""
+    rec = Recording()
+    outcome = rollout(
+        env, _expert(env, noise, seed), seed=seed, init_state=init_state,
+        before_step=lambda obs, action: rec.before(env, obs, action),
+        on_step=lambda t: rec.after(t.reward, t.terminated),
+    )
+    out = rec.arrays()
+    out["success"] = outcome.success
     return out
 
 
 def chain_segments(env: Any, noise: float, seed: int) -> list[dict[str, Any]]:
     """Runs the subtask experts through the env's chain and cuts the episode at subtask
-    boundaries: one demo per completed subtask, with that subtask's instruction (as
-    CALVIN trains on single-instruction segments)."""
-    from ..envs.experts import Expert
-
-    obs, info = env.reset(seed=seed, options={"init_state": 0})
-    expert = Expert(env, noise=noise, seed=seed)
+    boundaries (the steps whose reward is positive): one demo per completed subtask,
+    with that subtask's instruction (as CALVIN trains on single-instruction segments)."""
+    chain = env.unwrapped
     segments: list[dict[str, Any]] = []
-    cur: dict[str, Any] = {"actions": [], "states": [], "rewards": [], "dones": [], "obs": {k: [] for k in obs}}
-    task, instruction = info["subtask"], info["instruction"]
-    while True:
-        for k in obs:
-            cur["obs"][k].append(obs[k])
-        cur["states"].append(env.sim_env.sim.get_state().flatten())
-        a = expert.act(obs)
-        obs, r, term, trunc, info = env.step(a)
-        cur["actions"].append(a)
-        cur["rewards"].append(r)
-        finished = r > 0  # a subtask completed on this step
-        cur["dones"].append(int(finished))
+    cur = Recording()
+    task = instruction = ""
+
+    def before(obs: dict[str, np.ndarray], action: np.ndarray) -> None:
+        nonlocal task, instruction
+        if not cur.actions:  # a segment starts: the subtask the env poses now
+            task, instruction = chain.current.name, chain.instruction()
+        cur.before(env, obs, action)
+
+    def after(t: Transition) -> None:
+        nonlocal cur
+        finished = t.reward > 0  # a subtask completed on this step
+        cur.after(t.reward, finished)
         if finished:
-            seg = {k: np.asarray(v) for k, v in cur.items() if k != "obs"}
-            seg["obs"] = {k: np.asarray(v) for k, v in cur["obs"].items()}
+            seg = cur.arrays()
             seg.update(task=task, instruction=instruction, success=True)
             segments.append(seg)
-            cur = {"actions": [], "states": [], "rewards": [], "dones": [], "obs": {k: [] for k in obs}}
-            task, instruction = info["subtask"], info["instruction"]
-        if term or trunc:
-            return segments
+            cur = Recording()
+
+    rollout(env, _expert(env, noise, seed), seed=seed, init_state=0, before_step=before, on_step=after)
+    return segments
 
 
 def write_demo(group: Any, ep: dict[str, Any], labels: np.ndarray | None, attrs: dict[str, Any]) -> None:
@@ -130,6 +158,24 @@ def write_demo(group: Any, ep: dict[str, Any], labels: np.ndarray | None, attrs:
     group.attrs["num_samples"] = len(ep["actions"])
 
 
+def append_demo(f: Any, ep: dict[str, Any], labels: np.ndarray | None, attrs: dict[str, Any]) -> None:
+    """Writes ``ep`` as the next ``data/demo_<k>`` and flushes; a failed write leaves no
+    half-written demo behind."""
+    data = f["data"]
+    name = f"demo_{len([k for k in data if k.startswith('demo_')])}"
+    try:
+        write_demo(data.create_group(name), ep, labels, attrs)
+    except BaseException:
+        del data[name]
+        raise
+    f.flush()
+
+
+def finish(data: Any) -> None:
+    """Sets the file's ``total`` attribute: steps over all demos."""
+    data.attrs["total"] = sum(int(data[k].attrs["num_samples"]) for k in data if k.startswith("demo_"))
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="prigo_harness demos", description="Write scripted-expert demonstrations (HDF5).")
     ap.add_argument("--suite", required=True)
@@ -141,10 +187,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--render", action="store_true", help="also record agentview images (needs MUJOCO_GL)")
     ap.add_argument("--no-labels", action="store_true", help="skip the core's hard labels")
-    for k, v in DEFAULT_THRESHOLDS.items():
+    for k, v in THRESHOLD_FLAGS.items():
         ap.add_argument(f"--{k}", type=float, default=v, help=f"label threshold (default {v})")
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)
+
+
+def _labels(args: argparse.Namespace, ep: dict[str, Any], thr: dict[str, float]) -> np.ndarray | None:
+    return None if args.no_labels else label_actions(ep["actions"].astype(np.float64), **thr)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -153,17 +203,17 @@ def main(argv: list[str] | None = None) -> int:
     import h5py
     from tqdm import tqdm
 
-    from ..envs.gym_env import SuiteEnv
+    from .. import envs
     from ..envs.spec import load_suite
 
     if args.episodes <= 0:
         raise ConfigError(f"--episodes must be positive, got {args.episodes}")
-    if args.suite == "chains":
+    if args.suite == CHAIN_SUITE:
         return chains_main(args)
     suite = load_suite(args.suite)
     keys = args.tasks if args.tasks else [t.name for t in suite.tasks]
     tasks = [suite.task(int(k) if str(k).isdigit() else k) for k in keys]
-    thr = {k: getattr(args, k) for k in DEFAULT_THRESHOLDS}
+    thr = {k: getattr(args, k) for k in THRESHOLD_FLAGS}
     args.out.mkdir(parents=True, exist_ok=True)
     suffix = "" if args.variant == "nominal" else f"_{args.variant}"
     path = args.out / f"{suite.name}{suffix}.hdf5"
@@ -173,43 +223,33 @@ def main(argv: list[str] | None = None) -> int:
         data.attrs["suite"] = suite.name
         data.attrs["variant"] = args.variant
         data.attrs["env_args"] = json.dumps(
-            {"env_name": f"prigo/{suite.name}-v0", "type": "gymnasium",
+            {"env_name": envs.env_id(suite.name), "type": "gymnasium",
              "env_kwargs": {"suite": suite.name, "variant": args.variant, "render": args.render},
              "controller": "OSC_POSE", "control_freq": 20, "step_budget": suite.step_budget}
         )
         data.attrs["label_thresholds"] = json.dumps(thr)
-        data.attrs["labels_taxonomy"] = json.dumps(
-            ["idle", "grasp", "release", "push", "pull", "rotation", "push+rotation", "pull+rotation"]
-        )
-        next_id = len([k for k in data if k.startswith("demo_")])
+        data.attrs["labels_taxonomy"] = json.dumps(list(CLASS_NAMES))
         for task in tasks:
-            env = SuiteEnv(suite.name, task.index, variant=args.variant, render=args.render)
+            env = envs.make(suite.name, task.index, variant=args.variant, render=args.render)
             done, attempt = 0, 0
             while done < args.episodes:
                 if attempt >= 4 * args.episodes + 10:
                     raise PriGoError(f"expert keeps failing on {task.name!r}: {done} of {attempt} attempts succeeded")
+                # A failed attempt is retried from the next init state, with its own seed.
                 init = attempt % suite.num_init_states
                 seed = args.seed * 100_003 + task.index * 1009 + attempt
                 ep = record_episode(env, init, args.noise, seed)
                 attempt += 1
                 if not ep["success"]:
                     continue
-                labels = None if args.no_labels else label_actions(ep["actions"].astype(np.float64), **thr)
-                name = f"demo_{next_id}"
-                try:
-                    write_demo(data.create_group(name), ep, labels, {
-                        "task": task.name, "task_index": task.index, "instruction": task.instruction,
-                        "init_state": init, "success": True, "noise": args.noise, "seed": seed,
-                    })
-                except BaseException:
-                    del data[name]  # never leave a half-written demo behind
-                    raise
-                f.flush()
-                next_id += 1
+                append_demo(f, ep, _labels(args, ep, thr), {
+                    "task": task.name, "task_index": task.index, "instruction": task.instruction,
+                    "init_state": init, "success": True, "noise": args.noise, "seed": seed,
+                })
                 done += 1
                 bar.update(1)
             env.close()
-        data.attrs["total"] = sum(int(data[k].attrs["num_samples"]) for k in data if k.startswith("demo_"))
+        finish(data)
     bar.close()
     print(f"wrote {path}", file=sys.stderr)
     return 0
@@ -221,37 +261,30 @@ def chains_main(args: argparse.Namespace) -> int:
     import h5py
     from tqdm import tqdm
 
-    from ..envs.chains import ChainEnv, load_chains
+    from .. import envs
+    from ..envs.chains import load_chains
 
-    thr = {k: getattr(args, k) for k in DEFAULT_THRESHOLDS}
+    thr = {k: getattr(args, k) for k in THRESHOLD_FLAGS}
     args.out.mkdir(parents=True, exist_ok=True)
     suffix = "" if args.variant == "nominal" else f"_{args.variant}"
-    path = args.out / f"chains{suffix}.hdf5"
+    path = args.out / f"{CHAIN_SUITE}{suffix}.hdf5"
     n = len(load_chains())
     with h5py.File(path, "a") as f:
         data = f.require_group("data")
-        data.attrs.update(suite="chains", variant=args.variant, label_thresholds=json.dumps(thr))
-        data.attrs["env_args"] = json.dumps({"env_name": "prigo/chains-v0", "type": "gymnasium", "controller": "OSC_POSE", "control_freq": 20})
-        next_id = len([k for k in data if k.startswith("demo_")])
-        for i in tqdm(range(args.episodes), desc="demos chains", disable=args.no_progress, file=sys.stderr):
+        data.attrs.update(suite=CHAIN_SUITE, variant=args.variant, label_thresholds=json.dumps(thr))
+        data.attrs["env_args"] = json.dumps({"env_name": envs.env_id(CHAIN_SUITE), "type": "gymnasium",
+                                             "controller": "OSC_POSE", "control_freq": 20})
+        for i in tqdm(range(args.episodes), desc=f"demos {CHAIN_SUITE}", disable=args.no_progress, file=sys.stderr):
             chain = n - 1 - i
-            env = ChainEnv(chain, variant=args.variant, render=args.render)
+            env = envs.make(CHAIN_SUITE, chain=chain, variant=args.variant, render=args.render)
             seed = args.seed * 100_003 + chain
             for seg in chain_segments(env, args.noise, seed):
-                labels = None if args.no_labels else label_actions(seg["actions"].astype(np.float64), **thr)
-                name = f"demo_{next_id}"
-                try:
-                    write_demo(data.create_group(name), seg, labels, {
-                        "task": seg["task"], "instruction": seg["instruction"], "chain": chain,
-                        "init_state": 0, "success": True, "noise": args.noise, "seed": seed,
-                    })
-                except BaseException:
-                    del data[name]
-                    raise
-                f.flush()
-                next_id += 1
+                append_demo(f, seg, _labels(args, seg, thr), {
+                    "task": seg["task"], "instruction": seg["instruction"], "chain": chain,
+                    "init_state": 0, "success": True, "noise": args.noise, "seed": seed,
+                })
             env.close()
-        data.attrs["total"] = sum(int(data[k].attrs["num_samples"]) for k in data if k.startswith("demo_"))
+        finish(data)
     print(f"wrote {path}", file=sys.stderr)
     return 0
 

@@ -15,12 +15,18 @@ and P is estimated by ``samples`` fresh noise draws, clipped to [-1, 1] as the e
 clips. It is an estimate: the average keeps a residual noise of about noise/sqrt(window)
 and blurs the first steps of a move.
 
-Example:
+Example (two demos of pressing the button, ~5 s):
+    >>> import tempfile
+    >>> from prigo_harness.training import demos
     >>> from prigo_harness.training.train import read_demos
     >>> from prigo_harness.training.label_noise import noise_ceiling
-    >>> d = read_demos("demos/libero_goal.hdf5")                      # doctest: +SKIP
-    >>> round(noise_ceiling(d, "full"), 2)                            # doctest: +SKIP
-    0.7
+    >>> out = tempfile.mkdtemp()
+    >>> demos.main(["--suite", "libero_goal", "--tasks", "press_the_button", "--episodes", "2",
+    ...             "--out", out, "--no-progress"])
+    0
+    >>> d = read_demos(f"{out}/libero_goal.hdf5")
+    >>> round(noise_ceiling(d, "full", episodes=[0, 1]), 2), noise_ceiling(d, "full", episodes=[0, 1], window=1) < 1
+    (0.84, True)
 """
 
 from __future__ import annotations

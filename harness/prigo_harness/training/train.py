@@ -4,18 +4,30 @@ Commands (``python -m prigo_harness <command> --help``):
 
 * ``train-policy --suite S --kind diffusion|flow --demos DIR --out FILE``
 * ``train-panet --suite S --taxonomy full|no_push_pull|no_hybrid --demos DIR --out FILE``
-* ``build-reference``: demos -> DP, FP -> three PANets per suite, deterministically,
-  into ``checkpoints/<suite>/``, with ``results/reference.md`` and the PANet confusion
-  matrices under ``results/panet/``.
 
-The HDF5 files are read here with h5py (``demos.py`` writes them); the arrays go to
-:func:`prigo_harness._core.train_policy` / ``train_panet``, which run the whole loop.
+(``build-reference``, the whole rebuild, is :mod:`prigo_harness.training.build_reference`.)
 
-Example:
-    >>> from prigo_harness.training.train import main_policy
-    >>> main_policy(["--suite", "libero_goal", "--kind", "flow", "--demos", "demos",
-    ...              "--out", "/tmp/fp.json", "--steps", "50"])  # doctest: +SKIP
+The HDF5 files are read here with h5py (:mod:`~prigo_harness.training.demos` writes them);
+the arrays go to :func:`prigo_harness._core.train_policy` / ``train_panet``, which run the
+whole loop.
+
+Example (two demos, then two training steps of the shipped FP architecture, ~10 s):
+    >>> import tempfile
+    >>> from prigo_harness.policies import checkpoints
+    >>> from prigo_harness.training import demos
+    >>> from prigo_harness.training.train import main_policy, read_demos
+    >>> d = tempfile.mkdtemp()
+    >>> demos.main(["--suite", "libero_goal", "--tasks", "press_the_button", "--episodes", "2",
+    ...             "--out", d, "--no-progress"])
     0
+    >>> read_demos(f"{d}/libero_goal.hdf5").episode_ends
+    [56, 111]
+    >>> main_policy(["--suite", "libero_goal", "--kind", "flow", "--demos", d, "--out", f"{d}/fp",
+    ...              "--steps", "2", "--no-progress"])
+    0
+    >>> t = checkpoints.meta(checkpoints.load_policy(f"{d}/fp.json"))["training"]
+    >>> t["steps"], t["batch_size"]
+    (2, 64)
 """
 
 from __future__ import annotations
@@ -32,11 +44,12 @@ import numpy as np
 
 from .. import _core
 from ..errors import CheckpointError, ConfigError
-from ..policies.checkpoints import TAXONOMIES, meta
+from ..policies.checkpoints import meta
 from ..policies.obs import PROPRIO_KEYS, state_vectors
+from ..vocabulary import DEFAULT_THRESHOLDS, POLICIES, SUITES, TAXONOMIES
 
-SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_long", "chains")
-KINDS = {"diffusion": "dp", "flow": "fp"}
+#: The core's policy kinds and the names of their checkpoints (``dp``, ``fp``).
+KINDS = dict(zip(("diffusion", "flow"), POLICIES))
 #: Training defaults of the shipped checkpoints (see results/reference.md).
 POLICY_STEPS = 4000
 PANET_STEPS = 1000
@@ -80,7 +93,8 @@ def read_demos(path: Path, episodes_per_task: Optional[int] = None) -> DemoArray
     try:
         with h5py.File(path, "r") as f:
             data = f["data"]
-            thr = json.loads(data.attrs.get("label_thresholds", '{"trans": 0.1, "rot": 0.15, "grip": 0.5}'))
+            raw_thr = data.attrs.get("label_thresholds")  # absent in files not written by demos.py
+            thr = DEFAULT_THRESHOLDS._asdict() if raw_thr is None else json.loads(raw_thr)
             suite = str(data.attrs.get("suite", Path(path).stem))
             names = sorted((k for k in data if k.startswith("demo_")), key=lambda k: int(k.split("_")[1]))
             for k in names:
@@ -195,9 +209,3 @@ def main_panet(argv: Optional[Sequence[str]] = None) -> int:
     print(f"held-out accuracy {ev['accuracy']:.3f} on {ev['n']} steps", file=sys.stderr)
     return 0
 
-
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    """``build-reference`` (see :mod:`prigo_harness.training.build_reference`)."""
-    from .build_reference import main as build
-
-    return build(argv)
