@@ -5,6 +5,7 @@ import json
 import shutil
 
 import numpy as np
+import pytest
 from conftest import SUITE, TINY_PANET, TINY_POLICY, measured
 from conftest import run_args as args
 
@@ -36,9 +37,15 @@ def test_same_config_same_records(serial_run, checkpoints, tmp_path):
     assert measured(read_records(tmp_path / "again" / RECORDS)) == measured(read_records(serial_run / RECORDS))
 
 
-def test_two_workers_equal_serial(serial_run, checkpoints, tmp_path):
+def test_two_workers_equal_serial_and_keep_the_console_quiet(serial_run, checkpoints, tmp_path, capfd):
+    capfd.readouterr()
     assert main(args(tmp_path / "pool", checkpoints, "--workers", "2")) == 0
     assert measured(read_records(tmp_path / "pool" / RECORDS)) == measured(read_records(serial_run / RECORDS))
+    # The spawned workers import robosuite afresh: its warnings go to run.log, not the console.
+    err = capfd.readouterr().err
+    assert "robosuite WARNING" not in err and "robosuite INFO" not in err
+    assert "No private macro file found" in (tmp_path / "pool" / "run.log").read_text()
+    assert "config " + json.loads((tmp_path / "pool" / "manifest.json").read_text())["config_hash"] in err  # the header
 
 
 def test_resume_after_a_kill_loses_and_duplicates_nothing(serial_run, checkpoints, tmp_path):
@@ -107,10 +114,11 @@ def test_chains_run_records_completed_subtasks_and_table(tmp_path):
                  "--out", str(out), "--checkpoints", str(root), "--no-progress"]) == 0
     recs = read_records(out / RECORDS)
     assert {r["arm"] for r in recs} == {"nopg", "pg"} and all(r["chain"] == 0 and "error" not in r for r in recs)
-    assert all(0 <= r["completed"] <= 5 and r["steps"] >= 16 for r in recs)
+    # The untrained policy finishes no subtask: each subtask's budget of 16 steps runs out.
+    assert [(r["completed"], r["steps"]) for r in recs] == [(0, 16), (0, 16)]
     md = (out / "tables" / "tables.md").read_text()
-    assert "| fp | w/ PG | 0.0 [0.0, 0.0] |" in md or "| fp | w/ PG | 100.0" in md
-    assert "Avg. Len." in md
+    zero = " | ".join(["0.0 [0.0, 0.0]"] * 5)
+    assert f"| fp | w/ PG | {zero} | 0.00 [0.00, 0.00] | 1 |" in md and "Avg. Len." in md
 
 
 def test_guidance_overrides_reach_the_manifest_or_exit_2(checkpoints, tmp_path):
@@ -118,8 +126,29 @@ def test_guidance_overrides_reach_the_manifest_or_exit_2(checkpoints, tmp_path):
     assert main(args(out, checkpoints, "--tasks", "0", "--guidance", "eta=0.5", "--guidance", "temperature=0.25")) == 0
     g = json.loads((out / "manifest.json").read_text())["config"]["guidance"]
     assert g["eta"] == 0.5 and g["temperature"] == 0.25 and g["scores"] == "paper"  # the rest from the profile
-    for bad in (["--guidance", "eta=-1"], ["--guidance", "temperature=0"], ["--guidance", "bogus=1"], ["--guidance", "eta"]):
-        assert main(args(tmp_path / "bad", checkpoints, "--tasks", "0", *bad)) == 2
+    assert g["repeats"] == 1 and g["window"] == [0.0, 1.0]  # every setting is in the manifest, typed
+
+
+@pytest.mark.parametrize("bad, message", [
+    (["--guidance", "eta=-1"], "eta must be finite and >= 0"),
+    (["--guidance", "eta=abc"], "guidance.eta must be a number, got 'abc'"),
+    (["--guidance", "eta=nan"], "guidance.eta must be finite"),
+    (["--guidance", "temperature=0"], "temperature"),
+    (["--guidance", "window=0.5"], "guidance.window must have 2 values"),
+    (["--guidance", "bogus=1"], "unknown guidance keys ['bogus']"),
+    (["--guidance", "eta"], "--guidance expects KEY=VALUE"),
+    (["--episodes", "x"], "n_init_states must be an integer, got 'x'"),
+    (["--episodes", "0"], "n_init_states must be an integer >= 1"),
+    (["--seed", "-1"], "seeds must be non-negative"),
+    (["--tasks", "0,99"], "libero_goal has tasks 0..9, asked for [99]"),
+    (["--policies", "dp,xx"], "unknown policies ['xx']"),
+    (["--workers", "0"], "workers must be an integer >= 1"),
+    (["--stepping", "fast"], "unknown stepping 'fast'"),
+])
+def test_bad_values_exit_2_with_a_message_and_write_nothing(checkpoints, tmp_path, capsys, bad, message):
+    assert main(args(tmp_path / "bad", checkpoints, *bad)) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err, err
     assert not (tmp_path / "bad").exists()
 
 
