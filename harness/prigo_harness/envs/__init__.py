@@ -29,10 +29,14 @@ from typing import Optional, Union
 
 import gymnasium as gym
 
+from .. import console
 from ..errors import ConfigError
 from ..vocabulary import CHAIN_SUITE, DEFAULT_STEPPING, LIBERO_SUITES, SUITES
 
 VERSION = "v0"
+
+# Before any submodule imports robosuite: its INFO and WARNING lines go to the run log.
+console.route_robosuite_logs()
 
 
 def env_id(suite: str) -> str:
