@@ -1,0 +1,83 @@
+"""The typed run configuration: built once, validated once, hashed; defaults exist once."""
+
+import dataclasses
+import pickle
+
+import pytest
+
+from prigo_harness import _core, vocabulary
+from prigo_harness.errors import ConfigError
+from prigo_harness.run.config import GuidanceSettings, RunConfig, Runtime, build, load
+from prigo_harness.run.episodes import episode_keys
+
+
+def test_profiles_list_only_what_differs_from_the_field_defaults():
+    quick, full, nightly = load("quick"), load("full"), load("nightly")
+    assert (quick.n_init_states, quick.n_chains, quick.ablation) == (1, 5, False)
+    assert (full.n_init_states, full.n_chains) == (50, 1000)
+    assert (nightly.n_init_states, nightly.n_chains, nightly.ablation) == (10, 100, True)
+    assert quick.suites == vocabulary.SUITES and quick.policies == vocabulary.POLICIES and quick.arms == vocabulary.ARMS
+    assert nightly.taxonomies == vocabulary.TAXONOMIES and quick.taxonomies == ("full",)
+
+
+def test_guidance_defaults_are_the_cores():
+    defaults = _core.Guidance.defaults()
+    g = GuidanceSettings()
+    for f in dataclasses.fields(GuidanceSettings):
+        want = defaults[f.name]
+        assert getattr(g, f.name) == (tuple(want) if isinstance(want, (list, tuple)) else want), f.name
+    built = g.build("full")
+    assert built.eta == defaults["eta"] == 0.05
+
+
+def test_the_manifest_form_rebuilds_the_same_config_and_hash():
+    cfg = load("quick", suites="libero_goal,chains", tasks="0,3", guidance={"eta": "0.5", "window": "[0.2, 1.0]"})
+    again = build(RunConfig, {**cfg.to_dict(), "guidance": cfg.to_dict()["guidance"]}, "")
+    assert again == cfg and again.hash() == cfg.hash()
+    assert cfg.tasks == (0, 3) and cfg.guidance.window == (0.2, 1.0) and cfg.guidance.eta == 0.5
+    assert pickle.loads(pickle.dumps(cfg)) == cfg  # spawned workers receive it pickled
+
+
+def test_what_is_measured_changes_the_hash_and_the_runtime_does_not():
+    base = load("quick")
+    assert load("quick", stepping="robosuite").hash() != base.hash()
+    assert load("quick", guidance={"eta": 0.06}).hash() != base.hash()
+    assert load("quick").hash() == base.hash()
+    assert "workers" not in base.to_dict() and Runtime(workers=8).workers == 8
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"suites": ("libero_nope",)}, "unknown suites ['libero_nope']"),
+    ({"n_init_states": 51}, "libero_spatial has 50 init states, asked for 51"),
+    ({"n_chains": -1}, "n_chains must be an integer >= 0"),
+    ({"n_action_steps": 1.5}, "n_action_steps must be an integer, got 1.5"),
+    ({"ablation": "maybe"}, "ablation must be true or false"),
+    ({"tasks": "some"}, "tasks must be 'all'"),
+    ({"guidance": {"scores": "fancy"}}, "guidance"),
+    ({"guidance": {"eta": float("inf")}}, "guidance.eta must be finite"),
+    ({"bogus": 1}, "unknown config keys ['bogus']"),
+])
+def test_bad_values_are_config_errors_naming_the_field(kwargs, message):
+    g = kwargs.pop("guidance", None)
+    with pytest.raises(ConfigError, match=None) as e:
+        load("quick", guidance=g, **kwargs)
+    assert message in str(e.value), str(e.value)
+
+
+def test_direct_construction_is_checked_too():
+    with pytest.raises(ConfigError, match="n_init_states must be an integer"):
+        RunConfig(n_init_states="two")
+    with pytest.raises(ConfigError, match="unknown executor"):
+        Runtime(executor="slurm")
+    with pytest.raises(ConfigError, match="needs --executor ray"):
+        Runtime(address="127.0.0.1:6379")
+
+
+def test_episode_keys_pair_the_arms():
+    cfg = load("nightly", suites=("libero_goal", "chains"), n_init_states=2, n_chains=3, policies=("fp",))
+    keys = episode_keys(cfg)
+    assert len(keys) == (10 * 2 + 3) * 4  # nopg, pg/full and the two ablation arms
+    twins = [k for k in keys if (k.suite, k.task, k.init_state, k.chain) == ("libero_goal", 4, 1, None)]
+    assert [vocabulary.arm_label(k.arm, k.taxonomy) for k in twins] == ["nopg", "pg/full", "pg/no_push_pull", "pg/no_hybrid"]
+    assert len({k.env_seed for k in twins}) == 1
+    assert len({k.env_seed for k in keys}) == 10 * 2 + 3
