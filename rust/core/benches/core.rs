@@ -2,13 +2,16 @@
 //! `cargo bench -p prigo-core --bench core` prints one JSON object; the Python
 //! benchmark (`python -m prigo_harness bench-core`) folds it into results/bench/core.md.
 
-use prigo_core::ddpm::{Ddpm, DiffusionConfig};
-use prigo_core::guidance::{Guidance, GuidanceConfig};
-use prigo_core::primitive::{ActionLayout, Normalizer, Taxonomy};
+use prigo_core::labels::layout::ActionLayout;
+use prigo_core::labels::primitive::Taxonomy;
+use prigo_core::labels::scores::ScoreVariant;
+use prigo_core::labels::soft::{Objective, SoftConfig};
 use prigo_core::rng::Rng;
-use prigo_core::sampler::{sample, Denoiser, DenoiserFailure};
-use prigo_core::scores::ScoreVariant;
-use prigo_core::soft::{ChunkShape, Objective, SoftConfig};
+use prigo_core::sampling::ddpm::Ddpm;
+use prigo_core::sampling::guidance::{Guidance, GuidanceConfig};
+use prigo_core::sampling::sampler::{sample, Denoiser, DenoiserFailure};
+use prigo_core::sampling::schedule::DiffusionConfig;
+use prigo_core::shape::{ChunkShape, Normalizer};
 use std::hint::black_box;
 use std::time::Instant;
 

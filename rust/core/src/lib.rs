@@ -1,30 +1,28 @@
 //! prigo-core: the math of PriGo primitive guidance (Eq. 2, Def. 3.2, Eq. primdf /
 //! primfp) and the samplers it plugs into, in pure Rust with no Python.
 //!
-//! - [`primitive`]: primitive ids, taxonomies, thresholds, action layout, hard labels.
-//! - [`scores`], [`soft`]: soft classification and the guidance loss with its gradient.
-//! - [`schedule`], [`ddpm`], [`ddim`], [`flow`], [`sampler`], [`guidance`]: samplers.
+//! - [`labels`]: primitive ids, taxonomies, thresholds, the action layout, hard labels
+//!   (Eq. 2), the soft scores (Def. 3.2) and the guidance loss with its gradient.
+//! - [`sampling`]: noise schedules, DDPM, DDIM and flow Euler, the shared sampling loop
+//!   and the guided update.
+//! - [`shape`]: chunk shapes and the normalized-to-physical map both of the above use.
+//! - [`report`]: the episode-record schema, statistics and result tables.
+//! - [`nn`]: the native reference policies and PANet (candle).
 //! - [`pose`]: absolute end-effector poses to delta actions.
 //! - [`stepping`]: robosuite's OSC_POSE control step run natively on MuJoCo.
+//!
+//! Dependencies point one way: `report` and `nn` use `sampling`, which uses `labels`,
+//! which uses `shape`; nothing below reaches back up.
 
-pub mod agreement;
-pub mod ddim;
-pub mod ddpm;
 pub mod error;
 pub mod fastmath;
-pub mod flow;
-pub mod guidance;
+pub mod labels;
 pub mod nn;
 pub mod pose;
-pub mod primitive;
-pub mod records;
+pub mod report;
 pub mod rng;
-pub mod sampler;
-pub mod schedule;
-pub mod scores;
-pub mod soft;
-pub mod stats;
+pub mod sampling;
+pub mod shape;
 pub mod stepping;
-pub mod tables;
 
 pub use error::{Error, Result};

@@ -2,10 +2,12 @@
 //! (paper scores, full taxonomy, LIBERO layout), including the previous-width coupling.
 
 use candle_core::{DType, Device, Tensor, Var, D};
-use prigo_core::primitive::{ActionLayout, Taxonomy};
+use prigo_core::labels::layout::ActionLayout;
+use prigo_core::labels::primitive::Taxonomy;
+use prigo_core::labels::scores::ScoreVariant;
+use prigo_core::labels::soft::{loss_grad, Objective, SoftConfig, DEFAULT_EPS};
 use prigo_core::rng::Rng;
-use prigo_core::scores::ScoreVariant;
-use prigo_core::soft::{loss_grad, ChunkShape, Objective, SoftConfig, DEFAULT_EPS};
+use prigo_core::shape::ChunkShape;
 
 fn smooth_norm(v: &Tensor, eps: f64) -> candle_core::Result<Tensor> {
     v.sqr()?.sum_keepdim(D::Minus1)?.affine(1.0, eps * eps)?.sqrt()

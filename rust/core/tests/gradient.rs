@@ -3,10 +3,10 @@
 mod common;
 
 use common::*;
-use prigo_core::guidance::{Guidance, GuidanceConfig};
-use prigo_core::primitive::Normalizer;
+use prigo_core::labels::soft::{loss_grad, SoftConfig};
 use prigo_core::rng::Rng;
-use prigo_core::soft::{loss_grad, ChunkShape, SoftConfig};
+use prigo_core::sampling::guidance::{Guidance, GuidanceConfig};
+use prigo_core::shape::{ChunkShape, Normalizer};
 
 fn total_loss(f: &dyn Fn(&[f64]) -> Vec<f64>, x: &[f64]) -> f64 {
     f(x).iter().sum()
@@ -61,7 +61,7 @@ fn gradient_through_the_normalizer_and_mask() {
     let mut rng = Rng::new(5);
     for scores in variants() {
         for tax in TAXONOMIES {
-            let layout = prigo_core::primitive::ActionLayout::default();
+            let layout = prigo_core::labels::layout::ActionLayout::default();
             let cfg = SoftConfig::new(layout, tax, scores, 0.7).unwrap();
             let shape = ChunkShape { batch: 3, horizon: 4, dim: 7 };
             let obj = random_objective(&mut rng, cfg, shape, true);
@@ -91,13 +91,13 @@ fn gradient_through_the_normalizer_and_mask() {
 
 #[test]
 fn gradient_is_finite_at_zero_motion() {
-    let layout = prigo_core::primitive::ActionLayout::default();
+    let layout = prigo_core::labels::layout::ActionLayout::default();
     for scores in variants() {
         for tax in TAXONOMIES {
             let cfg = SoftConfig::new(layout.clone(), tax, scores, 1.0).unwrap();
             let shape = ChunkShape { batch: 1, horizon: 3, dim: 7 };
             let c = cfg.n_classes();
-            let obj = prigo_core::soft::Objective::new(cfg, shape, vec![1.0 / c as f64; c], vec![0.0]).unwrap();
+            let obj = prigo_core::labels::soft::Objective::new(cfg, shape, vec![1.0 / c as f64; c], vec![0.0]).unwrap();
             // All-zero translation/rotation with the width equal to prev_width (g = 1).
             let mut x = vec![0.0; 21];
             for k in 0..3 {

@@ -1,6 +1,7 @@
 //! Tiny networks trained for a few steps: the loss falls, training is deterministic,
 //! checkpoints round-trip, bad checkpoints are typed errors, native sampling works.
 
+use prigo_core::labels::primitive::{Taxonomy, Thresholds};
 use prigo_core::nn::data::Demos;
 use prigo_core::nn::panet::{Panet, PanetConfig};
 use prigo_core::nn::params::WeightDtype;
@@ -9,7 +10,6 @@ use prigo_core::nn::train::OptimConfig;
 use prigo_core::nn::train_panet::{train_panet, PanetTrainConfig};
 use prigo_core::nn::train_policy::train_policy;
 use prigo_core::nn::unet1d::UnetConfig;
-use prigo_core::primitive::{Taxonomy, Thresholds};
 use prigo_core::rng::Rng;
 use prigo_core::Error;
 use std::path::PathBuf;

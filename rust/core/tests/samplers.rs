@@ -4,17 +4,19 @@
 mod common;
 
 use common::*;
-use prigo_core::ddim::Ddim;
-use prigo_core::ddpm::{Ddpm, DiffusionConfig};
 use prigo_core::error::Error;
-use prigo_core::flow::{FlowConvention, FlowEuler};
-use prigo_core::guidance::{EtaSchedule, Guidance, GuidanceConfig};
-use prigo_core::primitive::{ActionLayout, Normalizer, Taxonomy};
+use prigo_core::labels::layout::ActionLayout;
+use prigo_core::labels::primitive::Taxonomy;
+use prigo_core::labels::scores::ScoreVariant;
+use prigo_core::labels::soft::SoftConfig;
 use prigo_core::rng::Rng;
-use prigo_core::sampler::{sample, Denoiser, DenoiserFailure, Scheduler};
-use prigo_core::schedule::{BetaSchedule, NoiseSchedule};
-use prigo_core::scores::ScoreVariant;
-use prigo_core::soft::{ChunkShape, SoftConfig};
+use prigo_core::sampling::ddim::Ddim;
+use prigo_core::sampling::ddpm::Ddpm;
+use prigo_core::sampling::flow::{FlowConvention, FlowEuler};
+use prigo_core::sampling::guidance::{EtaSchedule, Guidance, GuidanceConfig};
+use prigo_core::sampling::sampler::{sample, Denoiser, DenoiserFailure, Scheduler};
+use prigo_core::sampling::schedule::{BetaSchedule, DiffusionConfig, NoiseSchedule};
+use prigo_core::shape::{ChunkShape, Normalizer};
 
 const SHAPE: ChunkShape = ChunkShape { batch: 2, horizon: 16, dim: 7 };
 

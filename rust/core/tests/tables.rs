@@ -1,8 +1,8 @@
 //! Tables from synthetic records: counts, intervals, pairing, files.
 
-use prigo_core::records::{parse_records, EpisodeRecord};
-use prigo_core::stats::{mcnemar_exact, wilson, Z95};
-use prigo_core::tables::{build_tables, write_tables};
+use prigo_core::report::records::{parse_records, EpisodeRecord};
+use prigo_core::report::stats::{mcnemar_exact, wilson, Z95};
+use prigo_core::report::tables::{build_tables, write_tables};
 use serde_json::json;
 
 fn rec(suite: &str, init: i64, policy: &str, arm: &str, taxonomy: &str, success: bool) -> EpisodeRecord {

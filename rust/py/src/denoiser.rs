@@ -2,8 +2,8 @@
 //! core `Denoiser`.
 
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
-use prigo_core::sampler::{Denoiser, DenoiserFailure};
-use prigo_core::soft::ChunkShape;
+use prigo_core::sampling::sampler::{Denoiser, DenoiserFailure};
+use prigo_core::shape::ChunkShape;
 use pyo3::prelude::*;
 
 pub struct PyDenoiser<'py> {

@@ -3,9 +3,9 @@
 use crate::errors::{to_py, IntoPyResult};
 use crate::layout::PyActionLayout;
 use crate::soft::soft_config;
-use prigo_core::guidance::{EtaSchedule, GuidanceConfig};
-use prigo_core::primitive::Normalizer;
-use prigo_core::soft::SoftConfig;
+use prigo_core::labels::soft::SoftConfig;
+use prigo_core::sampling::guidance::{EtaSchedule, GuidanceConfig};
+use prigo_core::shape::Normalizer;
 use pyo3::prelude::*;
 
 /// Primitive guidance settings for `Sampler.sample`.
@@ -143,8 +143,8 @@ impl PyGuidance {
     #[getter]
     fn thresholds(&self) -> Option<(f64, f64, f64)> {
         match self.soft.scores {
-            prigo_core::scores::ScoreVariant::Calibrated(t) => Some((t.trans, t.rot, t.grip)),
-            prigo_core::scores::ScoreVariant::Paper => None,
+            prigo_core::labels::scores::ScoreVariant::Calibrated(t) => Some((t.trans, t.rot, t.grip)),
+            prigo_core::labels::scores::ScoreVariant::Paper => None,
         }
     }
 

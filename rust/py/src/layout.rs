@@ -1,7 +1,7 @@
 //! `ActionLayout`: where translation, rotation and gripper sit in an action.
 
 use crate::errors::IntoPyResult;
-use prigo_core::primitive::{self, GripperConvention};
+use prigo_core::labels::layout::{ActionLayout, GripperConvention};
 use pyo3::prelude::*;
 
 /// Where translation, rotation and gripper sit in an action vector.
@@ -13,7 +13,7 @@ use pyo3::prelude::*;
 #[pyclass(frozen, module = "prigo_harness._core", name = "ActionLayout")]
 #[derive(Clone)]
 pub struct PyActionLayout {
-    pub inner: primitive::ActionLayout,
+    pub inner: ActionLayout,
 }
 
 #[pymethods]
@@ -29,7 +29,7 @@ impl PyActionLayout {
         forward: usize,
         gripper_convention: &str,
     ) -> PyResult<Self> {
-        let inner = primitive::ActionLayout {
+        let inner = ActionLayout {
             dim,
             translation: [translation.0, translation.1, translation.2],
             rotation: [rotation.0, rotation.1, rotation.2],

@@ -4,10 +4,11 @@ use crate::convert::{flat, opt_vec, to_array};
 use crate::errors::{guarded, py_error, IntoPyResult};
 use crate::layout::PyActionLayout;
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn};
-use prigo_core::agreement::label_agreement as core_agreement;
-use prigo_core::primitive::{self, Taxonomy, Thresholds};
-use prigo_core::scores::ScoreVariant;
-use prigo_core::soft::{self, ChunkShape, Objective, SoftConfig};
+use prigo_core::labels::agreement::label_agreement as core_agreement;
+use prigo_core::labels::primitive::{self, Taxonomy, Thresholds};
+use prigo_core::labels::scores::ScoreVariant;
+use prigo_core::labels::soft::{self, Objective, SoftConfig};
+use prigo_core::shape::ChunkShape;
 use pyo3::prelude::*;
 
 /// Thresholds from an optional (trans, rot, grip) triple.

@@ -1,8 +1,8 @@
 //! Result tables from a records file.
 
 use crate::errors::{guarded, IntoPyResult};
-use prigo_core::records::parse_records;
-use prigo_core::tables::{build_tables, write_tables as core_write};
+use prigo_core::report::records::parse_records;
+use prigo_core::report::tables::{build_tables, write_tables as core_write};
 use prigo_core::Error;
 use pyo3::prelude::*;
 use std::path::Path;
@@ -24,5 +24,5 @@ pub fn write_tables(py: Python<'_>, records: &str, out_dir: &str) -> PyResult<St
 /// ((0, 1) when n = 0).
 #[pyfunction]
 pub fn wilson_interval(k: u64, n: u64) -> (f64, f64) {
-    prigo_core::stats::wilson(k, n, prigo_core::stats::Z95)
+    prigo_core::report::stats::wilson(k, n, prigo_core::report::stats::Z95)
 }

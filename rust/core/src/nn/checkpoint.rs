@@ -6,7 +6,7 @@
 use crate::error::{Error, Result};
 use crate::nn::params::{load_weights, save_weights, WeightDtype, Weights};
 use crate::nn::text::Vocab;
-use crate::primitive::Normalizer;
+use crate::shape::Normalizer;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};

@@ -3,7 +3,7 @@
 //! next `horizon` actions or labels of one step).
 
 use crate::error::{check_finite, Error, Result};
-use crate::primitive::Normalizer;
+use crate::shape::Normalizer;
 
 /// Every step of every demonstration, episodes back to back.
 #[derive(Debug, Clone)]

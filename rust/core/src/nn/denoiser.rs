@@ -2,8 +2,8 @@
 //! Rust: the condition is computed once per chunk, each step runs one forward pass.
 
 use crate::nn::policy::PolicyNet;
-use crate::sampler::{Denoiser, DenoiserFailure};
-use crate::soft::ChunkShape;
+use crate::sampling::sampler::{Denoiser, DenoiserFailure};
+use crate::shape::ChunkShape;
 use candle_core::{Device, Tensor};
 
 pub struct NativeDenoiser<'a> {

@@ -5,12 +5,13 @@
 //! -> MLP. It outputs one primitive distribution per chunk position (H x C).
 
 use crate::error::{Error, Result};
+use crate::labels::layout::ActionLayout;
+use crate::labels::primitive::{Taxonomy, Thresholds};
 use crate::nn::checkpoint::{self, Meta};
 use crate::nn::data::normalize_into;
 use crate::nn::layers::{Attention, FeedForward, LayerNorm, Linear};
 use crate::nn::params::{check_names, frozen_builder, nn_err, SeededParams, Weights};
 use crate::nn::text::{TokenEmbedding, Vocab};
-use crate::primitive::{ActionLayout, Taxonomy, Thresholds};
 use candle_core::{Device, Tensor, D};
 use candle_nn::{Module, VarBuilder};
 use serde::{Deserialize, Serialize};

@@ -4,20 +4,20 @@
 //! the core's DDPM or DDIM; FP predicts the velocity in the paper's convention (noise at
 //! t = 0) and samples with the core's flow Euler.
 
-use crate::ddim::Ddim;
-use crate::ddpm::{Ddpm, DiffusionConfig};
 use crate::error::{Error, Result};
-use crate::flow::{FlowConvention, FlowEuler};
-use crate::guidance::Guidance;
 use crate::nn::checkpoint::{self, Meta};
 use crate::nn::data::normalize_into;
 use crate::nn::denoiser::NativeDenoiser;
 use crate::nn::params::{check_names, frozen_builder, nn_err, SeededParams, Weights};
 use crate::nn::text::{TokenEmbedding, Vocab};
 use crate::nn::unet1d::{ConditionalUnet1d, UnetConfig};
-use crate::primitive::Normalizer;
-use crate::sampler::{sample, SampleOutput, Scheduler};
-use crate::soft::ChunkShape;
+use crate::sampling::ddim::Ddim;
+use crate::sampling::ddpm::Ddpm;
+use crate::sampling::flow::{FlowConvention, FlowEuler};
+use crate::sampling::guidance::Guidance;
+use crate::sampling::sampler::{sample, SampleOutput, Scheduler};
+use crate::sampling::schedule::DiffusionConfig;
+use crate::shape::{ChunkShape, Normalizer};
 use candle_core::{Device, Tensor};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};

@@ -2,13 +2,13 @@
 //! projected to the taxonomy) of the demonstration actions; the split is by episode.
 
 use crate::error::{Error, Result};
+use crate::labels::primitive::hard_labels;
 use crate::nn::checkpoint::{Meta, TrainReport, FORMAT_VERSION};
 use crate::nn::data::{fit_minmax, normalize_into, Demos};
 use crate::nn::panet::{Panet, PanetConfig, PanetNet, FORMAT};
 use crate::nn::params::{nn_err, SeededParams, WeightDtype};
 use crate::nn::text::Vocab;
 use crate::nn::train::{draw_batch, fit, OptimConfig, Progress};
-use crate::primitive::hard_labels;
 use crate::rng::Rng;
 use candle_core::{Device, Tensor, D};
 use serde::{Deserialize, Serialize};

@@ -9,7 +9,7 @@ use crate::nn::params::{nn_err, SeededParams, WeightDtype};
 use crate::nn::policy::{Policy, PolicyConfig, PolicyKind, PolicyNet, FORMAT};
 use crate::nn::text::Vocab;
 use crate::nn::train::{draw_batch, fit, OptimConfig, Progress};
-use crate::schedule::NoiseSchedule;
+use crate::sampling::schedule::NoiseSchedule;
 use candle_core::{Device, Tensor};
 use std::time::Instant;
 

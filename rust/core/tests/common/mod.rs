@@ -1,11 +1,12 @@
 //! Random test cases shared by the integration tests.
 #![allow(dead_code)]
 
-use prigo_core::primitive::{ActionLayout, GripperConvention, Thresholds};
+use prigo_core::labels::layout::{ActionLayout, GripperConvention};
+use prigo_core::labels::primitive::{Taxonomy, Thresholds};
+use prigo_core::labels::scores::ScoreVariant;
+use prigo_core::labels::soft::{Objective, SoftConfig};
 use prigo_core::rng::Rng;
-use prigo_core::scores::ScoreVariant;
-use prigo_core::soft::{ChunkShape, Objective, SoftConfig};
-use prigo_core::primitive::Taxonomy;
+use prigo_core::shape::ChunkShape;
 
 pub const TAXONOMIES: [Taxonomy; 3] = [Taxonomy::Full, Taxonomy::NoPushPull, Taxonomy::NoHybrid];
 

@@ -1,10 +1,10 @@
 //! Deterministic DDIM (Song et al. 2021, eta = 0) with diffusers' `DDIMScheduler`
 //! update (leading spacing, set_alpha_to_one, use_clipped_model_output = False).
 
-use crate::ddpm::{DiffusionConfig, DiffusionGrid, DiffusionStep};
 use crate::error::Result;
 use crate::rng::Rng;
-use crate::sampler::StepOutput;
+use crate::sampling::sampler::StepOutput;
+use crate::sampling::schedule::{DiffusionConfig, DiffusionGrid, DiffusionStep};
 
 #[derive(Debug, Clone)]
 pub struct Ddim {

@@ -3,7 +3,7 @@
 
 use crate::error::{Error, Result};
 use crate::rng::Rng;
-use crate::sampler::{Scheduler, StepOutput};
+use crate::sampling::sampler::{Scheduler, StepOutput};
 use serde::{Deserialize, Serialize};
 
 /// Where the noise sits on the time axis.

@@ -3,9 +3,9 @@
 //! inference overhead of guidance; rendered as CSV, Markdown and JSON.
 
 use crate::error::{Error, Result};
-use crate::primitive::Taxonomy;
-use crate::records::EpisodeRecord;
-use crate::stats::{bootstrap_mean_ci, mcnemar_exact, wilson, Z95};
+use crate::labels::primitive::Taxonomy;
+use crate::report::records::EpisodeRecord;
+use crate::report::stats::{bootstrap_mean_ci, mcnemar_exact, wilson, Z95};
 use serde::Serialize;
 use serde_json::json;
 use std::collections::{BTreeMap, BTreeSet};

@@ -3,9 +3,9 @@
 //! -eta * grad L_PG evaluated at the clean estimate.
 
 use crate::error::{check_finite, Error, Result};
-use crate::guidance::{Guidance, StepStats};
 use crate::rng::Rng;
-use crate::soft::ChunkShape;
+use crate::sampling::guidance::{Guidance, StepStats};
+use crate::shape::ChunkShape;
 
 /// Why a denoiser call failed; the sampler turns it into a typed [`Error`] that names
 /// the step.

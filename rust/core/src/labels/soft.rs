@@ -8,8 +8,10 @@
 
 use crate::error::{check_finite, check_positive, Error, Result};
 use crate::fastmath;
-use crate::primitive::{ActionLayout, Taxonomy};
-use crate::scores::{ScoreVariant, F_DW, F_NR, F_NX, F_X1, N_FEATURES, N_SCORES};
+use crate::labels::layout::ActionLayout;
+use crate::labels::primitive::Taxonomy;
+use crate::labels::scores::{ScoreVariant, F_DW, F_NR, F_NX, F_X1, N_FEATURES, N_SCORES};
+use crate::shape::ChunkShape;
 use serde::{Deserialize, Serialize};
 
 /// Default smoothing of norms, sqrt(||v||^2 + eps^2), in physical units.
@@ -173,28 +175,6 @@ impl SoftConfig {
         let (nr, ur) = smooth_norm(l.r(a), self.eps);
         let phi = [nx, nr, l.width(a) - prev_width, x[l.forward]];
         (phi, ux, ur)
-    }
-}
-
-/// Checked shapes of a batched chunk and its soft-classification inputs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ChunkShape {
-    pub batch: usize,
-    pub horizon: usize,
-    pub dim: usize,
-}
-
-impl ChunkShape {
-    pub fn len(&self) -> usize {
-        self.batch * self.horizon * self.dim
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
-    pub fn describe(&self) -> String {
-        format!("({}, {}, {})", self.batch, self.horizon, self.dim)
     }
 }
 

@@ -6,7 +6,7 @@
 //! gradient is written by hand (no autograd on the hot path).
 
 use crate::error::{Error, Result};
-use crate::primitive::{Taxonomy, Thresholds};
+use crate::labels::primitive::{Taxonomy, Thresholds};
 use serde::{Deserialize, Serialize};
 
 /// Number of features and of full-taxonomy scores.

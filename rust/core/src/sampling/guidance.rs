@@ -5,8 +5,8 @@
 //! The gradient is not back-propagated through the network.
 
 use crate::error::{check_positive, Error, Result};
-use crate::primitive::Normalizer;
-use crate::soft::{ChunkShape, Objective};
+use crate::labels::soft::Objective;
+use crate::shape::{ChunkShape, Normalizer};
 use serde::{Deserialize, Serialize};
 
 /// How eta varies over the steps.

@@ -3,9 +3,11 @@
 //! measure of the calibrated scores (>= 99%) and a report figure for the paper's.
 
 use crate::error::Result;
-use crate::primitive::{hard_label, project_label, Thresholds};
+use crate::labels::layout::GripperConvention;
+use crate::labels::primitive::{hard_label, project_label, Thresholds};
+use crate::labels::soft::{soft_distribution, SoftConfig};
 use crate::rng::Rng;
-use crate::soft::{soft_distribution, ChunkShape, SoftConfig};
+use crate::shape::ChunkShape;
 
 /// Random actions whose ||x|| / tau_trans, ||r|| / tau_rot and |dw| / tau_w each lie
 /// in [0, 3] but farther than `margin` (relative) from 1, in a random direction, with
@@ -37,8 +39,8 @@ pub fn label_agreement(cfg: &SoftConfig, thr: &Thresholds, n: usize, margin: f64
         }
         let w = prev_w + d * thr.grip;
         action[layout.gripper] = match layout.gripper_convention {
-            crate::primitive::GripperConvention::ClosePositive => 1.0 - 2.0 * w,
-            crate::primitive::GripperConvention::Width => w,
+            GripperConvention::ClosePositive => 1.0 - 2.0 * w,
+            GripperConvention::Width => w,
         };
         let full = hard_label(layout, thr, &action, prev_w);
         let want = project_label(cfg.taxonomy, layout, thr, &action, full);
@@ -62,9 +64,10 @@ fn unit(rng: &mut Rng) -> [f64; 3] {
 
 #[cfg(test)]
 mod tests {
+    use crate::labels::layout::ActionLayout;
+    use crate::labels::primitive::Taxonomy;
+    use crate::labels::scores::ScoreVariant;
     use super::*;
-    use crate::primitive::{ActionLayout, GripperConvention, Taxonomy};
-    use crate::scores::ScoreVariant;
 
     #[test]
     fn calibrated_scores_reproduce_the_hard_labels() {
