@@ -37,6 +37,9 @@ from .records import MANIFEST, RECORDS, RecordsWriter, read_records, write_json_
 from .tables import write_tables
 
 LOG = "run.log"
+#: Exit codes: 0 done, 2 bad input (nothing written), 3 stopped by a fault after records
+#: were written (e.g. worker processes that keep dying), 130 interrupted (Ctrl-C).
+EXIT_FAULT = 3
 
 
 def versions() -> Dict[str, str]:
@@ -149,15 +152,19 @@ def main(argv: Optional[List[str]] = None) -> int:
 def _run(cfg: RunConfig, rt: Runtime, out: Path, todo: List[EpisodeKey], n_done: int, session: Any, bar: bool) -> int:
     writer = RecordsWriter(out / RECORDS)
     progress = Progress(len(todo) + n_done, n_done, bar)
+    written = 0
     try:
         for rec in execute(rt, cfg, todo, session=session):
             writer.write(rec)
+            written += 1
             progress.update(rec)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, PriGoError) as e:
         progress.close()
         writer.close()
-        print(f"\ninterrupted; the records so far are in {out / RECORDS}; continue with --resume --out {out}", file=sys.stderr)
-        return 130
+        what = "interrupted" if isinstance(e, KeyboardInterrupt) else f"the run stopped: {e}"
+        print(f"\n{what}\n{n_done + written} records are kept in {out / RECORDS}; continue with:\n"
+              f"  python -m prigo_harness run --resume --out {out} (and the same options)", file=sys.stderr)
+        return 130 if isinstance(e, KeyboardInterrupt) else EXIT_FAULT
     progress.close()
     writer.close()
     print(write_tables(out))

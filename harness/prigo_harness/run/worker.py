@@ -26,6 +26,22 @@ from .config import RunConfig
 from .episodes import EpisodeKey
 
 
+#: Worker processes an episode may take down before it is recorded as an error (a
+#: "poison" episode); the pool and the Ray executor both stop retrying it there.
+MAX_LOSSES = 2
+
+
+def lost_record(key: EpisodeKey, detail: str) -> Dict[str, Any]:
+    """The error record of an episode whose worker process kept dying under it."""
+    rec: Dict[str, Any] = {
+        "error": {"type": "WorkerLost", "message": f"the worker process died {MAX_LOSSES} times running this episode",
+                  "traceback": detail[-4000:]}
+    }
+    rec.update(key.as_dict())
+    rec["wall_s"] = 0.0
+    return rec
+
+
 class Worker:
     """Per-process state: loaded models, built guidance and open envs."""
 

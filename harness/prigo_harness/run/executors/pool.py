@@ -1,34 +1,191 @@
-"""Episodes in a pool of spawned worker processes, each holding one
-:class:`~prigo_harness.run.worker.Worker` (its envs and loaded models)."""
+"""Episodes in spawned worker processes that heal: a worker that dies (the OOM killer, a
+segfault in a native library, an abort, ``kill -9``) costs a retry of the one episode it
+was running, never the run.
+
+Each worker process holds one :class:`~prigo_harness.run.worker.Worker` (its envs and
+loaded models) and runs one episode at a time, sent over its own pipe, so the parent
+always knows which episode a dead worker had: that episode is queued again (its retry
+counter raised) on a fresh worker, and the others go on. An episode that has killed
+:data:`~prigo_harness.run.worker.MAX_LOSSES` workers is a poison episode: it becomes an
+error record naming the exit code or signal and the last lines that worker wrote, and
+the run continues. Records are those of an uninterrupted run for every other episode
+(each episode is a pure function of its key).
+
+A worker's stderr goes to its own log file (``workers/worker-<slot>.log`` beside the
+run's ``run.log``, else a temporary folder), with :mod:`faulthandler` on, so a native
+crash leaves its Python traceback there; SIGINT is the parent's to handle.
+"""
 
 from __future__ import annotations
 
 import multiprocessing as mp
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from typing import Any, Dict, Iterator, List, Optional
+import os
+import signal
+import tempfile
+from collections import deque
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection, wait
+from pathlib import Path
+from typing import Any, Callable, Deque, Dict, Iterator, List, Optional
 
+from ... import console
+from ...errors import SimulationError
 from ..config import RunConfig
 from ..episodes import EpisodeKey
-from ..worker import init_worker, run_in_worker
+from ..worker import MAX_LOSSES, Worker, lost_record, one_thread_per_worker
+
+#: How many workers may die in a run before it stops (a machine that kills everything
+#: must not loop forever); per worker slot it is MAX_LOSSES per episode anyway.
+MAX_DEATHS_PER_WORKER = 10
+TAIL_LINES = 20
 
 
-def process_pool(cfg: RunConfig, keys: List[EpisodeKey], workers: int, checkpoints: Optional[str] = None) -> Iterator[Dict[str, Any]]:
-    """At most 2 x workers episodes in flight, so an interrupt loses little work."""
-    ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker, initargs=(cfg, checkpoints)) as pool:
-        pending = iter(keys)
-        running = set()
+def _serve(conn: Connection, cfg: RunConfig, checkpoints: Optional[str], log: str,
+           hook: Optional[Callable[[Worker], None]]) -> None:
+    """A worker process: build the Worker, then answer one key with one record until None."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    os.dup2(fd, 2)
+    import faulthandler
+    import sys
+
+    sys.stderr = os.fdopen(2, "w", buffering=1, closefd=False)
+    faulthandler.enable()
+    one_thread_per_worker()
+    worker = Worker(cfg, checkpoints)
+    if hook is not None:
+        hook(worker)
+    try:
+        while True:
+            key = conn.recv()
+            if key is None:
+                return
+            conn.send(worker.run(key))
+    except (EOFError, BrokenPipeError):  # the parent is gone
+        return
+    finally:
+        worker.close()
+
+
+@dataclass
+class _Slot:
+    index: int
+    proc: Any
+    conn: Connection
+    log: Path
+    key: Optional[EpisodeKey] = None
+    deaths: int = 0
+
+
+@dataclass
+class _Pool:
+    cfg: RunConfig
+    checkpoints: Optional[str]
+    hook: Optional[Callable[[Worker], None]]
+    logs: Path
+    slots: List[_Slot] = field(default_factory=list)
+    ctx: Any = field(default_factory=lambda: mp.get_context("spawn"))
+
+    def start(self, index: int, deaths: int = 0) -> _Slot:
+        parent, child = self.ctx.Pipe()
+        log = self.logs / f"worker-{index}.log"
+        proc = self.ctx.Process(target=_serve, args=(child, self.cfg, self.checkpoints, str(log), self.hook), daemon=True)
+        proc.start()
+        child.close()
+        return _Slot(index, proc, parent, log, deaths=deaths)
+
+    def close(self) -> None:
+        for s in self.slots:
+            try:
+                s.conn.send(None)
+            except (OSError, ValueError):
+                pass
+        for s in self.slots:
+            s.proc.join(timeout=5)
+            if s.proc.is_alive():
+                s.proc.kill()
+                s.proc.join()
+
+
+def _cause(slot: _Slot) -> str:
+    code = slot.proc.exitcode
+    if code is not None and code < 0:
         try:
-            for k in pending:
-                running.add(pool.submit(run_in_worker, k))
-                if len(running) >= 2 * workers:
-                    done, running = wait(running, return_when=FIRST_COMPLETED)
-                    for f in done:
-                        yield f.result()
-            while running:
-                done, running = wait(running, return_when=FIRST_COMPLETED)
-                for f in done:
-                    yield f.result()
-        except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        return f"killed by {name}"
+    return f"exited with code {code}"
+
+
+def _tail(path: Path, n: int = TAIL_LINES) -> str:
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-n:])
+    except OSError:
+        return ""
+
+
+def _log_dir() -> Path:
+    run_log = os.environ.get(console.LOG_ENV)
+    d = Path(run_log).parent / "workers" if run_log else Path(tempfile.mkdtemp(prefix="prigo-workers-"))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def process_pool(
+    cfg: RunConfig, keys: List[EpisodeKey], workers: int, checkpoints: Optional[str] = None,
+    hook: Optional[Callable[[Worker], None]] = None,
+) -> Iterator[Dict[str, Any]]:
+    """Records of ``keys`` as they finish, from ``workers`` healing worker processes.
+
+    ``hook`` (a picklable module-level function) runs in each worker on its fresh
+    Worker: tests use it to inject faults. Raises SimulationError only when workers keep
+    dying without finishing anything (:data:`MAX_DEATHS_PER_WORKER` per slot)."""
+    queue: Deque[EpisodeKey] = deque(keys)
+    losses: Dict[EpisodeKey, int] = {}
+    pool = _Pool(cfg, checkpoints, hook, _log_dir())
+    pool.slots = [pool.start(i) for i in range(min(workers, len(keys)) or 1)]
+    remaining = len(keys)
+    try:
+        for s in pool.slots:
+            _feed(s, queue)
+        while remaining:
+            ready = wait([s.conn for s in pool.slots] + [s.proc.sentinel for s in pool.slots])
+            for s in list(pool.slots):
+                if s.conn in ready and s.key is not None:
+                    try:
+                        rec = s.conn.recv()
+                    except (EOFError, OSError):
+                        rec = None  # it died while answering: handled below as a death
+                    if rec is not None:
+                        s.key = None
+                        remaining -= 1
+                        yield rec
+                        _feed(s, queue)
+                        continue
+                if s.proc.sentinel in ready or (s.conn in ready and not s.proc.is_alive()):
+                    s.proc.join()
+                    lost = s.key
+                    if lost is not None:
+                        losses[lost] = losses.get(lost, 0) + 1
+                        if losses[lost] >= MAX_LOSSES:
+                            remaining -= 1
+                            yield lost_record(lost, f"{_cause(s)}; the worker's last lines ({s.log}):\n{_tail(s.log)}")
+                        else:
+                            queue.appendleft(lost)  # first in line again, on a fresh worker
+                    if s.deaths + 1 > MAX_DEATHS_PER_WORKER:
+                        raise SimulationError(f"worker {s.index} died {s.deaths + 1} times ({_cause(s)}); last lines:\n{_tail(s.log)}")
+                    fresh = pool.start(s.index, s.deaths + 1)
+                    pool.slots[pool.slots.index(s)] = fresh
+                    _feed(fresh, queue)
+    finally:
+        pool.close()
+
+
+def _feed(slot: _Slot, queue: Deque[EpisodeKey]) -> None:
+    if queue and slot.key is None:
+        slot.key = queue.popleft()
+        try:
+            slot.conn.send(slot.key)
+        except (BrokenPipeError, OSError):
+            pass  # a dead worker: its sentinel fires and the key is retried

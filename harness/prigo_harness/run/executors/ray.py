@@ -45,6 +45,7 @@ from typing import Any, Deque, Dict, Iterator, List, Optional, Tuple
 from ...errors import ConfigError
 from ..config import RunConfig, Runtime
 from ..episodes import EpisodeKey
+from ..worker import MAX_LOSSES, lost_record
 
 #: Calls queued per actor: one running, one ready to start, so an actor never waits
 #: for the driver, and an interrupt or a lost actor costs at most two episodes each.
@@ -55,7 +56,6 @@ MAX_TASK_RETRIES = 3
 #: An episode whose actor died for good this many times is recorded as an error
 #: (it probably kills its worker, e.g. a segfault in the simulator) instead of
 #: taking down every actor in turn.
-MAX_LOSSES = 2
 DEFAULT_CONNECT_TIMEOUT_S = Runtime.connect_timeout_s
 #: How long the actors may take to import the simulator and load the checkpoints.
 READY_TIMEOUT_S = 600.0
@@ -164,16 +164,6 @@ class EpisodeActor:
 
     def close(self) -> None:
         self.worker.close()
-
-
-def lost_record(key: EpisodeKey, err: BaseException) -> Dict[str, Any]:
-    """The error record of an episode whose worker process kept dying under it."""
-    rec: Dict[str, Any] = {
-        "error": {"type": "WorkerLost", "message": f"the worker process died {MAX_LOSSES} times running this episode", "traceback": str(err)[:4000]}
-    }
-    rec.update(key.as_dict())
-    rec["wall_s"] = 0.0
-    return rec
 
 
 class RayExecutor:
@@ -288,7 +278,7 @@ class RayExecutor:
                             # give the episode to another actor, and this one a rest.
                             resting[i] = time.monotonic() + 2.0
                         if losses[key] >= MAX_LOSSES or asks[key] > 5 * MAX_LOSSES:
-                            yield lost_record(key, e)
+                            yield lost_record(key, str(e))
                         else:
                             queue.appendleft(key)
                         continue
