@@ -10,15 +10,13 @@ import numpy as np
 import pytest
 
 from prigo_harness import _core
-from prigo_harness.envs import CHAIN_SUITE, LIBERO_SUITES
 from prigo_harness.envs.chains import ChainEnv
 from prigo_harness.envs.experts import Expert
 from prigo_harness.envs.gym_env import SuiteEnv
 from prigo_harness.envs.native_stepping import NativeStepping, stepper_kwargs, unsupported_reason
 from prigo_harness.errors import ConfigError, NonFiniteError, ShapeError, SimulationError
 from prigo_harness.tools.verify_stepping import FreeSpaceRandom, copy_state
-
-SUITES = (*LIBERO_SUITES, CHAIN_SUITE)
+from prigo_harness.vocabulary import CHAIN_SUITE, SUITES
 
 
 def make(suite, stepping, task=0):

@@ -13,15 +13,15 @@ after the fifth subtask and truncates at the first subtask that runs out of step
 ``info`` adds ``subtask``, ``subtask_index``, ``subtasks_done`` and ``chain``.
 
 Example:
-    >>> import gymnasium as gym
-    >>> import prigo_harness.envs
-    >>> env = gym.make("prigo/chains-v0", chain=0)
+    >>> from prigo_harness import envs
+    >>> env = envs.make("chains", chain=0)
     >>> obs, info = env.reset(options={"init_state": 0})
-    >>> info["subtasks_done"], len(info["chain"])
-    (0, 5)
+    >>> info["subtasks_done"], len(info["chain"]), info["subtask"] == info["chain"][0]
+    (0, 5, True)
+    >>> env.close()
 
 Regenerate the data file (only if the subtask set changes):
-    ``PYTHONPATH=harness python -m prigo_harness.envs.chains --generate``
+    ``python -m prigo_harness.envs.chains --generate``
 """
 
 from __future__ import annotations
@@ -40,7 +40,6 @@ from . import predicates as P
 from .gym_env import SuiteEnv
 from .spec import SuiteSpec, TaskSpec, load_suite, suites_dir
 
-SUITE = CHAIN_SUITE
 NUM_CHAINS = 1000
 CHAIN_SEED = 20240607
 INITIAL_SYMBOLS = {"drawer": "closed", "slider": "right", "light": "off", "red": "table", "green": "table", "blue": "table"}
@@ -91,7 +90,7 @@ class ChainEnv(SuiteEnv):
         self.chain_index = self._check_chain(chain)
         self.subtask_index = 0
         self.completed_now = 0
-        super().__init__(SUITE, 0, variant=variant, render=render, step_budget=step_budget, stepping=stepping)
+        super().__init__(CHAIN_SUITE, 0, variant=variant, render=render, step_budget=step_budget, stepping=stepping)
         # Record this class's own arguments (SuiteEnv recorded suite/task).
         RecordConstructorArgs.__init__(
             self, chain=chain, variant=variant, render=render, step_budget=step_budget, stepping=stepping
@@ -170,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--generate", action="store_true")
     args = ap.parse_args(argv)
     if args.generate:
-        suite = load_suite(SUITE)
+        suite = load_suite(CHAIN_SUITE)
         chains = generate_chains(suite)
         doc = {"seed": CHAIN_SEED, "length": CHAIN_LENGTH, "subtasks": [t.name for t in suite.tasks], "chains": chains}
         (suites_dir() / "chains.json").write_text(json.dumps(doc, indent=0) + "\n")

@@ -21,14 +21,14 @@ Optional Gaussian noise on the six arm dimensions (never on the gripper, whose c
 are the grasp/release events) makes demonstrations diverse.
 
 Example:
-    >>> import gymnasium as gym
-    >>> import prigo_harness.envs
+    >>> from prigo_harness import envs
     >>> from prigo_harness.envs.experts import Expert
-    >>> env = gym.make("prigo/libero_goal-v0", task="press_the_button")
-    >>> obs, info = env.reset(options={"init_state": 0})
-    >>> expert = Expert(env.unwrapped)
-    >>> while not info["is_success"]:
-    ...     obs, r, term, trunc, info = env.step(expert.act())
+    >>> from prigo_harness.rollout import rollout
+    >>> env = envs.make("libero_goal", task="press_the_button")
+    >>> out = rollout(env, Expert(env.unwrapped), seed=None, init_state=0)
+    >>> out.success, out.steps
+    (True, 54)
+    >>> env.close()
 """
 
 from __future__ import annotations

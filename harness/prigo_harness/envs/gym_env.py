@@ -20,12 +20,14 @@ shape raises :class:`~prigo_harness.errors.ShapeError` and NaN/inf raises
 Episodes terminate on success and truncate at the suite's step budget.
 
 Example:
-    >>> import gymnasium as gym
-    >>> import prigo_harness.envs  # registers the ids
-    >>> env = gym.make("prigo/libero_goal-v0", task="open_the_top_drawer_of_the_cabinet")
+    >>> from prigo_harness import envs
+    >>> env = envs.make("libero_goal", task="open_the_top_drawer_of_the_cabinet")
     >>> obs, info = env.reset(seed=0, options={"init_state": 3})
-    >>> info["is_success"], info["step_budget"]
-    (False, 300)
+    >>> info["is_success"], info["step_budget"], env.observation_space.contains(obs)
+    (False, 300, True)
+    >>> type(env.unwrapped).__name__, len(env.unwrapped.object_state_keys) == obs["object_state"].shape[0]
+    ('SuiteEnv', True)
+    >>> env.close()
 """
 
 from __future__ import annotations

@@ -7,9 +7,9 @@ is placed uniformly in its region with a uniform heading, rejecting overlaps. Th
 ``region_grow``), i.e. beyond the demonstrations' range.
 
 Example:
-    >>> from prigo_harness.envs.init_states import VARIANTS
-    >>> VARIANTS
-    ('nominal', 'shifted')
+    >>> from prigo_harness.envs.init_states import check_variant
+    >>> check_variant("nominal"), check_variant("shifted")  # the variant's seed component
+    (0, 1)
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..errors import ConfigError
+from ..vocabulary import VARIANTS
 from .spec import ObjectSpec
 
-VARIANTS = ("nominal", "shifted")
 MAX_TRIES = 2000
 CLEARANCE = 0.012  # gap between footprints (m) so no two objects start in contact
 

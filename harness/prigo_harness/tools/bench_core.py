@@ -32,8 +32,9 @@ import numpy as np
 
 from .. import _core, core
 from ..reference import paper_loss_grad
+from ..vocabulary import CLASS_NAMES, TAXONOMIES
 
-H, A, C = 16, 7, 8
+H, A, C = 16, 7, len(CLASS_NAMES)
 
 
 def _mean_us(fn: Callable[[], object], iters: int) -> float:
@@ -160,7 +161,7 @@ def agreement() -> List[dict]:
     rows = []
     thr = dict(trans=0.2, rot=0.15, grip=0.1)
     for scores in ("paper", "calibrated"):
-        for tax in ("full", "no_push_pull", "no_hybrid"):
+        for tax in TAXONOMIES:
             vals = [
                 core.label_agreement(**thr, layout=core.ActionLayout(), taxonomy=tax, scores=scores, temperature=t, n=20000)
                 for t in (0.1, 1.0)

@@ -18,7 +18,8 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from ..core import Guidance
-from ..policies.checkpoints import CHECKPOINTS, TAXONOMIES, load_panet, load_policy, meta
+from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
+from ..vocabulary import CLASS_NAMES, POLICIES, TAXONOMIES
 
 CASES = (("dp", "ddpm", 100), ("dp", "ddim", 10), ("fp", "euler", 10))
 
@@ -40,7 +41,7 @@ def bench_suite(suite: str, root: Path, rounds: int) -> list[str]:
         for b in (1, 8):
             obs = np.zeros((b, p.n_obs_steps, p.obs_dim))
             instr = ["put the bowl on the plate"] * b
-            target = np.full((b, p.horizon, 8), 1.0 / 8)
+            target = np.full((b, p.horizon, len(CLASS_NAMES)), 1.0 / len(CLASS_NAMES))
             g = Guidance(eta=0.05, temperature=0.5)
             iters = 2 if steps == 100 else 10
             plain: list[float] = []
@@ -79,8 +80,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 lines.append(f"| {s} | {tax} | {b} | {ms:.2f} |")
     lines += ["", "## Training time (recorded in each checkpoint)", "", "| suite | model | steps | batch | minutes |", "|---|---|---|---|---|"]
     for s in suites:
-        for name in ["dp", "fp"] + [f"panet_{t}" for t in TAXONOMIES]:
-            m = load_policy(s, name, root=a.root) if name in ("dp", "fp") else load_panet(s, name[6:], root=a.root)
+        for name in [*POLICIES, *(f"panet_{t}" for t in TAXONOMIES)]:
+            m = load_policy(s, name, root=a.root) if name in POLICIES else load_panet(s, name.removeprefix("panet_"), root=a.root)
             t = meta(m)["training"]
             lines.append(f"| {s} | {name} | {t['steps']} | {t['batch_size']} | {t['seconds'] / 60:.1f} |")
     a.out.parent.mkdir(parents=True, exist_ok=True)

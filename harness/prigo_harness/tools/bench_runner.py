@@ -13,59 +13,70 @@ import argparse
 import os
 import time
 from pathlib import Path
-from typing import List, Optional
+from typing import Any, List, Optional
 
-import gymnasium as gym
 import numpy as np
 
-import prigo_harness.envs  # noqa: F401  (registers the ids)
+from .. import envs
 from ..policies import checkpoints
-from ..envs import env_id
-from ..run.worker import guidance_for
-from ..run.executors import execute
 from ..policies.native import NativeChunkPolicy, NativePredictor
-from ..run.config import episodes, resolve
 from ..policies.wrapper import PrimitiveGuidanceWrapper
+from ..rollout import Transition, rollout
+from ..run.config import Runtime, load
+from ..run.episodes import episode_keys
+from ..run.executors import execute
+from ..vocabulary import Thresholds
+
+
+class StepTimer:
+    """Times an episode from its first step on (the reset excluded) and counts env steps;
+    its methods are :func:`~prigo_harness.rollout.rollout`'s hooks."""
+
+    def __init__(self, env_steps_per_step: Any = None) -> None:
+        self.seconds, self.env_steps = 0.0, 0
+        self._count = env_steps_per_step or (lambda t: 1)
+        self._t0: Optional[float] = None
+
+    def before_step(self, obs: Any, action: Any) -> None:
+        if self._t0 is None:
+            self._t0 = time.perf_counter()
+
+    def on_step(self, t: Transition) -> None:
+        self.env_steps += self._count(t)
+
+    def stop(self) -> None:
+        if self._t0 is not None:
+            self.seconds += time.perf_counter() - self._t0
+        self._t0 = None
 
 
 def loop_vs_raw(suite: str, policy: str, steps: int, rounds: int, root: Optional[str], stepping: str) -> dict:
-    cfg = resolve("quick", {"suites": [suite]})
+    cfg = load("quick", suites=(suite,))
     pol = NativeChunkPolicy(checkpoints.load_policy(suite, policy, root=root))
     pan = NativePredictor(checkpoints.load_panet(suite, "full", root=root))
-    g = guidance_for(cfg, "full", tuple(pan.model.thresholds))
-    env = gym.make(env_id(suite), task=0, step_budget=steps, stepping=stepping)
-    w = PrimitiveGuidanceWrapper(env, pol, pan, g, thresholds=tuple(pan.model.thresholds))
-    raw = gym.make(env_id(suite), task=0, step_budget=steps, stepping=stepping)
+    thresholds = Thresholds(*pan.model.thresholds)
+    w = PrimitiveGuidanceWrapper(envs.make(suite, 0, step_budget=steps, stepping=stepping), pol, pan,
+                                 cfg.guidance.build("full", thresholds), thresholds=tuple(thresholds))
+    raw = envs.make(suite, 0, step_budget=steps, stepping=stepping)
     zero = np.zeros(7)
-    t_loop = t_raw = 0.0
-    n_loop = n_raw = 0
+    # One wrapper step executes a chunk: count the env steps it took.
+    loop = StepTimer(lambda t: len(t.info["labels"]))
+    plain = StepTimer()
     for r in range(rounds):
-        w.reset(seed=r, options={"init_state": r})
-        t = time.perf_counter()
-        done = False
-        while not done:
-            _, _, term, trunc, info = w.step(None)
-            n_loop += len(info["labels"])
-            done = term or trunc
-        t_loop += time.perf_counter() - t
-        raw.reset(seed=r, options={"init_state": r})
-        t = time.perf_counter()
-        done = False
-        while not done:
-            _, _, term, trunc, _ = raw.step(zero)
-            n_raw += 1
-            done = term or trunc
-        t_raw += time.perf_counter() - t
-    return {"loop_sps": n_loop / t_loop, "raw_sps": n_raw / t_raw}
+        rollout(w, seed=r, init_state=r, before_step=loop.before_step, on_step=loop.on_step)
+        loop.stop()
+        rollout(raw, lambda obs: zero, seed=r, init_state=r, before_step=plain.before_step, on_step=plain.on_step)
+        plain.stop()
+    return {"loop_sps": loop.env_steps / loop.seconds, "raw_sps": plain.env_steps / plain.seconds}
 
 
 def workers(suite: str, policy: str, n_episodes: int, steps: int, root: Optional[str]) -> dict:
-    cfg = resolve("quick", {"suites": [suite], "policies": [policy], "init_states": 5, "step_budget": steps})
-    keys = episodes(cfg)[:n_episodes]
+    cfg = load("quick", suites=(suite,), policies=(policy,), n_init_states=5, step_budget=steps)
+    keys = episode_keys(cfg)[:n_episodes]
     out = {}
     for w in (1, 2):
         t = time.perf_counter()
-        recs = list(execute("process", cfg, keys, w, root))
+        recs = list(execute(Runtime(workers=w, executor="process", checkpoints=root), cfg, keys))
         out[w] = time.perf_counter() - t
         assert len(recs) == len(keys)
     return {"episodes": len(keys), "w1_s": out[1], "w2_s": out[2]}

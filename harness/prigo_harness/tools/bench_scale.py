@@ -23,12 +23,12 @@ from collections import Counter
 from pathlib import Path
 from typing import Any, Dict, List, Optional
 
-from ..envs import CHAIN_SUITE
 from ..envs.spec import load_suite
+from ..run.config import RunConfig, Runtime, load
+from ..run.episodes import EpisodeKey, episode_keys
 from ..run.executors import execute
-from ..run.config import EpisodeKey, episodes, resolve
+from ..vocabulary import CHAIN_LENGTH, CHAIN_SUITE
 
-CHAIN_LEN = 5  # subtasks per chain: a chain's step budget is 5 x the per-subtask one
 CORES = (1, 8, 64)
 
 
@@ -47,13 +47,13 @@ def _measured(records: List[Dict[str, Any]]) -> List[str]:
     return sorted(json.dumps({k: v for k, v in r.items() if k not in drop}, sort_keys=True) for r in records)
 
 
-def time_pool(cfg: Dict[str, Any], keys: List[EpisodeKey], root: Optional[str]) -> Dict[str, Any]:
+def time_pool(cfg: RunConfig, keys: List[EpisodeKey], root: Optional[str]) -> Dict[str, Any]:
     t = time.perf_counter()
-    recs = list(execute("process", cfg, keys, 2, root))
+    recs = list(execute(Runtime(workers=2, executor="process", checkpoints=root), cfg, keys))
     return {"total_s": time.perf_counter() - t, "records": recs}
 
 
-def time_ray(cfg: Dict[str, Any], keys: List[EpisodeKey], workers: int, root: Optional[str], calls: int) -> Dict[str, Any]:
+def time_ray(cfg: RunConfig, keys: List[EpisodeKey], workers: int, root: Optional[str], calls: int) -> Dict[str, Any]:
     """A fresh local Ray instance with `workers` actors: startup, episodes, and (with
     `calls` > 0) the dispatch cost of an echo actor on the same instance."""
     from ..run.executors.ray import IN_FLIGHT, RayExecutor
@@ -88,10 +88,10 @@ def time_ray(cfg: Dict[str, Any], keys: List[EpisodeKey], workers: int, root: Op
 
 def full_profile() -> Dict[str, Any]:
     """The full profile's episodes per suite and their step budgets (upper bound: every
-    episode runs its whole budget; a chain all of its subtasks)."""
-    keys = episodes(resolve("full", {}))
+    episode runs its whole budget; a chain all of its subtasks, each with its own budget)."""
+    keys = episode_keys(load("full"))
     per_suite = Counter(k.suite for k in keys)
-    steps = {s: n * load_suite(s).step_budget * (CHAIN_LEN if s == CHAIN_SUITE else 1) for s, n in per_suite.items()}
+    steps = {s: n * load_suite(s).step_budget * (CHAIN_LENGTH if s == CHAIN_SUITE else 1) for s, n in per_suite.items()}
     return {"episodes": len(keys), "per_suite": dict(per_suite), "steps": sum(steps.values()), "steps_per_suite": steps}
 
 
@@ -146,7 +146,7 @@ def report(a: argparse.Namespace, n: int, steps: int, pool: Dict, r2: Dict, r1: 
         "## 3. The full profile, projected",
         "",
         f"{full['episodes']} episodes (" + ", ".join(f"{s} {c}" for s, c in sorted(full["per_suite"].items())) + "); "
-        f"{full['steps'] / 1e6:.1f} M env steps if every episode runs its whole step budget (chains: {CHAIN_LEN} subtasks), "
+        f"{full['steps'] / 1e6:.1f} M env steps if every episode runs its whole step budget (chains: {CHAIN_LENGTH} subtasks), "
         f"from {1000 * step_s:.2f} ms per env step (Ray, 1 worker, after startup; {ep_steps:.0f} steps per benchmark episode).",
         "",
         "| cores | process pool | Ray | Ray, episodes as long as here |",
@@ -181,11 +181,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     a = p.parse_args(argv)
     t0 = time.perf_counter()
     split = lambda s: [v for v in s.replace(",", " ").split() if v]  # noqa: E731
-    cfg = resolve("quick", {
-        "suites": split(a.suites), "policies": split(a.policies), "tasks": [int(t) for t in split(a.tasks)],
-        "init_states": a.episodes, "chains": a.episodes, "step_budget": a.step_budget,
-    })
-    keys = episodes(cfg)
+    cfg = load("quick", suites=tuple(split(a.suites)), policies=tuple(split(a.policies)),
+               tasks=tuple(int(t) for t in split(a.tasks)), n_init_states=a.episodes, n_chains=a.episodes,
+               step_budget=a.step_budget)
+    keys = episode_keys(cfg)
     print(f"{len(keys)} episodes, each with the process pool (2), Ray (2) and Ray (1)", flush=True)
     pool = time_pool(cfg, keys, a.checkpoints)
     print(f"process pool, 2 workers: {pool['total_s']:.1f} s", flush=True)

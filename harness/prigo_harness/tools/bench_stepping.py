@@ -19,7 +19,8 @@ from typing import Any, List, Optional
 import mujoco
 import numpy as np
 
-from .verify_stepping import SUITES, maker
+from ..vocabulary import SUITES
+from .verify_stepping import maker, scene
 
 
 def _timed(step: Any, actions: np.ndarray) -> float:
@@ -36,15 +37,18 @@ def bench_suite(suite: str, steps: int, rounds: int) -> dict:
     rng = np.random.default_rng(0)
     for r in range(rounds):
         actions = rng.uniform(-1, 1, (steps, 7))
+        # Fixed action sequences, not episodes: the rate of the step itself is measured,
+        # SuiteEnv.step without the Gymnasium wrappers that envs.make adds.
         for k, env in envs.items():
             env.reset(seed=r, options={"init_state": r})
-            totals[f"scene_{k}"] += _timed(env.sim_env.step, actions)
+            totals[f"scene_{k}"] += _timed(scene(env).step, actions)
             env.reset(seed=r, options={"init_state": r})
-            totals[f"gym_{k}"] += _timed(env.step, actions)
+            totals[f"gym_{k}"] += _timed(env.unwrapped.step, actions)
         env = envs["robosuite"]
         env.reset(seed=r, options={"init_state": r})
-        m, d = env.sim_env.sim.model._model, env.sim_env.sim.data._data
-        n_sub = int(env.sim_env.control_timestep / env.sim_env.model_timestep)
+        sim = scene(env)
+        m, d = sim.sim.model._model, sim.sim.data._data
+        n_sub = int(sim.control_timestep / sim.model_timestep)
         d.ctrl[:] = 0.0
         t = time.perf_counter()
         for _ in range(steps):

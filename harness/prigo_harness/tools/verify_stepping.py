@@ -24,30 +24,34 @@ from typing import Any, Callable, List, Optional
 
 import numpy as np
 
-from ..envs import CHAIN_SUITE, LIBERO_SUITES
-from ..envs.chains import ChainEnv
+from .. import envs
 from ..envs.experts import Expert
-from ..envs.gym_env import SuiteEnv
 from ..envs.spec import load_suite
-
-SUITES = (*LIBERO_SUITES, CHAIN_SUITE)
+from ..rollout import rollout
+from ..vocabulary import CHAIN_SUITE, SUITES
 
 
 def maker(suite: str) -> Callable[[str, int], Any]:
-    """(stepping, task or chain) -> env of ``suite``."""
+    """(stepping, task or chain) -> env of ``suite`` (from :func:`prigo_harness.envs.make`)."""
     if suite == CHAIN_SUITE:
-        return lambda stepping, i: ChainEnv(i, stepping=stepping)
-    return lambda stepping, i: SuiteEnv(suite, i, stepping=stepping)
+        return lambda stepping, i: envs.make(suite, chain=i, stepping=stepping)
+    return lambda stepping, i: envs.make(suite, i, stepping=stepping)
+
+
+def scene(env: Any) -> Any:
+    """The robosuite scene under a (wrapped) suite env."""
+    return env.unwrapped.sim_env
 
 
 def copy_state(src: Any, dst: Any) -> None:
     """dst's physics, solver warm start and gripper command memory set to src's."""
-    dst.sim_env.sim.set_state_from_flattened(src.sim_env.sim.get_state().flatten())
+    a, b = scene(src), scene(dst)
+    b.sim.set_state_from_flattened(a.sim.get_state().flatten())
     # The constraint solver starts from the last accelerations: without them the two
     # solves stop at different points within the solver's tolerance (~1e-7 in qvel).
-    dst.sim_env.sim.data.qacc_warmstart[:] = src.sim_env.sim.data.qacc_warmstart
-    dst.sim_env.sim.forward()
-    dst.sim_env.robots[0].gripper["right"].current_action = np.array(src.sim_env.robots[0].gripper["right"].current_action)
+    b.sim.data.qacc_warmstart[:] = a.sim.data.qacc_warmstart
+    b.sim.forward()
+    b.robots[0].gripper["right"].current_action = np.array(a.robots[0].gripper["right"].current_action)
 
 
 def one_step(make: Callable[[str, int], Any], states: int) -> dict:
@@ -55,21 +59,21 @@ def one_step(make: Callable[[str, int], Any], states: int) -> dict:
     a, b = make("robosuite", 0), make("native", 0)
     a.reset(seed=0, options={"init_state": 0})
     b.reset(seed=0, options={"init_state": 0})
-    ex, rng = Expert(a), np.random.default_rng(0)
+    ex, rng = Expert(a.unwrapped), np.random.default_rng(0)
     diffs = []
     for i in range(states):
         act = ex.act() if i % 2 == 0 else rng.uniform(-1, 1, 7)
         copy_state(a, b)
         _, _, term, trunc, _ = a.step(act)
         b.step(act)
-        da, db = a.sim_env.sim.data, b.sim_env.sim.data
+        da, db = scene(a).sim.data, scene(b).sim.data
         diffs.append((float(np.abs(da.qpos - db.qpos).max()), float(np.abs(da.qvel - db.qvel).max()), da.ncon != db.ncon))
         if term or trunc:
             # Both: after a reset robosuite's controller computes its first substep from the
             # state it cached at the reset, which the native step reproduces.
             a.reset(seed=0, options={"init_state": i + 1})
             b.reset(seed=0, options={"init_state": i + 1})
-            ex = Expert(a)
+            ex = Expert(a.unwrapped)
     a.close()
     b.close()
     worst = [max(q, v) for q, v, _ in diffs]
@@ -84,13 +88,13 @@ class FreeSpaceRandom:
     hand wanders within ~10 cm of where it started, above the objects."""
 
     def __init__(self, env: Any, noise: np.ndarray) -> None:
-        self.env, self.noise, self.t = env, noise, 0
-        self.p0, self.r0 = env.sim_env.eef_pos(), env.sim_env.eef_mat()
+        self.sim, self.noise, self.t = scene(env), noise, 0
+        self.p0, self.r0 = self.sim.eef_pos(), self.sim.eef_mat()
 
     def act(self) -> np.ndarray:
         u = self.noise[self.t]
         self.t += 1
-        p, r = self.env.sim_env.eef_pos(), self.env.sim_env.eef_mat()
+        p, r = self.sim.eef_pos(), self.sim.eef_mat()
         back_rot = 0.5 * sum(np.cross(r[:, i], self.r0[:, i]) for i in range(3))
         a = np.concatenate([0.6 * u[:3] + (self.p0 - p) / 0.05, 0.6 * u[3:6] + back_rot / 0.5, [np.sign(u[6])]])
         return np.clip(a, -1.0, 1.0)
@@ -104,17 +108,18 @@ def paths(make: Callable[[str, int], Any], steps: int) -> dict:
     """
     out = {}
     for kind in ("free_random", "iid_random", "expert"):
-        envs = {k: make("native" if k == "native" else "robosuite", 0) for k in ("robosuite", "native", "nudged")}
-        for e in envs.values():
+        trio = {k: make("native" if k == "native" else "robosuite", 0) for k in ("robosuite", "native", "nudged")}
+        for e in trio.values():
             e.reset(seed=0, options={"init_state": 1})
-        envs["nudged"].sim_env.sim.data.qvel[0] += 1e-14
+        scene(trio["nudged"]).sim.data.qvel[0] += 1e-14
         noise = np.random.default_rng(2).uniform(-1, 1, (steps, 7))
         if kind == "expert":
-            agents = {k: Expert(e) for k, e in envs.items()}
+            agents = {k: Expert(e.unwrapped) for k, e in trio.items()}
         elif kind == "free_random":
-            agents = {k: FreeSpaceRandom(e, noise) for k, e in envs.items()}
+            agents = {k: FreeSpaceRandom(e, noise) for k, e in trio.items()}
         dev = {"native": 0.0, "nudged": 0.0}
-        live = dict(envs)
+        live = dict(trio)
+        # The three envs step in lockstep (not one rollout each) to compare every step.
         for t in range(steps):
             for k, e in list(live.items()):
                 _, _, term, trunc, _ = e.step(noise[t] if kind == "iid_random" else agents[k].act())
@@ -122,11 +127,11 @@ def paths(make: Callable[[str, int], Any], steps: int) -> dict:
                     del live[k]
             if "robosuite" not in live:
                 break
-            ref = envs["robosuite"].sim_env.eef_pos()
+            ref = scene(trio["robosuite"]).eef_pos()
             for k in dev:
-                dev[k] = max(dev[k], float(np.linalg.norm(envs[k].sim_env.eef_pos() - ref)))
+                dev[k] = max(dev[k], float(np.linalg.norm(scene(trio[k]).eef_pos() - ref)))
         out[kind] = {"native_mm": 1e3 * dev["native"], "nudged_robosuite_mm": 1e3 * dev["nudged"]}
-        for e in envs.values():
+        for e in trio.values():
             e.close()
     return out
 
@@ -137,24 +142,19 @@ def expert_outcomes(suite: str, make: Callable[[str, int], Any], n: int) -> dict
     res: dict[str, list] = {"robosuite": [], "native": []}
     secs = {"robosuite": 0.0, "native": 0.0}
     for stepping in res:
-        envs: dict[int, Any] = {}
+        open_envs: dict[int, Any] = {}
         for i in range(n):
             key = i if suite == CHAIN_SUITE else i % ntasks
-            if key not in envs:
-                envs[key] = make(stepping, key)
-            env = envs[key]
+            if key not in open_envs:
+                open_envs[key] = make(stepping, key)
+            env = open_envs[key]
             t0 = time.perf_counter()
-            _, info = env.reset(seed=0, options={"init_state": 0 if suite == CHAIN_SUITE else i})
-            ex, steps, done = Expert(env), 0, False
-            while not done:
-                _, _, term, trunc, info = env.step(ex.act())
-                steps += 1
-                done = term or trunc
+            out = rollout(env, Expert(env.unwrapped), seed=0, init_state=0 if suite == CHAIN_SUITE else i)
             secs[stepping] += time.perf_counter() - t0
-            res[stepping].append((bool(info["is_success"]), steps))
+            res[stepping].append((out.success, out.steps))
             if suite == CHAIN_SUITE:
-                envs.pop(key).close()
-        for e in envs.values():
+                open_envs.pop(key).close()
+        for e in open_envs.values():
             e.close()
     pairs = list(zip(res["robosuite"], res["native"]))
     return {

@@ -25,8 +25,8 @@ Example (two demos of pressing the button, ~5 s):
     ...             "--out", out, "--no-progress"])
     0
     >>> d = read_demos(f"{out}/libero_goal.hdf5")
-    >>> round(noise_ceiling(d, "full", episodes=[0, 1]), 2), noise_ceiling(d, "full", episodes=[0, 1], window=1) < 1
-    (0.84, True)
+    >>> round(noise_ceiling(d, "full", episodes=[0, 1]), 2)
+    0.84
 """
 
 from __future__ import annotations

@@ -1,0 +1,36 @@
+"""The report tools, each a ``python -m prigo_harness <command>`` with ``main(argv)``, on
+tiny sizes: expert-report (the sweep and the label histograms) and bench-envs."""
+
+from prigo_harness.tools import bench_envs, expert_report
+from prigo_harness.training import demos
+from prigo_harness.vocabulary import CLASS_NAMES, SUITES
+
+
+def test_expert_report_sweep(tmp_path):
+    out = tmp_path / "experts.md"
+    assert expert_report.main(["--suites", "libero_goal", "--states", "1", "--workers", "1", "--chains", "1",
+                               "--out", str(out)]) == 0
+    text = out.read_text()
+    # The noise-free expert presses the button from init state 0 in 54 steps.
+    assert "| libero_goal | press_the_button | 1/1 | 100% | 54 | 300 |" in text
+    # Chain 0 completes all five subtasks.
+    assert "| completed subtasks >= | 1 | 2 | 3 | 4 | 5 | avg. length |" in text
+    assert "| rate | 100% | 100% | 100% | 100% | 100% | 5.00 |" in text
+
+
+def test_expert_report_histograms(tmp_path):
+    assert demos.main(["--suite", "libero_goal", "--tasks", "press_the_button", "--episodes", "1",
+                       "--out", str(tmp_path / "demos"), "--no-progress"]) == 0
+    out = tmp_path / "res" / "experts.md"
+    out.parent.mkdir()
+    assert expert_report.main(["--histograms", str(tmp_path / "demos"), "--out", str(out)]) == 0
+    text = (tmp_path / "res" / "primitive_histograms.md").read_text()
+    assert "| suite | demos | steps | " + " | ".join(CLASS_NAMES) + " |" in text
+    assert "| libero_goal | 1 | 56 |" in text and "| all | 1 | 56 |" in text
+
+
+def test_bench_envs_writes_a_row_per_env(tmp_path):
+    out = tmp_path / "envs.md"
+    assert bench_envs.main(["--steps", "5", "--rounds", "1", "--resets", "1", "--out", str(out)]) == 0
+    rows = [line.split(" | ")[0].lstrip("| ") for line in out.read_text().splitlines() if line.startswith("| ")][1:]
+    assert rows == ["Lift", *SUITES]
