@@ -6,6 +6,10 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+#: Version of the episode-record schema `check_record` and `parse_records` enforce.
+RECORD_SCHEMA_VERSION: int
+#: Subtasks per chain: a chain record's `completed` is at most this.
+CHAIN_LENGTH: int
 
 F64 = npt.NDArray[np.float64]
 
@@ -35,10 +39,13 @@ class ActionLayout:
     def width(self, g: float) -> float: ...
 
 class Guidance:
+    """Primitive guidance settings for `Sampler.sample`; the defaults are the core's
+    (see `Guidance.defaults()`)."""
+
     def __init__(
         self,
         *,
-        eta: float = 0.1,
+        eta: float = 0.05,
         eta_schedule: str = "constant",
         window: Tuple[float, float] = (0.0, 1.0),
         repeats: int = 1,
@@ -46,7 +53,7 @@ class Guidance:
         normalize_grad: bool = False,
         dim_mask: Optional[Sequence[bool]] = None,
         track_loss_after: bool = True,
-        temperature: float = 1.0,
+        temperature: float = 0.5,
         taxonomy: str = "full",
         scores: str = "paper",
         thresholds: Optional[Tuple[float, float, float]] = None,
@@ -54,6 +61,11 @@ class Guidance:
         scale: Optional[Sequence[float]] = None,
         offset: Optional[Sequence[float]] = None,
     ) -> None: ...
+    @staticmethod
+    def defaults() -> dict[str, Any]:
+        """Every constructor default, keyed by keyword name, from the core's
+        `GuidanceConfig::default()` and `SoftConfig::default()` (None where the default
+        is None)."""
     @property
     def eta(self) -> float: ...
     @property
@@ -70,6 +82,10 @@ class Guidance:
     def with_normalizer(self, scale: Sequence[float], offset: Sequence[float]) -> "Guidance": ...
 
 class Sampler:
+    @staticmethod
+    def defaults(kind: str) -> dict[str, Any]:
+        """Every constructor default of `kind` ("ddpm", "ddim" or "flow_euler"), keyed by
+        keyword name, from the core; ConfigError for another kind."""
     @staticmethod
     def ddpm(
         *,
@@ -165,7 +181,25 @@ def class_names(taxonomy: str) -> list[str]: ...
 def absolute_to_delta(positions: F64, orientations: F64, *, quat_order: str = "xyzw") -> F64: ...
 def delta_to_absolute(p0: F64, r0: F64, deltas: F64) -> Tuple[F64, F64]: ...
 def write_tables(records: str, out_dir: str) -> str: ...
+def check_record(line: str) -> None:
+    """Checks one records line (a JSON object, no newline) against the core's schema;
+    RecordsError naming the field when it does not match."""
+def parse_records(text: str) -> list[str]:
+    """The records of a JSON-lines text, each as its original line: a torn last line is
+    dropped, a later record with the same key replaces an earlier one in its place, any
+    other bad line raises RecordsError naming the line and the field."""
 def wilson_interval(k: int, n: int) -> Tuple[float, float]: ...
+def mcnemar_exact(b: int, c: int) -> float:
+    """Exact two-sided McNemar p from the discordant counts; 1 when b + c = 0."""
+def fisher_exact(k1: int, n1: int, k2: int, n2: int) -> float:
+    """Two-sided Fisher exact p of k1/n1 vs k2/n2 (ties within a relative 1e-7, as R and
+    SciPy); 1 without trials; ConfigError when k > n."""
+def welch_z_p(a: Sequence[float], b: Sequence[float]) -> float:
+    """Two-sided p of Welch's z-test on two means (normal approximation); 1 when either
+    has fewer than 2 values; with both variances 0, 1 for equal means, else 0;
+    NonFiniteError on NaN or infinity."""
+def bootstrap_mean_ci(values: Sequence[float], n_boot: int = 2000, seed: int = 0) -> Tuple[float, float]:
+    """Percentile bootstrap 95% interval of the mean ((nan, nan) when empty)."""
 
 class NativePolicy:
     @staticmethod

@@ -11,8 +11,8 @@
 //! - [`pose`]: absolute end-effector poses to delta actions.
 //! - [`stepping`]: robosuite's OSC_POSE control step run natively on MuJoCo.
 //!
-//! Dependencies point one way: `report` and `nn` use `sampling`, which uses `labels`,
-//! which uses `shape`; nothing below reaches back up.
+//! Dependencies point one way: `labels` uses `shape`; `sampling` uses `labels` (the
+//! guidance objective) and `shape`; `report` uses `labels`; `nn` uses all three.
 
 pub mod error;
 pub mod fastmath;

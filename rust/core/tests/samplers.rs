@@ -15,7 +15,7 @@ use prigo_core::sampling::ddpm::Ddpm;
 use prigo_core::sampling::flow::{FlowConvention, FlowEuler};
 use prigo_core::sampling::guidance::{EtaSchedule, Guidance, GuidanceConfig};
 use prigo_core::sampling::sampler::{sample, Denoiser, DenoiserFailure, Scheduler};
-use prigo_core::sampling::schedule::{BetaSchedule, DiffusionConfig, NoiseSchedule};
+use prigo_core::sampling::schedule::{BetaSchedule, DiffusionConfig, NoiseSchedule, PredictionType};
 use prigo_core::shape::{ChunkShape, Normalizer};
 
 const SHAPE: ChunkShape = ChunkShape { batch: 2, horizon: 16, dim: 7 };
@@ -291,4 +291,28 @@ fn bad_denoisers_give_typed_errors_naming_the_step() {
         sample(&sched, &mut smooth_denoiser, SHAPE, Some(vec![0.0; 3]), 0, None),
         Err(Error::Shape { .. })
     ));
+}
+
+#[test]
+fn option_names_round_trip_and_defaults_are_the_projects() {
+    for b in [BetaSchedule::Linear, BetaSchedule::ScaledLinear, BetaSchedule::SquaredcosCapV2] {
+        assert_eq!(BetaSchedule::parse(b.name()).unwrap(), b);
+    }
+    for p in [PredictionType::Epsilon, PredictionType::Sample] {
+        assert_eq!(PredictionType::parse(p.name()).unwrap(), p);
+    }
+    for c in [FlowConvention::NoiseAtZero, FlowConvention::NoiseAtOne] {
+        assert_eq!(FlowConvention::parse(c.name()).unwrap(), c);
+    }
+    for e in [EtaSchedule::Constant, EtaSchedule::NoiseLevel] {
+        assert_eq!(EtaSchedule::parse(e.name()).unwrap(), e);
+    }
+    // suites/profiles.toml's [guidance] table.
+    let g = GuidanceConfig::default();
+    assert_eq!((g.eta, g.eta_schedule, g.window, g.repeats), (0.05, EtaSchedule::Constant, (0.0, 1.0), 1));
+    let s = SoftConfig::default();
+    assert_eq!((s.temperature, s.taxonomy, s.scores), (0.5, Taxonomy::Full, ScoreVariant::Paper));
+    s.validate().unwrap();
+    assert_eq!(Ddim::new(Ddim::default_config()).unwrap().timesteps().len(), Ddim::DEFAULT_STEPS);
+    assert_eq!(FlowEuler::default().n_steps(), FlowEuler::DEFAULT_STEPS);
 }

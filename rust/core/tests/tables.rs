@@ -1,6 +1,6 @@
 //! Tables from synthetic records: counts, intervals, pairing, files.
 
-use prigo_core::report::records::{parse_records, EpisodeRecord};
+use prigo_core::report::records::{check_record, parse_records, EpisodeRecord, RecordError};
 use prigo_core::report::stats::{mcnemar_exact, wilson, Z95};
 use prigo_core::report::tables::{build_tables, write_tables};
 use serde_json::json;
@@ -17,7 +17,7 @@ fn rec(suite: &str, init: i64, policy: &str, arm: &str, taxonomy: &str, success:
 
 fn chain(i: i64, policy: &str, arm: &str, taxonomy: &str, completed: u32) -> EpisodeRecord {
     serde_json::from_value(json!({
-        "suite": "chains", "task": "chain", "init_state": 0, "seed": 0, "chain": i, "policy": policy,
+        "suite": "chains", "task": 0, "init_state": 0, "seed": 0, "chain": i, "policy": policy,
         "arm": arm, "taxonomy": taxonomy, "completed": completed,
     }))
     .unwrap()
@@ -32,7 +32,7 @@ fn records() -> Vec<EpisodeRecord> {
         v.push(rec("libero_goal", i, "dp", "pg", "no_hybrid", i < 12));
     }
     let mut err = rec("libero_goal", 99, "dp", "pg", "full", false);
-    err.error = Some(json!({"type": "SimulationError", "traceback": "..."}));
+    err.error = Some(RecordError { kind: "SimulationError".into(), message: "boom".into(), traceback: "...".into() });
     v.push(err);
     for i in 0..40 {
         v.push(chain(i, "dp", "nopg", "full", (i % 6) as u32));
@@ -96,4 +96,32 @@ fn files_round_trip() {
 fn records_from_text() {
     let text: String = records().iter().map(|r| serde_json::to_string(r).unwrap() + "\n").collect();
     assert_eq!(parse_records(&text).unwrap().len(), records().len());
+}
+
+/// Every records file committed under results/ loads under the current schema, line by
+/// line (no torn lines either).
+#[test]
+fn committed_records_follow_the_schema() {
+    fn files(dir: &std::path::Path, out: &mut Vec<std::path::PathBuf>) {
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                files(&path, out);
+            } else if path.file_name().is_some_and(|n| n == "records.jsonl") {
+                out.push(path);
+            }
+        }
+    }
+    let mut found = Vec::new();
+    files(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../results"), &mut found);
+    assert!(!found.is_empty(), "no committed records under results/");
+    for path in found {
+        let text = std::fs::read_to_string(&path).unwrap();
+        for (i, line) in text.lines().enumerate() {
+            if let Err(e) = check_record(line) {
+                panic!("{}:{}: {e}", path.display(), i + 1);
+            }
+        }
+        assert!(!parse_records(&text).unwrap().is_empty(), "{}", path.display());
+    }
 }

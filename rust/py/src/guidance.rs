@@ -3,10 +3,20 @@
 use crate::errors::{to_py, IntoPyResult};
 use crate::layout::PyActionLayout;
 use crate::soft::soft_config;
+use prigo_core::labels::scores::ScoreVariant;
 use prigo_core::labels::soft::SoftConfig;
 use prigo_core::sampling::guidance::{EtaSchedule, GuidanceConfig};
 use prigo_core::shape::Normalizer;
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+/// The (trans, rot, grip) thresholds calibrated scores carry; None for the paper's.
+fn thresholds_of(scores: &ScoreVariant) -> Option<(f64, f64, f64)> {
+    match scores {
+        ScoreVariant::Calibrated(t) => Some((t.trans, t.rot, t.grip)),
+        ScoreVariant::Paper => None,
+    }
+}
 
 /// Primitive guidance settings for `Sampler.sample`.
 ///
@@ -27,9 +37,11 @@ pub struct PyGuidance {
 
 #[pymethods]
 impl PyGuidance {
+    // The defaults are the core's (`Guidance.defaults()`); pyo3 needs them as literals
+    // here, and tests/test_stubs.py checks that they agree.
     #[new]
-    #[pyo3(signature = (*, eta=0.1, eta_schedule="constant", window=(0.0, 1.0), repeats=1, clip_grad_norm=None,
-        normalize_grad=false, dim_mask=None, track_loss_after=true, temperature=1.0, taxonomy="full", scores="paper", thresholds=None,
+    #[pyo3(signature = (*, eta=0.05, eta_schedule="constant", window=(0.0, 1.0), repeats=1, clip_grad_norm=None,
+        normalize_grad=false, dim_mask=None, track_loss_after=true, temperature=0.5, taxonomy="full", scores="paper", thresholds=None,
         layout=None, scale=None, offset=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -72,6 +84,31 @@ impl PyGuidance {
             return Err(to_py(py, prigo_core::Error::shape("scale, offset and dim_mask", format!("({dim},) each"), "another length")));
         }
         Ok(PyGuidance { config, soft, normalizer })
+    }
+
+    /// Every constructor default, keyed by the keyword names, from the core's
+    /// `GuidanceConfig::default()` and `SoftConfig::default()`; None where the default is
+    /// None (`layout`: LIBERO's, `scale` / `offset`: the identity map).
+    #[staticmethod]
+    fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+        let (g, s) = (GuidanceConfig::default(), SoftConfig::default());
+        let d = PyDict::new(py);
+        d.set_item("eta", g.eta)?;
+        d.set_item("eta_schedule", g.eta_schedule.name())?;
+        d.set_item("window", g.window)?;
+        d.set_item("repeats", g.repeats)?;
+        d.set_item("clip_grad_norm", g.clip_grad_norm)?;
+        d.set_item("normalize_grad", g.normalize_grad)?;
+        d.set_item("dim_mask", g.dim_mask)?;
+        d.set_item("track_loss_after", g.track_loss_after)?;
+        d.set_item("temperature", s.temperature)?;
+        d.set_item("taxonomy", s.taxonomy.name())?;
+        d.set_item("scores", s.scores.name())?;
+        d.set_item("thresholds", thresholds_of(&s.scores))?;
+        for none in ["layout", "scale", "offset"] {
+            d.set_item(none, py.None())?;
+        }
+        Ok(d)
     }
 
     #[getter]
@@ -142,10 +179,7 @@ impl PyGuidance {
     /// The thresholds (trans, rot, grip) of calibrated scores, else None.
     #[getter]
     fn thresholds(&self) -> Option<(f64, f64, f64)> {
-        match self.soft.scores {
-            prigo_core::labels::scores::ScoreVariant::Calibrated(t) => Some((t.trans, t.rot, t.grip)),
-            prigo_core::labels::scores::ScoreVariant::Paper => None,
-        }
+        thresholds_of(&self.soft.scores)
     }
 
     fn __repr__(&self) -> String {

@@ -8,8 +8,10 @@ mod guidance;
 mod layout;
 mod models;
 mod pose;
+mod records;
 mod sampler;
 mod soft;
+mod stats;
 mod stepping;
 mod tables;
 
@@ -35,6 +37,13 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(pose::absolute_to_delta, m)?)?;
     m.add_function(wrap_pyfunction!(pose::delta_to_absolute, m)?)?;
     m.add_function(wrap_pyfunction!(tables::write_tables, m)?)?;
-    m.add_function(wrap_pyfunction!(tables::wilson_interval, m)?)?;
+    m.add_function(wrap_pyfunction!(stats::wilson_interval, m)?)?;
+    m.add_function(wrap_pyfunction!(stats::mcnemar_exact, m)?)?;
+    m.add_function(wrap_pyfunction!(stats::fisher_exact, m)?)?;
+    m.add_function(wrap_pyfunction!(stats::welch_z_p, m)?)?;
+    m.add_function(wrap_pyfunction!(stats::bootstrap_mean_ci, m)?)?;
+    m.add_function(wrap_pyfunction!(records::check_record, m)?)?;
+    m.add_function(wrap_pyfunction!(records::parse_records, m)?)?;
+    records::add_constants(m)?;
     Ok(())
 }

@@ -101,6 +101,20 @@ pub(crate) fn stats_dict<'py>(py: Python<'py>, s: &[StepStats], batch: usize) ->
     Ok(stats)
 }
 
+/// The constructor defaults of a DDPM or DDIM sampler over `cfg`, keyed by keyword.
+fn diffusion_defaults<'py>(py: Python<'py>, cfg: &DiffusionConfig) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("num_train_timesteps", cfg.num_train_timesteps)?;
+    d.set_item("beta_schedule", cfg.beta_schedule.name())?;
+    d.set_item("beta_start", cfg.beta_start)?;
+    d.set_item("beta_end", cfg.beta_end)?;
+    d.set_item("prediction_type", cfg.prediction_type.name())?;
+    d.set_item("clip_sample", cfg.clip_sample)?;
+    d.set_item("clip_sample_range", cfg.clip_sample_range)?;
+    d.set_item("num_inference_steps", cfg.num_inference_steps)?;
+    Ok(d)
+}
+
 impl PySampler {
     fn wrap(scheduler: Box<dyn Scheduler + Send + Sync>, kind: &'static str) -> Self {
         let times = (0..scheduler.n_steps()).map(|i| scheduler.time(i)).collect();
@@ -108,8 +122,28 @@ impl PySampler {
     }
 }
 
+// The constructors' defaults are the core's (`Sampler.defaults(kind)`); pyo3 needs them
+// as literals, and tests/test_stubs.py checks that they agree.
 #[pymethods]
 impl PySampler {
+    /// Every constructor default of `kind` ("ddpm", "ddim" or "flow_euler"), keyed by
+    /// keyword, from the core: `DiffusionConfig::default()`, `Ddim::default_config()`,
+    /// `FlowEuler::default()`.
+    #[staticmethod]
+    fn defaults<'py>(py: Python<'py>, kind: &str) -> PyResult<Bound<'py, PyDict>> {
+        match kind {
+            "ddpm" => diffusion_defaults(py, &DiffusionConfig::default()),
+            "ddim" => diffusion_defaults(py, &Ddim::default_config()),
+            "flow_euler" => {
+                let (f, d) = (FlowEuler::default(), PyDict::new(py));
+                d.set_item("steps", f.steps)?;
+                d.set_item("convention", f.convention.name())?;
+                Ok(d)
+            }
+            _ => Err(to_py(py, Error::unknown("sampler kind", kind, &["ddpm", "ddim", "flow_euler"]))),
+        }
+    }
+
     /// DDPM (diffusers' DDPMScheduler, fixed-small variance).
     #[staticmethod]
     #[pyo3(signature = (*, num_train_timesteps=100, beta_schedule="squaredcos_cap_v2", beta_start=1e-4, beta_end=0.02,

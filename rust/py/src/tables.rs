@@ -13,16 +13,15 @@ use std::path::Path;
 pub fn write_tables(py: Python<'_>, records: &str, out_dir: &str) -> PyResult<String> {
     guarded(py, || {
         let text = std::fs::read_to_string(records).map_err(|e| Error::Records(format!("{records}: {e}"))).py_err(py)?;
-        let recs = parse_records(&text).py_err(py)?;
+        // Name the file as well as the line.
+        let recs = parse_records(&text)
+            .map_err(|e| match e {
+                Error::Records(m) => Error::Records(format!("{records}: {m}")),
+                other => other,
+            })
+            .py_err(py)?;
         let tables = build_tables(&recs);
         core_write(&tables, Path::new(out_dir)).py_err(py)?;
         Ok(tables.iter().map(|t| t.markdown()).collect::<Vec<_>>().join("\n"))
     })
-}
-
-/// The 95% Wilson score interval of `k` successes in `n` trials, as the tables use it
-/// ((0, 1) when n = 0).
-#[pyfunction]
-pub fn wilson_interval(k: u64, n: u64) -> (f64, f64) {
-    prigo_core::report::stats::wilson(k, n, prigo_core::report::stats::Z95)
 }

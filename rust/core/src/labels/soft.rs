@@ -29,6 +29,20 @@ pub struct SoftConfig {
     pub eps: f64,
 }
 
+impl Default for SoftConfig {
+    /// The project's soft classification: the paper's scores over the full taxonomy at
+    /// temperature 0.5 (suites/profiles.toml), on LIBERO's layout.
+    fn default() -> Self {
+        SoftConfig {
+            layout: ActionLayout::default(),
+            taxonomy: Taxonomy::Full,
+            scores: ScoreVariant::Paper,
+            temperature: 0.5,
+            eps: DEFAULT_EPS,
+        }
+    }
+}
+
 impl SoftConfig {
     pub fn new(layout: ActionLayout, taxonomy: Taxonomy, scores: ScoreVariant, temperature: f64) -> Result<Self> {
         let cfg = SoftConfig {

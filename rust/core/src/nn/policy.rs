@@ -133,12 +133,13 @@ pub enum SamplerKind {
 }
 
 impl SamplerKind {
-    /// "ddpm" (default 100 steps), "ddim" (10) or "euler" (10).
+    /// "ddpm" (default: every one of the 100 training steps), "ddim" or "euler" (their
+    /// samplers' default steps, 10 each).
     pub fn parse(name: &str, steps: Option<usize>) -> Result<Self> {
         match name {
-            "ddpm" => Ok(SamplerKind::Ddpm(steps.unwrap_or(100))),
-            "ddim" => Ok(SamplerKind::Ddim(steps.unwrap_or(10))),
-            "euler" | "flow_euler" => Ok(SamplerKind::Euler(steps.unwrap_or(10))),
+            "ddpm" => Ok(SamplerKind::Ddpm(steps.unwrap_or(DiffusionConfig::default().num_inference_steps))),
+            "ddim" => Ok(SamplerKind::Ddim(steps.unwrap_or(Ddim::DEFAULT_STEPS))),
+            "euler" | "flow_euler" => Ok(SamplerKind::Euler(steps.unwrap_or(FlowEuler::DEFAULT_STEPS))),
             _ => Err(Error::unknown("sampler", name, &["ddpm", "ddim", "euler"])),
         }
     }

@@ -5,7 +5,8 @@
 use crate::error::{Error, Result};
 use crate::labels::primitive::Taxonomy;
 use crate::report::records::EpisodeRecord;
-use crate::report::stats::{bootstrap_mean_ci, mcnemar_exact, wilson, Z95};
+use crate::report::records::CHAIN_LENGTH;
+use crate::report::stats::{bootstrap_mean_ci, mcnemar_exact, wilson, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, Z95};
 use serde::Serialize;
 use serde_json::json;
 use std::collections::{BTreeMap, BTreeSet};
@@ -19,7 +20,6 @@ pub const SUITES: [(&str, &str); 4] = [
     ("libero_long", "Long"),
 ];
 pub const CHAINS: &str = "chains";
-const BOOTSTRAP: usize = 2000;
 
 /// One rendered table.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -190,7 +190,7 @@ fn ci_cell(mean: f64, (lo, hi): (f64, f64), scale: f64, digits: usize) -> String
 
 fn chains_table(records: &[EpisodeRecord]) -> Table {
     let mut header = vec!["policy".to_string(), "arm".to_string()];
-    header.extend((1..=5).map(|k| format!("{k}/5 (%)")));
+    header.extend((1..=CHAIN_LENGTH).map(|k| format!("{k}/{CHAIN_LENGTH} (%)")));
     header.extend(["Avg. Len.".to_string(), "n".to_string()]);
     let mut rows = Vec::new();
     for p in policies(records) {
@@ -200,13 +200,14 @@ fn chains_table(records: &[EpisodeRecord]) -> Table {
                 continue;
             }
             let mut row = vec![p.clone(), arm_name(arm).to_string()];
-            for k in 1..=5 {
-                let hits: Vec<f64> = lens.iter().map(|l| f64::from(*l >= k as f64)).collect();
+            // Each column's interval has its own seed, k, so the columns' resamples differ.
+            for k in 1..=CHAIN_LENGTH {
+                let hits: Vec<f64> = lens.iter().map(|l| f64::from(*l >= f64::from(k))).collect();
                 let m = hits.iter().sum::<f64>() / hits.len() as f64;
-                row.push(ci_cell(m, bootstrap_mean_ci(&hits, BOOTSTRAP, k), 100.0, 1));
+                row.push(ci_cell(m, bootstrap_mean_ci(&hits, BOOTSTRAP_RESAMPLES, u64::from(k)), 100.0, 1));
             }
             let m = lens.iter().sum::<f64>() / lens.len() as f64;
-            row.push(ci_cell(m, bootstrap_mean_ci(&lens, BOOTSTRAP, 0), 1.0, 2));
+            row.push(ci_cell(m, bootstrap_mean_ci(&lens, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED), 1.0, 2));
             row.push(if errors > 0 { format!("{} ({errors} err)", lens.len()) } else { lens.len().to_string() });
             rows.push(row);
         }

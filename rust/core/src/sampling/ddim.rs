@@ -12,7 +12,18 @@ pub struct Ddim {
 }
 
 impl Ddim {
-    /// Defaults to 10 inference steps over Diffusion Policy's 100-step schedule.
+    /// Inference steps when the caller names none, over Diffusion Policy's 100-step
+    /// schedule (the policies' and the bindings' default).
+    pub const DEFAULT_STEPS: usize = 10;
+
+    /// [`DiffusionConfig::default`] with [`Ddim::DEFAULT_STEPS`] inference steps.
+    pub fn default_config() -> DiffusionConfig {
+        DiffusionConfig {
+            num_inference_steps: Self::DEFAULT_STEPS,
+            ..Default::default()
+        }
+    }
+
     pub fn new(cfg: DiffusionConfig) -> Result<Self> {
         Ok(Ddim {
             grid: DiffusionGrid::new(cfg)?,

@@ -28,6 +28,10 @@ impl FlowConvention {
             _ => Err(Error::unknown("flow convention", name, &Self::NAMES)),
         }
     }
+
+    pub fn name(self) -> &'static str {
+        Self::NAMES[self as usize]
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -36,7 +40,20 @@ pub struct FlowEuler {
     pub convention: FlowConvention,
 }
 
+impl Default for FlowEuler {
+    /// The paper's convention over [`FlowEuler::DEFAULT_STEPS`] steps.
+    fn default() -> Self {
+        FlowEuler {
+            steps: Self::DEFAULT_STEPS,
+            convention: FlowConvention::NoiseAtZero,
+        }
+    }
+}
+
 impl FlowEuler {
+    /// Euler steps when the caller names none (the policies' and the bindings' default).
+    pub const DEFAULT_STEPS: usize = 10;
+
     pub fn new(steps: usize, convention: FlowConvention) -> Result<Self> {
         if steps == 0 {
             return Err(Error::config("flow steps must be >= 1"));

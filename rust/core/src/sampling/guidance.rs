@@ -31,6 +31,10 @@ impl EtaSchedule {
             _ => Err(Error::unknown("eta schedule", name, &Self::NAMES)),
         }
     }
+
+    pub fn name(self) -> &'static str {
+        Self::NAMES[self as usize]
+    }
 }
 
 /// The guidance knobs, independent of any particular observation.
@@ -56,9 +60,11 @@ pub struct GuidanceConfig {
 }
 
 impl Default for GuidanceConfig {
+    /// The project's defaults (suites/profiles.toml's `[guidance]` table): the Python
+    /// constructor and the run config both read them from here.
     fn default() -> Self {
         GuidanceConfig {
-            eta: 0.1,
+            eta: 0.05,
             eta_schedule: EtaSchedule::Constant,
             window: (0.0, 1.0),
             repeats: 1,

@@ -27,6 +27,10 @@ impl BetaSchedule {
             _ => Err(Error::unknown("beta schedule", name, &Self::NAMES)),
         }
     }
+
+    pub fn name(self) -> &'static str {
+        Self::NAMES[self as usize]
+    }
 }
 
 /// What a diffusion network predicts.
@@ -48,6 +52,10 @@ impl PredictionType {
             "sample" => Ok(PredictionType::Sample),
             _ => Err(Error::unknown("prediction type", name, &Self::NAMES)),
         }
+    }
+
+    pub fn name(self) -> &'static str {
+        Self::NAMES[self as usize]
     }
 }
 
