@@ -138,8 +138,13 @@ impl EpisodeRecord {
         self.error.is_some()
     }
 
-    /// The checks beyond types; the message names the field.
-    pub fn validate(&self) -> std::result::Result<(), String> {
+    /// The checks beyond types (for a record built in Rust; parsing runs them too).
+    pub fn validate(&self) -> Result<()> {
+        self.check().map_err(Error::Records)
+    }
+
+    /// The first rule of the schema this record breaks, naming the field.
+    fn check(&self) -> std::result::Result<(), String> {
         if !ARMS.contains(&self.arm.as_str()) {
             return Err(format!("field `arm`: {:?} is not one of {}", self.arm, ARMS.join(", ")));
         }
@@ -202,7 +207,7 @@ fn non_finite_token(line: &str, column: usize) -> Option<String> {
 
 fn parse_line(line: &str) -> std::result::Result<EpisodeRecord, LineError> {
     match serde_json::from_str::<EpisodeRecord>(line) {
-        Ok(rec) => rec.validate().map(|()| rec).map_err(LineError::Invalid),
+        Ok(rec) => rec.check().map(|()| rec).map_err(LineError::Invalid),
         Err(e) if matches!(e.classify(), Category::Syntax | Category::Eof) => match non_finite_token(line, e.column()) {
             Some(msg) => Err(LineError::Invalid(msg)),
             None => Err(LineError::Malformed(e.to_string())),
@@ -318,5 +323,10 @@ mod tests {
         let e = A.replace("\"success\":true", r#""error":{"type":"X","message":"m","traceback":"t"},"wall_s":0.5"#);
         assert!(check_record(&e).unwrap().is_error());
         assert!(!check_record(&A.replace('}', r#","error":null}"#)).unwrap().is_error());
+        // A record built in Rust is checked by the same rules.
+        let mut r = check_record(A).unwrap();
+        r.validate().unwrap();
+        r.completed = Some(1);
+        assert!(matches!(r.validate(), Err(Error::Records(m)) if m.contains("both set")));
     }
 }
