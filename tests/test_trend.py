@@ -7,9 +7,9 @@ import json
 import pytest
 
 from prigo_harness.run.records import MANIFEST, RECORDS, RecordsWriter, write_json_atomic
-from prigo_harness.run.config import EpisodeKey
-from prigo_harness.run.runner import tables_main
-from prigo_harness.run.trend import fisher_exact, mcnemar_exact, welch_p
+from prigo_harness.run.episodes import EpisodeKey
+from prigo_harness.run.tables import main as tables_main
+from prigo_harness._core import fisher_exact, mcnemar_exact, welch_z_p
 
 
 def write_night(root, name, outcomes, config_hash="abc123", errors=()):
@@ -122,5 +122,5 @@ def test_exact_tests_match_reference_values():
     assert fisher_exact(9, 10, 2, 10) == pytest.approx(0.005477494641581329)
     assert fisher_exact(3, 3, 0, 3) == pytest.approx(0.1)
     assert fisher_exact(500, 1000, 500, 1000) == pytest.approx(1.0)
-    assert welch_p([1, 2, 3, 4], [1, 2, 3, 4]) == pytest.approx(1.0)
-    assert welch_p([0.0] * 5 + [1.0] * 5, [4.0] * 5 + [5.0] * 5) < 1e-6
+    assert welch_z_p([1, 2, 3, 4], [1, 2, 3, 4]) == pytest.approx(1.0)
+    assert welch_z_p([0.0] * 5 + [1.0] * 5, [4.0] * 5 + [5.0] * 5) < 1e-6

@@ -26,7 +26,7 @@ LIBERO_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_long"
 CHAIN_SUITE = "chains"
 SUITES = (*LIBERO_SUITES, CHAIN_SUITE)
 #: Subtasks per chain (owned by the core's record schema).
-CHAIN_LENGTH: int = int(getattr(_core, "CHAIN_LENGTH", 5))  # TODO-HELPER
+CHAIN_LENGTH: int = int(_core.CHAIN_LENGTH)
 #: Scene variants: the nominal one and the distribution-shifted one.
 VARIANTS = ("nominal", "shifted")
 

@@ -42,7 +42,7 @@ from ..vocabulary import (
 )
 
 #: The core's guidance defaults, the only ones (the binding's signature equals them).
-_G = _core.Guidance.defaults() if hasattr(_core.Guidance, "defaults") else dict(eta=0.05, eta_schedule="constant", temperature=0.5, scores="paper", window=(0.0, 1.0), repeats=1, clip_grad_norm=None, normalize_grad=False)  # TODO-HELPER
+_G = _core.Guidance.defaults()
 
 
 @dataclass(frozen=True)

@@ -4,13 +4,21 @@ object per episode, flushed and fsynced as it lands).
 A killed writer can leave a torn last line; :func:`open_records` cuts it off before
 appending, so a resumed run never glues a record onto half of another.
 
+Every line follows the core's record schema (version ``_core.RECORD_SCHEMA_VERSION``,
+written into the manifest), checked when it is written and when it is read.
+
 Example:
     >>> import tempfile, pathlib
     >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> key = {"suite": "libero_goal", "task": 0, "init_state": 0, "seed": 0, "policy": "fp",
+    ...        "arm": "nopg", "taxonomy": "full", "chain": None}
     >>> w = RecordsWriter(d / "records.jsonl")
-    >>> w.write({"suite": "libero_goal", "success": True}); w.close()
-    >>> read_records(d / "records.jsonl")[0]["success"]
-    True
+    >>> w.write({**key, "success": True, "steps": 12, "chunks": 2, "sample_ms": 14.0,
+    ...          "label_hist": [0, 0, 0, 12, 0, 0, 0, 0], "timeline": {"labels": [3] * 12, "panet": []},
+    ...          "wall_s": 0.5})
+    >>> w.write({**key, "init_state": 1, "success": True, "stepz": 12}); w.close()
+    >>> [(r["init_state"], r.get("success"), r.get("error", {}).get("type")) for r in read_records(d / "records.jsonl")]
+    [(0, True, None), (1, None, 'RecordSchemaError')]
 """
 
 from __future__ import annotations
@@ -20,6 +28,7 @@ import os
 from pathlib import Path
 from typing import Any, Dict, List
 
+from .. import _core
 from ..errors import RecordsError
 
 MANIFEST = "manifest.json"
@@ -36,22 +45,17 @@ def write_json_atomic(path: Path, data: Any) -> None:
 
 
 def read_records(path: Path) -> List[Dict[str, Any]]:
-    """Complete records of a file (a torn last line is ignored); a bad line in the middle
-    is a RecordsError naming it."""
+    """The records of a file as the tables see them (the core's schema,
+    ``rust/core/src/report/records.rs``): a torn last line is ignored, a later record of
+    the same key replaces an earlier one, and a bad line in the middle is a RecordsError
+    naming the line and the field."""
     if not path.exists():
         return []
-    lines = path.read_text().split("\n")
-    out = []
-    for i, line in enumerate(lines):
-        if not line.strip():
-            continue
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError as e:
-            if i == len(lines) - 1:
-                break
-            raise RecordsError(f"{path}:{i + 1}: not a JSON record ({e})") from None
-    return out
+    try:
+        lines = _core.parse_records(path.read_text())
+    except RecordsError as e:
+        raise RecordsError(f"{path}: {e}") from None
+    return [json.loads(line) for line in lines]
 
 
 def open_records(path: Path) -> None:
@@ -74,7 +78,18 @@ class RecordsWriter:
         self._f = open(path, "a")
 
     def write(self, record: Dict[str, Any]) -> None:
-        self._f.write(json.dumps(record, sort_keys=True) + "\n")
+        """Writes ``record``, checked against the core's schema first; a record that
+        breaks it (a bug, not bad luck) is written as an error record of its key
+        instead, so the run keeps going and the fault is in the table."""
+        line = json.dumps(record, sort_keys=True)
+        try:
+            _core.check_record(line)
+        except RecordsError as e:
+            keys = ("suite", "task", "init_state", "seed", "policy", "arm", "taxonomy", "chain")
+            bad = {k: record.get(k) for k in keys}
+            bad.update(error={"type": "RecordSchemaError", "message": str(e), "traceback": line[:4000]}, wall_s=float(record.get("wall_s", 0.0)))
+            line = json.dumps(bad, sort_keys=True)
+        self._f.write(line + "\n")
         self._f.flush()
         os.fsync(self._f.fileno())
 

@@ -70,7 +70,7 @@ def manifest(cfg: RunConfig, rt: Runtime, checkpoints: Dict[str, Any]) -> Dict[s
         "config": cfg.to_dict(),
         "config_hash": cfg.hash(),
         "runtime": dataclasses.asdict(rt),
-        "record_schema": int(getattr(_core, "RECORD_SCHEMA_VERSION", 1)),  # TODO-HELPER
+        "record_schema": int(_core.RECORD_SCHEMA_VERSION),
         "versions": versions(),
         "protocol": protocol(cfg),
         "checkpoints": checkpoints,

@@ -14,11 +14,14 @@ where a night differs significantly from the previous one:
 
 Writes ``trend.md``, ``trend.csv`` and ``trend.png`` into the folder.
 
+The tests and intervals are the Rust core's (``rust/core/src/report/stats.rs``), the
+same the run tables use.
+
 Example:
-    >>> mcnemar_exact(1, 6)        # 7 changed outcomes, 6 of them one way
-    0.125
-    >>> round(fisher_exact(9, 10, 2, 10), 4)
-    0.0055
+    >>> from prigo_harness.envs.spec import suites_dir
+    >>> rows = build(load_nights(suites_dir().parent / "results" / "nightly"))
+    >>> sorted({(r.suite, r.arm) for r in rows})[:2]
+    [('libero_goal', 'nopg'), ('libero_goal', 'pg/full')]
 """
 
 from __future__ import annotations
@@ -30,8 +33,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple
 
-from .._core import wilson_interval
-from ..envs import CHAIN_SUITE
+from .._core import fisher_exact, mcnemar_exact, welch_z_p, wilson_interval
+from ..vocabulary import CHAIN_LENGTH, CHAIN_SUITE, arm_label
 from ..errors import RecordsError
 from .records import MANIFEST, RECORDS, read_records
 
@@ -39,50 +42,7 @@ from .records import MANIFEST, RECORDS, read_records
 Group = Tuple[str, str, str]
 #: An episode's identity within its group, the same every night of one config.
 PairKey = Tuple[int, int, Optional[int], int]
-MAX_LEN = 5  # subtasks per chain
 Z95 = 1.959963984540054
-
-
-# ------------------------------------------------------------------ tests
-def mcnemar_exact(b: int, c: int) -> float:
-    """Exact two-sided McNemar p from the discordant counts: min(1, 2 P(X <= min(b, c)))
-    with X ~ Binomial(b + c, 1/2); 1 when b + c = 0. The Rust core's test
-    (``prigo_core::stats::mcnemar_exact``), which its Python bindings do not expose;
-    in exact integers, so thousands of pairs cannot underflow."""
-    n = b + c
-    if n == 0:
-        return 1.0
-    tail = sum(math.comb(n, i) for i in range(min(b, c) + 1))
-    return min(1.0, 2 * tail / 2**n)
-
-
-def fisher_exact(k1: int, n1: int, k2: int, n2: int) -> float:
-    """Two-sided Fisher exact p of k1/n1 vs k2/n2: the total probability, under fixed
-    margins, of the tables no more likely than the observed one."""
-    big_n, k = n1 + n2, k1 + k2
-    if big_n == 0:
-        return 1.0
-
-    def weight(x: int) -> int:  # hypergeometric numerator, an exact integer
-        return math.comb(k, x) * math.comb(big_n - k, n1 - x)
-
-    obs = weight(k1)
-    # A relative tolerance of 1e-7 counts ties that floats would split (R and SciPy do the same).
-    tail = sum(w for w in map(weight, range(max(0, n1 + k - big_n), min(n1, k) + 1)) if w * (10**7) <= obs * (10**7 + 1))
-    return min(1.0, tail / math.comb(big_n, n1))
-
-
-def welch_p(a: List[float], b: List[float]) -> float:
-    """Two-sided p of Welch's z-test on two means (normal approximation)."""
-    if len(a) < 2 or len(b) < 2:
-        return 1.0
-    ma, mb = sum(a) / len(a), sum(b) / len(b)
-    va = sum((x - ma) ** 2 for x in a) / (len(a) - 1)
-    vb = sum((x - mb) ** 2 for x in b) / (len(b) - 1)
-    se = math.sqrt(va / len(a) + vb / len(b))
-    if se == 0:
-        return 1.0 if ma == mb else 0.0
-    return math.erfc(abs(ma - mb) / se / math.sqrt(2))
 
 
 # ------------------------------------------------------------------ cells
@@ -104,7 +64,7 @@ class Cell:
             m = sum(v) / len(v)
             sd = math.sqrt(sum((x - m) ** 2 for x in v) / (len(v) - 1)) if len(v) > 1 else 0.0
             half = Z95 * sd / math.sqrt(len(v))
-            return m, max(0.0, m - half), min(float(MAX_LEN), m + half)
+            return m, max(0.0, m - half), min(float(CHAIN_LENGTH), m + half)
         k = int(sum(v))
         lo, hi = wilson_interval(k, len(v))
         return 100 * k / len(v), 100 * lo, 100 * hi
@@ -117,7 +77,7 @@ def compare(prev: Cell, cur: Cell, chains: bool) -> Tuple[float, str]:
         down = sum(1 for k, v in cur.outcomes.items() if v < prev.outcomes[k])
         return mcnemar_exact(up, down), ("sign test" if chains else "McNemar")
     if chains:
-        return welch_p(list(prev.outcomes.values()), list(cur.outcomes.values())), "Welch, unpaired"
+        return welch_z_p(list(prev.outcomes.values()), list(cur.outcomes.values())), "Welch, unpaired"
     k1, k2 = int(sum(prev.outcomes.values())), int(sum(cur.outcomes.values()))
     return fisher_exact(k1, prev.n, k2, cur.n), "Fisher, unpaired"
 
@@ -129,14 +89,10 @@ class Night:
     cells: Dict[Group, Cell]
 
 
-def arm_of(r: Dict[str, Any]) -> str:
-    return "nopg" if r["arm"] == "nopg" else f"pg/{r['taxonomy']}"
-
-
 def load_night(run: Path) -> Night:
     cells: Dict[Group, Cell] = {}
     for r in read_records(run / RECORDS):
-        cell = cells.setdefault((r["suite"], r["policy"], arm_of(r)), Cell())
+        cell = cells.setdefault((r["suite"], r["policy"], arm_label(r["arm"], r["taxonomy"])), Cell())
         if r.get("error"):
             cell.errors += 1
             continue
@@ -302,7 +258,7 @@ def plot(nights: List[Night], rows: List[Row], path: Path) -> None:
             if flagged:  # significant change from the previous night
                 ax.scatter(*zip(*flagged), s=90, facecolors="none", edgecolors=line[0].get_color())
         ax.set_xticks(range(len(labels)), labels, rotation=45, ha="right", fontsize=7)
-        ax.set_ylim(*((-0.1, MAX_LEN + 0.1) if chains else (-3, 103)))  # a margin, so 0 and 100 % show
+        ax.set_ylim(*((-0.1, CHAIN_LENGTH + 0.1) if chains else (-3, 103)))  # a margin, so 0 and 100 % show
         ax.set_ylabel("avg. length (subtasks)" if chains else "success (%)")
         ax.set_title(suite, fontsize=10)
         ax.legend(fontsize=6, ncol=2)
