@@ -89,3 +89,13 @@ def test_build_reference_reuses_matching_checkpoints(demo_dir, tmp_path):
     assert build([*args[:-1], "--panet-steps", "3", "--reuse"]) == 0  # PANet settings changed: PANets only
     changed = {f.name for f in files if f.stat().st_mtime_ns != stamps[f.name]}
     assert changed == {"panet_full.safetensors", "panet_no_push_pull.safetensors", "panet_no_hybrid.safetensors"}
+
+
+def test_train_does_not_import_build_reference():
+    """build-reference imports train, not the other way round (no import cycle)."""
+    import subprocess
+    import sys
+
+    code = "import sys, prigo_harness.training.train; print('prigo_harness.training.build_reference' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

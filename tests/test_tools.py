@@ -34,3 +34,20 @@ def test_bench_envs_writes_a_row_per_env(tmp_path):
     assert bench_envs.main(["--steps", "5", "--rounds", "1", "--resets", "1", "--out", str(out)]) == 0
     rows = [line.split(" | ")[0].lstrip("| ") for line in out.read_text().splitlines() if line.startswith("| ")][1:]
     assert rows == ["Lift", *SUITES]
+
+
+def test_tool_commands_resolve_to_their_main():
+    """The CLI's table points each tool command at a ``main(argv)`` of its module."""
+    import importlib
+
+    from prigo_harness import cli
+
+    want = {
+        "bench-envs": "prigo_harness.tools.bench_envs:main",
+        "expert-report": "prigo_harness.tools.expert_report:main",
+        "build-reference": "prigo_harness.training.build_reference:main",
+    }
+    for name, target in want.items():
+        module, _, func = cli.COMMANDS[name][0].partition(":")
+        assert f"{module}:{func or 'main'}" == target, name
+        assert callable(getattr(importlib.import_module(module), func or "main"))

@@ -25,7 +25,7 @@ from ..rollout import Transition, rollout
 from ..run.config import Runtime, load
 from ..run.episodes import episode_keys
 from ..run.executors import execute
-from ..vocabulary import Thresholds
+from ..vocabulary import STEPPINGS, Thresholds
 
 
 class StepTimer:
@@ -93,7 +93,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--out", default="results/bench/runner.md")
     a = p.parse_args(argv)
     t0 = time.perf_counter()
-    lrs = {st: loop_vs_raw(a.suite, a.policy, a.steps, a.rounds, a.checkpoints, st) for st in ("native", "robosuite")}
+    lrs = {st: loop_vs_raw(a.suite, a.policy, a.steps, a.rounds, a.checkpoints, st) for st in STEPPINGS}
     wk = workers(a.suite, a.policy, a.episodes, a.steps, a.checkpoints)
     text = "\n".join(
         [

@@ -171,7 +171,7 @@ def append_demo(f: Any, ep: dict[str, Any], labels: np.ndarray | None, attrs: di
     f.flush()
 
 
-def finish(data: Any) -> None:
+def write_total(data: Any) -> None:
     """Sets the file's ``total`` attribute: steps over all demos."""
     data.attrs["total"] = sum(int(data[k].attrs["num_samples"]) for k in data if k.startswith("demo_"))
 
@@ -249,7 +249,7 @@ def main(argv: list[str] | None = None) -> int:
                 done += 1
                 bar.update(1)
             env.close()
-        finish(data)
+        write_total(data)
     bar.close()
     print(f"wrote {path}", file=sys.stderr)
     return 0
@@ -284,7 +284,7 @@ def chains_main(args: argparse.Namespace) -> int:
                     "init_state": 0, "success": True, "noise": args.noise, "seed": seed,
                 })
             env.close()
-        finish(data)
+        write_total(data)
     print(f"wrote {path}", file=sys.stderr)
     return 0
 
