@@ -20,16 +20,18 @@ COMMANDS = {
     "demos": ("prigo_harness.training.demos", "write scripted-expert demonstrations as HDF5"),
     "train-policy": ("prigo_harness.training.train:main_policy", "train a reference DP/FP policy (Rust, candle)"),
     "train-panet": ("prigo_harness.training.train:main_panet", "train a PANet primitive classifier (Rust, candle)"),
-    "build-reference": ("prigo_harness.training.train:main", "rebuild every shipped checkpoint and results/reference.md"),
+    "build-reference": ("prigo_harness.training.build_reference:main", "rebuild every shipped checkpoint and results/reference.md"),
     "verify-stepping": ("prigo_harness.tools.verify_stepping", "native vs robosuite stepping on every suite; writes results/stepping_equality.md"),
     "bench-stepping": ("prigo_harness.tools.bench_stepping", "env steps/s native vs robosuite stepping; writes results/bench/stepping.md"),
     "bench-models": ("prigo_harness.tools.bench_models", "benchmark the native networks; writes results/bench/models.md"),
+    "bench-envs": ("prigo_harness.tools.bench_envs:main", "env steps/s of every suite against robosuite's Lift; writes results/bench/envs.md"),
+    "expert-report": ("prigo_harness.tools.expert_report:main", "the scripted experts on every init state (or --histograms DIR); writes results/experts.md"),
 }
 
 
 def usage() -> str:
     lines = ["usage: python -m prigo_harness <command> [options]", "", "commands:"]
-    lines += [f"  {name:<12} {help_}" for name, (_, help_) in COMMANDS.items()]
+    lines += [f"  {name:<16} {help_}" for name, (_, help_) in COMMANDS.items()]
     return "\n".join(lines)
 
 
