@@ -134,7 +134,7 @@ def test_an_actor_out_of_restarts_has_its_episodes_resubmitted(cluster, serial_r
     """No Ray restarts: the driver itself moves the lost episodes to the surviving actor."""
     import threading
 
-    from prigo_harness.run.executors import ray
+    from prigo_harness.run.executors import ray as executor_ray
 
     monkeypatch.setattr(executor_ray, "MAX_RESTARTS", 0)
     monkeypatch.setattr(executor_ray, "MAX_TASK_RETRIES", 0)
