@@ -66,7 +66,7 @@ fn main() {
     // eta fixed here (the default was 0.1 until the project defaults moved to the core)
     // so that timings stay comparable across versions.
     let gcfg = GuidanceConfig { eta: 0.1, ..Default::default() };
-    let guid = Guidance::new(gcfg, objective(1, &mut rng), Normalizer::identity(7)).unwrap();
+    let guid = Guidance::new(gcfg.check().unwrap(), objective(1, &mut rng), Normalizer::identity(7)).unwrap();
     let unguided = time_us(11, 20, || {
         black_box(sample(&ddpm, &mut Zero, shape, None, 0, None).unwrap());
     }) / 100.0;

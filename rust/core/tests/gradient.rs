@@ -70,7 +70,7 @@ fn gradient_through_the_normalizer_and_mask() {
             let norm = Normalizer::new(scale, offset).unwrap();
             let mut gcfg = GuidanceConfig::default();
             gcfg.dim_mask = Some(vec![true, true, true, true, false, true, true]);
-            let guid = Guidance::new(gcfg, obj, norm).unwrap();
+            let guid = Guidance::new(gcfg.check().unwrap(), obj, norm).unwrap();
             let x = random_chunk(&mut rng, shape.len(), 1.0);
             let mut g = vec![0.0; x.len()];
             guid.loss_grad_normalized(&x, Some(&mut g));
@@ -79,7 +79,7 @@ fn gradient_through_the_normalizer_and_mask() {
             assert!(g.iter().skip(4).step_by(7).all(|v| *v == 0.0));
             let mut unmasked = GuidanceConfig::default();
             unmasked.dim_mask = None;
-            let full = Guidance::new(unmasked, guid.objective.clone(), guid.normalizer.clone()).unwrap();
+            let full = Guidance::new(unmasked.check().unwrap(), guid.objective.clone(), guid.normalizer.clone()).unwrap();
             let mut gf = vec![0.0; x.len()];
             full.loss_grad_normalized(&x, Some(&mut gf));
             let f = |c: &[f64]| full.loss_grad_normalized(c, None);

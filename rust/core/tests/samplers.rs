@@ -162,7 +162,7 @@ fn guidance(rng: &mut Rng, eta: f64, scores: ScoreVariant, tax: Taxonomy) -> Gui
     let cfg = SoftConfig::new(ActionLayout::default(), tax, scores, 0.5).unwrap();
     let obj = random_objective(rng, cfg, SHAPE, true);
     let gcfg = GuidanceConfig { eta, ..Default::default() };
-    Guidance::new(gcfg, obj, Normalizer::identity(7)).unwrap()
+    Guidance::new(gcfg.check().unwrap(), obj, Normalizer::identity(7)).unwrap()
 }
 
 #[test]

@@ -5,7 +5,7 @@ use crate::layout::PyActionLayout;
 use crate::soft::soft_config;
 use prigo_core::labels::scores::ScoreVariant;
 use prigo_core::labels::soft::SoftConfig;
-use prigo_core::sampling::guidance::{EtaSchedule, GuidanceConfig};
+use prigo_core::sampling::guidance::{CheckedGuidanceConfig, EtaSchedule, GuidanceConfig};
 use prigo_core::shape::Normalizer;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -30,7 +30,7 @@ fn thresholds_of(scores: &ScoreVariant) -> Option<(f64, f64, f64)> {
 #[pyclass(frozen, module = "prigo_harness._core", name = "Guidance")]
 #[derive(Clone)]
 pub struct PyGuidance {
-    pub config: GuidanceConfig,
+    pub config: CheckedGuidanceConfig,
     pub soft: SoftConfig,
     pub normalizer: Normalizer,
 }
@@ -76,11 +76,11 @@ impl PyGuidance {
             dim_mask,
             track_loss_after,
         };
-        config.validate().py_err(py)?;
+        let config = config.check().py_err(py)?;
         let soft = soft_config(py, &layout, taxonomy, scores, temperature, thresholds)?;
         let normalizer = Normalizer::new(scale.unwrap_or_else(|| vec![1.0; dim]), offset.unwrap_or_else(|| vec![0.0; dim])).py_err(py)?;
         // Check the dims now, not at the first sample.
-        if normalizer.dim() != dim || config.dim_mask.as_ref().is_some_and(|m| m.len() != dim) {
+        if normalizer.dim() != dim || config.get().dim_mask.as_ref().is_some_and(|m| m.len() != dim) {
             return Err(to_py(py, prigo_core::Error::shape("scale, offset and dim_mask", format!("({dim},) each"), "another length")));
         }
         Ok(PyGuidance { config, soft, normalizer })
@@ -113,7 +113,7 @@ impl PyGuidance {
 
     #[getter]
     fn eta(&self) -> f64 {
-        self.config.eta
+        self.config.get().eta
     }
 
     #[getter]
@@ -139,8 +139,9 @@ impl PyGuidance {
     /// The same settings with another eta (e.g. eta = 0 for the unguided twin).
     fn with_eta(&self, py: Python<'_>, eta: f64) -> PyResult<Self> {
         let mut g = self.clone();
-        g.config.eta = eta;
-        g.config.validate().py_err(py)?;
+        let mut c = self.config.get().clone();
+        c.eta = eta;
+        g.config = c.check().py_err(py)?;
         Ok(g)
     }
 
@@ -158,7 +159,7 @@ impl PyGuidance {
 
     /// Pickle support (process-pool workers receive the guidance): rebuilt from JSON.
     fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
-        let state = serde_json::json!({"config": self.config, "soft": self.soft, "normalizer": self.normalizer});
+        let state = serde_json::json!({"config": self.config.get(), "soft": self.soft, "normalizer": self.normalizer});
         Ok((py.get_type::<PyGuidance>().getattr("_from_json")?, (state.to_string(),)))
     }
 
@@ -171,9 +172,8 @@ impl PyGuidance {
             normalizer: Normalizer,
         }
         let s: State = serde_json::from_str(state).map_err(|e| to_py(py, prigo_core::Error::config(format!("bad Guidance state: {e}"))))?;
-        s.config.validate().py_err(py)?;
         s.soft.validate().py_err(py)?;
-        Ok(PyGuidance { config: s.config, soft: s.soft, normalizer: s.normalizer })
+        Ok(PyGuidance { config: s.config.check().py_err(py)?, soft: s.soft, normalizer: s.normalizer })
     }
 
     /// The thresholds (trans, rot, grip) of calibrated scores, else None.
@@ -185,11 +185,11 @@ impl PyGuidance {
     fn __repr__(&self) -> String {
         format!(
             "Guidance(eta={}, taxonomy={:?}, scores={:?}, temperature={}, config={:?})",
-            self.config.eta,
+            self.config.get().eta,
             self.soft.taxonomy.name(),
             self.soft.scores.name(),
             self.soft.temperature,
-            self.config
+            self.config.get()
         )
     }
 }

@@ -76,7 +76,25 @@ impl Default for GuidanceConfig {
     }
 }
 
+/// A [`GuidanceConfig`] that passed [`GuidanceConfig::validate`]: the only form a
+/// [`Guidance`] accepts, so settings are checked once where they enter (the Python
+/// `Guidance` constructor), not again for every sampled chunk.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckedGuidanceConfig(GuidanceConfig);
+
+impl CheckedGuidanceConfig {
+    pub fn get(&self) -> &GuidanceConfig {
+        &self.0
+    }
+}
+
 impl GuidanceConfig {
+    /// Validates once and keeps the proof in the type.
+    pub fn check(self) -> Result<CheckedGuidanceConfig> {
+        self.validate()?;
+        Ok(CheckedGuidanceConfig(self))
+    }
+
     pub fn validate(&self) -> Result<()> {
         if !(self.eta.is_finite() && self.eta >= 0.0) {
             return Err(Error::config(format!("eta must be finite and >= 0, got {}", self.eta)));
@@ -119,8 +137,10 @@ pub struct Guidance {
 }
 
 impl Guidance {
-    pub fn new(config: GuidanceConfig, objective: Objective, normalizer: Normalizer) -> Result<Self> {
-        config.validate()?;
+    /// `config` was validated by [`GuidanceConfig::check`]; only its fit to the
+    /// objective's action dimension is checked here.
+    pub fn new(config: CheckedGuidanceConfig, objective: Objective, normalizer: Normalizer) -> Result<Self> {
+        let config = config.0;
         let dim = objective.shape.dim;
         if normalizer.dim() != dim {
             return Err(Error::shape("normalizer", format!("({dim},)"), format!("({},)", normalizer.dim())));
