@@ -103,8 +103,8 @@ def bench_ddpm(rounds: int) -> List[dict]:
     rng = np.random.default_rng(1)
     for b in (1, 8):
         target = rng.dirichlet(np.ones(C), size=(b, H))
-        full = core.Guidance(eta=0.05)
-        lean = core.Guidance(eta=0.05, track_loss_after=False)
+        full = core.Guidance(eta=0.05, temperature=1.0)  # the temperature the committed figures used
+        lean = core.Guidance(eta=0.05, temperature=1.0, track_loss_after=False)
         kw = dict(batch=b, horizon=H, action_dim=A, seed=0)
         r = _interleaved(
             {
@@ -135,7 +135,7 @@ def bench_step_overhead(rounds: int) -> dict:
     """Sampling with an identity callback minus the same callback called directly."""
     sampler = core.Sampler.ddpm()
     target = np.full((1, H, C), 1 / C)
-    g = core.Guidance(eta=0.05)
+    g = core.Guidance(eta=0.05, temperature=1.0)
     x = np.zeros((1, H, A), np.float32)
 
     def ident(s, t):
