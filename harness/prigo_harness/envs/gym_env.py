@@ -19,6 +19,12 @@ shape raises :class:`~prigo_harness.errors.ShapeError` and NaN/inf raises
 
 Episodes terminate on success and truncate at the suite's step budget.
 
+A MuJoCo error during a step (with either stepping) and physics that diverged raise
+:class:`~prigo_harness.errors.SimulationError`; the env then refuses to step until
+reset. MuJoCo's warnings of the episode (contacts or constraints dropped, bad
+accelerations...) appear in ``info["mujoco_warnings"]`` (``mjWARN_...`` name -> count)
+once there is one.
+
 Example:
     >>> from prigo_harness import envs
     >>> env = envs.make("libero_goal", task="open_the_top_drawer_of_the_cabinet")
@@ -175,11 +181,18 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
         """Subclass hook run after the physics reset, before the start snapshot."""
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], SupportsFloat, bool, bool, dict[str, Any]]:
-        """Applies one 20 Hz action; reward 1 on success (which terminates), else 0."""
+        """Applies one 20 Hz action; reward 1 on success (which terminates), else 0.
+
+        Raises:
+            SimulationError: MuJoCo failed (its message; both steppings raise the same),
+                the physics diverged, or an earlier step failed and there was no reset since.
+        """
         a = validate_action(action)
         raw, _, _, _ = self.sim_env.step(a)
         if not np.all(np.isfinite(self.sim_env.sim.data.qpos)):
-            raise SimulationError("the physics diverged (non-finite joint positions)")
+            msg = "the physics diverged (non-finite joint positions)"
+            self.sim_env.mark_broken(msg)
+            raise SimulationError(msg)
         self.steps += 1
         P.update_latches(self.sim_env, self.latches, self.toggles_light())
         success = self.evaluate()
@@ -225,5 +238,8 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
             "step_budget": self.step_budget,
             "light_on": self.latches.light,
         }
+        warnings = self.sim_env.mujoco_warnings()
+        if warnings:
+            info["mujoco_warnings"] = warnings
         info.update(self.extra_info())
         return info

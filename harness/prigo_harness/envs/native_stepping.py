@@ -16,6 +16,12 @@ robosuite code reading them stay consistent. robosuite's proprioceptive history
 buffers (``recent_qpos``, ``recent_ee_pose`` ...), which no observable of the suites
 reads, are not filled.
 
+A fatal MuJoCo error inside a native substep is caught in C around the MuJoCo call (the
+core's ``stepping::mujoco``: MuJoCo's thread-local error handler, as its Python bindings
+use it) and raised as :class:`SimulationError` with MuJoCo's message, the same as
+robosuite stepping raises (:func:`~prigo_harness.envs.scene.mujoco_error`); the step is
+then abandoned midway and :class:`~prigo_harness.envs.scene.SceneEnv` asks for a reset.
+
 Example:
     >>> from prigo_harness.envs.spec import load_suite
     >>> from prigo_harness.envs.scene import SceneEnv
@@ -172,7 +178,11 @@ class NativeStepping:
         return [b - a for a, b in zip([-1] + cuts[:-1], cuts)]
 
     def step(self, action: np.ndarray) -> tuple[dict[str, Any], float, bool, dict[str, Any]]:
-        """``MujocoEnv.step`` with the physics and control loop run natively."""
+        """``MujocoEnv.step`` with the physics and control loop run natively.
+
+        Raises:
+            SimulationError: MuJoCo failed in a substep (the env is then mid-step).
+        """
         env = self.env
         if env.done:
             raise ValueError("executing action in terminated episode")

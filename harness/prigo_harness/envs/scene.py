@@ -10,6 +10,12 @@ state index fixes the whole initial configuration.
 Object state is read directly from MuJoCo's arrays (no per-object observables), which
 keeps the step cost close to ``Lift``'s.
 
+MuJoCo's failures are the episode's, whichever stepping runs the physics: a fatal MuJoCo
+error (``mju_error``, e.g. its stack overflowing) raises :class:`SimulationError` with
+MuJoCo's message (:func:`mujoco_error`) and leaves the env needing a reset; MuJoCo's
+warnings (contacts or constraints dropped, bad accelerations...) are counted per
+episode (:meth:`SceneEnv.mujoco_warnings`).
+
 Example:
     >>> from prigo_harness.envs.spec import load_suite
     >>> from prigo_harness.envs.scene import SceneEnv
@@ -22,6 +28,7 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
+import mujoco
 import numpy as np
 from robosuite.controllers import load_composite_controller_config
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
@@ -38,6 +45,42 @@ from .spec import ObjectSpec
 TABLE_SIZE = (0.8, 1.2, 0.05)
 TABLE_TOP = np.array([0.0, 0.0, 0.8])
 CONTROL_FREQ = 20
+WARNING_NAMES = tuple(mujoco.mjtWarning(i).name for i in range(mujoco.mjtWarning.mjNWARNING))
+
+
+def mujoco_error(message: str) -> SimulationError:
+    """The error a fatal MuJoCo error becomes: the text of the core's (``stepping::mujoco``),
+    so native and robosuite stepping raise the same message."""
+    return SimulationError(f"simulation: MuJoCo error: {message.rstrip()}")
+
+
+class WarningCounts:
+    """MuJoCo's warning counters (``mjData.warning[i].number``, one per ``mjtWarning``)
+    turned into counts per episode, compared after each step with the step before."""
+
+    def __init__(self) -> None:
+        self.episode = np.zeros(len(WARNING_NAMES), dtype=np.int64)
+        self.last = np.zeros(len(WARNING_NAMES), dtype=np.int64)
+
+    def start(self, data: Any) -> None:
+        """A new episode on ``data``, whose counters the reset's ``mj_resetData`` zeroed:
+        what the reset itself raised counts in the episode."""
+        self.episode[:] = 0
+        self.last[:] = 0
+        self.update(data)
+
+    def update(self, data: Any) -> None:
+        now = data.warning.number
+        if np.array_equal(now, self.last):
+            return
+        # MuJoCo zeroes every counter when it resets the data itself (bad qpos, qvel or
+        # qacc): a counter below its last value restarted from zero.
+        self.episode += np.where(now >= self.last, now - self.last, now)
+        self.last = np.array(now, dtype=np.int64)
+
+    def counts(self) -> dict[str, int]:
+        """Name (``mjWARN_...``) -> times raised this episode, only those raised."""
+        return {n: int(c) for n, c in zip(WARNING_NAMES, self.episode) if c}
 
 
 def osc_pose_config() -> dict[str, Any]:
@@ -65,6 +108,8 @@ class SceneEnv(ManipulationEnv):
         self.kinds: dict[str, Kind] = {o.name: kind(o.kind) for o in self.specs}
         self.kind_of: dict[str, str] = {o.name: o.kind for o in self.specs}
         self.init_state: InitState | None = None
+        self.broken: str | None = None  # why the sim needs a reset before the next step
+        self.warnings = WarningCounts()
         super().__init__(
             robots="Panda",
             controller_configs=osc_pose_config(),
@@ -91,9 +136,40 @@ class SceneEnv(ManipulationEnv):
         self.stepping = "native" if self.native is not None else "robosuite"
 
     def step(self, action: np.ndarray) -> tuple[dict[str, Any], float, bool, dict[str, Any]]:
-        if self.native is not None:
-            return self.native.step(action)
-        return super().step(action)
+        """One control step; a MuJoCo error raises SimulationError and needs a :meth:`reset`."""
+        if self.broken is not None:
+            raise SimulationError(f"the simulation needs a reset: its last step failed ({self.broken})")
+        try:
+            out = self.native.step(action) if self.native is not None else super().step(action)
+        except mujoco.FatalError as e:  # robosuite stepping: the Python binding's error
+            err = mujoco_error(str(e))
+            self.mark_broken(str(err))
+            raise err from e
+        except SimulationError as e:  # native stepping: the core's (already the same text)
+            self.mark_broken(str(e))
+            raise
+        self.warnings.update(self.sim.data._data)
+        return out
+
+    def reset(self) -> dict[str, Any]:
+        """robosuite's reset (``mj_resetData`` first, so it also repairs a failed step)."""
+        try:
+            obs = super().reset()
+        except mujoco.FatalError as e:
+            err = mujoco_error(str(e))
+            self.mark_broken(str(err))
+            raise err from e
+        self.broken = None
+        self.warnings.start(self.sim.data._data)
+        return obs
+
+    def mark_broken(self, reason: str) -> None:
+        """The MjData may be inconsistent (a step failed midway): refuse steps until a reset."""
+        self.broken = reason
+
+    def mujoco_warnings(self) -> dict[str, int]:
+        """MuJoCo's warnings of this episode (reset included): name -> count, only those raised."""
+        return self.warnings.counts()
 
     # ----------------------------------------------------------------- model
     def _load_model(self) -> None:

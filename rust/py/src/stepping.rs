@@ -185,7 +185,9 @@ impl PyNativeStepper {
         self.inner.set_action(&a, &q, &g, cached).py_err(py)
     }
 
-    /// Runs `n` physics substeps of the current control step.
+    /// Runs `n` physics substeps of the current control step. A MuJoCo error raises
+    /// SimulationError with MuJoCo's message (caught in C, see the core's
+    /// `stepping::mujoco`); the MjData is then mid-step and needs a reset.
     fn substeps(&mut self, py: Python<'_>, n: usize) -> PyResult<()> {
         self.inner.substeps(n).py_err(py)
     }

@@ -122,6 +122,11 @@ record_struct! {
         /// Wall-clock seconds of the episode.
         #[serde(default)]
         pub wall_s: Option<f64>,
+        /// MuJoCo's warnings during the episode (`mjWARN_...` name -> count), present only
+        /// when there was one. Added within version 1: an optional field, so every earlier
+        /// record still parses (and one written from Rust without it has no such key).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub mujoco_warnings: Option<BTreeMap<String, u64>>,
     }
 }
 
@@ -316,6 +321,16 @@ mod tests {
         assert!(err_of(&A.replace('}', r#","timeline":{"labels":[9],"panet":[]}}"#)).starts_with("field `timeline.labels`"));
         let bad_error = A.replace("\"success\":true", r#""error":{"type":"X","message":"m"}"#);
         assert!(err_of(&bad_error).starts_with("field `error`: missing field `traceback`"));
+    }
+
+    #[test]
+    fn mujoco_warnings_are_optional_counts() {
+        let w = A.replace('}', r#","mujoco_warnings":{"mjWARN_CNSTRFULL":60,"mjWARN_CONTACTFULL":2}}"#);
+        let r = check_record(&w).unwrap();
+        assert_eq!(r.mujoco_warnings.as_ref().unwrap()["mjWARN_CNSTRFULL"], 60);
+        assert_eq!(check_record(A).unwrap().mujoco_warnings, None);
+        assert!(!serde_json::to_string(&check_record(A).unwrap()).unwrap().contains("mujoco_warnings"));
+        assert!(err_of(&A.replace('}', r#","mujoco_warnings":{"mjWARN_BADQACC":-1}}"#)).starts_with("field `mujoco_warnings`"));
     }
 
     #[test]

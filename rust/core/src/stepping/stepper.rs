@@ -167,12 +167,24 @@ impl NativeStepper {
     }
 
     /// Runs `n` physics substeps of the current control step.
+    ///
+    /// A MuJoCo error (`mju_error`) stops the step with [`Error::Simulation`] carrying
+    /// MuJoCo's message; the `mjData` is then mid-step and only a reset makes it usable,
+    /// so the control step is dropped: the next one starts with [`Self::set_action`].
     pub fn substeps(&mut self, n: usize) -> Result<()> {
         let action = self.action.ok_or_else(|| Error::config("substeps before set_action"))?;
+        let run = self.run(&action, n);
+        if run.is_err() {
+            self.action = None;
+        }
+        run
+    }
+
+    fn run(&mut self, action: &[f64; 7], n: usize) -> Result<()> {
         for _ in 0..n {
             // SAFETY: the pointers are valid by the contract of `new`.
-            unsafe { (self.lib.step1)(self.model, self.data) };
-            let mut s = self.read_state();
+            unsafe { self.lib.step1(self.model, self.data)? };
+            let mut s = self.read_state()?;
             if let Some(c) = self.cached.take() {
                 s.overlay_cached(&c);
             }
@@ -195,7 +207,7 @@ impl NativeStepper {
                 let [lo, hi] = self.gripper.ctrl_range[i];
                 ctrl[a] = grip[i].clamp(lo, hi);
             }
-            unsafe { (self.lib.step2)(self.model, self.data) };
+            unsafe { self.lib.step2(self.model, self.data)? };
         }
         Ok(())
     }
@@ -216,7 +228,7 @@ impl NativeStepper {
     }
 
     /// What `Controller.update` and the composite controller read after `mj_step1`.
-    fn read_state(&mut self) -> ArmState {
+    fn read_state(&mut self) -> Result<ArmState> {
         let l = &self.layout;
         // SAFETY: lengths from the validated layout, by the contract of `new`.
         let (qpos, qvel, bias, xpos, xmat) = unsafe {
@@ -231,13 +243,13 @@ impl NativeStepper {
         let pos = |site: usize| Vector3::new(xpos[3 * site], xpos[3 * site + 1], xpos[3 * site + 2]);
         let mat = |site: usize| Matrix3::from_row_slice(&xmat[9 * site..9 * site + 9]);
         let (eef, base) = (l.eef_site, l.base_site);
-        let (origin_pos_vel, origin_ori_vel, _, _) = self.site_jacobian(base, qvel);
-        let (ref_pos_vel, ref_ori_vel, j_pos, j_ori) = self.site_jacobian(eef, qvel);
+        let (origin_pos_vel, origin_ori_vel, _, _) = self.site_jacobian(base, qvel)?;
+        let (ref_pos_vel, ref_ori_vel, j_pos, j_ori) = self.site_jacobian(eef, qvel)?;
         let l = &self.layout;
-        unsafe { (self.lib.full_m)(self.model, self.full_m.as_mut_ptr(), self.arrays.qm) };
+        unsafe { self.lib.full_m(self.model, self.full_m.as_mut_ptr(), self.arrays.qm)? };
         let nv = l.nv;
         let mass = Mat7::from_fn(|i, j| self.full_m[l.qvel_index[i] * nv + l.qvel_index[j]]);
-        ArmState {
+        Ok(ArmState {
             ref_pos: pos(l.eef_site),
             ref_ori: mat(l.eef_site),
             ref_pos_vel,
@@ -252,15 +264,15 @@ impl NativeStepper {
             joint_pos: Vec7::from_fn(|i, _| qpos[l.qpos_index[i]]),
             joint_vel: Vec7::from_fn(|i, _| qvel[l.qvel_index[i]]),
             bias: Vec7::from_fn(|i, _| bias[l.qvel_index[i]]),
-        }
+        })
     }
 
     /// `mj_jacSite` of `site`: its linear and angular velocity (J qdot over all dofs, as
     /// robosuite's `get_site_xvelp/xvelr`) and both Jacobians restricted to the arm.
-    fn site_jacobian(&mut self, site: usize, qvel: &[f64]) -> (Vector3<f64>, Vector3<f64>, Jac, Jac) {
+    fn site_jacobian(&mut self, site: usize, qvel: &[f64]) -> Result<(Vector3<f64>, Vector3<f64>, Jac, Jac)> {
         let site_id = site as i32;
         unsafe {
-            (self.lib.jac_site)(self.model, self.data, self.jacp.as_mut_ptr(), self.jacr.as_mut_ptr(), site_id);
+            self.lib.jac_site(self.model, self.data, self.jacp.as_mut_ptr(), self.jacr.as_mut_ptr(), site_id)?;
         }
         let nv = self.layout.nv;
         let dot = |j: &[f64], r: usize| (0..nv).fold(0.0, |acc, k| acc + j[r * nv + k] * qvel[k]);
@@ -269,7 +281,7 @@ impl NativeStepper {
         let idx = &self.layout.qvel_index;
         let jp = Jac::from_fn(|r, c| self.jacp[r * nv + idx[c]]);
         let jr = Jac::from_fn(|r, c| self.jacr[r * nv + idx[c]]);
-        (vp, vr, jp, jr)
+        Ok((vp, vr, jp, jr))
     }
 }
 
