@@ -10,7 +10,11 @@
 //! way), which longjmps back into the shim only, never over a Rust frame. An error
 //! comes back as [`Error::Simulation`] with MuJoCo's message. The legacy global
 //! `mju_user_error` would do the same but is process-wide: it would race with other
-//! threads and override a handler the user set.
+//! threads and override a handler the user set. MuJoCo's development branch (after
+//! 3.9) replaces the hook with `_mjPRIVATE_setTlsLogHandler` (structured messages): a
+//! library without `_mjPRIVATE__set_tls_error_fn` is refused here, as an unguarded
+//! native step could end the process (a typed error naming the symbol; stepping
+//! "auto" then falls back to robosuite).
 
 use crate::{Error, Result};
 use libloading::Library;
