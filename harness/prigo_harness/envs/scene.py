@@ -61,22 +61,28 @@ class WarningCounts:
     def __init__(self) -> None:
         self.episode = np.zeros(len(WARNING_NAMES), dtype=np.int64)
         self.last = np.zeros(len(WARNING_NAMES), dtype=np.int64)
+        self.last_bytes: bytes | None = None
 
     def start(self, data: Any) -> None:
         """A new episode on ``data``, whose counters the reset's ``mj_resetData`` zeroed:
         what the reset itself raised counts in the episode."""
         self.episode[:] = 0
         self.last[:] = 0
+        self.last_bytes = None
         self.update(data)
 
     def update(self, data: Any) -> None:
         now = data.warning.number
-        if np.array_equal(now, self.last):
+        # Runs every step: comparing the raw bytes costs well under 1 us, numpy's
+        # comparisons several.
+        raw = now.tobytes()
+        if raw == self.last_bytes:
             return
+        now = np.array(now, dtype=np.int64)  # a copy: `now` is a view of the live mjData
         # MuJoCo zeroes every counter when it resets the data itself (bad qpos, qvel or
         # qacc): a counter below its last value restarted from zero.
         self.episode += np.where(now >= self.last, now - self.last, now)
-        self.last = np.array(now, dtype=np.int64)
+        self.last, self.last_bytes = now, raw
 
     def counts(self) -> dict[str, int]:
         """Name (``mjWARN_...``) -> times raised this episode, only those raised."""
