@@ -16,7 +16,7 @@ def test_profiles_list_only_what_differs_from_the_field_defaults():
     assert (quick.n_init_states, quick.n_chains, quick.ablation) == (1, 5, False)
     assert (full.n_init_states, full.n_chains) == (50, 1000)
     assert (nightly.n_init_states, nightly.n_chains, nightly.ablation) == (10, 100, True)
-    assert quick.suites == vocabulary.SUITES and quick.policies == vocabulary.POLICIES and quick.arms == vocabulary.ARMS
+    assert quick.suites == vocabulary.SUITES and quick.policies == vocabulary.POLICIES and quick.arms == vocabulary.DEFAULT_ARMS
     assert nightly.taxonomies == vocabulary.TAXONOMIES and quick.taxonomies == ("full",)
 
 

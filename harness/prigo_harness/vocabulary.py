@@ -32,8 +32,12 @@ VARIANTS = ("nominal", "shifted")
 
 #: The reference policies: a diffusion policy (DDIM-10 by default) and a flow policy.
 POLICIES = ("dp", "fp")
-#: Arms of a paired run: without and with primitive guidance.
-ARMS = ("nopg", "pg")
+#: Arms of a paired run: without guidance, guided by PANet, and guided by the oracle
+#: target (the scripted expert's intended primitive, looked ahead in the simulator).
+ARMS = ("nopg", "pg", "oracle")
+GUIDED_ARMS = ("pg", "oracle")
+#: The arms a profile runs unless told otherwise (the paper's pair).
+DEFAULT_ARMS = ("nopg", "pg")
 #: Primitive taxonomies: the paper's eight classes and the two ablations (Table 6).
 TAXONOMIES = ("full", "no_push_pull", "no_hybrid")
 ABLATION_TAXONOMIES = TAXONOMIES[1:]

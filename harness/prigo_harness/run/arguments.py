@@ -22,7 +22,7 @@ from ..vocabulary import EXECUTORS
 from .config import RunConfig, Runtime, build, load
 
 USAGE = """python -m prigo_harness run [--profile quick|full|nightly] [--suites ...] [--policies dp,fp]
-    [--arms nopg,pg] [--ablation] [--episodes N | --init-states N --chains N] [--workers N]
+    [--arms nopg,pg,oracle] [--ablation] [--episodes N | --init-states N --chains N] [--workers N]
     [--out DIR] [--resume] [--seed S] [--guidance KEY=VALUE ...] [--executor serial|process|ray]"""
 
 
@@ -32,7 +32,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", default="quick", help="profile in suites/profiles.toml (quick, full, nightly)")
     p.add_argument("--suites", help="comma-separated suites (default: the profile's)")
     p.add_argument("--policies", help="comma-separated: dp, fp")
-    p.add_argument("--arms", help="comma-separated: nopg, pg")
+    p.add_argument("--arms", help="comma-separated: nopg, pg, oracle (default nopg,pg)")
     p.add_argument("--ablation", action="store_true", default=None, help="add PG with the no_push_pull and no_hybrid taxonomies")
     p.add_argument("--episodes", help="shorthand: init states per task and chains per arm")
     p.add_argument("--init-states", dest="n_init_states", help="init states per task (indices 0..N-1)")
@@ -43,6 +43,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--n-action-steps", help="actions executed per chunk (default 8)")
     p.add_argument("--guidance", action="append", metavar="KEY=VALUE",
                    help="one guidance setting over the profile's, e.g. eta=0.5 (repeatable; fields of GuidanceSettings)")
+    p.add_argument("--oracle-flip", dest="oracle_flip", help="oracle arm: probability per position of a wrong target class (default 0)")
+    p.add_argument("--oracle-smoothing", dest="oracle_smoothing", help="oracle arm: epsilon of the one-hot target (default 0.05)")
     p.add_argument("--seed", help="run seed (replaces the profile's seeds)")
     p.add_argument("--workers", help="worker processes (default 2)")
     p.add_argument("--executor", choices=EXECUTORS, help="where episodes run (default process)")
@@ -75,6 +77,7 @@ def parse(argv: Optional[List[str]]) -> Tuple[RunConfig, Runtime, argparse.Names
         "n_init_states": a.n_init_states if a.n_init_states is not None else a.episodes, "n_chains": chains,
         "step_budget": a.step_budget, "stepping": a.stepping, "n_action_steps": a.n_action_steps,
         "seeds": None if a.seed is None else [a.seed],
+        "oracle_flip": a.oracle_flip, "oracle_smoothing": a.oracle_smoothing,
     }
     cfg = load(a.profile, guidance=guidance_settings(a.guidance), **overrides)
     rt_values = {k: getattr(a, k) for k in ("workers", "executor", "address", "connect_timeout_s", "checkpoints")}

@@ -37,7 +37,7 @@ from .. import _core, core
 from ..envs.spec import load_suite, suites_dir
 from ..errors import ConfigError, PriGoError
 from ..vocabulary import (
-    ABLATION_TAXONOMIES, ARMS, CHAIN_SUITE, DEFAULT_STEPPING, DEFAULT_THRESHOLDS, EXECUTORS, POLICIES, STEPPINGS,
+    ABLATION_TAXONOMIES, ARMS, CHAIN_SUITE, DEFAULT_ARMS, DEFAULT_STEPPING, GUIDED_ARMS, DEFAULT_THRESHOLDS, EXECUTORS, POLICIES, STEPPINGS,
     SUITES, Thresholds, check_names,
 )
 
@@ -92,10 +92,11 @@ class RunConfig:
     """Chains per arm: the first n of ``suites/chains.json``."""
     policies: Tuple[str, ...] = POLICIES
     """Reference policies to run."""
-    arms: Tuple[str, ...] = ARMS
-    """``nopg`` (unguided) and ``pg`` (guided by PANet, full taxonomy)."""
+    arms: Tuple[str, ...] = DEFAULT_ARMS
+    """``nopg`` (unguided), ``pg`` (guided by PANet) and ``oracle`` (guided by the
+    expert's intended primitive: the bound a perfect PANet would give)."""
     ablation: bool = False
-    """Add PG with each ablated taxonomy (w/o push/pull, w/o hybrid)."""
+    """Add the guided arms with each ablated taxonomy (w/o push/pull, w/o hybrid)."""
     seeds: Tuple[int, ...] = (0,)
     """Run seeds; each episode's env and noise seed mixes its seed with its identity."""
     n_action_steps: int = 8
@@ -106,6 +107,11 @@ class RunConfig:
     """Override every suite's step budget (smoke runs); None keeps the suites' own."""
     guidance: GuidanceSettings = field(default_factory=GuidanceSettings)
     """The guided update's settings (the same for every guided arm)."""
+    oracle_smoothing: float = 0.05
+    """The oracle target: one-hot on the expert's primitive, smoothed by this epsilon."""
+    oracle_flip: float = 0.0
+    """Probability per chunk position that the oracle's class is replaced by another,
+    uniformly: the oracle's accuracy as a knob (1 - flip)."""
 
     def __post_init__(self) -> None:
         _check_types(self, "")
@@ -117,6 +123,10 @@ class RunConfig:
         _at_least("n_init_states", self.n_init_states, 1)
         _at_least("n_chains", self.n_chains, 0)
         _at_least("n_action_steps", self.n_action_steps, 1)
+        if not 0.0 <= self.oracle_smoothing < 1.0:
+            raise ConfigError(f"oracle_smoothing must be in [0, 1), got {self.oracle_smoothing}")
+        if not 0.0 <= self.oracle_flip <= 1.0:
+            raise ConfigError(f"oracle_flip must be in [0, 1], got {self.oracle_flip}")
         if self.step_budget is not None:
             _at_least("step_budget", self.step_budget, 1)
         if not self.seeds or any(s < 0 for s in self.seeds):
@@ -134,16 +144,17 @@ class RunConfig:
 
     @property
     def taxonomies(self) -> Tuple[str, ...]:
-        """Taxonomies of the guided arms (empty without ``pg``)."""
-        if "pg" not in self.arms:
+        """Taxonomies of the guided arms (empty without one); each needs its PANet (the
+        oracle arm's records carry PANet's prediction beside the oracle's)."""
+        if not any(a in GUIDED_ARMS for a in self.arms):
             return ()
         return ("full", *ABLATION_TAXONOMIES) if self.ablation else ("full",)
 
     def arm_pairs(self) -> Tuple[Tuple[str, str], ...]:
         """(arm, taxonomy) of every arm of an episode, in record order."""
         out = [(a, "full") for a in self.arms]
-        if self.ablation and "pg" in self.arms:
-            out += [("pg", t) for t in ABLATION_TAXONOMIES]
+        if self.ablation:
+            out += [(a, t) for a in GUIDED_ARMS if a in self.arms for t in ABLATION_TAXONOMIES]
         return tuple(out)
 
     def to_dict(self) -> Dict[str, Any]:

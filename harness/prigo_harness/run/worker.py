@@ -19,9 +19,10 @@ import numpy as np
 
 from .. import core, envs
 from ..policies.native import NativeChunkPolicy, NativePredictor, check_compatible
+from ..policies.oracle import OraclePredictor
 from ..policies.wrapper import PrimitiveGuidanceWrapper
 from ..rollout import Transition, rollout
-from ..vocabulary import CHAIN_SUITE, DEFAULT_THRESHOLDS, Thresholds
+from ..vocabulary import CHAIN_SUITE, DEFAULT_THRESHOLDS, GUIDED_ARMS, Thresholds
 from .config import RunConfig
 from .episodes import EpisodeKey
 
@@ -55,6 +56,7 @@ class Worker:
         self._panets: Dict[Tuple[str, str], NativePredictor] = {}
         self._guidance: Dict[Tuple[str, str], core.Guidance] = {}
         self._envs: Dict[Tuple[str, int], gym.Env] = {}
+        self._scratch: Dict[Tuple[str, int], gym.Env] = {}
 
     def policy(self, suite: str, name: str) -> NativeChunkPolicy:
         if (suite, name) not in self._policies:
@@ -73,15 +75,17 @@ class Worker:
             self._guidance[(suite, taxonomy)] = self.cfg.guidance.build(taxonomy, thresholds)
         return self._guidance[(suite, taxonomy)]
 
-    def env(self, key: EpisodeKey) -> Tuple[gym.Env, bool]:
-        """The episode's env, and whether the caller owns (and closes) it."""
+    def env(self, key: EpisodeKey, cache: Optional[Dict[Tuple[str, int], gym.Env]] = None) -> Tuple[gym.Env, bool]:
+        """The episode's env (or, with the scratch cache, the oracle's look-ahead copy of
+        it), and whether the caller owns (and closes) it."""
+        cache = self._envs if cache is None else cache
         kwargs: Dict[str, Any] = {"stepping": self.cfg.stepping, "step_budget": self.cfg.step_budget}
         if key.suite == CHAIN_SUITE:
             # A chain env is bound to its chain; chains are not revisited, so no cache.
             return envs.make(CHAIN_SUITE, chain=key.chain, **kwargs), True
-        if (key.suite, key.task) not in self._envs:
-            self._envs[(key.suite, key.task)] = envs.make(key.suite, task=key.task, **kwargs)
-        return self._envs[(key.suite, key.task)], False
+        if (key.suite, key.task) not in cache:
+            cache[(key.suite, key.task)] = envs.make(key.suite, task=key.task, **kwargs)
+        return cache[(key.suite, key.task)], False
 
     def run(self, key: EpisodeKey) -> Dict[str, Any]:
         t0 = time.perf_counter()
@@ -95,16 +99,23 @@ class Worker:
 
     def _episode(self, key: EpisodeKey) -> Dict[str, Any]:
         policy = self.policy(key.suite, key.policy)
-        guided = key.arm == "pg"
+        guided = key.arm in GUIDED_ARMS
         panet = self.panet(key.suite, key.taxonomy) if guided else None
         thresholds = Thresholds(*panet.model.thresholds) if panet else DEFAULT_THRESHOLDS
         guidance = self.guidance(key.suite, key.taxonomy) if guided else None
         if guided:
             check_compatible(policy, panet, guidance)
         env, owned = self.env(key)
+        scratch, scratch_owned = self.env(key, self._scratch) if key.arm == "oracle" else (None, False)
         try:
-            w = PrimitiveGuidanceWrapper(env, policy, panet, guidance, self.cfg.n_action_steps, thresholds=thresholds)
-            stats = ChunkStats(confusion=guided and key.taxonomy == "full")
+            target: Any = panet
+            oracle = None
+            if scratch is not None:
+                oracle = OracleTarget(OraclePredictor(env, scratch, policy.horizon, key.taxonomy, thresholds,
+                                                      self.cfg.oracle_smoothing, self.cfg.oracle_flip, seed=key.env_seed), panet)
+                target = oracle
+            w = PrimitiveGuidanceWrapper(env, policy, target, guidance, self.cfg.n_action_steps, thresholds=thresholds)
+            stats = ChunkStats(confusion=key.arm == "pg" and key.taxonomy == "full", oracle=oracle)
             out = rollout(w, seed=key.env_seed, init_state=key.init_state, on_step=stats.add)
             rec = stats.record()
             if key.suite == CHAIN_SUITE:
@@ -115,10 +126,33 @@ class Worker:
         finally:
             if owned:
                 env.close()
+            if scratch_owned:
+                scratch.close()
 
     def close(self) -> None:
-        for e in self._envs.values():
+        for e in [*self._envs.values(), *self._scratch.values()]:
             e.close()
+
+
+class OracleTarget:
+    """The oracle arm's predictor: the oracle's target guides; PANet still predicts on the
+    same observations, so the record holds both (PANet's accuracy on visited states)."""
+
+    def __init__(self, oracle: OraclePredictor, panet: NativePredictor) -> None:
+        self.oracle, self.panet = oracle, panet
+        self.taxonomy = oracle.taxonomy
+        self.last_panet: Optional[np.ndarray] = None
+
+    def reset(self, obs: Any) -> None:
+        self.oracle.reset(obs)
+        self.panet.reset(obs)
+
+    def observe(self, obs: Any) -> None:
+        self.panet.observe(obs)
+
+    def predict(self, obs: Any, instruction: str) -> np.ndarray:
+        self.last_panet = self.panet.predict(obs, instruction)
+        return self.oracle.predict(obs, instruction)
 
 
 class ChunkStats:
@@ -126,10 +160,13 @@ class ChunkStats:
     timeline, PANet's argmax (and its confusion against the executed labels, full
     taxonomy only), sampling time and the guidance loss before and after each update."""
 
-    def __init__(self, confusion: bool) -> None:
+    def __init__(self, confusion: bool, oracle: Optional[OracleTarget] = None) -> None:
         self.confusion = np.zeros((8, 8), dtype=np.int64) if confusion else None
+        self.oracle = oracle
         self.hist = np.zeros(8, dtype=np.int64)
         self.timeline: Dict[str, list] = {"labels": [], "panet": []}
+        if oracle is not None:
+            self.timeline["oracle"] = []
         self.ms: list = []
         self.before: list = []
         self.after: list = []
@@ -146,6 +183,12 @@ class ChunkStats:
             p = info["panet"]
             pred = np.argmax(p, axis=-1) if p.ndim == 2 else np.full(len(labels), np.argmax(p))
             np.add.at(self.confusion, (labels, pred[: len(labels)]), 1)
+            self.timeline["panet"] += pred[: len(labels)].tolist()
+        if self.oracle is not None:
+            # The oracle's class per executed position, and PANet's on the same states.
+            self.timeline["oracle"] += np.argmax(info["panet"], axis=-1)[: len(labels)].tolist()
+            p = self.oracle.last_panet
+            pred = np.argmax(p, axis=-1) if p.ndim == 2 else np.full(len(labels), np.argmax(p))
             self.timeline["panet"] += pred[: len(labels)].tolist()
         g = info["guidance"]
         if "loss_before" in g:

@@ -125,3 +125,31 @@ fn committed_records_follow_the_schema() {
         assert!(!parse_records(&text).unwrap().is_empty(), "{}", path.display());
     }
 }
+
+#[test]
+fn an_oracle_arm_gets_its_rows_its_mcnemar_and_panets_online_accuracy() {
+    let mut v = records();
+    let without: Vec<String> = build_tables(&v).iter().map(|t| t.markdown()).collect();
+    assert!(!without.concat().contains("oracle"), "no oracle rows without oracle records");
+    // Oracle succeeds on 0..19 of the 20 paired episodes; PANet agrees with it on 3 of 4 steps.
+    for i in 0..20 {
+        let mut r = rec("libero_goal", i, "dp", "oracle", "full", i < 19);
+        r.confusion = None;
+        r.timeline = serde_json::from_value(json!({"labels": [3, 3, 4, 4], "panet": [3, 3, 4, 0], "oracle": [3, 3, 4, 4]})).unwrap();
+        v.push(r);
+    }
+    let tables = build_tables(&v);
+    let success = tables.iter().find(|t| t.name == "success").unwrap();
+    let row = success.rows.iter().find(|r| r[1] == "w/ oracle").expect("an oracle row");
+    assert!(row[4].starts_with("95.0 "), "{row:?}");
+    let p = success.rows.iter().find(|r| r[1] == "McNemar p oracle vs nopg (pairs)").expect("its McNemar row");
+    assert_eq!(p[4], format!("{:.3} (20)", mcnemar_exact(0, 9)));  // 9 pairs changed, all one way: 0.0039
+    let online = tables.iter().find(|t| t.name == "panet_online").unwrap();
+    assert_eq!(online.rows, vec![vec!["libero_goal".to_string(), "dp".into(), {
+        let (lo, hi) = wilson(60, 80, Z95);
+        format!("75.0 [{:.1}, {:.1}]", 100.0 * lo, 100.0 * hi)
+    }, "80".into()]]);
+    // The records without the oracle render exactly as before.
+    let again: Vec<String> = build_tables(&records()).iter().map(|t| t.markdown()).collect();
+    assert_eq!(again, without);
+}

@@ -22,8 +22,10 @@ pub const RECORD_SCHEMA_VERSION: u32 = 1;
 /// Subtasks per chain: `completed` counts at most this many in a row.
 pub const CHAIN_LENGTH: u32 = 5;
 
-/// The arms of a paired comparison: without and with primitive guidance.
-pub const ARMS: [&str; 2] = ["nopg", "pg"];
+/// The arms of a paired comparison: without primitive guidance, guided by PANet, and
+/// guided by the oracle target (the expert's intended primitive). `oracle` is new in
+/// schema version 1 without a bump: older records never carry it.
+pub const ARMS: [&str; 3] = ["nopg", "pg", "oracle"];
 
 /// Entries of `label_hist`, and rows and columns of `confusion`: the full taxonomy.
 const N_LABELS: usize = Primitive::ALL.len();
@@ -39,12 +41,16 @@ pub struct RecordError {
 }
 
 /// Per executed action: its hard label and, for guided full-taxonomy episodes, PANet's
-/// argmax (empty otherwise).
+/// argmax (empty otherwise); for the oracle arm also the oracle's class (its guidance
+/// target), so PANet's accuracy on visited states is read from the same record.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Timeline {
     pub labels: Vec<u8>,
     pub panet: Vec<u8>,
+    /// Optional, so records written before the oracle arm still parse (schema v1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub oracle: Option<Vec<u8>>,
 }
 
 /// Declares [`EpisodeRecord`] and, from the same field list, `field_type_error`, which
@@ -174,7 +180,8 @@ impl EpisodeRecord {
             }
         }
         if let Some(t) = &self.timeline {
-            for (what, ids) in [("labels", &t.labels), ("panet", &t.panet)] {
+            let empty = Vec::new();
+            for (what, ids) in [("labels", &t.labels), ("panet", &t.panet), ("oracle", t.oracle.as_ref().unwrap_or(&empty))] {
                 if let Some(bad) = ids.iter().find(|i| usize::from(**i) >= N_LABELS) {
                     return Err(format!("field `timeline.{what}`: label {bad} is not a primitive id 0..{N_LABELS}"));
                 }

@@ -83,8 +83,15 @@ fn arm_name(arm: &str) -> &str {
     match arm {
         "nopg" => "w/o PG",
         "pg" => "w/ PG",
+        "oracle" => "w/ oracle",
         other => other,
     }
+}
+
+/// The arms with records, in the paper's order: no-PG, PG, then the oracle bound (its
+/// rows appear only in runs that have it, so a PG / no-PG run renders as it always did).
+fn arms(records: &[EpisodeRecord]) -> Vec<&'static str> {
+    ["nopg", "pg", "oracle"].into_iter().filter(|a| *a != "oracle" || records.iter().any(|r| r.arm == *a)).collect()
 }
 
 fn policies(records: &[EpisodeRecord]) -> Vec<String> {
@@ -106,8 +113,9 @@ fn rate(records: &[EpisodeRecord], suite: Option<&str>, policy: &str, arm: &str,
     r
 }
 
-/// Exact McNemar p of PG (full) vs no-PG over matched episodes of a suite and policy.
-fn paired_p(records: &[EpisodeRecord], suite: Option<&str>, policy: &str) -> (f64, u64) {
+/// Exact McNemar p of a guided arm (full taxonomy) vs no-PG over matched episodes of a
+/// suite and policy.
+fn paired_p(records: &[EpisodeRecord], suite: Option<&str>, policy: &str, guided: &str) -> (f64, u64) {
     let mut nopg = BTreeMap::new();
     let mut pg = BTreeMap::new();
     for e in records.iter().filter(|e| !e.is_error() && e.policy == policy && e.success.is_some()) {
@@ -117,7 +125,7 @@ fn paired_p(records: &[EpisodeRecord], suite: Option<&str>, policy: &str) -> (f6
         }
         match (e.arm.as_str(), e.taxonomy.as_str()) {
             ("nopg", _) => nopg.insert(e.pair_key(), e.success == Some(true)),
-            ("pg", "full") => pg.insert(e.pair_key(), e.success == Some(true)),
+            (a, "full") if a == guided => pg.insert(e.pair_key(), e.success == Some(true)),
             _ => None,
         };
     }
@@ -151,17 +159,21 @@ fn success_table(records: &[EpisodeRecord]) -> Table {
     let mut rows = Vec::new();
     let suites: Vec<Option<&str>> = SUITES.iter().map(|(s, _)| Some(*s)).chain([None]).collect();
     for p in policies(records) {
-        for arm in ["nopg", "pg"] {
+        let arms = arms(records);
+        for arm in &arms {
             let mut row = vec![p.clone(), arm_name(arm).to_string()];
             row.extend(suites.iter().map(|s| rate(records, *s, &p, arm, "full").cell()));
             rows.push(row);
         }
-        let mut row = vec![p.clone(), "McNemar p (pairs)".to_string()];
-        row.extend(suites.iter().map(|s| match paired_p(records, *s, &p) {
-            (_, 0) => "-".to_string(),
-            (pv, n) => format!("{} ({n})", p_value(pv)),
-        }));
-        rows.push(row);
+        for guided in arms.iter().filter(|a| **a != "nopg") {
+            let label = if *guided == "pg" { "McNemar p (pairs)".to_string() } else { format!("McNemar p {guided} vs nopg (pairs)") };
+            let mut row = vec![p.clone(), label];
+            row.extend(suites.iter().map(|s| match paired_p(records, *s, &p, guided) {
+                (_, 0) => "-".to_string(),
+                (pv, n) => format!("{} ({n})", p_value(pv)),
+            }));
+            rows.push(row);
+        }
     }
     Table {
         name: "success".into(),
@@ -194,7 +206,7 @@ fn chains_table(records: &[EpisodeRecord]) -> Table {
     header.extend(["Avg. Len.".to_string(), "n".to_string()]);
     let mut rows = Vec::new();
     for p in policies(records) {
-        for arm in ["nopg", "pg"] {
+        for arm in arms(records) {
             let (lens, errors) = chain_lengths(records, &p, arm, "full");
             if lens.is_empty() {
                 continue;
@@ -264,7 +276,7 @@ fn primitive_tables(records: &[EpisodeRecord]) -> Vec<Table> {
     let mut hist: BTreeMap<(String, String), Vec<u64>> = BTreeMap::new();
     let mut conf: BTreeMap<String, Vec<Vec<u64>>> = BTreeMap::new();
     for e in records.iter().filter(|e| !e.is_error()) {
-        let arm = if e.arm == "pg" { format!("pg/{}", e.taxonomy) } else { e.arm.clone() };
+        let arm = if e.arm == "nopg" { e.arm.clone() } else { format!("{}/{}", e.arm, e.taxonomy) };
         if let Some(h) = e.label_hist.as_ref().filter(|h| h.len() == 8) {
             let acc = hist.entry((e.suite.clone(), arm)).or_insert_with(|| vec![0; 8]);
             acc.iter_mut().zip(h).for_each(|(a, b)| *a += b);
@@ -322,10 +334,40 @@ fn overhead_table(records: &[EpisodeRecord]) -> Table {
     }
 }
 
+/// PANet's accuracy online: its argmax against the oracle's on every executed step of
+/// the oracle arm (full taxonomy), i.e. on the states a guided policy visits, which are
+/// not the experts' states its held-out accuracy was measured on.
+fn online_accuracy_table(records: &[EpisodeRecord]) -> Table {
+    let mut acc: BTreeMap<(String, String), (u64, u64)> = BTreeMap::new();
+    for e in records.iter().filter(|e| e.arm == "oracle" && e.taxonomy == "full" && !e.is_error()) {
+        let Some((panet, oracle)) = e.timeline.as_ref().and_then(|t| t.oracle.as_ref().map(|o| (&t.panet, o))) else { continue };
+        let a = acc.entry((e.suite.clone(), e.policy.clone())).or_default();
+        for (p, o) in panet.iter().zip(oracle) {
+            a.0 += u64::from(p == o);
+            a.1 += 1;
+        }
+    }
+    let rows = acc
+        .into_iter()
+        .filter(|(_, (_, n))| *n > 0)
+        .map(|((suite, policy), (k, n))| {
+            let (lo, hi) = wilson(k, n, Z95);
+            vec![suite, policy, format!("{:.1} [{:.1}, {:.1}]", 100.0 * k as f64 / n as f64, 100.0 * lo, 100.0 * hi), n.to_string()]
+        })
+        .collect();
+    Table {
+        name: "panet_online".into(),
+        title: "PANet's online accuracy: its argmax vs the oracle's on the oracle arm's steps, % [95% Wilson interval]".into(),
+        header: ["suite", "policy", "accuracy", "steps"].iter().map(|s| s.to_string()).collect(),
+        rows,
+    }
+}
+
 /// Every table the records support (empty ones are dropped).
 pub fn build_tables(records: &[EpisodeRecord]) -> Vec<Table> {
     let mut t = vec![success_table(records), chains_table(records), ablation_table(records)];
     t.extend(primitive_tables(records));
+    t.push(online_accuracy_table(records));
     t.push(overhead_table(records));
     t.retain(|t| !t.rows.is_empty());
     t

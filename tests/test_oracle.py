@@ -1,0 +1,87 @@
+"""The oracle target: the expert's intended actions from the current state, labelled by
+the core, looked ahead in a scratch env that mirrors the episode's; the episode's own env
+is never touched."""
+
+import numpy as np
+import pytest
+
+from prigo_harness import core, envs
+from prigo_harness.envs.experts import Expert
+from prigo_harness.errors import ConfigError
+from prigo_harness.policies.oracle import OraclePredictor
+from prigo_harness.vocabulary import DEFAULT_THRESHOLDS as T
+
+
+@pytest.fixture
+def pair():
+    env, scratch = envs.make("libero_goal", task=4), envs.make("libero_goal", task=4)
+    yield env, scratch
+    env.close()
+    scratch.close()
+
+
+def test_at_reset_the_oracle_labels_the_experts_own_next_actions(pair):
+    env, scratch = pair
+    obs, _ = env.reset(seed=0, options={"init_state": 2})
+    state = env.unwrapped.sim_env.sim.get_state().flatten()
+    oracle = OraclePredictor(env, scratch, horizon=16, taxonomy="full")
+    oracle.reset(obs)
+    target = oracle.predict(obs, "")
+    # The episode's env is untouched by the look-ahead...
+    assert np.array_equal(env.unwrapped.sim_env.sim.get_state().flatten(), state)
+    # ...and the expert acting in it now does what the oracle foresaw.
+    expert = Expert(env.unwrapped)
+    actions = []
+    for _ in range(16):
+        a = expert.act(obs)
+        actions.append(a)
+        obs, *_ = env.step(a)
+    want = core.hard_labels(np.array(actions, dtype=np.float64), trans=T.trans, rot=T.rot, grip=T.grip)
+    assert oracle.last_labels.tolist() == want.tolist()
+    assert np.array_equal(target.argmax(axis=1), want)
+    assert np.allclose(target.max(axis=1), 0.95 + 0.05 / 8)
+
+
+def test_flips_and_taxonomies(pair):
+    env, scratch = pair
+    obs, _ = env.reset(seed=0, options={"init_state": 0})
+    clean = OraclePredictor(env, scratch, 16, "full")
+    base = clean.predict(obs, "").argmax(axis=1)
+    flipped = OraclePredictor(env, scratch, 16, "full", flip=1.0, seed=3)
+    assert np.all(flipped.predict(obs, "").argmax(axis=1) != base)  # every position moved
+    again = OraclePredictor(env, scratch, 16, "full", flip=0.5, seed=3).predict(obs, "")
+    assert np.array_equal(again, OraclePredictor(env, scratch, 16, "full", flip=0.5, seed=3).predict(obs, ""))
+    merged = OraclePredictor(env, scratch, 16, "no_push_pull").predict(obs, "")
+    assert merged.shape == (16, 6)
+
+
+def test_bad_settings_are_config_errors(pair):
+    env, scratch = pair
+    with pytest.raises(ConfigError, match="another env"):
+        OraclePredictor(env, env, 16, "full")
+    with pytest.raises(ConfigError, match="flip"):
+        OraclePredictor(env, scratch, 16, "full", flip=1.5)
+    with pytest.raises(ConfigError, match="smoothing"):
+        OraclePredictor(env, scratch, 16, "full", smoothing=1.0)
+
+
+def test_an_oracle_arm_at_eta_0_runs_exactly_the_unguided_episodes(checkpoints, tmp_path):
+    from conftest import run_args
+
+    from prigo_harness.run.records import RECORDS, read_records
+    from prigo_harness.run.runner import main
+
+    out = tmp_path / "oracle"
+    assert main(run_args(out, checkpoints, "--workers", "1", "--arms", "nopg,pg,oracle", "--guidance", "eta=0")) == 0
+    recs = read_records(out / RECORDS)
+    by = {(r["task"], r["arm"]): r for r in recs}
+    assert len(recs) == 6 and not any("error" in r for r in recs)
+    same = ("success", "steps", "chunks", "label_hist")
+    for task in (0, 3):
+        nopg, oracle = by[(task, "nopg")], by[(task, "oracle")]
+        assert [oracle[k] for k in same] == [nopg[k] for k in same]
+        assert oracle["timeline"]["labels"] == nopg["timeline"]["labels"]
+        # The record holds the oracle's class and PANet's on every executed step.
+        assert len(oracle["timeline"]["oracle"]) == len(oracle["timeline"]["panet"]) == oracle["steps"]
+    md = (out / "tables" / "tables.md").read_text()
+    assert "| fp | w/ oracle |" in md and "McNemar p oracle vs nopg (pairs)" in md and "online accuracy" in md
