@@ -118,6 +118,9 @@ class Worker:
             stats = ChunkStats(confusion=key.arm == "pg" and key.taxonomy == "full", oracle=oracle)
             out = rollout(w, seed=key.env_seed, init_state=key.init_state, on_step=stats.add)
             rec = stats.record()
+            warnings = out.info.get("mujoco_warnings")  # MuJoCo's warnings of the episode, name -> count
+            if warnings:
+                rec["mujoco_warnings"] = {str(k): int(v) for k, v in warnings.items()}
             if key.suite == CHAIN_SUITE:
                 rec["completed"] = int(out.info["subtasks_done"])
             else:
