@@ -18,3 +18,8 @@ def poison_pg_of_task_3(worker):
         return run(key)
 
     worker.run = run_or_die
+
+
+def die_at_start(worker):
+    """Every worker dies before it is ready: a broken install, no episode to blame."""
+    os._exit(7)

@@ -51,3 +51,14 @@ def test_a_poison_episode_becomes_one_error_record_and_the_rest_run(serial_run, 
     assert "killed by SIGKILL" in e["error"]["traceback"] and "poison episode" in e["error"]["traceback"]
     good = [r for r in recs if not r.get("error")]
     assert measured(good) == measured([r for r in read_records(serial_run / RECORDS) if (r["task"], r["arm"]) != (3, "pg")])
+
+
+def test_workers_that_die_before_they_are_ready_stop_the_run_with_the_reason(checkpoints):
+    import pytest
+
+    from fault_hooks import die_at_start
+    from prigo_harness.errors import SimulationError
+
+    cfg = load("quick", suites=("libero_goal",), tasks=(0,), policies=("fp",), step_budget=8)
+    with pytest.raises(SimulationError, match="died 3 times before it was ready .exited with code 7."):
+        list(process_pool(cfg, episode_keys(cfg), 2, str(checkpoints), hook=die_at_start))

@@ -37,6 +37,10 @@ from ..worker import MAX_LOSSES, Worker, lost_record, one_thread_per_worker
 #: How many workers may die in a run before it stops (a machine that kills everything
 #: must not loop forever); per worker slot it is MAX_LOSSES per episode anyway.
 MAX_DEATHS_PER_WORKER = 10
+#: A worker that dies before it is ready (while importing or loading the models) has no
+#: episode to blame: after this many such deaths in a row the run stops and says why.
+MAX_START_FAILURES = 3
+READY = "ready"
 TAIL_LINES = 20
 
 
@@ -55,6 +59,7 @@ def _serve(conn: Connection, cfg: RunConfig, checkpoints: Optional[str], log: st
     worker = Worker(cfg, checkpoints)
     if hook is not None:
         hook(worker)
+    conn.send(READY)  # only now does the parent hand this worker an episode
     try:
         while True:
             key = conn.recv()
@@ -75,6 +80,8 @@ class _Slot:
     log: Path
     key: Optional[EpisodeKey] = None
     deaths: int = 0
+    ready: bool = False
+    start_failures: int = 0
 
 
 @dataclass
@@ -86,13 +93,13 @@ class _Pool:
     slots: List[_Slot] = field(default_factory=list)
     ctx: Any = field(default_factory=lambda: mp.get_context("spawn"))
 
-    def start(self, index: int, deaths: int = 0) -> _Slot:
+    def start(self, index: int, deaths: int = 0, start_failures: int = 0) -> _Slot:
         parent, child = self.ctx.Pipe()
         log = self.logs / f"worker-{index}.log"
         proc = self.ctx.Process(target=_serve, args=(child, self.cfg, self.checkpoints, str(log), self.hook), daemon=True)
         proc.start()
         child.close()
-        return _Slot(index, proc, parent, log, deaths=deaths)
+        return _Slot(index, proc, parent, log, deaths=deaths, start_failures=start_failures)
 
     def close(self) -> None:
         for s in self.slots:
@@ -139,32 +146,42 @@ def process_pool(
     """Records of ``keys`` as they finish, from ``workers`` healing worker processes.
 
     ``hook`` (a picklable module-level function) runs in each worker on its fresh
-    Worker: tests use it to inject faults. Raises SimulationError only when workers keep
-    dying without finishing anything (:data:`MAX_DEATHS_PER_WORKER` per slot)."""
+    Worker: tests use it to inject faults. Raises SimulationError when workers keep dying
+    (:data:`MAX_DEATHS_PER_WORKER` per slot), or die :data:`MAX_START_FAILURES` times in a
+    row before they are ready (a broken install: no episode is to blame)."""
     queue: Deque[EpisodeKey] = deque(keys)
     losses: Dict[EpisodeKey, int] = {}
     pool = _Pool(cfg, checkpoints, hook, _log_dir())
     pool.slots = [pool.start(i) for i in range(min(workers, len(keys)) or 1)]
     remaining = len(keys)
     try:
-        for s in pool.slots:
-            _feed(s, queue)
         while remaining:
             ready = wait([s.conn for s in pool.slots] + [s.proc.sentinel for s in pool.slots])
             for s in list(pool.slots):
-                if s.conn in ready and s.key is not None:
+                if s.conn in ready and s.proc.is_alive() or s.conn.poll():
                     try:
-                        rec = s.conn.recv()
+                        msg = s.conn.recv()
                     except (EOFError, OSError):
-                        rec = None  # it died while answering: handled below as a death
-                    if rec is not None:
+                        msg = None  # it died while answering: handled below as a death
+                    if msg == READY:
+                        s.ready, s.start_failures = True, 0
+                        _feed(s, queue)
+                        continue
+                    if msg is not None and s.key is not None:
                         s.key = None
                         remaining -= 1
-                        yield rec
+                        yield msg
                         _feed(s, queue)
                         continue
                 if s.proc.sentinel in ready or (s.conn in ready and not s.proc.is_alive()):
                     s.proc.join()
+                    if not s.ready:
+                        if s.start_failures + 1 >= MAX_START_FAILURES:
+                            raise SimulationError(
+                                f"worker {s.index} died {s.start_failures + 1} times before it was ready ({_cause(s)}); "
+                                f"its last lines ({s.log}):\n{_tail(s.log)}")
+                        pool.slots[pool.slots.index(s)] = pool.start(s.index, s.deaths, s.start_failures + 1)
+                        continue
                     lost = s.key
                     if lost is not None:
                         losses[lost] = losses.get(lost, 0) + 1
@@ -175,9 +192,7 @@ def process_pool(
                             queue.appendleft(lost)  # first in line again, on a fresh worker
                     if s.deaths + 1 > MAX_DEATHS_PER_WORKER:
                         raise SimulationError(f"worker {s.index} died {s.deaths + 1} times ({_cause(s)}); last lines:\n{_tail(s.log)}")
-                    fresh = pool.start(s.index, s.deaths + 1)
-                    pool.slots[pool.slots.index(s)] = fresh
-                    _feed(fresh, queue)
+                    pool.slots[pool.slots.index(s)] = pool.start(s.index, s.deaths + 1)
     finally:
         pool.close()
 
