@@ -23,19 +23,22 @@ class Expert(Skills):
         env: the unwrapped :class:`~prigo_harness.envs.gym_env.SuiteEnv` (or chain env).
         noise: standard deviation of Gaussian noise on the arm actions (0 = deterministic).
         seed: seed of the noise.
-        recover: decide the stage again when the running stage's precondition breaks (a
-            carried object slipped out of the hand) or the plan ran out undone. ``None``:
-            only for an expert that takes over mid-episode (its first action comes after
-            steps of the episode). Started at a reset it runs the plan through as the
-            experts always did: a recovery there would turn failed demo attempts (which the
-            demo writer retries from the next init state) into different demos.
+        takeover: whether the expert takes over an episode under way (``None``: whether its
+            first action comes after steps of the episode, or of a chain). Then it goes on
+            from what the hand is doing (:meth:`engaged`), works from a hand left anyhow
+            (a pick follows a moving object, closed fingers open fully before a descent,
+            the wrist is kept in range) and decides its stage again when the running stage's
+            precondition breaks (a carried object slipped out of the hand) or the plan ran
+            out undone. Started at a reset it runs the phases the experts always ran, so
+            the demos stay the same: a recovery would turn a failed demo attempt (which
+            the demo writer retries from the next init state) into a different demo.
     """
 
-    def __init__(self, env: Any, noise: float = 0.0, seed: int | None = None, recover: bool | None = None) -> None:
+    def __init__(self, env: Any, noise: float = 0.0, seed: int | None = None, takeover: bool | None = None) -> None:
         self.env = env
         self.noise = float(noise)
         self.rng = np.random.default_rng(seed)
-        self.recover = recover
+        self.takeover = takeover
         self.grip = OPEN
         self._plan: tuple[tuple[Any, ...], ...] | None = None
         self._gen: Gen | None = None
@@ -49,19 +52,19 @@ class Expert(Skills):
             # The state is read at the first action, not at construction: rollout() makes
             # the expert before it resets the env.
             self.grip = CLOSE if S.hand_closing(self.sim) else OPEN
-            if self.recover is None:
-                self.recover = self.env.steps > 0 or getattr(self.env, "subtask_index", 0) > 0
+            if self.takeover is None:
+                self.takeover = self.env.steps > 0 or getattr(self.env, "subtask_index", 0) > 0
         if plan is not self._plan:
             # The first plan is taken over from the state as it is; a chain's next one
             # starts where this expert's last subtask left the hand.
             self._gen = self._run(plan, fresh=self._plan is None)
             self._plan = plan
-        elif self.recover and self._watch is not None and not self._watch():
+        elif self.takeover and self._watch is not None and not self._watch():
             self._gen = self._run(plan, fresh=True)  # the object slipped out of the hand
         a = next(self._gen, None)
         if a is None:
             self._idle += 1
-            if self.recover and self._idle > SETTLE and not all(S.step_done(self.env, s) for s in plan):
+            if self.takeover and self._idle > SETTLE and not all(S.step_done(self.env, s) for s in plan):
                 # The plan ran out but the scene says it is not done (a block set down
                 # beside the plate): decide again from the state.
                 self._gen = self._run(plan, fresh=True)
@@ -87,9 +90,10 @@ class Expert(Skills):
         """The plan from the first step whose effect does not hold.
 
         Before it the hand lets go of what it holds and rises clear (:meth:`put_down`,
-        :meth:`clear`), unless the step goes on from what the hand does (``fresh`` only: in
-        a chain the oracle ends a subtask mid-skill, and what the hand holds then, a lifted
-        or half-rotated block or the sliding door's post, belongs to the last subtask).
+        :meth:`clear`), unless the step goes on from what the hand does: only for a
+        ``fresh`` plan (the first, or one decided again) of an expert that takes over. In a
+        chain the oracle ends a subtask mid-skill, and what the hand holds then, a lifted or
+        half-rotated block or the sliding door's post, belongs to the last subtask.
         """
         self._watch = None
         self._idle = 0
@@ -103,8 +107,10 @@ class Expert(Skills):
             cont = False
             if first:
                 # Only the step taken over measures what was done before it (Skills._done).
-                self._fresh = fresh
-                cont = fresh and self.engaged(step)
+                self._fresh = fresh and bool(self.takeover)
+                cont = self._fresh and self.engaged(step)
+                if self._fresh and (not cont or step[0] in ("pick_place", "lift")):
+                    yield from self.upright()
                 if not cont:
                     yield from self.put_down()
                     yield from self.clear()
@@ -151,5 +157,7 @@ class Expert(Skills):
         top = np.r_[eef[:2], max(eef[2], TABLE_TOP[2] + CLEAR_Z)]
         if eef[2] < top[2] - 0.01:
             yield from self.move(top, self._eef_yaw(), FAST, tol=0.02, max_steps=30)
-        if abs(self._eef_yaw()) > 0.1:
+        # Taken over, the hand keeps its heading: each move turns back to 0 first only where
+        # the short way to its heading would run the wrist out of range (Motion.move).
+        if abs(self._eef_yaw()) > 0.1 and not self._fresh:
             yield from self.move(top, 0.0, FAST, tol=0.02, max_steps=30)

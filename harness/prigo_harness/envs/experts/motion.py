@@ -31,6 +31,7 @@ FLOOR = 0.008  # thickness of the plate, the basket's and the drawer's floors (m
 HAND_HALF = (0.105, 0.045)
 HAND_Z = (0.022, 0.127)
 ROOF_CLEAR = 0.035  # a drawer place point stays this far in front of the cabinet's roof (m)
+WRIST_RANGE = 2.9 - 0.4  # the Panda's last joint's limits (+-2.9 rad), less a margin
 
 Action = np.ndarray
 Gen = Iterator[Action]
@@ -60,10 +61,12 @@ def quarter(yaw: float) -> float:
 
 class Motion:
     """Phases on the unwrapped env ``env``; :attr:`grip` is the gripper command the phases
-    send (set by :meth:`gripper`, kept by :meth:`move`)."""
+    send (set by :meth:`gripper`, kept by :meth:`move`). :attr:`_fresh`: the phases run in
+    a step taken over from a state the expert did not produce (the hand may be turned anyhow)."""
 
     env: Any
     grip: float
+    _fresh: bool = False
 
     @property
     def sim(self) -> SceneEnv:
@@ -81,16 +84,48 @@ class Motion:
         return a, float(np.linalg.norm(pos_err)), float(np.linalg.norm(r_err))
 
     def move(
-        self, target: np.ndarray | Callable[[], np.ndarray], yaw: float, speed: float = FAST,
+        self, target: np.ndarray | Callable[[], np.ndarray], yaw: float | Callable[[], float], speed: float = FAST,
         tol: float = 0.01, max_steps: int = 80,
     ) -> Gen:
-        """Tracks ``target`` (a point or a function of the state) at heading ``yaw``."""
+        """Tracks ``target`` at heading ``yaw`` (each a value or a function of the state)."""
+        if self._fresh and not self._wrist_ok(yaw() if callable(yaw) else yaw):
+            # The controller turns the short way, which from a hand a policy left turned far
+            # can run the wrist into its limit; the way back to heading 0 cannot.
+            yield from self.move(self.sim.eef_pos(), 0.0, FAST, tol=0.05, max_steps=40)
         for _ in range(max_steps):
             goal = target() if callable(target) else target
-            a, dp, dr = self._command(np.asarray(goal, dtype=float), yaw, speed)
+            a, dp, dr = self._command(np.asarray(goal, dtype=float), yaw() if callable(yaw) else yaw, speed)
             if dp < tol and dr < 0.05:
                 return
             yield a
+
+    def _wrist_ok(self, yaw: float) -> bool:
+        """Whether turning the short way to heading ``yaw`` keeps the last joint in range (it
+        turns against the hand's heading)."""
+        q7 = self.sim.sim.data.qpos[self.sim.robots[0]._ref_joint_pos_indexes[-1]]
+        return bool(abs(q7 - wrap(yaw - self._eef_yaw())) < WRIST_RANGE)
+
+    def upright(self) -> Gen:
+        """Turns a tilted hand (as a policy may leave it) back to pointing down at its
+        heading, holding its position: tracking a position and a large tilt at once, the
+        controller can drive the hand away from both (an arm stretched low over the table)."""
+        hold, yaw = self.sim.eef_pos(), self._eef_yaw()
+        if self._command(hold, yaw, SLOW)[2] < 0.15:
+            return
+        for _ in range(30):
+            a, _, dr = self._command(hold, yaw, SLOW)
+            if dr < 0.05:
+                return
+            a[:3] = 0.0
+            yield a
+
+    def open_fingers(self, yaw: float) -> Gen:
+        """Holds the pose until the fingers' command has run fully open (at most 10 steps)."""
+        hold = self.sim.eef_pos()
+        for _ in range(10):
+            if np.ravel(self.sim.robots[0].gripper["right"].current_action)[-1] <= -1.0 + 1e-9:
+                return
+            yield self._command(hold, yaw, SLOW)[0]
 
     def gripper(self, g: float, steps: int = 8) -> Gen:
         """Switches the gripper and holds the pose while the fingers move."""

@@ -7,11 +7,12 @@
 
 Every skill takes ``cont``: the hand is already at work on the step (:meth:`Skills.engaged`:
 it holds the object, grips the knob or the door's post, hooks the drawer's handle, rests
-behind the block to push), so the skill skips the approach and goes on from there. When the
-plan is taken over (:attr:`Skills._fresh`), amounts (a push's distance, a turn's angle, a
-slide) are what is left of the plan's after what the state shows done since the start
-snapshot; otherwise, and below a small deadband, they are the plan's own, to the bit, so an
-expert started at a reset acts as the phase machine always did.
+behind the block to push), so the skill skips the approach and goes on from there. In a
+step taken over mid-episode (:attr:`~.motion.Motion._fresh`), amounts (a push's distance,
+a turn's angle, a slide) are what is left of the plan's after what the state shows done
+since the start snapshot, and a pick follows its object; otherwise (and below a small
+deadband) they are the plan's own, to the bit, so an expert started at a reset acts as the
+phase machine always did.
 """
 
 from __future__ import annotations
@@ -29,9 +30,9 @@ SLIP = 0.05  # a carried object that has moved this far relative to the hand has
 
 
 class Skills(Motion):
-    """The skills; :attr:`_fresh` and :attr:`_watch` belong to the expert running them."""
+    """The skills; :attr:`_fresh` (:class:`~.motion.Motion`) and :attr:`_watch` belong to
+    the expert running them."""
 
-    _fresh: bool = False  # this step is taken over from a state the expert did not produce
     _watch: Optional[Callable[[], bool]] = None  # the running stage's precondition
 
     # ------------------------------------------------------------ state
@@ -40,9 +41,6 @@ class Skills(Motion):
         start snapshot); 0 for a step the expert starts itself (a chain's new subtask has
         done nothing yet: its oracle's snapshot is now) and within the state's noise."""
         return value if self._fresh and abs(value) > deadband else 0.0
-
-    def _near(self, p: np.ndarray) -> bool:
-        return bool(np.linalg.norm(self.sim.eef_pos() - p) < ENGAGED_TOL)
 
     def _hook(self, cabinet: str) -> np.ndarray:
         """Behind the drawer's handle bar, where the closed fingers pull from."""
@@ -68,10 +66,11 @@ class Skills(Motion):
             return False
         if name in ("turn", "slide"):
             return S.grasped(self.sim, obj)
-        if name == "open_drawer":
-            return self._near(self._hook(obj))
-        if name == "close_drawer":
-            return self._near(self._close_start(obj))
+        if name in ("open_drawer", "close_drawer"):
+            # Pulling, the fingers rest 1.7 cm behind the handle's bar; pushing, in front of it.
+            d = self.sim.eef_pos() - self.sim.site(obj, "handle_site")
+            x = (0.005, 0.05) if name == "open_drawer" else (-0.06, -0.01)
+            return bool(x[0] < d[0] < x[1] and abs(d[1]) < 0.04 and -0.01 < d[2] < 0.025)
         if name == "push":
             # Anywhere between the start point and the object's side, at push height.
             u, start = self._push_line(obj, step[2], step[3])
@@ -96,6 +95,9 @@ class Skills(Motion):
     # ------------------------------------------------------------ poses
     def _grasp_pose(self, obj: str) -> tuple[np.ndarray, float]:
         k = self.sim.kinds[obj]
+        lying = S.lying_grasp(self.sim, obj) if k.grasp in ("box", "bar", "centre") else None
+        if lying is not None:  # knocked over (never at a reset): the poses below assume it upright
+            return lying[0], finger_yaw(lying[1])
         p = self.sim.pos(obj)
         if k.grasp == "rim":
             # The wall point on the side facing the table's centre line, fingers across the wall.
@@ -126,14 +128,27 @@ class Skills(Motion):
 
     # ------------------------------------------------------------ skills
     def skill_pick(self, obj: str, lift: float = 0.12) -> Gen:
+        if self._fresh:
+            yield from self._pick_tracking(obj, lift)
+            return
         g, yaw = self._grasp_pose(obj)
-        # Fingers a taken-over hand left closed open fully before the descent; at a reset
-        # (and in a chain, where the approach is long) one step starts them opening.
-        yield from self.gripper(OPEN, 10 if self._fresh and S.hand_closing(self.sim) else 1)
+        yield from self.gripper(OPEN, 1)
         yield from self.move(g + [0, 0, 0.10], yaw, FAST, tol=0.02)
         yield from self.move(g, yaw, SLOW, tol=0.006, max_steps=40)
         yield from self.gripper(CLOSE, 10)
         yield from self.move(g + [0, 0, lift], yaw, SLOW, tol=0.02, max_steps=40)
+
+    def _pick_tracking(self, obj: str, lift: float) -> Gen:
+        """A pick of an object a policy may have left moving (a rolling ball, a bottle still
+        falling over): the approach follows its grasp pose, and the fingers a policy left
+        closed open fully before the descent."""
+        pose = lambda: self._grasp_pose(obj)  # noqa: E731
+        yield from self.gripper(OPEN, 1)
+        yield from self.move(lambda: pose()[0] + [0, 0, 0.10], lambda: pose()[1], FAST, tol=0.02)
+        yield from self.open_fingers(pose()[1])
+        yield from self.move(lambda: pose()[0], lambda: pose()[1], SLOW, tol=0.006, max_steps=40)
+        yield from self.gripper(CLOSE, 10)
+        yield from self.move(self.sim.eef_pos() + [0, 0, lift], self._eef_yaw(), SLOW, tol=0.02, max_steps=40)
 
     def skill_pick_place(self, obj: str, target: str, dx: float = 0.0, dy: float = 0.0, cont: bool = False) -> Gen:
         if not cont:
@@ -178,8 +193,10 @@ class Skills(Motion):
             return
         g, yaw = self._grasp_pose(obj)
         yaw = finger_yaw(yaw, turn)
-        yield from self.gripper(OPEN, 10 if self._fresh and S.hand_closing(self.sim) else 1)
+        yield from self.gripper(OPEN, 1)
         yield from self.move(g + [0, 0, 0.10], yaw, FAST, tol=0.02)
+        if self._fresh:  # fingers a policy left closed open fully before the descent
+            yield from self.open_fingers(yaw)
         yield from self.move(g, yaw, SLOW, tol=0.006, max_steps=40)
         yield from self.gripper(CLOSE, 10)
         yield from self.move(g + [0, 0, 0.02], yaw, SLOW, tol=0.01, max_steps=20)

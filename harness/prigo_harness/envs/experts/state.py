@@ -15,6 +15,8 @@ import numpy as np
 from .. import predicates as P
 from ..scene import TABLE_SIZE, TABLE_TOP, SceneEnv
 
+TIPPED = 0.785  # an object tilted past 45 degrees lies on its side
+
 
 def hand_closing(sim: SceneEnv) -> bool:
     """Whether the gripper is commanded closed. robosuite's Panda gripper integrates the
@@ -78,13 +80,57 @@ def step_done(env: Any, step: Sequence[Any]) -> bool:
 
 
 def off_table(sim: SceneEnv, name: str) -> bool:
-    """A free object fallen below the table top or beyond its edges (nothing can fetch it)."""
+    """A free object fallen off the table: its centre below the table top (an object lying
+    on the table keeps its centre above it, whichever way it lies) or beyond its edges."""
     p = sim.pos(name)
     beyond = abs(p[0] - TABLE_TOP[0]) > TABLE_SIZE[0] / 2 or abs(p[1] - TABLE_TOP[1]) > TABLE_SIZE[1] / 2
-    return bool(beyond or lifted_off(sim, name) < -0.01)
+    return bool(beyond or p[2] < TABLE_TOP[2] - 0.01)
 
 
 def tilt(sim: SceneEnv, name: str) -> float:
-    """Angle between an object's z axis and the world's (rad): a tipped-over container."""
+    """Angle between an object's z axis and the world's (rad)."""
     w, x, y, z = sim.quat(name)
     return float(np.arccos(np.clip(1 - 2 * (x * x + y * y), -1.0, 1.0)))
+
+
+def tipped(sim: SceneEnv, name: str) -> bool:
+    """An object lying on its side: tilted past 45 degrees and not the same all round (a
+    ball or a cube lies the same on any side)."""
+    if tilt(sim, name) <= TIPPED:
+        return False
+    half = box_frame(sim, name)[1]
+    return bool(half.max() - half.min() > 0.005)
+
+
+def box_frame(sim: SceneEnv, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An object's bounding box in its own axes: world centre, half-extents, axes (columns)."""
+    m, d = sim.sim.model, sim.sim.data
+    bid = sim.body_ids[name]
+    R = d.xmat[bid].reshape(3, 3)
+    pts = []
+    for g in range(m.ngeom):
+        if m.geom_bodyid[g] != bid or not m.geom_contype[g]:
+            continue
+        c, h, G = m.geom_aabb[g][:3], m.geom_aabb[g][3:], d.geom_xmat[g].reshape(3, 3)
+        for s in np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T:
+            pts.append(R.T @ (d.geom_xpos[g] + G @ (c + s * h) - d.xpos[bid]))
+    pts = np.array(pts)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    return d.xpos[bid] + R @ ((lo + hi) / 2), (hi - lo) / 2, R
+
+
+def lying_grasp(sim: SceneEnv, name: str) -> tuple[np.ndarray, float] | None:
+    """A grasp from above of an object tilted past 45 degrees: at its box's centre, the
+    fingers closing across the narrower of its two horizontal sides (a lying tower, bottle
+    or carton; a cube on another face); ``None`` for one standing upright, or a ball."""
+    if tilt(sim, name) <= TIPPED:
+        return None
+    centre, half, R = box_frame(sim, name)
+    if half.max() - half.min() < 0.005 and sim.kinds[name].grasp == "centre":
+        return None
+    up = int(np.argmax(np.abs(R[2])))
+    side = [i for i in range(3) if i != up]
+    a = R[:2, min(side, key=lambda i: half[i])]
+    g = centre.copy()
+    g[2] = max(g[2], TABLE_TOP[2] + 0.015)
+    return g, float(np.arctan2(-a[0], a[1]))

@@ -36,7 +36,6 @@ from ...rollout import Transition, rollout
 from . import state as S
 from .expert import Expert
 
-TIPPED = 0.785  # a plate, basket or bowl to place on or into tilted past 45 degrees is tipped over
 CONTAINERS = ("plate", "basket", "bowl")
 OUTCOMES = ("policy", "impossible", "success", "failure")
 
@@ -89,14 +88,14 @@ def impossible(env: Any) -> str:
     for n in named_objects(env):
         if S.off_table(sim, n):
             return f"{n} off the table"
-        if sim.kind_of[n] in CONTAINERS and S.tilt(sim, n) > TIPPED:
+        if sim.kind_of[n] in CONTAINERS and S.tipped(sim, n):
             return f"{n} tipped over"
     return ""
 
 
 def _tipped(env: Any) -> str:
     sim = env.sim_env
-    return ", ".join(f"{n} tipped over" for n in named_objects(env) if S.tilt(sim, n) > TIPPED)
+    return ", ".join(f"{n} tipped over" for n in named_objects(env) if S.tipped(sim, n))
 
 
 def takeover(env: gym.Env, policy: Any, k: int, seed: int, init_state: int, n_action_steps: int = 8) -> Takeover:
