@@ -89,21 +89,21 @@ def _seed(suite: str, task: int, init: int, chain: Optional[int], policy: str) -
 
 
 def run_takeover(job: tuple[str, int, int, tuple[int, ...], str, str]) -> list[tuple]:
-    """Takeovers of one task (or, for chains, of chain ``task``) at each k: rows of
-    (suite, task name, k, init state or chain, outcome, reason, subtasks before)."""
+    """Takeovers of one task (or, for chains, of chain ``task``) at each k: rows of (suite,
+    task name (chains: the subtask taken over), k, init state or chain, outcome, reason,
+    subtasks before)."""
     suite, task, states, ks, variant, policy = job
     from .. import envs
     from ..envs.experts.takeover import takeover
 
     chain = suite == CHAIN_SUITE
     env = envs.make(suite, chain=task, variant=variant) if chain else envs.make(suite, task, variant=variant)
-    name = "chain" if chain else env.unwrapped.task_spec.name
     rows = []
     # The benchmark runs chains from init state 0 (EpisodeKey).
     for init in [0] if chain else range(states):
         for k in ks:
             r = takeover(env, _policy(suite, policy), k, _seed(suite, 0 if chain else task, init, task if chain else None, policy), init)
-            rows.append((suite, name, k, task if chain else init, r.outcome, r.reason, r.subtasks_before))
+            rows.append((suite, r.task, k, task if chain else init, r.outcome, r.reason, r.subtasks_before))
     env.close()
     return rows
 

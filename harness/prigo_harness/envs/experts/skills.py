@@ -27,6 +27,7 @@ from .motion import CARRY_Z, CLOSE, FAST, FLOOR, OPEN, ROOF_CLEAR, SLOW, Gen, Mo
 
 ENGAGED_TOL = 0.02  # the hand counts as at a skill's working pose within this distance (m)
 SLIP = 0.05  # a carried object that has moved this far relative to the hand has slipped out (m)
+LEAD = 0.3  # a moving object is grasped where it will be this much later (s): the fingers' closing
 
 
 class Skills(Motion):
@@ -140,15 +141,32 @@ class Skills(Motion):
 
     def _pick_tracking(self, obj: str, lift: float) -> Gen:
         """A pick of an object a policy may have left moving (a rolling ball, a bottle still
-        falling over): the approach follows its grasp pose, and the fingers a policy left
-        closed open fully before the descent."""
-        pose = lambda: self._grasp_pose(obj)  # noqa: E731
+        falling over): the approach follows its grasp pose, led by its velocity over the
+        fingers' closing time; the heading is the one of the grasp's symmetric headings
+        nearest the hand's (turning costs about 30 steps per radian); fingers a policy
+        left closed open fully before the descent."""
+        period = {"box": np.pi / 2, "centre": None}.get(self.sim.kinds[obj].grasp, np.pi)
+        adr = self.sim.free_qvel[obj]
+
+        def pose() -> tuple[np.ndarray, float]:
+            g, yaw = self._grasp_pose(obj)
+            v = np.array(self.sim.sim.data.qvel[adr: adr + 3])
+            lying = S.lying_grasp(self.sim, obj) is not None  # across its narrow side: period pi
+            return g + np.r_[v[:2], 0.0] * LEAD, self._toward_hand(yaw, np.pi if lying else period)
+
         yield from self.gripper(OPEN, 1)
         yield from self.move(lambda: pose()[0] + [0, 0, 0.10], lambda: pose()[1], FAST, tol=0.02)
         yield from self.open_fingers(pose()[1])
         yield from self.move(lambda: pose()[0], lambda: pose()[1], SLOW, tol=0.006, max_steps=40)
         yield from self.gripper(CLOSE, 10)
         yield from self.move(self.sim.eef_pos() + [0, 0, lift], self._eef_yaw(), SLOW, tol=0.02, max_steps=40)
+
+    def _toward_hand(self, yaw: float, period: float | None) -> float:
+        """The heading equivalent to ``yaw`` under a grasp's symmetry (``period``; ``None``:
+        any heading) nearest the hand's, where the wrist can turn to it."""
+        cur = self._eef_yaw()
+        c = cur if period is None else yaw + period * round(wrap(cur - yaw) / period)
+        return c if self._wrist_ok(c) else yaw
 
     def skill_pick_place(self, obj: str, target: str, dx: float = 0.0, dy: float = 0.0, cont: bool = False) -> Gen:
         if not cont:

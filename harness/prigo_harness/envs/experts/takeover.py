@@ -8,7 +8,8 @@ episode's seed and init state); the expert phase goes on with the same env throu
 
 - ``policy``: the policy succeeded before step ``k`` (the env terminated; chains: the
   whole chain);
-- ``impossible``: the policy made the task impossible (:func:`impossible` names why);
+- ``impossible``: the policy made the task impossible (:func:`impossible` names why, or
+  its steps broke the simulation);
 - ``success`` / ``failure``: the expert's outcome within the remaining budget (chains: of
   the subtask current at step ``k``).
 
@@ -53,6 +54,8 @@ class Takeover:
     """Why it is impossible, or what a failed expert left (e.g. a tipped-over object)."""
     subtasks_before: int = 0
     """Chains: subtasks the policy completed before the takeover."""
+    task: str = ""
+    """The task taken over (chains: the subtask current at step ``k``)."""
 
 
 class Resume(gym.Wrapper):
@@ -81,9 +84,10 @@ def named_objects(env: Any) -> list[str]:
 
 
 def impossible(env: Any) -> str:
-    """Why the plan can no longer be carried out ('' if it can): an object it names fell
-    off the table (below the table top or beyond its edges), or a plate, basket or bowl it
-    names is tipped over (a bowl to carry too: its rim grasp assumes it upright)."""
+    """Why the task can no longer be achieved ('' if it can): an object its plan names
+    fell off the table (its centre below the table top, or beyond the table's edges), or a
+    plate, basket or bowl it names is tipped over (a bowl to carry too: its rim grasp
+    assumes it upright)."""
     sim = env.sim_env
     for n in named_objects(env):
         if S.off_table(sim, n):
@@ -113,16 +117,20 @@ def takeover(env: gym.Env, policy: Any, k: int, seed: int, init_state: int, n_ac
         last["obs"], last["info"] = t.next_obs, t.info
         last["steps"] += len(t.info["executed_actions"])  # a chunk stops early at the episode's end
 
-    out = rollout(w, seed=seed, init_state=init_state, max_steps=-(-k // n_action_steps), on_step=keep)
+    try:
+        out = rollout(w, seed=seed, init_state=init_state, max_steps=-(-k // n_action_steps), on_step=keep)
+    except SimulationError as e:  # the policy broke the physics: nothing left to take over
+        return Takeover("impossible", last["steps"], raw.steps, f"simulation error: {e}")
     policy_steps, before = last["steps"], int(raw.subtask_index) if chain else 0
+    task = raw.current.name if chain else raw.task_spec.name
     if out.terminated:
-        return Takeover("policy", policy_steps, raw.steps, subtasks_before=before)
+        return Takeover("policy", policy_steps, raw.steps, "", before, task)
     why = impossible(raw)
     if why:
-        return Takeover("impossible", policy_steps, raw.steps, why, before)
+        return Takeover("impossible", policy_steps, raw.steps, why, before, task)
     try:
         res = rollout(Resume(env, last["obs"], last["info"], until_reward=chain), Expert(raw), seed=None)
     except SimulationError as e:  # the expert's motion broke the physics: its failure
-        return Takeover("failure", policy_steps, raw.steps, f"simulation error: {e}", before)
+        return Takeover("failure", policy_steps, raw.steps, f"simulation error: {e}", before, task)
     ok = res.reward > 0 if chain else res.success
-    return Takeover("success" if ok else "failure", policy_steps, raw.steps, "" if ok else _tipped(raw), before)
+    return Takeover("success" if ok else "failure", policy_steps, raw.steps, "" if ok else _tipped(raw), before, task)
