@@ -85,3 +85,28 @@ def test_an_oracle_arm_at_eta_0_runs_exactly_the_unguided_episodes(checkpoints, 
         assert len(oracle["timeline"]["oracle"]) == len(oracle["timeline"]["panet"]) == oracle["steps"]
     md = (out / "tables" / "tables.md").read_text()
     assert "| fp | w/ oracle |" in md and "McNemar p oracle vs nopg (pairs)" in md and "online accuracy" in md
+
+
+def test_mid_episode_the_oracle_takes_over_where_the_episode_is():
+    # "open the top drawer": approach, grasp the handle, pull; 60 steps in it is under way.
+    env, scratch = envs.make("libero_goal", task=0), envs.make("libero_goal", task=0)
+    obs, _ = env.reset(seed=0, options={"init_state": 1})
+    expert = Expert(env.unwrapped)
+    for _ in range(60):  # the expert itself brings the scene half way
+        obs, _, terminated, _, _ = env.step(expert.act(obs))
+        assert not terminated
+    oracle = OraclePredictor(env, scratch, 16, "full")
+    oracle.predict(obs, "")
+    assert scratch.unwrapped.steps == env.unwrapped.steps == 60
+    # A fresh expert taking over there acts like the one that got there (no restart from the top).
+    labels = oracle.last_labels.tolist()
+    actions = []
+    for _ in range(16):
+        a = expert.act(obs)
+        actions.append(a)
+        obs, *_ = env.step(a)
+    going_on = core.hard_labels(np.array(actions, dtype=np.float64), trans=T.trans, rot=T.rot, grip=T.grip).tolist()
+    agree = sum(a == b for a, b in zip(labels, going_on))
+    env.close()
+    scratch.close()
+    assert agree >= 12, (labels, going_on)

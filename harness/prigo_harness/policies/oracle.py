@@ -47,7 +47,10 @@ def copy_sim_state(src: Any, dst: Any) -> None:
     b.sim.data.qacc_warmstart[:] = a.sim.data.qacc_warmstart
     b.sim.forward()
     b.robots[0].gripper["right"].current_action = np.array(a.robots[0].gripper["right"].current_action)
-    for attr in ("subtask_index", "chain_index"):  # a chain's current subtask decides the plan
+    # The episode's progress: a chain's current subtask decides the plan, and the steps
+    # taken tell a fresh expert to take over rather than start the plan from its top.
+    dst.steps = src.steps
+    for attr in ("subtask_index", "chain_index"):
         if hasattr(src, attr):
             setattr(dst, attr, getattr(src, attr))
     dst.latches = type(src.latches)(**vars(src.latches))
