@@ -43,14 +43,49 @@ def test_demo_labels_from_core(tmp_path):
     with h5py.File(path, "r") as f:
         labels = f["data/demo_0/labels"][:]
         actions = f["data/demo_0/actions"][:]
+        intended = f["data/demo_0/intended_actions"][:]
         thresholds = json.loads(f["data"].attrs["label_thresholds"])
         assert json.loads(f["data"].attrs["labels_taxonomy"]) == list(CLASS_NAMES)
+        assert f["data"].attrs["labels_from"] == "intended"
+        noise = float(f["data/demo_0"].attrs["noise"])
     assert thresholds == DEFAULT_THRESHOLDS._asdict()
-    # The stored labels are Eq. 2 of the stored actions (the gripper's +1 closes).
-    expected = core.hard_labels(actions.astype(np.float64), **thresholds, gripper="close_positive")
+    # The executed actions are the intended ones plus the arm noise (the gripper is not noised).
+    assert intended.shape == actions.shape and noise > 0
+    arm = actions[:, :6] - intended[:, :6]
+    assert 0.5 * noise < arm.std() < 1.5 * noise and np.array_equal(actions[:, 6], intended[:, 6])
+    # The stored labels are Eq. 2 of the intended actions (the gripper's +1 closes).
+    expected = core.hard_labels(intended.astype(np.float64), **thresholds, gripper="close_positive")
     assert labels.dtype == np.uint8 and labels.tolist() == expected.tolist()
     # Pressing the button is mostly a forward move: push is the commonest label.
     assert np.bincount(labels, minlength=8).argmax() == CLASS_NAMES.index("push")
+
+
+def test_labels_from_executed_and_read_back(tmp_path):
+    pytest.importorskip("prigo_harness._core")
+    from prigo_harness import core
+    from prigo_harness.errors import ConfigError
+    from prigo_harness.training.train import read_demos
+    from prigo_harness.vocabulary import DEFAULT_THRESHOLDS
+
+    path = write(tmp_path, "--labels-from", "executed")
+    with h5py.File(path, "r") as f:
+        assert f["data"].attrs["labels_from"] == "executed"
+        labels = f["data/demo_0/labels"][:]
+        actions = f["data/demo_0/actions"][:]
+    expected = core.hard_labels(actions.astype(np.float64), **DEFAULT_THRESHOLDS._asdict(), gripper="close_positive")
+    assert labels.tolist() == expected.tolist()
+    # The reader follows the file's attribute unless told otherwise.
+    d = read_demos(path)
+    assert d.labels_from == "executed" and np.array_equal(d.label_actions, d.actions)
+    d = read_demos(path, labels_from="intended")
+    assert d.labels_from == "intended" and not np.array_equal(d.label_actions, d.actions)
+    with pytest.raises(ConfigError, match="label source"):
+        read_demos(path, labels_from="noisy")
+    # A file written before intended actions were recorded cannot give intended labels.
+    with h5py.File(path, "a") as f:
+        del f["data/demo_0/intended_actions"]
+    with pytest.raises(ConfigError, match="no intended_actions"):
+        read_demos(path, labels_from="intended")
 
 
 def test_bad_arguments_raise_config_error(tmp_path):

@@ -44,6 +44,10 @@ ABLATION_TAXONOMIES = TAXONOMIES[1:]
 #: The eight primitive classes of the full taxonomy, by id (Eq. 2).
 CLASS_NAMES: tuple[str, ...] = tuple(_core.class_names("full"))
 
+#: Which action the demos' hard labels (and so the PANets) come from: the expert's
+#: intended action, before its exploration noise (the default), or the executed one.
+LABEL_SOURCES = ("intended", "executed")
+
 #: Physics stepping of the envs: the control step in the Rust core or robosuite's own
 #: Python controller; ``auto`` (envs only) picks native wherever it is supported.
 STEPPINGS = ("native", "robosuite")

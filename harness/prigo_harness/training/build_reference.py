@@ -50,6 +50,21 @@ from .train import KINDS, PANET_LR, PANET_STEPS, POLICY_STEPS, DemoArrays, read_
 
 #: The paper's Fig. 3 labels of the full taxonomy.
 FIG3 = ["Idle", "Grasp", "Rel.", "Push", "Pull", "Rot.", "Push+Rot.", "Pull+Rot."]
+#: The paper's label distribution on LIBERO (supplement), % of steps per class of FIG3.
+PAPER_HISTOGRAM = (16.0, 6.3, 5.2, 8.5, 13.6, 13.9, 19.0, 17.5)
+
+
+def label_histogram(d: DemoArrays) -> list[float]:
+    """% of the demos' steps per full-taxonomy class, labelled as the PANets learn them
+    (Eq. 2 of ``d.label_actions``, episode by episode)."""
+    from ..core import hard_labels
+
+    trans, rot, grip = d.thresholds
+    counts = np.zeros(len(FIG3))
+    for start, end in zip([0, *d.episode_ends[:-1]], d.episode_ends):
+        labels = hard_labels(d.label_actions[start:end], trans=trans, rot=rot, grip=grip)
+        counts += np.bincount(labels, minlength=len(FIG3))
+    return (100.0 * counts / max(counts.sum(), 1.0)).tolist()
 
 
 def demo_count(path: Path, suite: str) -> int:
@@ -82,7 +97,8 @@ def ensure_demos(suite: str, demos: Path, episodes: int, seed: int) -> Path:
     return path
 
 
-def confusion_tables(suite: str, ev: dict[str, Any], out: Path, ceiling: Optional[float] = None) -> None:
+def confusion_tables(suite: str, ev: dict[str, Any], out: Path, ceiling: Optional[float] = None,
+                     labels_from: str = "intended") -> None:
     """Writes the held-out confusion matrix (rows true, % of the row) as CSV and Markdown."""
     out.mkdir(parents=True, exist_ok=True)
     m = np.asarray(ev["confusion"], dtype=float)
@@ -95,7 +111,8 @@ def confusion_tables(suite: str, ev: dict[str, Any], out: Path, ceiling: Optiona
             w.writerow([name] + [f"{v:.1f}" for v in row] + [int(n)])
     lines = [f"# PANet ({suite}, full taxonomy): held-out confusion matrix", "",
              f"Held-out accuracy {100 * ev['accuracy']:.1f}% on {ev['n']} steps of held-out episodes "
-             f"(train {100 * ev['train_accuracy']:.1f}%). Rows: true primitive; columns: predicted; % of the row.", "",
+             f"(train {100 * ev['train_accuracy']:.1f}%); labels from the expert's {labels_from} actions. "
+             "Rows: true primitive; columns: predicted; % of the row.", "",
              "| true \\ pred | " + " | ".join(names) + " | n |", "|---" * (len(names) + 2) + "|"]
     for name, row, n in zip(names, pct, m.sum(1)):
         lines.append(f"| {name} | " + " | ".join(f"{v:.1f}" for v in row) + f" | {int(n)} |")
@@ -157,9 +174,12 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     n = a.chain_demos if chains else a.episodes
     path = ensure_demos(suite, a.demos, n, a.seed) if not a.skip_demos else a.demos / f"{suite}.hdf5"
     d: DemoArrays = read_demos(path, None if chains else a.episodes)
-    row["demos"] = {"episodes": len(d.episode_ends), "steps": int(len(d.actions)), "tasks": len(set(d.tasks))}
+    row["demos"] = {"episodes": len(d.episode_ends), "steps": int(len(d.actions)), "tasks": len(set(d.tasks)),
+                    "labels_from": d.labels_from, "label_histogram": label_histogram(d)}
     out = a.out / suite
     data_hash = _core.demo_hash(d.obs, d.actions, d.episode_ends, d.instructions) if a.reuse else ""
+    # PANets learn labels of other actions (the intended ones, by default): their own hash.
+    label_hash = _core.demo_hash(d.obs, d.label_actions, d.episode_ends, d.instructions) if a.reuse else ""
     for kind, name in KINDS.items():
         p = reusable(out / name, load_policy, data_hash, a.policy_steps, None, a.seed) if a.reuse else None
         if p is None:
@@ -176,14 +196,16 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
             row[name]["success"] = {"per_task": per_task, "mean": float(np.mean(list(per_task.values()))),
                                     "inits": inits, "seconds": time.perf_counter() - t0}
     for tax in TAXONOMIES:
-        p = reusable(out / f"panet_{tax}", load_panet, data_hash, a.panet_steps, a.panet_lr, a.seed) if a.reuse else None
+        p = reusable(out / f"panet_{tax}", load_panet, label_hash, a.panet_steps, a.panet_lr, a.seed) if a.reuse else None
         if p is None:
             p = train_panet(d, tax, out / f"panet_{tax}", steps=a.panet_steps, lr=a.panet_lr, seed=a.seed,
                             progress=not a.no_progress)
         row[f"panet_{tax}"] = meta(p)["training"]
-        row[f"panet_{tax}"]["noise_ceiling"] = noise_ceiling(d, tax)
+        # Labels of the intended actions carry no noise: the ceiling is for executed ones.
+        row[f"panet_{tax}"]["noise_ceiling"] = noise_ceiling(d, tax) if d.labels_from == "executed" else None
         if tax == "full":
-            confusion_tables(suite, row["panet_full"]["eval"], a.results / "panet", row["panet_full"]["noise_ceiling"])
+            confusion_tables(suite, row["panet_full"]["eval"], a.results / "panet", row["panet_full"]["noise_ceiling"],
+                             d.labels_from)
     return row
 
 
@@ -210,14 +232,21 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float) -> s
         for tax in TAXONOMIES:
             t = r[f"panet_{tax}"]
             ev = t["eval"]
+            ceiling = "n/a (noise-free labels)" if t["noise_ceiling"] is None else f"{100 * t['noise_ceiling']:.1f}%"
             lines.append(f"| {r['suite']} | {tax} | {t['n_params']:,} | {t['seconds']:.0f} | {t['losses'][0]['loss']:.4f} -> "
-                         f"{t['losses'][-1]['loss']:.4f} | {100 * ev['accuracy']:.1f}% | {100 * t['noise_ceiling']:.1f}% | "
+                         f"{t['losses'][-1]['loss']:.4f} | {100 * ev['accuracy']:.1f}% | {ceiling} | "
                          f"{100 * ev['accuracy_ambiguity_forgiven']:.1f}% | {100 * ev['train_accuracy']:.1f}% |")
     succ = [(r["suite"], n, r[n]["success"]["per_task"]) for r in rows for n in KINDS.values() if r[n].get("success")]
     if succ:
         lines += ["", "## Unguided success per task", ""]
         for suite, name, per_task in succ:
             lines.append(f"- {suite} {name}: " + ", ".join(f"{k} {100 * v:.0f}%" for k, v in per_task.items()))
+    lines += ["", "## Labels of the demos (full taxonomy, % of steps)", "",
+              "| suite | labels from | " + " | ".join(FIG3) + " |", "|---" * (len(FIG3) + 2) + "|",
+              "| paper (LIBERO) | executed | " + " | ".join(f"{v:.1f}" for v in PAPER_HISTOGRAM) + " |"]
+    for r in rows:
+        h = r["demos"]["label_histogram"]
+        lines.append(f"| {r['suite']} | {r['demos']['labels_from']} | " + " | ".join(f"{v:.1f}" for v in h) + " |")
     lines += ["", "Demos per suite: " + ", ".join(f"{r['suite']} {r['demos']['episodes']} episodes / {r['demos']['steps']} steps"
                                                 for r in rows), ""]
     return "\n".join(lines)

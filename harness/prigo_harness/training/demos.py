@@ -7,11 +7,13 @@
     data/demo_<k>              attrs: task, task_index, instruction, init_state, num_samples,
                                       success, noise, seed
     data/demo_<k>/actions      (T, 7) float32   OSC_POSE delta actions, gripper -1 open / +1 close
+    data/demo_<k>/intended_actions (T, 7) float32  the expert's action before its exploration noise
     data/demo_<k>/obs/<key>    (T, ...)         observation before each action
     data/demo_<k>/states       (T, S) float64   MuJoCo state (time, qpos, qvel) before each action
     data/demo_<k>/rewards      (T,) float32
     data/demo_<k>/dones        (T,) uint8       1 at the final (successful) step
-    data/demo_<k>/labels       (T,) uint8       hard primitive label of each action (core)
+    data/demo_<k>/labels       (T,) uint8       hard primitive label of each action (core), from
+                                                the intended actions unless --labels-from executed
 
 Only successful episodes are kept (as in LIBERO); a failed attempt is retried from the
 next init state. Each demo is written in one go after its episode ends, so an
@@ -50,7 +52,7 @@ import numpy as np
 
 from ..errors import ConfigError, PriGoError
 from ..rollout import Transition, rollout
-from ..vocabulary import CHAIN_SUITE, CLASS_NAMES, DEFAULT_THRESHOLDS
+from ..vocabulary import CHAIN_SUITE, CLASS_NAMES, DEFAULT_THRESHOLDS, LABEL_SOURCES
 
 # Thresholds as --trans/--rot/--grip flags and as the file's label_thresholds attribute.
 THRESHOLD_FLAGS = DEFAULT_THRESHOLDS._asdict()
@@ -67,28 +69,31 @@ def label_actions(actions: np.ndarray, trans: float, rot: float, grip: float) ->
 
 class Recording:
     """One demo as it is recorded: the observation and the simulator state each action
-    is applied to, the action, and the env's reward and done flag."""
+    is applied to, the executed and the intended action, and the env's reward and done flag."""
 
     def __init__(self) -> None:
         self.obs: dict[str, list[np.ndarray]] = {}
         self.states: list[np.ndarray] = []
         self.actions: list[np.ndarray] = []
+        self.intended_actions: list[np.ndarray] = []
         self.rewards: list[float] = []
         self.dones: list[int] = []
 
-    def before(self, env: Any, obs: dict[str, np.ndarray], action: np.ndarray) -> None:
+    def before(self, env: Any, obs: dict[str, np.ndarray], action: np.ndarray, intended: np.ndarray) -> None:
         for k, v in obs.items():
             self.obs.setdefault(k, []).append(v)
         # (time, qpos, qvel) before the step; the expert only reads the simulator.
         self.states.append(env.unwrapped.sim_env.sim.get_state().flatten())
         self.actions.append(action)
+        self.intended_actions.append(intended)
 
     def after(self, reward: float, done: bool) -> None:
         self.rewards.append(reward)
         self.dones.append(int(done))
 
     def arrays(self) -> dict[str, Any]:
-        out: dict[str, Any] = {k: np.asarray(getattr(self, k)) for k in ("actions", "states", "rewards", "dones")}
+        keys = ("actions", "intended_actions", "states", "rewards", "dones")
+        out: dict[str, Any] = {k: np.asarray(getattr(self, k)) for k in keys}
         out["obs"] = {k: np.asarray(v) for k, v in self.obs.items()}
         return out
 
@@ -103,9 +108,10 @@ def record_episode(env: Any, init_state: int, noise: float, seed: int) -> dict[s
     """Runs the expert once on ``env`` (from :func:`prigo_harness.envs.make`); returns the
     episode's arrays and whether it succeeded."""
     rec = Recording()
+    expert = _expert(env, noise, seed)
     outcome = rollout(
-        env, _expert(env, noise, seed), seed=seed, init_state=init_state,
-        before_step=lambda obs, action: rec.before(env, obs, action),
+        env, expert, seed=seed, init_state=init_state,
+        before_step=lambda obs, action: rec.before(env, obs, action, expert.intended),
         on_step=lambda t: rec.after(t.reward, t.terminated),
     )
     out = rec.arrays()
@@ -121,12 +127,13 @@ def chain_segments(env: Any, noise: float, seed: int) -> list[dict[str, Any]]:
     segments: list[dict[str, Any]] = []
     cur = Recording()
     task = instruction = ""
+    expert = _expert(env, noise, seed)
 
     def before(obs: dict[str, np.ndarray], action: np.ndarray) -> None:
         nonlocal task, instruction
         if not cur.actions:  # a segment starts: the subtask the env poses now
             task, instruction = chain.current.name, chain.instruction()
-        cur.before(env, obs, action)
+        cur.before(env, obs, action, expert.intended)
 
     def after(t: Transition) -> None:
         nonlocal cur
@@ -138,13 +145,15 @@ def chain_segments(env: Any, noise: float, seed: int) -> list[dict[str, Any]]:
             segments.append(seg)
             cur = Recording()
 
-    rollout(env, _expert(env, noise, seed), seed=seed, init_state=0, before_step=before, on_step=after)
+    rollout(env, expert, seed=seed, init_state=0, before_step=before, on_step=after)
     return segments
 
 
 def write_demo(group: Any, ep: dict[str, Any], labels: np.ndarray | None, attrs: dict[str, Any]) -> None:
     """Writes one episode into an (empty) HDF5 group."""
     group.create_dataset("actions", data=ep["actions"].astype(np.float32))
+    if "intended_actions" in ep:
+        group.create_dataset("intended_actions", data=ep["intended_actions"].astype(np.float32))
     group.create_dataset("states", data=ep["states"])
     group.create_dataset("rewards", data=ep["rewards"].astype(np.float32))
     group.create_dataset("dones", data=ep["dones"].astype(np.uint8))
@@ -187,6 +196,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--render", action="store_true", help="also record agentview images (needs MUJOCO_GL)")
     ap.add_argument("--no-labels", action="store_true", help="skip the core's hard labels")
+    ap.add_argument("--labels-from", choices=LABEL_SOURCES, default=LABEL_SOURCES[0],
+                    help="label the expert's intended (noise-free) actions or the executed ones (default intended)")
     for k, v in THRESHOLD_FLAGS.items():
         ap.add_argument(f"--{k}", type=float, default=v, help=f"label threshold (default {v})")
     ap.add_argument("--no-progress", action="store_true")
@@ -194,7 +205,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 
 def _labels(args: argparse.Namespace, ep: dict[str, Any], thr: dict[str, float]) -> np.ndarray | None:
-    return None if args.no_labels else label_actions(ep["actions"].astype(np.float64), **thr)
+    if args.no_labels:
+        return None
+    source = ep["intended_actions"] if args.labels_from == "intended" else ep["actions"]
+    return label_actions(source.astype(np.float64), **thr)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -229,6 +243,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         data.attrs["label_thresholds"] = json.dumps(thr)
         data.attrs["labels_taxonomy"] = json.dumps(list(CLASS_NAMES))
+        data.attrs["labels_from"] = args.labels_from
         for task in tasks:
             env = envs.make(suite.name, task.index, variant=args.variant, render=args.render)
             done, attempt = 0, 0
@@ -271,7 +286,7 @@ def chains_main(args: argparse.Namespace) -> int:
     n = len(load_chains())
     with h5py.File(path, "a") as f:
         data = f.require_group("data")
-        data.attrs.update(suite=CHAIN_SUITE, variant=args.variant, label_thresholds=json.dumps(thr))
+        data.attrs.update(suite=CHAIN_SUITE, variant=args.variant, label_thresholds=json.dumps(thr), labels_from=args.labels_from)
         data.attrs["env_args"] = json.dumps({"env_name": envs.env_id(CHAIN_SUITE), "type": "gymnasium",
                                              "controller": "OSC_POSE", "control_freq": 20})
         for i in tqdm(range(args.episodes), desc=f"demos {CHAIN_SUITE}", disable=args.no_progress, file=sys.stderr):

@@ -46,7 +46,7 @@ from .. import _core
 from ..errors import CheckpointError, ConfigError
 from ..policies.checkpoints import meta
 from ..policies.obs import PROPRIO_KEYS, state_vectors
-from ..vocabulary import DEFAULT_THRESHOLDS, POLICIES, SUITES, TAXONOMIES
+from ..vocabulary import DEFAULT_THRESHOLDS, LABEL_SOURCES, POLICIES, SUITES, TAXONOMIES, check_names
 
 #: The core's policy kinds and the names of their checkpoints (``dp``, ``fp``).
 KINDS = dict(zip(("diffusion", "flow"), POLICIES))
@@ -70,10 +70,15 @@ class DemoArrays:
     source: str
     #: Std of the expert's arm-action noise of each episode (0 when not recorded).
     noise: list[float]
+    #: The actions the PANet's hard labels come from (N x A): the expert's intended
+    #: actions where the file has them and ``labels_from`` is ``intended``, else ``actions``.
+    label_actions: np.ndarray
+    labels_from: str
 
     def info(self) -> str:
         return json.dumps({"suite": self.suite, "source": self.source, "obs_keys": [*PROPRIO_KEYS, "object_state"],
-                           "episodes": len(self.episode_ends), "tasks": sorted(set(self.tasks))})
+                           "episodes": len(self.episode_ends), "tasks": sorted(set(self.tasks)),
+                           "labels_from": self.labels_from})
 
 
 def demo_file(demos: Path, suite: str) -> Path:
@@ -83,12 +88,16 @@ def demo_file(demos: Path, suite: str) -> Path:
     return p
 
 
-def read_demos(path: Path, episodes_per_task: Optional[int] = None) -> DemoArrays:
+def read_demos(path: Path, episodes_per_task: Optional[int] = None, labels_from: Optional[str] = None) -> DemoArrays:
     """Reads a ``demos.py`` HDF5 file (demos in index order, at most
-    ``episodes_per_task`` of each task)."""
+    ``episodes_per_task`` of each task). ``labels_from`` (default: the file's own
+    ``labels_from`` attribute, ``executed`` for files that predate it) picks the actions
+    that the PANet labels come from."""
     import h5py
 
-    raw, acts, ends, instr, tasks, noise = [], [], [], [], [], []
+    if labels_from is not None:
+        check_names("label source", [labels_from], LABEL_SOURCES)
+    raw, acts, label_acts, ends, instr, tasks, noise = [], [], [], [], [], [], []
     per_task: dict[str, int] = {}
     try:
         with h5py.File(path, "r") as f:
@@ -96,6 +105,7 @@ def read_demos(path: Path, episodes_per_task: Optional[int] = None) -> DemoArray
             raw_thr = data.attrs.get("label_thresholds")  # absent in files not written by demos.py
             thr = DEFAULT_THRESHOLDS._asdict() if raw_thr is None else json.loads(raw_thr)
             suite = str(data.attrs.get("suite", Path(path).stem))
+            source = labels_from or str(data.attrs.get("labels_from", "executed"))
             names = sorted((k for k in data if k.startswith("demo_")), key=lambda k: int(k.split("_")[1]))
             for k in names:
                 g = data[k]
@@ -105,6 +115,10 @@ def read_demos(path: Path, episodes_per_task: Optional[int] = None) -> DemoArray
                 per_task[task] = per_task.get(task, 0) + 1
                 raw.append({k: np.asarray(g["obs"][k]) for k in (*PROPRIO_KEYS, "object_state")})
                 acts.append(np.asarray(g["actions"], dtype=np.float64))
+                if source == "intended" and "intended_actions" not in g:
+                    raise ConfigError(f"{path}:{k} has no intended_actions (written before they were recorded); "
+                                      "rewrite the demos or pass --labels-from executed")
+                label_acts.append(np.asarray(g["intended_actions" if source == "intended" else "actions"], dtype=np.float64))
                 ends.append(sum(len(a) for a in acts))
                 instr.append(str(g.attrs["instruction"]))
                 tasks.append(task)
@@ -117,7 +131,8 @@ def read_demos(path: Path, episodes_per_task: Optional[int] = None) -> DemoArray
     object_dim = max(r["object_state"].shape[1] for r in raw)
     obs = [state_vectors(r, object_dim) for r in raw]
     return DemoArrays(suite, np.concatenate(obs), np.concatenate(acts), ends, instr, tasks,
-                      (float(thr["trans"]), float(thr["rot"]), float(thr["grip"])), str(path), noise)
+                      (float(thr["trans"]), float(thr["rot"]), float(thr["grip"])), str(path), noise,
+                      np.concatenate(label_acts), source)
 
 
 def progress_bar(total: int, desc: str, enabled: bool = True) -> tuple[Callable[[int, float], None], Callable[[], None]]:
@@ -153,7 +168,7 @@ def train_panet(d: DemoArrays, taxonomy: str, out: Path, *, steps: int = PANET_S
                 progress: bool = True) -> Any:
     update, close = progress_bar(steps, f"panet_{taxonomy} {d.suite}", progress)
     try:
-        return _core.train_panet(d.obs, d.actions, d.episode_ends, d.instructions, out=str(out), thresholds=d.thresholds,
+        return _core.train_panet(d.obs, d.label_actions, d.episode_ends, d.instructions, out=str(out), thresholds=d.thresholds,
                                  taxonomy=taxonomy, steps=steps, batch_size=batch_size, lr=lr, seed=seed, f16=f16,
                                  class_weight_power=class_weight_power, progress=update, info=d.info(),
                                  config=json.dumps(config) if config else None)
@@ -199,9 +214,11 @@ def main_panet(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="prigo_harness train-panet", description="Train a PANet primitive classifier in Rust.")
     ap.add_argument("--taxonomy", default="full", choices=TAXONOMIES)
     ap.add_argument("--class-weight-power", type=float, default=0.0)
+    ap.add_argument("--labels-from", choices=LABEL_SOURCES, default=None,
+                    help="label the intended or the executed actions (default: the demo file's labels_from)")
     _common(ap, PANET_STEPS, PANET_LR, 128)
     a = ap.parse_args(argv)
-    d = read_demos(demo_file(a.demos, a.suite), a.episodes_per_task)
+    d = read_demos(demo_file(a.demos, a.suite), a.episodes_per_task, a.labels_from)
     p = train_panet(d, a.taxonomy, a.out, steps=a.steps, batch_size=a.batch_size, lr=a.lr, seed=a.seed, f16=not a.f32,
                     config=a.config, class_weight_power=a.class_weight_power, progress=not a.no_progress)
     _report_losses(p)

@@ -43,6 +43,9 @@ class Expert(Skills):
         self._plan: tuple[tuple[Any, ...], ...] | None = None
         self._gen: Gen | None = None
         self._idle = 0
+        #: The last action before its exploration noise (what the expert meant to do):
+        #: the demos label primitives from it, so the labels carry no noise.
+        self.intended: np.ndarray | None = None
 
     # ---------------------------------------------------------------- public
     def act(self, obs: Any = None) -> np.ndarray:
@@ -72,6 +75,7 @@ class Expert(Skills):
             a = self._hold() if a is None else a
         else:
             self._idle = 0
+        self.intended = a.astype(np.float32)
         if self.noise > 0:
             a = a.copy()
             a[:6] = np.clip(a[:6] + self.rng.normal(0.0, self.noise, 6), -1.0, 1.0)
