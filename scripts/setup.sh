@@ -9,3 +9,12 @@ fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -r requirements-dev.txt
 # maturin finds ./.venv by itself; --release because the harness is run, not just tested.
 .venv/bin/maturin develop --release --quiet
+# Debian's Chromium for the HTML report's browser test (tests/test_report.py). CI runs as
+# root with apt; elsewhere the test is skipped, and says why.
+if ! command -v chromium >/dev/null 2>&1; then
+    if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
+        apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
+    else
+        echo "setup: no chromium and no apt-get as root: the report's browser test will be skipped" >&2
+    fi
+fi

@@ -23,7 +23,7 @@ from .config import RunConfig, Runtime, build, load
 
 USAGE = """python -m prigo_harness run [--profile quick|full|nightly] [--suites ...] [--policies dp,fp]
     [--arms nopg,pg,oracle] [--ablation] [--episodes N | --init-states N --chains N] [--workers N]
-    [--out DIR] [--resume] [--seed S] [--guidance KEY=VALUE ...] [--executor serial|process|ray]"""
+    [--out DIR] [--resume] [--seed S] [--guidance KEY=VALUE ...] [--executor serial|process|ray] [--video N]"""
 
 
 def parser() -> argparse.ArgumentParser:
@@ -54,6 +54,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="run folder (default runs/<profile>-<time>; nightly: results/nightly/<date>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--video", help="after the run, render the first N pairs of each cell as side-by-side videos (default 0)")
     p.add_argument("--verbose", action="store_true", help="print the whole config and every robosuite log line")
     return p
 
@@ -80,6 +81,8 @@ def parse(argv: Optional[List[str]]) -> Tuple[RunConfig, Runtime, argparse.Names
         "oracle_flip": a.oracle_flip, "oracle_smoothing": a.oracle_smoothing,
     }
     cfg = load(a.profile, guidance=guidance_settings(a.guidance), **overrides)
-    rt_values = {k: getattr(a, k) for k in ("workers", "executor", "address", "connect_timeout_s", "checkpoints")}
+    rt_values = {k: getattr(a, k) for k in ("workers", "executor", "address", "connect_timeout_s", "checkpoints", "video")}
     rt = build(Runtime, {k: v for k, v in rt_values.items() if v is not None}, "")
+    if rt.video and ("nopg" not in cfg.arms or not cfg.taxonomies):
+        raise ConfigError("--video films pairs: the arms must include nopg and a guided arm (pg or oracle)")
     return cfg, rt, a

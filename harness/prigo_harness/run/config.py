@@ -181,10 +181,15 @@ class Runtime:
     """Seconds to wait for the Ray cluster to answer."""
     checkpoints: Optional[str] = None
     """Checkpoint folder (None: the shipped ``checkpoints/``)."""
+    video: int = 0
+    """Paired videos per cell (suite x policy x guided arm), rendered after the run by
+    replaying its first N pairs (:mod:`prigo_harness.report.replay`); 0: none, and no
+    renderer is created. The records do not depend on it."""
 
     def __post_init__(self) -> None:
         _check_types(self, "")
         _at_least("workers", self.workers, 1)
+        _at_least("video", self.video, 0)
         if self.executor not in EXECUTORS:
             raise ConfigError(f"unknown executor {self.executor!r}; valid: {', '.join(EXECUTORS)}")
         if self.address is not None and self.executor != "ray":

@@ -10,20 +10,28 @@ Example:
     >>> keys = episode_keys(load("quick", suites=("libero_goal",), policies=("fp",)))
     >>> len(keys), keys[0].arm, keys[1].arm, keys[0].env_seed == keys[1].env_seed
     (20, 'nopg', 'pg', True)
+    >>> keys[1].slug(), EpisodeKey.parse(keys[1].slug()) == keys[1]
+    ('libero_goal-t0-i0-s0-fp-pg-full', True)
 """
 
 from __future__ import annotations
 
+import re
 import zlib
 from dataclasses import asdict, dataclass
 from typing import Any, Dict, List, Optional
 
 from ..envs.spec import load_suite
+from ..errors import ConfigError
 from ..vocabulary import CHAIN_SUITE
 from .config import RunConfig
 
 #: How :attr:`EpisodeKey.env_seed` is derived (written into the manifest's protocol).
 ENV_SEED_RULE = "crc32(suite/task/init_state/chain) xor seed * 0x9E3779B1"
+#: A key as text (file names, ``replay --episode``): suite-t<task>-i<init>[-c<chain>]-s<seed>-policy-arm-taxonomy;
+#: no name of a suite, policy, arm or taxonomy holds a ``-``.
+_SLUG = re.compile(r"^(?P<suite>[a-z0-9_]+)-t(?P<task>\d+)-i(?P<init>\d+)(?:-c(?P<chain>\d+))?-s(?P<seed>\d+)"
+                   r"-(?P<policy>[a-z0-9_]+)-(?P<arm>[a-z0-9_]+)-(?P<taxonomy>[a-z0-9_]+)$")
 
 
 @dataclass(frozen=True, order=True)
@@ -47,6 +55,22 @@ class EpisodeKey:
         its arm), so twins share it and different tasks and init states do not."""
         ident = f"{self.suite}/{self.task}/{self.init_state}/{self.chain}"
         return (zlib.crc32(ident.encode()) ^ (self.seed * 0x9E3779B1)) & 0x7FFFFFFF
+
+    def slug(self) -> str:
+        """The key as one file-name-safe word; :meth:`parse` reads it back."""
+        chain = "" if self.chain is None else f"-c{self.chain}"
+        return (f"{self.suite}-t{self.task}-i{self.init_state}{chain}-s{self.seed}"
+                f"-{self.policy}-{self.arm}-{self.taxonomy}")
+
+    @staticmethod
+    def parse(text: str) -> "EpisodeKey":
+        """The key of a :meth:`slug`, e.g. ``libero_goal-t0-i1-s0-fp-pg-full``; else a ConfigError."""
+        m = _SLUG.match(text.strip())
+        if m is None:
+            raise ConfigError(f"not an episode key: {text!r} (expected e.g. libero_goal-t0-i1-s0-fp-pg-full, "
+                              "chains-t0-i0-c3-s0-dp-nopg-full)")
+        chain = None if m["chain"] is None else int(m["chain"])
+        return EpisodeKey(m["suite"], int(m["task"]), int(m["init"]), int(m["seed"]), m["policy"], m["arm"], m["taxonomy"], chain)
 
     @staticmethod
     def of(record: Dict[str, Any]) -> "EpisodeKey":

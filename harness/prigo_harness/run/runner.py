@@ -168,5 +168,12 @@ def _run(cfg: RunConfig, rt: Runtime, out: Path, todo: List[EpisodeKey], n_done:
     progress.close()
     writer.close()
     print(write_tables(out))
-    print(f"records, tables and plots: {out}", file=sys.stderr)
+    from ..report.html import write_report
+
+    if rt.video:  # after the records: replayed in spawned processes, the run path untouched
+        from ..report.replay import describe, render_run_videos
+
+        print(f"rendering the first {rt.video} pair(s) of each cell ...", file=sys.stderr)
+        print(describe(render_run_videos(out, rt.video, rt.workers)), file=sys.stderr)
+    print(f"records, tables and plots: {out}; report: {write_report(out)}", file=sys.stderr)
     return 0

@@ -42,7 +42,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             from .trend import write_trend
 
             print(write_trend(Path(a.trend), a.alpha))
-            print(f"trend.md, trend.csv, trend.png: {a.trend}", file=sys.stderr)
+            print(f"trend.md, trend.csv, trend.png, index.html: {a.trend}", file=sys.stderr)
         else:
             print(write_tables(Path(a.run)))
     except PriGoError as e:

@@ -12,7 +12,8 @@ where a night differs significantly from the previous one:
   chains, the exact sign test on the chains that got longer or shorter);
 - otherwise unpaired: Fisher's exact test (chains: Welch's z-test), marked "unpaired".
 
-Writes ``trend.md``, ``trend.csv`` and ``trend.png`` into the folder.
+Writes ``trend.md``, ``trend.csv``, ``trend.png`` and ``index.html`` (the HTML page,
+:func:`prigo_harness.report.html.write_trend_page`) into the folder.
 
 The tests and intervals are the Rust core's (``rust/core/src/report/stats.rs``), the
 same the run tables use.
@@ -269,7 +270,7 @@ def plot(nights: List[Night], rows: List[Row], path: Path) -> None:
 
 
 def write_trend(root: Path, alpha: float = 0.05) -> str:
-    """Writes trend.md, trend.csv and trend.png into `root`; returns the Markdown."""
+    """Writes trend.md, trend.csv, trend.png and index.html into `root`; returns the Markdown."""
     nights = load_nights(root)
     rows = build(nights, alpha)
     text = markdown(nights, rows, alpha)
@@ -279,4 +280,7 @@ def write_trend(root: Path, alpha: float = 0.05) -> str:
         plot(nights, rows, root / "trend.png")
     except ImportError:  # matplotlib is optional for the tables themselves
         pass
+    from ..report.html import write_trend_page
+
+    write_trend_page(root)  # index.html: trend.md's tables, trend.png, each night's report
     return text

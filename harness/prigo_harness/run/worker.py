@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 import time
 import traceback
-from typing import Any, Dict, Optional, Tuple
+from typing import Any, Callable, Dict, Optional, Tuple
 
 import gymnasium as gym
 import numpy as np
@@ -87,17 +87,20 @@ class Worker:
             cache[(key.suite, key.task)] = envs.make(key.suite, task=key.task, **kwargs)
         return cache[(key.suite, key.task)], False
 
-    def run(self, key: EpisodeKey) -> Dict[str, Any]:
+    def run(self, key: EpisodeKey, tap: Optional[Callable[[gym.Env], gym.Env]] = None) -> Dict[str, Any]:
+        """The episode's record. ``tap`` (replays only, :mod:`prigo_harness.report.replay`)
+        wraps the env the policy steps, e.g. with a camera; the oracle's look-ahead and
+        everything else see the env itself."""
         t0 = time.perf_counter()
         try:
-            rec = self._episode(key)
+            rec = self._episode(key, tap)
         except Exception as e:  # recorded, and the run goes on
             rec = {"error": {"type": type(e).__name__, "message": str(e), "traceback": traceback.format_exc()}}
         rec.update(key.as_dict())
         rec["wall_s"] = round(time.perf_counter() - t0, 3)
         return rec
 
-    def _episode(self, key: EpisodeKey) -> Dict[str, Any]:
+    def _episode(self, key: EpisodeKey, tap: Optional[Callable[[gym.Env], gym.Env]] = None) -> Dict[str, Any]:
         policy = self.policy(key.suite, key.policy)
         guided = key.arm in GUIDED_ARMS
         panet = self.panet(key.suite, key.taxonomy) if guided else None
@@ -114,7 +117,8 @@ class Worker:
                 oracle = OracleTarget(OraclePredictor(env, scratch, policy.horizon, key.taxonomy, thresholds,
                                                       self.cfg.oracle_smoothing, self.cfg.oracle_flip, seed=key.env_seed), panet)
                 target = oracle
-            w = PrimitiveGuidanceWrapper(env, policy, target, guidance, self.cfg.n_action_steps, thresholds=thresholds)
+            stepped = env if tap is None else tap(env)
+            w = PrimitiveGuidanceWrapper(stepped, policy, target, guidance, self.cfg.n_action_steps, thresholds=thresholds)
             stats = ChunkStats(confusion=key.arm == "pg" and key.taxonomy == "full", oracle=oracle)
             out = rollout(w, seed=key.env_seed, init_state=key.init_state, on_step=stats.add)
             rec = stats.record()
