@@ -174,6 +174,9 @@ def _run(cfg: RunConfig, rt: Runtime, out: Path, todo: List[EpisodeKey], n_done:
         from ..report.replay import describe, render_run_videos
 
         print(f"rendering the first {rt.video} pair(s) of each cell ...", file=sys.stderr)
-        print(describe(render_run_videos(out, rt.video, rt.workers)), file=sys.stderr)
+        t0 = time.perf_counter()
+        summaries = render_run_videos(out, rt.video, rt.workers)
+        print(describe(summaries), file=sys.stderr)
+        print(f"{len(summaries)} videos in {time.perf_counter() - t0:.1f} s ({rt.workers} processes)", file=sys.stderr)
     print(f"records, tables and plots: {out}; report: {write_report(out)}", file=sys.stderr)
     return 0
