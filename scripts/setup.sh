@@ -9,6 +9,21 @@ fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -r requirements-dev.txt
 # maturin finds ./.venv by itself; --release because the harness is run, not just tested.
 .venv/bin/maturin develop --release --quiet
+# The policy environment .venv-policy (`serve`: torch + LeRobot; the LeRobot tests spawn
+# it). Its own venv: lerobot needs numpy >= 2, robosuite's mink numpy < 2. This package
+# goes in as the harness's does, editable over harness/ (the abi3 extension built above
+# loads in both), without the simulator extra. ~8 GB, ~5 min the first time (torch's
+# CUDA wheels: the only torch on the registry; it runs on CPU). PRIGO_POLICY_ENV=0
+# skips it; the tests that need it then skip and say so.
+if [ "${PRIGO_POLICY_ENV:-1}" != 0 ]; then
+    if [ ! -x .venv-policy/bin/python ]; then
+        python3 -m venv .venv-policy
+    fi
+    .venv-policy/bin/python -m pip install --quiet --disable-pip-version-check -r requirements-policy.txt
+    site=$(.venv-policy/bin/python -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")
+    echo "$PWD/harness" > "$site/prigo_harness.pth"
+    .venv-policy/bin/python -c "import prigo_harness._core, lerobot, msgpack, websockets"
+fi
 # Debian's Chromium for the HTML report's browser test (tests/test_report.py). CI runs as
 # root with apt; elsewhere the test is skipped, and says why.
 if ! command -v chromium >/dev/null 2>&1; then

@@ -49,6 +49,14 @@ class InternalError(PriGoError, RuntimeError):
     """A bug inside prigo-harness (a caught Rust panic); please report it."""
 
 
+class ProtocolError(PriGoError, ValueError):
+    """A policy-server message that is malformed, oversized or of the wrong shape or type."""
+
+
+class ServerError(PriGoError, ConnectionError):
+    """A policy server that cannot be reached, died, timed out or refused the token."""
+
+
 __all__ = [
     "PriGoError",
     "ConfigError",
@@ -59,4 +67,6 @@ __all__ = [
     "RecordsError",
     "SimulationError",
     "InternalError",
+    "ProtocolError",
+    "ServerError",
 ]

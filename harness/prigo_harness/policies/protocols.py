@@ -50,6 +50,10 @@ class SamplingPolicy(Protocol):
         action_dim: A (7 for LIBERO's layout).
         normalizer: (scale, offset), A values each: physical = normalized * scale + offset.
         schedule: a :class:`prigo_harness.core.Sampler` (DDPM / DDIM / flow Euler).
+        first_action (optional, default 0): the index of the sampled action that belongs
+            to the current observation. Diffusion Policy with n_obs_steps > 1 samples
+            from its oldest observation on (LeRobot executes from n_obs_steps - 1): the
+            chunk returned starts there, and PANet's target is aligned to it.
     """
 
     kind: str
@@ -110,6 +114,9 @@ class SamplingPolicyAdapter:
         self.horizon = int(policy.horizon)
         self.action_dim = int(policy.action_dim)
         self.scale, self.offset = scale, offset
+        self.first_action = int(getattr(policy, "first_action", 0))
+        if not 0 <= self.first_action < self.horizon:
+            raise ConfigError(f"first_action must be in 0..{self.horizon - 1}, got {self.first_action}")
 
     def reset(self, obs: Obs) -> None:
         reset = getattr(self.policy, "reset", None)
@@ -124,7 +131,7 @@ class SamplingPolicyAdapter:
     def sample_chunk(self, obs, instruction, noise, seed, guidance=None, target=None, prev_width=1.0):
         cond = self.policy.condition(obs, instruction)
         g = None if guidance is None else guidance.with_normalizer(self.scale.tolist(), self.offset.tolist())
-        t = None if target is None else np.asarray(target, dtype=np.float64)[None]
+        t = None if target is None else self._aligned(np.asarray(target, dtype=np.float64))[None]
         out = self.policy.schedule.sample(
             lambda x, tt: self.policy.predict(cond, x, tt),
             batch=1,
@@ -136,4 +143,13 @@ class SamplingPolicyAdapter:
             target=t,
             prev_width=prev_width,
         )
-        return out.sample[0].astype(np.float64) * self.scale + self.offset, out.stats
+        chunk = out.sample[0, self.first_action:].astype(np.float64) * self.scale + self.offset
+        return chunk, out.stats
+
+    def _aligned(self, target: np.ndarray) -> np.ndarray:
+        """PANet's H x C target (from the current observation on) on the sampled
+        positions: the sampled actions before ``first_action`` take its first row."""
+        if target.ndim != 2 or self.first_action == 0:
+            return target
+        k = np.clip(np.arange(target.shape[0]) - self.first_action, 0, None)
+        return target[k]

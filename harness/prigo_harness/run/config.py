@@ -112,11 +112,20 @@ class RunConfig:
     oracle_flip: float = 0.0
     """Probability per chunk position that the oracle's class is replaced by another,
     uniformly: the oracle's accuracy as a knob (1 - flip)."""
+    servers: Tuple[str, ...] = ()
+    """``NAME=ws://HOST:PORT`` of each policy served by ``serve`` (``--policies
+    NAME=URL`` adds one); ``policies`` may then name it. Recorded, not hashed: a server
+    may move between a run and its resume; the manifest records and ``--resume``
+    checks the served policy's identity instead."""
 
     def __post_init__(self) -> None:
         _check_types(self, "")
         check_names("suites", self.suites, SUITES)
-        check_names("policies", self.policies, POLICIES)
+        remote = self.server_map
+        clash = sorted(set(remote) & set(POLICIES))
+        if clash:
+            raise ConfigError(f"served policies cannot be named like the reference ones: {clash}")
+        check_names("policies", self.policies, (*POLICIES, *remote))
         check_names("arms", self.arms, ARMS)
         if self.stepping not in STEPPINGS:
             raise ConfigError(f"unknown stepping {self.stepping!r}; valid: {', '.join(STEPPINGS)}")
@@ -143,6 +152,17 @@ class RunConfig:
                 raise ConfigError(f"guidance: {e}") from None
 
     @property
+    def server_map(self) -> Dict[str, str]:
+        """Served policy name -> its address, from ``servers``."""
+        out: Dict[str, str] = {}
+        for entry in self.servers:
+            name, sep, url = entry.partition("=")
+            if not sep or not name or not url.startswith(("ws://", "wss://")) or name in out:
+                raise ConfigError(f"servers: expected distinct NAME=ws://HOST:PORT entries, got {entry!r}")
+            out[name] = url
+        return out
+
+    @property
     def taxonomies(self) -> Tuple[str, ...]:
         """Taxonomies of the guided arms (empty without one); each needs its PANet (the
         oracle arm's records carry PANet's prediction beside the oracle's)."""
@@ -162,8 +182,9 @@ class RunConfig:
         return json.loads(json.dumps(dataclasses.asdict(self)))
 
     def hash(self) -> str:
-        """sha256 of the canonical JSON of the config (16 hex digits)."""
-        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+        """sha256 of the canonical JSON of the config without ``servers`` (16 hex digits)."""
+        measured = {k: v for k, v in self.to_dict().items() if k != "servers"}
+        return hashlib.sha256(json.dumps(measured, sort_keys=True).encode()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)
@@ -221,6 +242,10 @@ def load(profile: str = "quick", guidance: Optional[Mapping[str, Any]] = None, *
     g.update(guidance or {})
     values.update({k: v for k, v in overrides.items() if v is not None})
     values["profile"] = profile
+    if "policies" in values:  # NAME=URL entries name a served policy and its server
+        entries = coerce(Tuple[str, ...], values["policies"], "policies")
+        values["policies"] = tuple(e.partition("=")[0] for e in entries)
+        values["servers"] = (*coerce(Tuple[str, ...], values.get("servers", ()), "servers"), *(e for e in entries if "=" in e))
     values["guidance"] = build(GuidanceSettings, g, "guidance.")
     return build(RunConfig, values, "")
 

@@ -85,8 +85,16 @@ def preflight(cfg: RunConfig, root: Optional[str]) -> Dict[str, Any]:
     from ..vocabulary import Thresholds
 
     info: Dict[str, Any] = {}
+    servers = cfg.server_map
     for suite in cfg.suites:
         for name in cfg.policies:
+            if name in servers:  # reachable now, and who it is: the manifest records it
+                from ..serving.client import RemotePolicy
+
+                r = RemotePolicy(servers[name])
+                info[f"{suite}/{name}"] = {"horizon": r.horizon, "action_dim": r.action_dim, "server": r.url, "identity": r.identity}
+                r.close()
+                continue
             p = ckpt.load_policy(suite, name, root=root)
             info[f"{suite}/{name}"] = {"horizon": p.horizon, "action_dim": p.action_dim}
         for t in cfg.taxonomies:
@@ -113,6 +121,11 @@ def prepare(out: Path, man: Dict[str, Any], resume: bool) -> List[Dict[str, Any]
             raise RecordsError(
                 f"{out} holds a run of another config (hash {old.get('config_hash')}, this one {man['config_hash']}); nothing was changed"
             )
+        for name, entry in man["checkpoints"].items():  # a served policy must still be the same one
+            was = old.get("checkpoints", {}).get(name, {}).get("identity")
+            if "identity" in entry and was != entry["identity"]:
+                raise RecordsError(f"{out}: the policy served as {name} is not the one this run started with "
+                                   f"(was {was}, now {entry['identity']}); nothing was changed")
         return read_records(out / RECORDS)
     if (out / RECORDS).exists():
         raise RecordsError(f"{out} has records but no manifest; refusing to mix runs")
@@ -137,7 +150,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     console.set_log_file(out / LOG, verbose=opts.verbose)
-    have = {EpisodeKey.of(r) for r in done}
+    # A policy server's failure is not the episode's: --resume runs those episodes again.
+    have = {EpisodeKey.of(r) for r in done if r.get("error", {}).get("type") != "ServerError"}
     todo = [k for k in episode_keys(cfg) if k not in have]
     print(header(cfg, rt, man["config_hash"], len(todo), len(have), out), file=sys.stderr)
     if opts.verbose:

@@ -60,7 +60,13 @@ class Worker:
 
     def policy(self, suite: str, name: str) -> NativeChunkPolicy:
         if (suite, name) not in self._policies:
-            self._policies[(suite, name)] = NativeChunkPolicy(self._ckpt.load_policy(suite, name, root=self.root))
+            url = self.cfg.server_map.get(name)
+            if url is not None:  # served by `serve`: one connection (one server session) per worker
+                from ..serving.client import RemotePolicy
+
+                self._policies[(suite, name)] = RemotePolicy(url)
+            else:
+                self._policies[(suite, name)] = NativeChunkPolicy(self._ckpt.load_policy(suite, name, root=self.root))
         return self._policies[(suite, name)]
 
     def panet(self, suite: str, taxonomy: str) -> NativePredictor:
