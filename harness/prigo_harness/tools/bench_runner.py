@@ -4,13 +4,16 @@
 1. env steps per second of the full loop (native FP + PANet + guidance + env) against
    the same env stepped with zero actions, interleaved episode by episode, with native
    and with robosuite stepping;
-2. episodes per minute with ``--workers 2`` against ``--workers 1`` on the same episodes.
+2. episodes per minute with ``--workers 2`` against ``--workers 1`` on the same episodes;
+3. the videos' cost (``run --video``, :mod:`prigo_harness.report`): a pair replayed
+   without and with the camera, interleaved, and the pair video composed and encoded.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import tempfile
 import time
 from pathlib import Path
 from typing import Any, List, Optional
@@ -25,6 +28,7 @@ from ..rollout import Transition, rollout
 from ..run.config import Runtime, load
 from ..run.episodes import episode_keys
 from ..run.executors import execute
+from ..run.worker import Worker
 from ..vocabulary import STEPPINGS, Thresholds
 
 
@@ -82,6 +86,49 @@ def workers(suite: str, policy: str, n_episodes: int, steps: int, root: Optional
     return {"episodes": len(keys), "w1_s": out[1], "w2_s": out[2]}
 
 
+def render_cost(suite: str, policy: str, pairs: int, steps: int, root: Optional[str]) -> dict:
+    """Seconds and env steps of ``pairs`` pairs (nopg, pg) replayed by the run's Worker
+    without and with a :class:`~prigo_harness.report.frames.FrameTap` (interleaved, each
+    after one untimed warm-up), and of composing + encoding their pair videos."""
+    from ..report.frames import FrameTap
+    from ..report.pair_video import Arm, write_pair_video
+    from ..report.replay import differences
+
+    cfg = load("quick", suites=(suite,), policies=(policy,), n_init_states=pairs, step_budget=steps)
+    keys = episode_keys(cfg)
+    worker = Worker(cfg, root)
+    taps: List[FrameTap] = []
+
+    def tap(env: Any) -> FrameTap:
+        taps.append(FrameTap(env))
+        return taps[-1]
+
+    worker.run(keys[0])  # warm-up: models, env
+    worker.run(keys[1], tap=tap)  # and the GL context
+    taps.pop().close()
+    out = {"plain_s": 0.0, "camera_s": 0.0, "encode_s": 0.0, "steps": 0, "frames": 0, "differ": 0}
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(0, 2 * pairs, 2):
+            arms = []
+            for key in keys[i: i + 2]:
+                t = time.perf_counter()
+                plain = worker.run(key)
+                out["plain_s"] += time.perf_counter() - t
+                t = time.perf_counter()
+                filmed = worker.run(key, tap=tap)
+                out["camera_s"] += time.perf_counter() - t
+                out["steps"] += filmed["steps"]
+                out["differ"] += bool(differences(plain, filmed))
+                arms.append(Arm(taps[-1], filmed))
+            t = time.perf_counter()
+            out["frames"] += write_pair_video(Path(tmp) / f"{i}.mp4", arms)["frames"]
+            out["encode_s"] += time.perf_counter() - t
+            for a in arms:
+                a.frames.close()
+    worker.close()
+    return out
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     p = argparse.ArgumentParser(prog="python -m prigo_harness bench-runner", description=__doc__.splitlines()[0])
     p.add_argument("--suite", default="libero_goal")
@@ -89,17 +136,24 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--steps", type=int, default=160, help="step budget of each benchmark episode")
     p.add_argument("--rounds", type=int, default=4)
     p.add_argument("--episodes", type=int, default=8)
+    p.add_argument("--video-pairs", type=int, default=2, help="pairs replayed with and without the camera (section 3)")
     p.add_argument("--checkpoints")
     p.add_argument("--out", default="results/bench/runner.md")
     a = p.parse_args(argv)
     t0 = time.perf_counter()
     lrs = {st: loop_vs_raw(a.suite, a.policy, a.steps, a.rounds, a.checkpoints, st) for st in STEPPINGS}
     wk = workers(a.suite, a.policy, a.episodes, a.steps, a.checkpoints)
+    os.environ.setdefault("MUJOCO_GL", "egl")  # robosuite's offscreen context; no display needed
+    rc = render_cost(a.suite, a.policy, a.video_pairs, a.steps, a.checkpoints)
+
+    def ms(seconds: float, n: int) -> float:
+        return 1e3 * seconds / max(1, n)
     text = "\n".join(
         [
             "# Runner benchmark",
             "",
-            f"Command: `python -m prigo_harness bench-runner --suite {a.suite} --policy {a.policy} --episodes {a.episodes} --steps {a.steps}` "
+            f"Command: `python -m prigo_harness bench-runner --suite {a.suite} --policy {a.policy} --episodes {a.episodes} --steps {a.steps}"
+            f" --video-pairs {a.video_pairs}` "
             f"({time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores; {time.perf_counter() - t0:.0f} s).",
             "",
             f"## 1. Full loop vs raw env ({a.suite} task 0, {a.rounds} episodes of {a.steps} steps each, interleaved)",
@@ -116,6 +170,19 @@ def main(argv: Optional[List[str]] = None) -> int:
             "| workers 1 (s) | workers 2 (s) | speed-up |",
             "|---|---|---|",
             f"| {wk['w1_s']:.1f} | {wk['w2_s']:.1f} | {wk['w1_s'] / wk['w2_s']:.2f}x |",
+            "",
+            f"## 3. Videos: {a.video_pairs} pairs (nopg, pg) replayed without and with the camera, interleaved",
+            "",
+            f"{rc['steps']} env steps per variant; the camera is robosuite's offscreen EGL context on the env's own",
+            "simulator (agentview, 256 x 256, no shadows, reflections or multisampling); the pair videos are composed",
+            f"(two panels, strips, legend: 512 x 352) and encoded by imageio-ffmpeg's libx264. Replays whose record",
+            f"differs from the camera-less run of the same key: {rc['differ']}.",
+            "",
+            "| replay (ms/step) | replay + camera (ms/step) | rendering (ms/step) | compose + encode (ms/frame) | video total / replay |",
+            "|---|---|---|---|---|",
+            f"| {ms(rc['plain_s'], rc['steps']):.1f} | {ms(rc['camera_s'], rc['steps']):.1f} | "
+            f"{ms(rc['camera_s'] - rc['plain_s'], rc['steps']):.1f} | {ms(rc['encode_s'], rc['frames']):.1f} | "
+            f"{(rc['camera_s'] + rc['encode_s']) / rc['plain_s']:.2f}x |",
             "",
         ]
     )
