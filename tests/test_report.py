@@ -107,9 +107,10 @@ def test_trend_folder_gets_an_index(tmp_path):
 
     root = tmp_path / "nightly"
     shutil.copytree(ROOT / "results" / "nightly", root)
+    shutil.rmtree(root / "2026-12-13-seed1" / "report")
     text = write_trend_page(root).read_text()
     assert "<h1>Nightly trend</h1>" in text and 'src="trend.png"' in text and "<table>" in text
-    assert "2026-12-13-seed0 (no report)" in text
+    assert '<a href="2026-12-13-seed0/report/index.html">' in text and "2026-12-13-seed1 (no report)" in text
 
 
 def test_report_in_headless_chromium(runs):
