@@ -25,6 +25,12 @@ LIBERO_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_long"
 #: The CALVIN-like five-step chains (``suites/chains.toml`` and ``suites/chains.json``).
 CHAIN_SUITE = "chains"
 SUITES = (*LIBERO_SUITES, CHAIN_SUITE)
+#: Meta-World's MT10 and MT50 (``suites/metaworld_*.toml``): Meta-World's own scenes,
+#: scripted policies and success signal, 4-D actions without rotation. Not in the
+#: default run (``SUITES``); ``run --suites metaworld_mt10`` names them.
+METAWORLD_SUITES = ("metaworld_mt10", "metaworld_mt50")
+#: Every suite an env can be made of.
+ALL_SUITES = (*SUITES, *METAWORLD_SUITES)
 #: Subtasks per chain (owned by the core's record schema).
 CHAIN_LENGTH: int = int(_core.CHAIN_LENGTH)
 #: Scene variants: the nominal one and the distribution-shifted one.
