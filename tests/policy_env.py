@@ -99,7 +99,7 @@ def cmd_tiny(out: str, scheduler: str = "DDIM", steps: str = "10") -> None:
     print(out)
 
 
-def cmd_fidelity() -> None:
+def fidelity() -> dict:
     """Max |adapter chunk - LeRobot's generate_actions| (physical units) per sampler, from
     the same initial noise and, for DDPM, the same per-step noise: the core's stream for
     the seed, handed to diffusers' DDPMScheduler in place of its own draws."""
@@ -146,13 +146,64 @@ def cmd_fidelity() -> None:
             assert draws.size == steps * n
             worst = max(worst, float(np.abs(ours[: len(theirs)] - theirs).max()))
         result[scheduler] = worst
-    print(json.dumps(result))
+    return result
 
+
+
+def mapping() -> dict:
+    """The core's timesteps against diffusers' for the schedulers LeRobot builds, and the
+    refusal of a setting the core does not implement."""
+    from diffusers import DDIMScheduler, DDPMScheduler
+
+    from prigo_harness.errors import ConfigError
+    from prigo_harness.serving.lerobot_policy import sampler_from
+
+    out = {}
+    for cls, steps in ((DDPMScheduler, 100), (DDPMScheduler, 20), (DDIMScheduler, 10)):
+        sch = cls(num_train_timesteps=100, beta_schedule="squaredcos_cap_v2", clip_sample=True, prediction_type="epsilon")
+        sch.set_timesteps(steps)
+        out[f"{cls.__name__}-{steps}"] = [sampler_from(sch, steps).times, [float(t) for t in sch.timesteps]]
+    try:
+        sampler_from(DDIMScheduler(set_alpha_to_one=False), 10)
+    except ConfigError as e:
+        out["refused"] = str(e)
+    return out
+
+
+def cmd_checks() -> None:
+    print(json.dumps({"fidelity": fidelity(), "mapping": mapping()}))
+
+
+def cmd_torch_example(noise_file: str) -> None:
+    """The plain-torch example in-process (SamplingPolicyAdapter): its chunk for the noise."""
+    import numpy as np
+
+    from prigo_harness.policies.protocols import SamplingPolicyAdapter
+    from prigo_harness.serving.torch_example import make
+
+    p = SamplingPolicyAdapter(make())
+    obs = {k: np.asarray(v, dtype=np.float32) for k, v in json.loads(Path(noise_file).read_text())["obs"].items()}
+    noise = np.asarray(json.loads(Path(noise_file).read_text())["noise"], dtype=np.float32)
+    p.reset(obs)
+    print(json.dumps(p.sample_chunk(obs, "", noise, seed=4)[0].tolist()))
+
+
+def cmd_dataset(root: str, repo_id: str) -> None:
+    """An exported dataset as LeRobotDataset reads it: every frame's features, as JSON."""
+    import torch
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset(repo_id, root=root)
+    frames = [ds[i] for i in range(ds.num_frames)]
+    keys = ("observation.state", "observation.environment_state", "action", "primitive", "episode_index")
+    print(json.dumps({"episodes": ds.num_episodes, "fps": ds.fps, "tasks": [f["task"] for f in frames],
+                      **{k: torch.stack([f[k] for f in frames]).tolist() for k in keys}}))
 
 
 # ------------------------------------------------------------------ fixtures
 if __name__ == "__main__":
-    {"tiny": cmd_tiny, "fidelity": cmd_fidelity}[sys.argv[1]](*sys.argv[2:])
+    commands = {"tiny": cmd_tiny, "checks": cmd_checks, "torch-example": cmd_torch_example, "dataset": cmd_dataset}
+    commands[sys.argv[1]](*sys.argv[2:])
 else:  # under pytest, in the harness environment (the policy environment has no pytest)
     import pytest
 

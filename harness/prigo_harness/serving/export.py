@@ -1,0 +1,89 @@
+"""`python -m prigo_harness export-lerobot --suite S --demos DIR --out DIR`: a suite's
+scripted demos (``demos.py`` HDF5) as a LeRobotDataset v3.0.
+
+The work is split across the two environments at a plain file: the harness (h5py,
+the core) reads the demos with :func:`~prigo_harness.training.train.read_demos` (the
+same reader the reference policies train from), splits each state vector into LeRobot's
+features (:mod:`.observation`) and labels every action with the core's hard primitive
+labels (the thresholds and label source PANet trains on), into one ``.npz``; the policy
+environment's Python (``.venv-policy``, which has lerobot but neither h5py's file
+format nor the simulators) then writes the dataset from it
+(:mod:`.lerobot_dataset`). Features: ``observation.state`` (9), ``observation.
+environment_state`` (the suite's widest object state, zero-padded), ``action`` (7),
+``primitive`` (the full taxonomy's class id), ``task`` = the instruction. The result
+loads with ``LeRobotDataset(repo_id, root=OUT)`` and trains with ``lerobot-train
+--dataset.repo_id=local/<suite> --dataset.root=OUT`` unchanged.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import List, Optional
+
+import numpy as np
+
+from .. import core
+from ..errors import ConfigError, PriGoError
+from ..vocabulary import CLASS_NAMES, SUITES
+from .observation import ENV_STATE, STATE, split
+
+#: The simulators' control rate (robosuite's control_freq 20): the dataset's fps.
+FPS = 20
+DEFAULT_POLICY_PYTHON = Path(__file__).resolve().parents[3] / ".venv-policy" / "bin" / "python"
+
+
+def write_npz(demos: Path, suite: str, path: Path) -> dict:
+    """The demos of ``suite`` as LeRobot-named arrays in ``path``; a summary."""
+    from ..training.train import demo_file, read_demos
+
+    d = read_demos(demo_file(demos, suite))
+    feats = split(d.obs, {STATE: (9,), ENV_STATE: (d.obs.shape[1] - 9,)})
+    starts = [0, *d.episode_ends[:-1]]
+    labels = np.concatenate([core.hard_labels(d.label_actions[s:e], trans=d.thresholds[0], rot=d.thresholds[1],
+                                              grip=d.thresholds[2]) for s, e in zip(starts, d.episode_ends)])
+    np.savez(path, state=feats[STATE], environment_state=feats[ENV_STATE], action=d.actions.astype(np.float32),
+             primitive=labels.astype(np.int64), episode_ends=np.asarray(d.episode_ends, dtype=np.int64),
+             instructions=np.asarray(d.instructions), class_names=np.asarray(CLASS_NAMES), suite=np.asarray(suite),
+             labels_from=np.asarray(d.labels_from))
+    return {"episodes": len(d.episode_ends), "frames": int(d.actions.shape[0]), "env_state_dim": int(feats[ENV_STATE].shape[1])}
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m prigo_harness export-lerobot", description=__doc__.splitlines()[0])
+    p.add_argument("--suite", required=True, help=f"one of {', '.join(SUITES)}")
+    p.add_argument("--demos", required=True, help="folder holding <suite>.hdf5 (or the file)")
+    p.add_argument("--out", required=True, help="dataset root to create (must not exist)")
+    p.add_argument("--repo-id", help="the dataset's repo id (default local/<suite>)")
+    p.add_argument("--policy-python", default=str(DEFAULT_POLICY_PYTHON), help="the policy environment's python (writes the dataset)")
+    return p
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    a = parser().parse_args(argv)
+    try:
+        if a.suite not in SUITES:
+            raise ConfigError(f"unknown suite {a.suite!r}; valid: {', '.join(SUITES)}")
+        out = Path(a.out)
+        if out.exists():
+            raise ConfigError(f"{out} exists; LeRobotDataset.create needs a new folder")
+        if not Path(a.policy_python).is_file():
+            raise ConfigError(f"no policy environment at {a.policy_python} (bash scripts/setup.sh creates .venv-policy)")
+        with tempfile.TemporaryDirectory() as tmp:
+            npz = Path(tmp) / "demos.npz"
+            summary = write_npz(Path(a.demos), a.suite, npz)
+            cmd = [a.policy_python, "-m", "prigo_harness.serving.lerobot_dataset", str(npz), str(out),
+                   a.repo_id or f"local/{a.suite}", str(FPS)]
+            done = subprocess.run(cmd, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+            if done.returncode != 0:
+                print(f"error: the policy environment failed writing the dataset (exit {done.returncode})", file=sys.stderr)
+                return 2
+    except PriGoError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"{a.suite}: {summary['episodes']} episodes, {summary['frames']} frames -> {out}", file=sys.stderr)
+    return 0
