@@ -24,6 +24,10 @@ pub struct PanetTrainConfig {
     /// An error between push and pull (alone or with rotation) counts as ambiguous when
     /// the forward component is below this fraction of the translation norm.
     pub ambiguous_fraction: f64,
+    /// Grasp and release are single-step events of Eq. 2 (the step whose gripper command
+    /// switches): label also the `event_window` steps before and after each one with it
+    /// (never over another event), so the classes are learnable; 0 = Eq. 2 as it is.
+    pub event_window: usize,
 }
 
 impl Default for PanetTrainConfig {
@@ -32,6 +36,7 @@ impl Default for PanetTrainConfig {
             holdout_every: 5,
             class_weight_power: 0.0,
             ambiguous_fraction: 0.2,
+            event_window: 0,
         }
     }
 }
@@ -53,12 +58,16 @@ pub struct PanetEval {
 }
 
 /// Labels of every step (N x horizon), each step followed by its next horizon - 1.
-fn labels(demos: &Demos, cfg: &PanetConfig) -> Result<Vec<u8>> {
+fn labels(demos: &Demos, cfg: &PanetConfig, event_window: usize) -> Result<Vec<u8>> {
+    let names = cfg.taxonomy.class_names();
+    let events: Vec<u8> = ["grasp", "release"].iter().filter_map(|n| names.iter().position(|c| c == n)).map(|i| i as u8).collect();
     let mut per_step = Vec::with_capacity(demos.n_steps());
     for e in 0..demos.n_episodes() {
         let r = demos.episode(e);
         let acts = &demos.actions[r.start * demos.action_dim..r.end * demos.action_dim];
-        per_step.extend(hard_labels(&cfg.layout, &cfg.thresholds, cfg.taxonomy, acts, 1, r.len(), None)?);
+        let mut ep = hard_labels(&cfg.layout, &cfg.thresholds, cfg.taxonomy, acts, 1, r.len(), None)?;
+        widen_events(&mut ep, &events, event_window);
+        per_step.extend(ep);
     }
     let mut out = Vec::with_capacity(demos.n_steps() * cfg.horizon);
     for e in 0..demos.n_episodes() {
@@ -67,6 +76,27 @@ fn labels(demos: &Demos, cfg: &PanetConfig) -> Result<Vec<u8>> {
         }
     }
     Ok(out)
+}
+
+/// Gives the `w` steps on each side of every event label (grasp, release) that label,
+/// never across another event; where two windows overlap, the later event's label wins.
+fn widen_events(labels: &mut [u8], events: &[u8], w: usize) {
+    if w == 0 {
+        return;
+    }
+    let orig = labels.to_vec();
+    let is_event = |l: u8| events.contains(&l);
+    for (t, &l) in orig.iter().enumerate() {
+        if !is_event(l) {
+            continue;
+        }
+        // Outwards from the event, up to w steps, not across another event.
+        let before = (t.saturating_sub(w)..t).rev().take_while(|&s| !is_event(orig[s]));
+        let after = (t + 1..(t + w + 1).min(orig.len())).take_while(|&s| !is_event(orig[s]));
+        for s in before.chain(after).collect::<Vec<_>>() {
+            labels[s] = l;
+        }
+    }
 }
 
 /// Whether confusing `t` and `p` is the push/pull sign ambiguity of Eq. 2 for `action`.
@@ -88,7 +118,7 @@ pub fn train_panet(demos: &Demos, cfg: PanetConfig, tcfg: &PanetTrainConfig, opt
     }
     cfg.validate()?;
     let start = Instant::now();
-    let labels = labels(demos, &cfg)?;
+    let labels = labels(demos, &cfg, tcfg.event_window)?;
     let (held, train): (Vec<usize>, Vec<usize>) = (0..demos.n_episodes()).partition(|e| tcfg.holdout_every > 0 && e % tcfg.holdout_every == tcfg.holdout_every - 1);
     if train.is_empty() {
         return Err(Error::config("no training episodes left after the held-out split"));
@@ -224,4 +254,23 @@ fn evaluate(panet: &Panet, demos: &Demos, labels: &[u8], held: &[usize], train: 
         accuracy_ambiguity_forgiven: if n == 0 { 0.0 } else { (n - errors + ambiguous_errors) as f64 / n as f64 },
         train_accuracy,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::widen_events;
+
+    #[test]
+    fn event_windows_widen_without_overwriting_events() {
+        // 3 = push, 1 = grasp, 2 = release.
+        let mut l = vec![3, 3, 3, 1, 3, 3, 3, 3, 2, 3];
+        widen_events(&mut l, &[1, 2], 0);
+        assert_eq!(l, vec![3, 3, 3, 1, 3, 3, 3, 3, 2, 3]);
+        widen_events(&mut l, &[1, 2], 2);
+        assert_eq!(l, vec![3, 1, 1, 1, 1, 1, 2, 2, 2, 2]);
+        // Adjacent events keep their own steps.
+        let mut l = vec![0, 1, 2, 0];
+        widen_events(&mut l, &[1, 2], 3);
+        assert_eq!(l, vec![1, 1, 2, 2]);
+    }
 }
