@@ -294,6 +294,7 @@ def train_panet(
     log_every: int = 50,
     holdout_every: int = 5,
     class_weight_power: float = 0.0,
+    event_window: int = 0,
     progress: Optional[Callable[[int, float], None]] = None,
     info: Optional[str] = None,
 ) -> PANet: ...

@@ -165,12 +165,12 @@ def train_policy(d: DemoArrays, kind: str, out: Path, *, steps: int = POLICY_STE
 
 def train_panet(d: DemoArrays, taxonomy: str, out: Path, *, steps: int = PANET_STEPS, batch_size: int = 128, lr: float = PANET_LR,
                 seed: int = 0, f16: bool = True, config: Optional[dict] = None, class_weight_power: float = 0.0,
-                progress: bool = True) -> Any:
+                event_window: int = 0, progress: bool = True) -> Any:
     update, close = progress_bar(steps, f"panet_{taxonomy} {d.suite}", progress)
     try:
         return _core.train_panet(d.obs, d.label_actions, d.episode_ends, d.instructions, out=str(out), thresholds=d.thresholds,
                                  taxonomy=taxonomy, steps=steps, batch_size=batch_size, lr=lr, seed=seed, f16=f16,
-                                 class_weight_power=class_weight_power, progress=update, info=d.info(),
+                                 class_weight_power=class_weight_power, event_window=event_window, progress=update, info=d.info(),
                                  config=json.dumps(config) if config else None)
     finally:
         close()
@@ -214,13 +214,16 @@ def main_panet(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="prigo_harness train-panet", description="Train a PANet primitive classifier in Rust.")
     ap.add_argument("--taxonomy", default="full", choices=TAXONOMIES)
     ap.add_argument("--class-weight-power", type=float, default=0.0)
+    ap.add_argument("--event-window", type=int, default=0,
+                    help="also label the N steps before and after each grasp / release with it (default 0: Eq. 2 as it is)")
     ap.add_argument("--labels-from", choices=LABEL_SOURCES, default=None,
                     help="label the intended or the executed actions (default: the demo file's labels_from)")
     _common(ap, PANET_STEPS, PANET_LR, 128)
     a = ap.parse_args(argv)
     d = read_demos(demo_file(a.demos, a.suite), a.episodes_per_task, a.labels_from)
     p = train_panet(d, a.taxonomy, a.out, steps=a.steps, batch_size=a.batch_size, lr=a.lr, seed=a.seed, f16=not a.f32,
-                    config=a.config, class_weight_power=a.class_weight_power, progress=not a.no_progress)
+                    config=a.config, class_weight_power=a.class_weight_power, event_window=a.event_window,
+                    progress=not a.no_progress)
     _report_losses(p)
     ev = meta(p)["training"]["eval"]
     print(f"held-out accuracy {ev['accuracy']:.3f} on {ev['n']} steps", file=sys.stderr)

@@ -352,7 +352,7 @@ pub fn train_policy(
 /// evaluation is in `meta_json["training"]["eval"]`. AdamW betas (0.9, 0.99).
 #[pyfunction]
 #[pyo3(signature = (obs, actions, episode_ends, instructions, *, out, thresholds, taxonomy="full", config=None, steps=3000,
-    batch_size=128, lr=5e-4, seed=0, f16=true, log_every=50, holdout_every=5, class_weight_power=0.0, progress=None, info=None))]
+    batch_size=128, lr=5e-4, seed=0, f16=true, log_every=50, holdout_every=5, class_weight_power=0.0, event_window=0, progress=None, info=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn train_panet(
     py: Python<'_>,
@@ -372,6 +372,7 @@ pub fn train_panet(
     log_every: usize,
     holdout_every: usize,
     class_weight_power: f64,
+    event_window: usize,
     progress: Option<Bound<'_, PyAny>>,
     info: Option<&str>,
 ) -> PyResult<PyPanet> {
@@ -383,6 +384,7 @@ pub fn train_panet(
         let tcfg = PanetTrainConfig {
             holdout_every,
             class_weight_power,
+            event_window,
             ..Default::default()
         };
         let opt = opt_config(steps, batch_size, lr, seed, log_every, 0.99);
