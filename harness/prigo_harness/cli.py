@@ -28,6 +28,7 @@ COMMANDS = {
     "bench-models": ("prigo_harness.tools.bench_models", "benchmark the native networks; writes results/bench/models.md"),
     "bench-envs": ("prigo_harness.tools.bench_envs:main", "env steps/s of every suite against robosuite's Lift; writes results/bench/envs.md"),
     "serve": ("prigo_harness.serving.serve", "serve a policy over WebSocket (LeRobot DP, any SamplingPolicy); run it in .venv-policy"),
+    "bench-remote": ("prigo_harness.tools.bench_remote", "a served LeRobot DP per chunk: server vs in-process, guided vs not, native DP; writes results/bench/remote.md"),
     "export-lerobot": ("prigo_harness.serving.export:main", "a suite's HDF5 demos as a LeRobotDataset v3.0 (written by .venv-policy)"),
     "expert-report": ("prigo_harness.tools.expert_report:main", "the scripted experts on every init state (or --histograms DIR); writes results/experts.md"),
 }

@@ -1,0 +1,146 @@
+"""Benchmark of a served LeRobot DiffusionPolicy (`python -m prigo_harness bench-remote
+--lerobot DIR`, run in the policy environment ``.venv-policy``), written to
+``results/bench/remote.md``.
+
+Per chunk (B = 1, H = 16, the checkpoint's sampler), side by side in one run, round by
+round interleaved so every variant sees the same load: the LeRobot DP in torch
+in-process (:class:`~prigo_harness.policies.protocols.SamplingPolicyAdapter` over
+:class:`~prigo_harness.serving.lerobot_policy.LeRobotDiffusion`) and the same call
+through a server subprocess (``serve``, over loopback), each unguided and guided (eta
+0.05 toward the reference libero_goal PANet's prediction); and the native candle DP of
+libero_goal (DDIM-10) unguided and guided. Each figure is the best (minimum) of the
+rounds' means, the estimate least disturbed by other load. torch and the native nets
+run on one thread (``--threads``), the server too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from .. import core
+from ..policies.checkpoints import load_panet, load_policy
+from ..policies.native import NativeChunkPolicy
+from ..policies.protocols import SamplingPolicyAdapter
+from ..serving.client import RemotePolicy
+from ..serving.observation import ENV_STATE, STATE
+
+SUITE = "libero_goal"
+
+
+def _mean_ms(fn: Callable[[], object], iters: int) -> float:
+    t = time.perf_counter()
+    for _ in range(iters):
+        fn()
+    return (time.perf_counter() - t) / iters * 1e3
+
+
+def _server(lerobot: str, threads: int) -> tuple:
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": str(threads)}
+    proc = subprocess.Popen([sys.executable, "-m", "prigo_harness", "serve", "--lerobot", lerobot, "--port", "0",
+                             "--threads", str(threads)], stdout=subprocess.PIPE, text=True, env=env)
+    line = proc.stdout.readline()
+    while line and not line.startswith("serving "):
+        line = proc.stdout.readline()
+    if not line:
+        raise RuntimeError("the server did not start")
+    return proc, line.split(" on ")[-1].strip()
+
+
+def measure(lerobot: str, rounds: int, iters: int, threads: int) -> Dict[str, List[float]]:
+    import torch
+
+    from ..serving.lerobot_policy import LeRobotDiffusion
+
+    torch.set_num_threads(threads)
+    local = SamplingPolicyAdapter(LeRobotDiffusion.load(lerobot))
+    spec = local.policy.observation_spec
+    rng = np.random.default_rng(0)
+    obs = {STATE: rng.normal(size=spec[STATE]).astype(np.float32), ENV_STATE: rng.normal(size=spec[ENV_STATE]).astype(np.float32)}
+    env_obs = {"robot0_eef_pos": obs[STATE][:3], "robot0_eef_quat": obs[STATE][3:7], "robot0_gripper_qpos": obs[STATE][7:9],
+               "object_state": obs[ENV_STATE]}
+    panet = load_panet(SUITE, "full")
+    state = np.concatenate([obs[STATE], obs[ENV_STATE]]).astype(np.float64)
+    target = np.asarray(panet.predict(np.tile(state, (1, panet.n_obs_steps, 1)), ["put the bowl on the plate"]))[0]
+    target = target[0] if target.shape[0] == 1 else target  # the paper's single prediction: C values
+    g = core.Guidance(eta=0.05, temperature=0.5)
+    noise = rng.standard_normal((16, 7)).astype(np.float32)
+    native = NativeChunkPolicy(load_policy(SUITE, "dp"), sampler="ddim", steps=10)
+    native.history.reset(env_obs)
+    proc, url = _server(lerobot, threads)
+    try:
+        remote = RemotePolicy(url)
+        local.reset(obs)
+        remote.reset(env_obs)
+        calls = {
+            "in-process": lambda: local.sample_chunk(obs, "", noise, 0),
+            "in-process guided": lambda: local.sample_chunk(obs, "", noise, 0, guidance=g, target=target, prev_width=1.0),
+            "server": lambda: remote.sample_chunk(env_obs, "", noise, 0),
+            "server guided": lambda: remote.sample_chunk(env_obs, "", noise, 0, guidance=g, target=target, prev_width=1.0),
+            "native DP": lambda: native.sample_chunk(env_obs, "", noise, 0),
+            "native DP guided": lambda: native.sample_chunk(env_obs, "", noise, 0, guidance=g, target=target, prev_width=1.0),
+        }
+        for fn in calls.values():  # warm-up
+            fn()
+        out: Dict[str, List[float]] = {k: [] for k in calls}
+        for _ in range(rounds):
+            for k, fn in calls.items():
+                out[k].append(_mean_ms(fn, iters))
+        out["_server_ms"] = [remote.last_server_ms]
+        out["_params"] = [float(local.policy.identity()["parameters"])]
+        return out
+    finally:
+        proc.kill()
+        proc.wait(10)
+
+
+def report(t: Dict[str, List[float]], lerobot: str, rounds: int, iters: int, threads: int) -> str:
+    b = {k: min(v) for k, v in t.items() if not k.startswith("_")}
+    r = lambda a, c: b[a] / b[c]  # noqa: E731
+    lines = [
+        "# Served LeRobot DiffusionPolicy: cost per chunk", "",
+        f"`python -m prigo_harness bench-remote --lerobot {lerobot} --rounds {rounds} --iters {iters}` "
+        f"(policy environment; {platform.processor() or platform.machine()}, {os.cpu_count()} cores shared, "
+        f"torch and the native nets on {threads} thread). B = 1, H = 16, DDIM-10 for every policy; best of "
+        f"{rounds} rounds of {iters} chunks, the variants interleaved round by round. Guided: eta 0.05 toward the "
+        "reference libero_goal PANet's prediction.", "",
+        "| policy | unguided ms | guided ms | guided / unguided |", "|---|---|---|---|",
+    ]
+    for name, key in (("LeRobot DP, torch, in-process", "in-process"), ("LeRobot DP, torch, through the server", "server"),
+                      ("native candle DP (libero_goal dp)", "native DP")):
+        lines.append(f"| {name} | {b[key]:.2f} | {b[key + ' guided']:.2f} | {r(key + ' guided', key):.3f} |")
+    lines += [
+        "", "| ratio | measured | goal |", "|---|---|---|",
+        f"| server / in-process (unguided) | {r('server', 'in-process'):.3f} | <= 1.10 |",
+        f"| server / in-process (guided) | {r('server guided', 'in-process guided'):.3f} | <= 1.10 |",
+        f"| guided / unguided through the server | {r('server guided', 'server'):.3f} | <= 1.05 |",
+        f"| LeRobot DP in-process / native candle DP | {r('in-process', 'native DP'):.3f} | (comparison) |", "",
+        f"The LeRobot DP has {int(t['_params'][0]):,} parameters (the native DP 1.3 M). The socket's share is the "
+        f"difference of the first two rows: the server itself spent {t['_server_ms'][0]:.2f} ms on the last guided "
+        "chunk (its `server_ms`), the rest is msgpack, loopback WebSocket and the client.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m prigo_harness bench-remote", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--lerobot", required=True, help="a LeRobot DiffusionPolicy from_pretrained folder")
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--iters", type=int, default=40)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", default="results/bench/remote.md")
+    a = ap.parse_args(argv)
+    t = measure(a.lerobot, a.rounds, a.iters, a.threads)
+    text = report(t, a.lerobot, a.rounds, a.iters, a.threads)
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.out).write_text(text)
+    print(text)
+    return 0
