@@ -108,3 +108,45 @@ fn gradient_is_finite_at_zero_motion() {
         }
     }
 }
+
+/// Meta-World's layout has no rotation: the rotation classes get probability exactly 0,
+/// a target's mass on them changes neither the gradient nor (beyond a constant) the
+/// loss, and the loss stays finite, for every taxonomy and both score variants.
+#[test]
+fn without_rotation_the_rotation_classes_are_out() {
+    use prigo_core::labels::layout::ActionLayout;
+    use prigo_core::labels::soft::{soft_distribution, Objective};
+    let layout = ActionLayout::metaworld();
+    let mut rng = Rng::new(21);
+    for scores in variants() {
+        for tax in TAXONOMIES {
+            let cfg = SoftConfig::new(layout.clone(), tax, scores, 0.5).unwrap();
+            let shape = ChunkShape { batch: 2, horizon: 6, dim: 4 };
+            let x = random_chunk(&mut rng, shape.len(), 0.5);
+            let prev = [1.0, 0.0];
+            let p = soft_distribution(&cfg, shape, &x, &prev).unwrap();
+            let c = cfg.n_classes();
+            for row in p.chunks(c) {
+                assert!((row.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+                for (k, v) in row.iter().enumerate() {
+                    assert_eq!(*v == 0.0, !layout.class_possible(tax, k), "{tax:?} {} class {k}: {v}", scores.name());
+                }
+            }
+            // A target with and without mass on the impossible classes: same gradient.
+            let base = common::random_target(&mut rng, shape.batch * shape.horizon, c);
+            let mut extra = base.clone();
+            for (i, v) in extra.iter_mut().enumerate() {
+                if !layout.class_possible(tax, i % c) {
+                    *v += 0.5;
+                }
+            }
+            let a = Objective::new(cfg.clone(), shape, base, prev.to_vec()).unwrap();
+            let b = Objective::new(cfg.clone(), shape, extra, prev.to_vec()).unwrap();
+            let (la, ga) = loss_grad(&a, &x).unwrap();
+            let (lb, gb) = loss_grad(&b, &x).unwrap();
+            assert_eq!(ga, gb);
+            assert_eq!(la, lb);
+            assert!(la.iter().all(|v| v.is_finite()));
+        }
+    }
+}

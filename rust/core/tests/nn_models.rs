@@ -182,3 +182,33 @@ fn panet_learns_and_round_trips() {
     assert!(back.meta.training.eval.get("accuracy").is_some());
     assert!(matches!(a.predict(&obs[..3], &["x"]), Err(Error::Shape { .. })));
 }
+
+/// The demos' moves and gripper in Meta-World's 4-D layout (dx, dy, dz, effort).
+fn demos_4d(episodes: usize, len: usize) -> Demos {
+    let d = demos(episodes, len);
+    let actions: Vec<f64> = d.actions.chunks(7).flat_map(|a| [a[1], a[0], a[2], a[6]]).collect();
+    Demos::new(d.obs.clone(), OBS, actions, 4, (1..=episodes).map(|e| e * len).collect(), d.instructions.clone()).unwrap()
+}
+
+#[test]
+fn panet_without_rotation_never_predicts_a_rotation_class() {
+    use prigo_core::labels::layout::ActionLayout;
+    let d = demos_4d(6, 24);
+    for tax in [Taxonomy::Full, Taxonomy::NoPushPull, Taxonomy::NoHybrid] {
+        let mut cfg = tiny_panet();
+        cfg.taxonomy = tax;
+        cfg.layout = ActionLayout::metaworld();
+        let (a, eval) = train_panet(&d, cfg, &PanetTrainConfig::default(), &opt(20), WeightDtype::F32, &mut quiet()).unwrap();
+        assert_eq!(eval.confusion.len(), tax.n_classes());
+        let p = a.predict(&d.obs[..2 * OBS], &["pull the block back"]).unwrap();
+        assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-5);
+        let layout = ActionLayout::metaworld();
+        for (k, v) in p.iter().enumerate() {
+            assert_eq!(*v == 0.0, !layout.class_possible(tax, k), "{tax:?} class {k}: {v}");
+        }
+        // The layout survives the checkpoint.
+        let path = tmp(&format!("panet4d-{}", tax.name()));
+        a.save(&path).unwrap();
+        assert_eq!(Panet::load(&path).unwrap().config().layout, layout);
+    }
+}

@@ -6,10 +6,16 @@ use pyo3::prelude::*;
 
 /// Where translation, rotation and gripper sit in an action vector.
 ///
+/// `rotation=None` is a layout without rotation (Meta-World's 4-D actions): no action
+/// is ever labelled a rotation class, and the soft distribution gives those classes 0.
+///
 /// Example:
 ///     >>> from prigo_harness.core import ActionLayout
 ///     >>> ActionLayout(gripper_convention="width").dim
 ///     7
+///     >>> mw = ActionLayout.preset("metaworld")
+///     >>> mw.dim, mw.rotation, mw.gripper, mw.forward, mw.has_rotation
+///     (4, None, 3, 1, False)
 #[pyclass(frozen, module = "prigo_harness._core", name = "ActionLayout")]
 #[derive(Clone)]
 pub struct PyActionLayout {
@@ -19,12 +25,12 @@ pub struct PyActionLayout {
 #[pymethods]
 impl PyActionLayout {
     #[new]
-    #[pyo3(signature = (*, dim=7, translation=(0, 1, 2), rotation=(3, 4, 5), gripper=6, forward=0, gripper_convention="close_positive"))]
+    #[pyo3(signature = (*, dim=7, translation=(0, 1, 2), rotation=Some((3, 4, 5)), gripper=6, forward=0, gripper_convention="close_positive"))]
     fn new(
         py: Python<'_>,
         dim: usize,
         translation: (usize, usize, usize),
-        rotation: (usize, usize, usize),
+        rotation: Option<(usize, usize, usize)>,
         gripper: usize,
         forward: usize,
         gripper_convention: &str,
@@ -32,7 +38,7 @@ impl PyActionLayout {
         let inner = ActionLayout {
             dim,
             translation: [translation.0, translation.1, translation.2],
-            rotation: [rotation.0, rotation.1, rotation.2],
+            rotation: rotation.map(|r| [r.0, r.1, r.2]),
             gripper,
             forward,
             gripper_convention: GripperConvention::parse(gripper_convention).py_err(py)?,
@@ -52,10 +58,21 @@ impl PyActionLayout {
         (t[0], t[1], t[2])
     }
 
+    /// A named layout: `libero` (the default) or `metaworld` (dx, dy, dz, effort; no
+    /// rotation; effort +1 closes; forward = +y).
+    #[staticmethod]
+    fn preset(py: Python<'_>, name: &str) -> PyResult<Self> {
+        Ok(PyActionLayout { inner: ActionLayout::preset(name).py_err(py)? })
+    }
+
     #[getter]
-    fn rotation(&self) -> (usize, usize, usize) {
-        let r = self.inner.rotation;
-        (r[0], r[1], r[2])
+    fn rotation(&self) -> Option<(usize, usize, usize)> {
+        self.inner.rotation.map(|r| (r[0], r[1], r[2]))
+    }
+
+    #[getter]
+    fn has_rotation(&self) -> bool {
+        self.inner.has_rotation()
     }
 
     #[getter]

@@ -35,7 +35,9 @@ pub fn label_agreement(cfg: &SoftConfig, thr: &Thresholds, n: usize, margin: f64
         let prev_w = rng.uniform();
         for i in 0..3 {
             action[layout.translation[i]] = dirx[i] * u * thr.trans;
-            action[layout.rotation[i]] = dirr[i] * v * thr.rot;
+            if let Some(rot) = layout.rotation {
+                action[rot[i]] = dirr[i] * v * thr.rot;
+            }
         }
         let w = prev_w + d * thr.grip;
         action[layout.gripper] = match layout.gripper_convention {

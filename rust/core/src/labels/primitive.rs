@@ -321,6 +321,38 @@ mod tests {
     }
 
     #[test]
+    fn without_rotation_no_rotation_class_occurs() {
+        // Meta-World: (dx, dy, dz, effort), forward = +y, effort +1 closes.
+        let l = ActionLayout::metaworld();
+        let t = thr();
+        let open = ActionLayout::metaworld().gripper_convention.width(-1.0);
+        let lab = |tax, a: &[f64]| project_label(tax, &l, &t, a, hard_label(&l, &t, a, open));
+        let cases: [(&[f64], [usize; 3]); 6] = [
+            (&[0.0, 0.0, 0.0, -1.0], [0, 0, 0]),
+            (&[0.5, 0.0, 0.0, 1.0], [1, 1, 1]),
+            (&[0.0, 0.3, 0.0, -1.0], [3, 3, 3]),
+            (&[0.0, -0.3, 0.0, -1.0], [4, 3, 4]),
+            // Sideways or vertical only: the forward component is 0, so push (Eq. 2's tie).
+            (&[0.3, 0.0, 0.0, -1.0], [3, 3, 3]),
+            (&[0.0, 0.0, -0.3, -1.0], [3, 3, 3]),
+        ];
+        for (a, want) in cases {
+            assert_eq!([lab(Taxonomy::Full, a), lab(Taxonomy::NoPushPull, a), lab(Taxonomy::NoHybrid, a)], want, "{a:?}");
+        }
+        // Release from closed; and no action at all, however large, is a rotation class.
+        assert_eq!(hard_label(&l, &t, &[0.0, 0.0, 0.0, -1.0], 0.0), Primitive::Release);
+        let mut rng = crate::rng::Rng::new(7);
+        let acts: Vec<f64> = (0..4000).map(|_| 2.0 * rng.uniform() - 1.0).collect();
+        for tax in [Taxonomy::Full, Taxonomy::NoPushPull, Taxonomy::NoHybrid] {
+            let labels = hard_labels(&l, &t, tax, &acts, 10, 100, None).unwrap();
+            assert!(labels.iter().all(|&c| l.class_possible(tax, c as usize)), "{tax:?}");
+        }
+        // no_hybrid equals full when no hybrid can occur.
+        let full = hard_labels(&l, &t, Taxonomy::Full, &acts, 10, 100, None).unwrap();
+        assert_eq!(full, hard_labels(&l, &t, Taxonomy::NoHybrid, &acts, 10, 100, None).unwrap());
+    }
+
+    #[test]
     fn bad_input_is_typed() {
         assert!(matches!(Thresholds::new(0.0, 0.1, 0.1), Err(Error::Config(_))));
         assert!(matches!(Thresholds::new(0.1, f64::NAN, 0.1), Err(Error::Config(_))));

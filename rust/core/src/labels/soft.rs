@@ -65,6 +65,24 @@ impl SoftConfig {
     pub fn n_classes(&self) -> usize {
         self.taxonomy.n_classes()
     }
+
+    /// Score lanes (the eight full-taxonomy scores; `no_hybrid`'s six classes) that the
+    /// layout rules out: the rotation lanes of a layout without rotation, none otherwise.
+    /// A ruled-out lane has probability exactly 0 and takes no part in the loss: a
+    /// target's mass on it is ignored (no action can move it).
+    fn impossible_lanes(&self) -> [bool; N_SCORES] {
+        let mut out = [false; N_SCORES];
+        if !self.layout.has_rotation() {
+            let lanes = match self.taxonomy {
+                Taxonomy::NoHybrid => Taxonomy::NoHybrid,
+                Taxonomy::Full | Taxonomy::NoPushPull => Taxonomy::Full,
+            };
+            for (c, o) in out.iter_mut().enumerate().take(lanes.n_classes()) {
+                *o = !self.layout.class_possible(lanes, c);
+            }
+        }
+        out
+    }
 }
 
 /// Per-action result: class probabilities, cross-entropy and d CE / d phi.
@@ -109,6 +127,12 @@ impl SoftConfig {
         for (zc, fc) in z.iter_mut().zip(f) {
             *zc = fc * inv_t;
         }
+        // Ruled-out lanes leave the softmax (exp of the clamped -inf is ~1e-308, then 0).
+        for (zc, off) in z.iter_mut().zip(self.impossible_lanes()) {
+            if off {
+                *zc = f64::NEG_INFINITY;
+            }
+        }
         // `no_hybrid` is the softmax over the first six scores only.
         match self.taxonomy {
             Taxonomy::NoHybrid => 6,
@@ -122,6 +146,11 @@ impl SoftConfig {
         let n = self.logits(phi, &mut z, &mut jac);
         let mut p = [0.0; N_SCORES];
         softmax(&z, n, &mut p);
+        for (pc, off) in p.iter_mut().zip(self.impossible_lanes()) {
+            if off {
+                *pc = 0.0;
+            }
+        }
         match self.taxonomy {
             Taxonomy::NoPushPull => {
                 out.fill(0.0);
@@ -138,8 +167,15 @@ impl SoftConfig {
         let (mut z, mut jac) = ([0.0; N_SCORES], [[0.0; N_FEATURES]; N_SCORES]);
         let n = self.logits(phi, &mut z, &mut jac);
         let mut p = [0.0; N_SCORES];
+        let off = self.impossible_lanes();
         let lse = softmax(&z, n, &mut p);
-        let mass: f64 = y.iter().sum();
+        // Without rotation the rotation classes are out (see `impossible_lanes`): the
+        // loss is the cross-entropy over the possible classes, their target mass S.
+        let mass: f64 = if self.layout.has_rotation() {
+            y.iter().sum()
+        } else {
+            y.iter().enumerate().filter(|&(j, _)| self.layout.class_possible(self.taxonomy, j)).map(|(_, v)| v).sum()
+        };
         let mut dz = [0.0; N_SCORES];
         let mut ce = 0.0;
         match self.taxonomy {
@@ -147,7 +183,7 @@ impl SoftConfig {
                 // q_j = sum of the members' p_c; d CE / d z_c = S p_c - y_j p_c / q_j.
                 // Merged classes are pairs (3, 4) and (6, 7); log q_j stays finite.
                 let mut lse_j = [0.0; 6];
-                for c in 0..n {
+                for c in (0..n).filter(|&c| !off[c]) {
                     let j = Taxonomy::PUSH_PULL_MERGE[c];
                     lse_j[j] = match c {
                         4 | 7 => logaddexp(z[c - 1], z[c]),
@@ -155,15 +191,17 @@ impl SoftConfig {
                     };
                 }
                 for (j, &yj) in y.iter().enumerate() {
-                    ce += yj * (lse - lse_j[j]);
+                    if self.layout.class_possible(self.taxonomy, j) {
+                        ce += yj * (lse - lse_j[j]);
+                    }
                 }
-                for c in 0..n {
+                for c in (0..n).filter(|&c| !off[c]) {
                     let j = Taxonomy::PUSH_PULL_MERGE[c];
                     dz[c] = mass * p[c] - y[j] * (z[c] - lse_j[j]).exp();
                 }
             }
             Taxonomy::Full | Taxonomy::NoHybrid => {
-                for c in 0..n {
+                for c in (0..n).filter(|&c| !off[c]) {
                     ce += y[c] * (lse - z[c]);
                     dz[c] = mass * p[c] - y[c];
                 }
@@ -186,7 +224,8 @@ impl SoftConfig {
         let l = &self.layout;
         let x = l.x(a);
         let (nx, ux) = smooth_norm(x, self.eps);
-        let (nr, ur) = smooth_norm(l.r(a), self.eps);
+        // No rotation dimensions: ||r|| is exactly 0 (no gradient needs smoothing there).
+        let (nr, ur) = if l.has_rotation() { smooth_norm(l.r(a), self.eps) } else { (0.0, [0.0; 3]) };
         let phi = [nx, nr, l.width(a) - prev_width, x[l.forward]];
         (phi, ux, ur)
     }
@@ -269,7 +308,9 @@ impl Objective {
                     let d = t.dphi.map(|v| v * inv_h);
                     for i in 0..3 {
                         g[off + l.translation[i]] += d[F_NX] * ux[i];
-                        g[off + l.rotation[i]] += d[F_NR] * ur[i];
+                        if let Some(rot) = l.rotation {
+                            g[off + rot[i]] += d[F_NR] * ur[i];
+                        }
                     }
                     g[off + l.translation[l.forward]] += d[F_X1];
                     g[off + l.gripper] += d[F_DW] * dwdg;

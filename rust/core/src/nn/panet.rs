@@ -183,7 +183,22 @@ impl PanetNet {
         let x = Tensor::cat(&[q.mean(1)?, state.mean(1)?], 1)?;
         let x = self.head[0].forward(&x)?.relu()?;
         let x = self.head[1].forward(&x)?.relu()?;
-        self.head[2].forward(&x)?.reshape((b, self.cfg.horizon, self.cfg.n_classes()))
+        let logits = self.head[2].forward(&x)?.reshape((b, self.cfg.horizon, self.cfg.n_classes()))?;
+        self.mask_impossible(logits)
+    }
+
+    /// Classes the action layout rules out (the rotation classes of a layout without
+    /// rotation) get logit -1e9: probability 0, and no share of the training loss, which
+    /// never sees them as labels. Other layouts' logits pass through untouched.
+    fn mask_impossible(&self, logits: Tensor) -> candle_core::Result<Tensor> {
+        let (layout, tax) = (&self.cfg.layout, self.cfg.taxonomy);
+        if layout.has_rotation() {
+            return Ok(logits);
+        }
+        let c = tax.n_classes();
+        let bias: Vec<f32> = (0..c).map(|k| if layout.class_possible(tax, k) { 0.0 } else { -1e9 }).collect();
+        let bias = Tensor::from_vec(bias, (1, 1, c), logits.device())?.to_dtype(logits.dtype())?;
+        logits.broadcast_add(&bias)
     }
 }
 

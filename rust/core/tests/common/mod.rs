@@ -23,7 +23,7 @@ pub fn odd_layout(g: GripperConvention) -> ActionLayout {
     ActionLayout {
         dim: 8,
         translation: [7, 0, 2],
-        rotation: [1, 5, 3],
+        rotation: Some([1, 5, 3]),
         gripper: 4,
         forward: 1,
         gripper_convention: g,
@@ -35,6 +35,8 @@ pub fn layouts() -> Vec<ActionLayout> {
         ActionLayout::with_gripper(GripperConvention::ClosePositive),
         ActionLayout::with_gripper(GripperConvention::Width),
         odd_layout(GripperConvention::ClosePositive),
+        // Meta-World's 4-D layout without rotation.
+        ActionLayout::metaworld(),
     ]
 }
 
