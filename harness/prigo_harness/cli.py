@@ -31,6 +31,7 @@ COMMANDS = {
     "bench-remote": ("prigo_harness.tools.bench_remote", "a served LeRobot DP per chunk: server vs in-process, guided vs not, native DP; writes results/bench/remote.md"),
     "export-lerobot": ("prigo_harness.serving.export:main", "a suite's HDF5 demos as a LeRobotDataset v3.0 (written by .venv-policy)"),
     "expert-report": ("prigo_harness.tools.expert_report:main", "the scripted experts on every init state (or --histograms DIR); writes results/experts.md"),
+    "metaworld-experts": ("prigo_harness.tools.metaworld_experts:main", "Meta-World's scripted policies on a Meta-World suite; writes results/metaworld.md"),
 }
 
 

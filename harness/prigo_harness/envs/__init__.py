@@ -9,7 +9,10 @@ this package also registers one versioned Gymnasium id per suite, with lazy entr
   ``prigo/libero_long-v0``: keyword ``task`` (index or name), ``variant``
   (``"nominal"``/``"shifted"``), ``render``, ``step_budget``, ``stepping``;
 - ``prigo/chains-v0``: keyword ``chain`` (index into ``suites/chains.json``), ``variant``,
-  ``render``, ``step_budget`` (per subtask), ``stepping``.
+  ``render``, ``step_budget`` (per subtask), ``stepping``;
+- ``prigo/metaworld_mt10-v0``, ``prigo/metaworld_mt50-v0``: Meta-World's own envs
+  (:mod:`~prigo_harness.envs.metaworld`), keyword ``task`` (index or Meta-World name,
+  e.g. ``"pick-place-v3"``), ``step_budget``.
 
 Example:
     >>> import gymnasium as gym
@@ -31,7 +34,7 @@ import gymnasium as gym
 
 from .. import console
 from ..errors import ConfigError
-from ..vocabulary import CHAIN_SUITE, DEFAULT_STEPPING, LIBERO_SUITES, SUITES
+from ..vocabulary import ALL_SUITES, CHAIN_SUITE, DEFAULT_STEPPING, LIBERO_SUITES, METAWORLD_SUITES, SUITES
 
 VERSION = "v0"
 
@@ -51,6 +54,9 @@ def register_all() -> None:
             gym.register(id=env_id(suite), entry_point="prigo_harness.envs.gym_env:SuiteEnv", kwargs={"suite": suite})
     if env_id(CHAIN_SUITE) not in gym.registry:
         gym.register(id=env_id(CHAIN_SUITE), entry_point="prigo_harness.envs.chains:ChainEnv")
+    for suite in METAWORLD_SUITES:
+        if env_id(suite) not in gym.registry:
+            gym.register(id=env_id(suite), entry_point="prigo_harness.envs.metaworld:MetaWorldEnv", kwargs={"suite": suite})
 
 
 def make(
@@ -66,7 +72,7 @@ def make(
     """The env of one task of a suite, or of one chain (``suite="chains"``).
 
     Args:
-        suite: one of :data:`prigo_harness.vocabulary.SUITES`.
+        suite: one of :data:`prigo_harness.vocabulary.ALL_SUITES`.
         task: task index or name (suites; default 0). Not for chains.
         chain: chain index into ``suites/chains.json`` (chains only; default 0).
         variant: ``"nominal"`` or ``"shifted"``.
@@ -78,8 +84,8 @@ def make(
     Returns the env made by :func:`gymnasium.make` (with Gymnasium's order and passive
     checks); ``env.unwrapped`` is the :class:`~prigo_harness.envs.gym_env.SuiteEnv`.
     """
-    if suite not in SUITES:
-        raise ConfigError(f"unknown suite {suite!r}; valid: {', '.join(SUITES)}")
+    if suite not in ALL_SUITES:
+        raise ConfigError(f"unknown suite {suite!r}; valid: {', '.join(ALL_SUITES)}")
     kwargs = {"variant": variant, "stepping": stepping, "step_budget": step_budget, "render": render}
     if suite == CHAIN_SUITE:
         if task is not None:
@@ -92,4 +98,4 @@ def make(
 
 register_all()
 
-__all__ = ["LIBERO_SUITES", "CHAIN_SUITE", "SUITES", "env_id", "make", "register_all"]
+__all__ = ["LIBERO_SUITES", "CHAIN_SUITE", "SUITES", "METAWORLD_SUITES", "ALL_SUITES", "env_id", "make", "register_all"]

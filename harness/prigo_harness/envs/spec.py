@@ -86,6 +86,7 @@ class SuiteSpec:
     num_init_states: int
     tasks: tuple[TaskSpec, ...]
     shifted: ShiftSpec
+    benchmark: str | None = None  # Meta-World suites: MT10 / MT50 (envs/metaworld_tasks.py)
 
     def task(self, key: int | str) -> TaskSpec:
         """A task by index or name; unknown keys raise :class:`ConfigError` listing the valid ones."""
@@ -176,4 +177,9 @@ def load_suite(name: str) -> SuiteSpec:
     if name not in names:
         raise ConfigError(f"unknown suite {name!r}; valid suites: {names}")
     with open(suites_dir() / f"{name}.toml", "rb") as f:
-        return parse_suite(tomllib.load(f))
+        raw = tomllib.load(f)
+    if "benchmark" in raw:
+        from .metaworld_tasks import parse_benchmark_suite
+
+        return parse_benchmark_suite(raw)
+    return parse_suite(raw)

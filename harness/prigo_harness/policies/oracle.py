@@ -72,6 +72,9 @@ class OraclePredictor:
         seed: seed of the flips (the episode's env seed, so paired arms agree).
     """
 
+    #: The core's action layout preset the look-ahead's actions are labelled in.
+    layout = "libero"
+
     def __init__(
         self, env: Any, scratch: Any, horizon: int, taxonomy: str, thresholds: Thresholds = DEFAULT_THRESHOLDS,
         smoothing: float = 0.05, flip: float = 0.0, seed: Optional[int] = None,
@@ -118,7 +121,8 @@ class OraclePredictor:
         t = self.thresholds
         # The look-ahead is a trajectory of its own: its first action's previous width is
         # its own (a grasp exactly at a chunk boundary is labelled by its motion).
-        labels = np.asarray(core.hard_labels(actions, trans=t.trans, rot=t.rot, grip=t.grip, taxonomy=self.taxonomy), dtype=np.int64)
+        labels = np.asarray(core.hard_labels(actions, trans=t.trans, rot=t.rot, grip=t.grip, taxonomy=self.taxonomy,
+                                             layout=core.ActionLayout.preset(self.layout)), dtype=np.int64)
         if self.flip > 0:
             flips = self._rng.random(len(labels)) < self.flip
             other = (labels + self._rng.integers(1, self.n_classes, len(labels))) % self.n_classes

@@ -3,12 +3,14 @@ written to ``results/bench/envs.md``.
 
 Usage:
     python -m prigo_harness bench-envs [--steps 400] [--rounds 3] [--resets 10]
-        [--out results/bench/envs.md]
+        [--out results/bench/envs.md] [--only-metaworld]
 
 All environments run in one process, interleaved round by round (Lift, then each suite),
 so machine load affects them alike; each round steps ``--steps`` random actions from a
 fixed seed. The reported rate is the median over rounds; reset time is the mean of
-``--resets`` resets to init state 0. State observations only (no rendering).
+``--resets`` resets to init state 0. State observations only (no rendering). Then the
+Meta-World rows (:mod:`~prigo_harness.tools.bench_metaworld`): our Gymnasium env
+against Meta-World's own env; ``--only-metaworld`` measures and replaces only those.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from typing import Any, Callable, List, Optional
 
 import numpy as np
 
-from ..vocabulary import CHAIN_SUITE, SUITES
+from ..vocabulary import CHAIN_SUITE, METAWORLD_SUITES, SUITES
 
 
 def make_lift() -> Any:
@@ -69,7 +71,15 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--resets", type=int, default=10)
     ap.add_argument("--out", type=Path, default=Path("results") / "bench" / "envs.md")
+    ap.add_argument("--only-metaworld", action="store_true", help="measure and replace only the Meta-World section")
     args = ap.parse_args(argv)
+    from .bench_metaworld import section
+    from .expert_report import write_section
+
+    if args.only_metaworld:
+        write_section(args.out, section(METAWORLD_SUITES[0], args.steps, args.rounds))
+        print(args.out.read_text())
+        return 0
     # Small random actions keep the arm near the table, as a policy would.
     actions = np.random.default_rng(0).uniform(-0.3, 0.3, size=(args.steps, 7)).astype(np.float32)
     lift = make_lift()
@@ -104,6 +114,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     for name, r in rates.items():
         m = statistics.median(r)
         lines.append(f"| {name} | {m:.0f} | {m / base:.2f} | {resets[name] * 1000:.1f} |")
+    lines += ["", *section(METAWORLD_SUITES[0], args.steps, args.rounds)]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

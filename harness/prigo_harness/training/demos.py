@@ -52,19 +52,20 @@ import numpy as np
 
 from ..errors import ConfigError, PriGoError
 from ..rollout import Transition, rollout
-from ..vocabulary import CHAIN_SUITE, CLASS_NAMES, DEFAULT_THRESHOLDS, LABEL_SOURCES
+from ..vocabulary import CHAIN_SUITE, CLASS_NAMES, DEFAULT_THRESHOLDS, LABEL_SOURCES, METAWORLD_SUITES
 
 # Thresholds as --trans/--rot/--grip flags and as the file's label_thresholds attribute.
 THRESHOLD_FLAGS = DEFAULT_THRESHOLDS._asdict()
 
 
-def label_actions(actions: np.ndarray, trans: float, rot: float, grip: float) -> np.ndarray:
-    """Hard primitive labels of one trajectory from the native core (imported lazily)."""
+def label_actions(actions: np.ndarray, trans: float, rot: float, grip: float, layout: str = "libero") -> np.ndarray:
+    """Hard primitive labels of one trajectory from the native core (imported lazily);
+    ``layout`` names the core's action layout preset (``metaworld``: 4-D, no rotation)."""
     try:
-        from ..core import hard_labels
+        from ..core import ActionLayout, hard_labels
     except ImportError as e:  # the native extension is not built
         raise PriGoError("hard labels need the native core (prigo_harness._core); build it or pass --no-labels") from e
-    return np.asarray(hard_labels(actions, trans=trans, rot=rot, grip=grip, gripper="close_positive"), dtype=np.uint8)
+    return np.asarray(hard_labels(actions, trans=trans, rot=rot, grip=grip, layout=ActionLayout.preset(layout)), dtype=np.uint8)
 
 
 class Recording:
@@ -204,11 +205,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
-def _labels(args: argparse.Namespace, ep: dict[str, Any], thr: dict[str, float]) -> np.ndarray | None:
+def _labels(args: argparse.Namespace, ep: dict[str, Any], thr: dict[str, float], layout: str = "libero") -> np.ndarray | None:
     if args.no_labels:
         return None
     source = ep["intended_actions"] if args.labels_from == "intended" else ep["actions"]
-    return label_actions(source.astype(np.float64), **thr)
+    return label_actions(source.astype(np.float64), **thr, layout=layout)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -224,6 +225,10 @@ def main(argv: list[str] | None = None) -> int:
         raise ConfigError(f"--episodes must be positive, got {args.episodes}")
     if args.suite == CHAIN_SUITE:
         return chains_main(args)
+    if args.suite in METAWORLD_SUITES:
+        from .metaworld_demos import metaworld_main
+
+        return metaworld_main(args)
     suite = load_suite(args.suite)
     keys = args.tasks if args.tasks else [t.name for t in suite.tasks]
     tasks = [suite.task(int(k) if str(k).isdigit() else k) for k in keys]

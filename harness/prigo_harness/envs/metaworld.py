@@ -1,0 +1,230 @@
+"""The Gymnasium environment of one task of a Meta-World suite (``metaworld_mt10``,
+``metaworld_mt50``): Meta-World's own env, scene, physics and success signal, behind
+the same interface, errors and info keys as the LIBERO-style suites.
+
+Observation: Meta-World's flat (39,) float64 vector (its own ``observation_space``):
+hand xyz (3), finger opening in [0, 1] (1), two objects' position + quaternion (14,
+zero-padded), the previous frame's 18 values, and the goal xyz (3; MT benchmarks show
+the goal). Meta-World's scripted policies and any Meta-World-trained policy read it as is.
+
+Action: 4-D, ``(dx, dy, dz, effort)`` in [-1, 1]: the mocap moves by 1/100 m per unit
+(Meta-World clips the delta), the gripper effort +1 closes (the core's layout preset
+``metaworld``: no rotation, ``close_positive``, forward = +y). A wrong shape raises
+:class:`~prigo_harness.errors.ShapeError`, NaN/inf :class:`~prigo_harness.errors.NonFiniteError`,
+before anything reaches MuJoCo.
+
+Episodes: ``reset(options={"init_state": i})`` freezes variation ``i`` of the task (see
+:mod:`~prigo_harness.envs.metaworld_tasks`; Meta-World ignores the reset seed, which
+only draws ``i`` when no init state is given). Success is Meta-World's own
+``info["success"]``; it terminates the episode (reward 1, as in the other suites;
+Meta-World's shaped reward is ``info["metaworld_reward"]``). Episodes truncate at the
+step budget, at most Meta-World's ``max_path_length`` (500); a step past the end
+raises :class:`~prigo_harness.errors.ConfigError` instead of Meta-World's ValueError.
+
+Example:
+    >>> import numpy as np
+    >>> from prigo_harness import envs
+    >>> env = envs.make("metaworld_mt10", task="reach-v3")
+    >>> obs, info = env.reset(seed=0, options={"init_state": 3})
+    >>> obs.shape, info["task"], info["step_budget"], info["is_success"], env.unwrapped.stepping
+    ((39,), 'reach-v3', 500, False, 'metaworld')
+    >>> obs, reward, terminated, truncated, info = env.step(np.zeros(4))
+    >>> reward, terminated, truncated, sorted(info["metaworld"])[:3]
+    (0.0, False, False, ['grasp_reward', 'grasp_success', 'in_place_reward'])
+    >>> env.close()
+"""
+
+from __future__ import annotations
+
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium.utils import RecordConstructorArgs
+
+from ..errors import ConfigError, NonFiniteError, ShapeError, SimulationError
+from ..vocabulary import DEFAULT_STEPPING
+from .init_states import check_index, check_variant
+from .metaworld_tasks import metaworld_task, variation
+from .spec import SuiteSpec, TaskSpec, load_suite
+
+ACTION_DIM = 4
+#: Meta-World's env classes step their own MuJoCo (mocap welds, no controller to port).
+STEPPING = "metaworld"
+#: Index of the finger opening in the observation (0 closed, 1 open).
+OPENING = 3
+
+
+def validate_action(action: Any) -> np.ndarray:
+    """The action as a float64 (4,) array; bad shapes and non-finite values raise typed errors."""
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != (ACTION_DIM,):
+        raise ShapeError(f"action must have shape ({ACTION_DIM},), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise NonFiniteError(f"action contains NaN or inf: {a.tolist()}")
+    return a
+
+
+def observed_width(obs: np.ndarray) -> float:
+    """The gripper width the core's ``close_positive`` convention speaks of, read from an
+    observation: Meta-World's finger opening, 1 open (effort -1) and 0 closed on nothing
+    (effort +1)."""
+    return float(obs[OPENING])
+
+
+def copy_physics(src: Any, dst: Any) -> None:
+    """``dst``'s MuJoCo data and episode bookkeeping set to ``src``'s (the raw Meta-World
+    envs of one task variation): a scratch copy that steps on as the original would."""
+    mujoco.mj_copyData(dst.data, dst.model, src.data)
+    dst.curr_path_length = src.curr_path_length
+    dst._prev_obs = np.array(src._prev_obs)
+    dst._last_stable_obs = None if src._last_stable_obs is None else np.array(src._last_stable_obs)
+
+
+class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray], RecordConstructorArgs):
+    """One task of a Meta-World suite (see the module docstring for spaces and episodes).
+
+    Args:
+        suite: ``metaworld_mt10`` or ``metaworld_mt50`` (``suites/<suite>.toml``).
+        task: task index or Meta-World env name (``pick-place-v3``).
+        variant: only ``"nominal"`` (Meta-World has no shifted scenes).
+        render: not supported (state observations only).
+        step_budget: override the suite's budget, at most ``max_path_length`` (500).
+        stepping: ``"auto"`` or the default; Meta-World steps its own physics
+            (``robosuite`` stepping does not apply and is refused).
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        suite: str,
+        task: int | str = 0,
+        variant: str = "nominal",
+        render: bool = False,
+        step_budget: int | None = None,
+        stepping: str = DEFAULT_STEPPING,
+    ) -> None:
+        RecordConstructorArgs.__init__(
+            self, suite=suite, task=task, variant=variant, render=render, step_budget=step_budget, stepping=stepping
+        )
+        from metaworld.env_dict import ALL_V3_ENVIRONMENTS
+
+        self.suite: SuiteSpec = load_suite(suite)
+        if self.suite.benchmark is None:
+            raise ConfigError(f"{suite} is not a Meta-World suite")
+        self.task_spec: TaskSpec = self.suite.task(task)
+        if check_variant(variant) != 0:
+            raise ConfigError(f"Meta-World suites have only the nominal variant, got {variant!r}")
+        if render:
+            raise ConfigError("Meta-World suites run with state observations only (render=False)")
+        if stepping not in ("auto", DEFAULT_STEPPING):
+            raise ConfigError(f"Meta-World steps its own physics; stepping {stepping!r} does not apply (use 'auto')")
+        self.variant, self.stepping, self.render_mode = variant, STEPPING, None
+        self.raw = ALL_V3_ENVIRONMENTS[self.task_spec.name]()
+        limit = int(self.raw.max_path_length)
+        self.step_budget = int(step_budget or self.suite.step_budget)
+        if not 1 <= self.step_budget <= limit:
+            raise ConfigError(f"step_budget must be in 1..{limit} (Meta-World's max_path_length), got {self.step_budget}")
+        self.init_index = 0
+        self._set_variation(0)
+        # After set_task: with the goal visible (MT benchmarks) its bounds are the goal space.
+        self.observation_space = self.raw.sawyer_observation_space
+        self.action_space = self.raw.action_space
+        self.steps = 0
+        #: Why the env cannot step now (None while an episode runs).
+        self._stopped: str | None = "has not started"
+        #: The variation Meta-World's env was last reset to (its task attributes are set then).
+        self._reset_to: int | None = None
+
+    def _set_variation(self, index: int) -> None:
+        self.raw.set_task(metaworld_task(self.task_spec.name, variation(self.suite.name, self.task_spec.name, index)))
+        self.init_index = index
+
+    # ------------------------------------------------------------ hooks shared with SuiteEnv
+    def instruction(self) -> str:
+        """The language instruction of the current task."""
+        return self.task_spec.instruction
+
+    def init_state(self, index: int) -> np.ndarray:
+        """Variation ``index`` of this task: Meta-World's ``rand_vec`` (exactly reproducible)."""
+        return variation(self.suite.name, self.task_spec.name, check_index(index, self.suite.num_init_states))
+
+    # ------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Resets to variation ``options["init_state"]`` (default: drawn from the seeded RNG)."""
+        super().reset(seed=seed)
+        options = options or {}
+        if "init_state" in options:
+            index = check_index(options["init_state"], self.suite.num_init_states)
+        else:
+            index = int(self.np_random.integers(self.suite.num_init_states))
+        if index != self.init_index:
+            self._set_variation(index)
+        obs, _ = self.raw.reset()
+        self.steps, self._stopped, self._reset_to = 0, None, index
+        return obs, self._info(False, {})
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        """Applies one action; reward 1 on Meta-World's success (which terminates), else 0.
+
+        Raises:
+            ConfigError: no reset yet, or the episode already ended (success, step budget).
+            SimulationError: the physics diverged (non-finite joint positions).
+        """
+        a = validate_action(action)
+        if self._stopped is not None:
+            raise ConfigError(f"the episode {self._stopped}; call reset()")
+        obs, shaped, _, _, raw_info = self.raw.step(a)
+        if not np.all(np.isfinite(self.raw.data.qpos)):
+            self._stopped = "diverged"
+            raise SimulationError("the physics diverged (non-finite joint positions)")
+        self.steps += 1
+        success = bool(raw_info.get("success", 0.0))
+        truncated = self.steps >= self.step_budget and not success
+        if success:
+            self._stopped = "ended on success"
+        elif truncated:
+            # Meta-World raises on a step past max_path_length; ours refuses any step past the budget.
+            self._stopped = f"ended at its step budget {self.step_budget}"
+        info = self._info(success, raw_info)
+        info["metaworld_reward"] = float(shaped)
+        return obs, float(success), success, truncated, info
+
+    def close(self) -> None:
+        """Releases the simulator."""
+        self.raw.close()
+
+    # ------------------------------------------------------------ state copies (oracle, demos)
+    def sim_state(self) -> np.ndarray:
+        """MuJoCo's (time, qpos, qvel, mocap_pos, mocap_quat) now."""
+        d = self.raw.data
+        return np.concatenate([[d.time], d.qpos, d.qvel, d.mocap_pos.ravel(), d.mocap_quat.ravel()])
+
+    def copy_state_from(self, other: "MetaWorldEnv") -> None:
+        """This env's physics and episode progress set to ``other``'s (same suite, task
+        and init state), so it steps on as ``other`` would; ``other`` is not touched."""
+        if (other.suite.name, other.task_spec.index) != (self.suite.name, self.task_spec.index):
+            raise ConfigError("a state copy needs an env of the same suite and task")
+        if self._reset_to != other.init_index:
+            # Meta-World sets the variation's goal and object attributes at reset.
+            if other.init_index != self.init_index:
+                self._set_variation(other.init_index)
+            self.raw.reset()
+            self._reset_to = other.init_index
+        copy_physics(other.raw, self.raw)
+        self.steps, self._stopped = other.steps, other._stopped
+
+    # ------------------------------------------------------------ helpers
+    def _info(self, success: bool, raw_info: dict[str, Any]) -> dict[str, Any]:
+        return {
+            "is_success": bool(success),
+            "instruction": self.instruction(),
+            "task": self.task_spec.name,
+            "suite": self.suite.name,
+            "variant": self.variant,
+            "init_state": self.init_index,
+            "step_budget": self.step_budget,
+            "metaworld": {k: float(v) for k, v in raw_info.items()},
+        }

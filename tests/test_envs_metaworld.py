@@ -1,0 +1,171 @@
+"""Meta-World suites: registration, check_env, typed errors, Meta-World's own success
+signal, its scripted experts, the stored task variations, and the core's 4-D layout
+without rotation on real expert actions."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from prigo_harness import core, envs, errors
+from prigo_harness.envs.metaworld_expert import MetaWorldExpert
+from prigo_harness.envs.metaworld_tasks import variation
+from prigo_harness.rollout import rollout
+from prigo_harness.vocabulary import METAWORLD_SUITES
+
+MW = core.ActionLayout.preset("metaworld")
+ROTATION = [i for i, n in enumerate(core.class_names("full")) if "rotation" in n]
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = envs.make("metaworld_mt10", task="pick-place-v3")
+    yield e
+    e.close()
+
+
+def test_registered_and_check_env(env):
+    for suite in METAWORLD_SUITES:
+        assert envs.env_id(suite) in gym.registry
+    check_env(env.unwrapped, skip_render_check=True)
+    assert env.action_space.shape == (4,) and env.observation_space.shape == (39,)
+    assert gym.make("prigo/metaworld_mt50-v0", task="assembly-v3").unwrapped.task_spec.index == 0
+
+
+def test_typed_errors(env):
+    env.reset(options={"init_state": 0})
+    with pytest.raises(errors.ShapeError):
+        env.step(np.zeros(7))
+    with pytest.raises(errors.NonFiniteError):
+        env.step(np.array([0.0, np.nan, 0.0, 0.0]))
+    with pytest.raises(errors.ConfigError, match="reach-v3"):
+        envs.make("metaworld_mt10", task="reach-v2")
+    with pytest.raises(errors.ConfigError):
+        envs.make("metaworld_mt10", task=10)
+    with pytest.raises(errors.ConfigError, match="stepping"):
+        envs.make("metaworld_mt10", task=0, stepping="robosuite")
+    with pytest.raises(errors.ConfigError, match="nominal"):
+        envs.make("metaworld_mt10", task=0, variant="shifted")
+    with pytest.raises(errors.ConfigError, match="max_path_length"):
+        envs.make("metaworld_mt10", task=0, step_budget=501)
+    with pytest.raises(errors.ConfigError):
+        env.reset(options={"init_state": 50})
+
+
+def test_step_past_the_budget_is_refused():
+    e = envs.make("metaworld_mt10", task="reach-v3", step_budget=3).unwrapped
+    with pytest.raises(errors.ConfigError, match="has not started"):
+        e.step(np.zeros(4))
+    out = rollout(e, lambda obs: np.zeros(4), seed=0, init_state=1)
+    assert (out.steps, out.truncated, out.success) == (3, True, False)
+    with pytest.raises(errors.ConfigError, match="step budget 3"):
+        e.step(np.zeros(4))
+    e.reset(options={"init_state": 1})
+    e.step(np.zeros(4))  # a reset starts a new episode
+
+
+def test_expert_succeeds_with_metaworlds_own_signal(env):
+    expert = MetaWorldExpert(env, noise=0.05, seed=3)
+    seen = []
+    out = rollout(env, expert, seed=3, init_state=0, on_step=lambda t: seen.append(t.info["metaworld"]["success"]))
+    assert out.success and out.terminated and out.reward == 1.0
+    # Success is Meta-World's own info["success"], and it ends the episode at once.
+    assert seen[-1] == 1.0 and not any(seen[:-1])
+    assert np.all(np.abs(expert.intended) <= 1.0)
+
+
+def test_init_states_are_the_benchmarks_variations(env):
+    import metaworld
+
+    bench = metaworld.MT10(seed=0)
+    first = {}
+    for t in bench.train_tasks:
+        first.setdefault(t.env_name, []).append(t)
+    raw = env.unwrapped.raw
+    for i in (0, 7):
+        raw.set_task(first["pick-place-v3"][i])
+        want, _ = raw.reset()
+        got, _ = env.reset(options={"init_state": i})
+        np.testing.assert_array_equal(got, want)
+    for name, tasks in first.items():
+        import pickle
+
+        np.testing.assert_array_equal(variation("metaworld_mt10", name, 49), pickle.loads(tasks[49].data)["rand_vec"])
+
+
+def test_reset_seed_does_not_move_the_scene(env):
+    a, _ = env.reset(seed=0, options={"init_state": 5})
+    b, _ = env.reset(seed=1, options={"init_state": 5})
+    np.testing.assert_array_equal(a, b)
+    c, _ = env.reset(seed=0, options={"init_state": 6})
+    assert not np.array_equal(a, c)
+
+
+def test_labels_of_expert_actions_without_rotation(env):
+    expert = MetaWorldExpert(env, noise=0.0)
+    acts = []
+    out = rollout(env, expert, seed=0, init_state=2, on_step=lambda t: acts.append(np.asarray(t.action, dtype=np.float64)))
+    assert out.success
+    a = np.stack(acts)
+    full = core.hard_labels(a, trans=0.1, rot=0.15, grip=0.5, layout=MW)
+    names = [core.class_names("full")[c] for c in full]
+    # A pick-and-place: moves, then a grasp, and no rotation class ever.
+    assert "grasp" in names and ("push" in names or "pull" in names)
+    assert not set(full.tolist()) & set(ROTATION)
+    assert np.array_equal(core.hard_labels(a, trans=0.1, rot=0.15, grip=0.5, layout=MW, taxonomy="no_hybrid"), full)
+    merged = core.hard_labels(a, trans=0.1, rot=0.15, grip=0.5, layout=MW, taxonomy="no_push_pull")
+    assert set(merged.tolist()) <= {0, 1, 2, 3}
+    with pytest.raises(errors.ShapeError):
+        core.hard_labels(np.zeros((5, 7)), trans=0.1, rot=0.15, grip=0.5, layout=MW)
+
+
+@pytest.mark.parametrize("taxonomy", ["full", "no_push_pull", "no_hybrid"])
+def test_soft_scores_and_gradient_without_rotation(taxonomy):
+    rng = np.random.default_rng(0)
+    chunk = rng.normal(0, 0.5, (2, 16, 4))
+    names = core.class_names(taxonomy)
+    out = [i for i, n in enumerate(names) if "rotation" in n]
+    for scores, thr in (("paper", None), ("calibrated", (0.1, 0.15, 0.5))):
+        p = core.soft_distribution(chunk, prev_width=[1.0, 0.0], temperature=0.5, taxonomy=taxonomy, scores=scores,
+                                   thresholds=thr, layout=MW)
+        assert p.shape == (2, 16, len(names)) and np.allclose(p.sum(-1), 1.0)
+        assert np.all(p[..., out] == 0.0) and np.all(np.delete(p, out, axis=-1) > 0.0)
+        target = np.full(len(names), 1.0 / len(names))  # mass on impossible classes is ignored
+        loss, grad = core.guidance_loss_grad(chunk, target[None].repeat(2, 0), prev_width=[1.0, 0.0], temperature=0.5,
+                                             taxonomy=taxonomy, scores=scores, thresholds=thr, layout=MW)
+        assert np.all(np.isfinite(loss)) and grad.shape == chunk.shape and np.all(np.isfinite(grad))
+        assert np.abs(grad[..., :3]).max() > 0
+
+
+def test_layout_presets():
+    assert (MW.dim, MW.rotation, MW.gripper, MW.forward, MW.gripper_convention) == (4, None, 3, 1, "close_positive")
+    assert core.ActionLayout.preset("libero").rotation == (3, 4, 5) == core.ActionLayout().rotation
+    assert core.ActionLayout(dim=4, rotation=None, gripper=3).has_rotation is False
+    with pytest.raises(errors.ConfigError, match="metaworld"):
+        core.ActionLayout.preset("sawyer")
+    with pytest.raises(errors.ConfigError):
+        core.ActionLayout(dim=4, gripper=3)  # the default rotation (3, 4, 5) does not fit in 4
+
+
+def test_oracle_look_ahead_is_what_the_env_would_do():
+    from prigo_harness.policies.metaworld_oracle import MetaWorldOraclePredictor
+
+    env, scratch = envs.make("metaworld_mt10", task="pick-place-v3"), envs.make("metaworld_mt10", task="pick-place-v3")
+    oracle = MetaWorldOraclePredictor(env, scratch, horizon=16, taxonomy="no_push_pull", smoothing=0.0)
+    expert = MetaWorldExpert(env)
+    obs, _ = env.reset(options={"init_state": 4})
+    oracle.reset(obs)
+    for _ in range(30):
+        obs, *_ = env.step(expert.act(obs))
+    before = env.unwrapped.sim_state()
+    target = oracle.predict(obs, "")
+    np.testing.assert_array_equal(env.unwrapped.sim_state(), before)  # the episode's env is untouched
+    looked = oracle.intended_actions()
+    real = []
+    for _ in range(16):
+        a = expert.act(obs).astype(np.float64)
+        real.append(a)
+        obs, *_ = env.step(a)
+    np.testing.assert_array_equal(looked, np.stack(real))
+    assert np.array_equal(target.argmax(-1), oracle.last_labels) and set(oracle.last_labels.tolist()) <= {0, 1, 2, 3}
+    env.close(), scratch.close()
