@@ -118,6 +118,8 @@ class PrimitiveGuidanceWrapper(gym.Wrapper, RecordConstructorArgs):
         self.n_action_steps = n_action_steps
         self.thresholds = tuple(float(t) for t in thresholds)
         self.noise_shape = (self.policy.horizon, self.policy.action_dim)
+        # The core's layout of the env's actions (Meta-World's envs name theirs: 4-D, no rotation).
+        self.layout = core.ActionLayout.preset(getattr(env.unwrapped, "action_layout", "libero"))
         self.action_space = spaces.Box(-np.inf, np.inf, self.noise_shape, np.float32)
         self.observation_space = env.observation_space
         self._rng = np.random.default_rng()
@@ -180,8 +182,8 @@ class PrimitiveGuidanceWrapper(gym.Wrapper, RecordConstructorArgs):
                 break
         acts = np.stack(executed)
         trans, rot, grip = self.thresholds
-        labels = core.hard_labels(acts, trans=trans, rot=rot, grip=grip, prev_width=self._prev_width)
-        self._prev_width = float(0.5 * (1.0 - acts[-1, 6]))
+        labels = core.hard_labels(acts, trans=trans, rot=rot, grip=grip, prev_width=self._prev_width, layout=self.layout)
+        self._prev_width = float(self.layout.width(float(acts[-1, self.layout.gripper])))
         self._obs, self._info = obs, info
         info = dict(info)
         info.update(

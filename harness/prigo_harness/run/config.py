@@ -38,7 +38,7 @@ from ..envs.spec import load_suite, suites_dir
 from ..errors import ConfigError, PriGoError
 from ..vocabulary import (
     ABLATION_TAXONOMIES, ARMS, CHAIN_SUITE, DEFAULT_ARMS, DEFAULT_STEPPING, GUIDED_ARMS, DEFAULT_THRESHOLDS, EXECUTORS, POLICIES, STEPPINGS,
-    SUITES, Thresholds, check_names,
+    ALL_SUITES, SUITES, Thresholds, check_names,
 )
 
 #: The core's guidance defaults, the only ones (the binding's signature equals them).
@@ -67,13 +67,14 @@ class GuidanceSettings:
     normalize_grad: bool = _G["normalize_grad"]
     """Divide the gradient by its norm (the step length is then eta)."""
 
-    def build(self, taxonomy: str, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> core.Guidance:
+    def build(self, taxonomy: str, thresholds: Thresholds = DEFAULT_THRESHOLDS, layout: str = "libero") -> core.Guidance:
         """The core's ``Guidance`` for one taxonomy; ``thresholds`` (the PANet's) feed the
-        calibrated scores."""
+        calibrated scores; ``layout`` is the suite's action layout preset (``metaworld``)."""
         kwargs = dataclasses.asdict(self)
         kwargs["window"] = tuple(self.window)
         thr = tuple(thresholds) if self.scores == "calibrated" else None
-        return core.Guidance(taxonomy=taxonomy, thresholds=thr, **kwargs)
+        lay = None if layout == "libero" else core.ActionLayout.preset(layout)
+        return core.Guidance(taxonomy=taxonomy, thresholds=thr, layout=lay, **kwargs)
 
 
 @dataclass(frozen=True)
@@ -120,7 +121,7 @@ class RunConfig:
 
     def __post_init__(self) -> None:
         _check_types(self, "")
-        check_names("suites", self.suites, SUITES)
+        check_names("suites", self.suites, ALL_SUITES)
         remote = self.server_map
         clash = sorted(set(remote) & set(POLICIES))
         if clash:

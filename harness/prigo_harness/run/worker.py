@@ -19,10 +19,11 @@ import numpy as np
 
 from .. import core, envs
 from ..policies.native import NativeChunkPolicy, NativePredictor, check_compatible
+from ..policies.metaworld_oracle import MetaWorldOraclePredictor
 from ..policies.oracle import OraclePredictor
 from ..policies.wrapper import PrimitiveGuidanceWrapper
 from ..rollout import Transition, rollout
-from ..vocabulary import CHAIN_SUITE, DEFAULT_THRESHOLDS, GUIDED_ARMS, Thresholds
+from ..vocabulary import CHAIN_SUITE, DEFAULT_THRESHOLDS, GUIDED_ARMS, METAWORLD_SUITES, Thresholds
 from .config import RunConfig
 from .episodes import EpisodeKey
 
@@ -78,7 +79,8 @@ class Worker:
         """Built once per (suite, taxonomy): the calibrated scores use that PANet's thresholds."""
         if (suite, taxonomy) not in self._guidance:
             thresholds = Thresholds(*self.panet(suite, taxonomy).model.thresholds)
-            self._guidance[(suite, taxonomy)] = self.cfg.guidance.build(taxonomy, thresholds)
+            layout = "metaworld" if suite in METAWORLD_SUITES else "libero"
+            self._guidance[(suite, taxonomy)] = self.cfg.guidance.build(taxonomy, thresholds, layout)
         return self._guidance[(suite, taxonomy)]
 
     def env(self, key: EpisodeKey, cache: Optional[Dict[Tuple[str, int], gym.Env]] = None) -> Tuple[gym.Env, bool]:
@@ -120,8 +122,10 @@ class Worker:
             target: Any = panet
             oracle = None
             if scratch is not None:
-                oracle = OracleTarget(OraclePredictor(env, scratch, policy.horizon, key.taxonomy, thresholds,
-                                                      self.cfg.oracle_smoothing, self.cfg.oracle_flip, seed=key.env_seed), panet)
+                # Meta-World: its scripted policy looked ahead in a copy of its env.
+                cls = MetaWorldOraclePredictor if key.suite in METAWORLD_SUITES else OraclePredictor
+                oracle = OracleTarget(cls(env, scratch, policy.horizon, key.taxonomy, thresholds,
+                                          self.cfg.oracle_smoothing, self.cfg.oracle_flip, seed=key.env_seed), panet)
                 target = oracle
             stepped = env if tap is None else tap(env)
             w = PrimitiveGuidanceWrapper(stepped, policy, target, guidance, self.cfg.n_action_steps, thresholds=thresholds)
