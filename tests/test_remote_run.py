@@ -12,6 +12,7 @@ from policy_env import tiny_lerobot  # noqa: F401  (a fixture)
 
 from prigo_harness.run.records import RECORDS, read_records
 from prigo_harness.run.runner import main
+from prigo_harness.errors import ServerError
 from prigo_harness.serving.client import RemotePolicy
 
 pytestmark = pytest.mark.skipif(not policy_env.available(), reason=policy_env.SKIP_REASON)
@@ -60,3 +61,16 @@ def test_an_unreachable_server_exits_2_before_anything_is_written(checkpoints, t
     out = tmp_path / "none"
     assert main(args(out, checkpoints, "ws://127.0.0.1:9")) == 2
     assert "cannot be reached" in capsys.readouterr().err and not out.exists()
+
+
+def test_run_starts_and_stops_a_local_server_itself(tiny_lerobot, checkpoints, tmp_path):  # noqa: F811
+    out = tmp_path / "one"
+    assert main(args(out, checkpoints, f"lerobot:{tiny_lerobot}", "--arms", "nopg")) == 0
+    (rec,) = read_records(out / RECORDS)
+    assert rec["steps"] == 24 and "error" not in rec
+    man = json.loads((out / "manifest.json").read_text())
+    (entry,) = man["config"]["servers"]
+    url = entry.partition("=")[2]
+    assert url.startswith("ws://127.0.0.1:") and man["checkpoints"][f"{SUITE}/lerobot"]["identity"]["checkpoint"] == str(tiny_lerobot)
+    with pytest.raises(ServerError, match="cannot be reached"):  # stopped with the run
+        RemotePolicy(url)

@@ -115,7 +115,8 @@ class RunConfig:
     uniformly: the oracle's accuracy as a knob (1 - flip)."""
     servers: Tuple[str, ...] = ()
     """``NAME=ws://HOST:PORT`` of each policy served by ``serve`` (``--policies
-    NAME=URL`` adds one); ``policies`` may then name it. Recorded, not hashed: a server
+    NAME=URL`` adds one; ``NAME=lerobot:DIR``: ``run`` starts and stops a local server
+    for that checkpoint itself); ``policies`` may then name it. Recorded, not hashed: a server
     may move between a run and its resume; the manifest records and ``--resume``
     checks the served policy's identity instead."""
 
@@ -158,8 +159,8 @@ class RunConfig:
         out: Dict[str, str] = {}
         for entry in self.servers:
             name, sep, url = entry.partition("=")
-            if not sep or not name or not url.startswith(("ws://", "wss://")) or name in out:
-                raise ConfigError(f"servers: expected distinct NAME=ws://HOST:PORT entries, got {entry!r}")
+            if not sep or not name or not url.startswith(("ws://", "wss://", "lerobot:")) or name in out:
+                raise ConfigError(f"servers: expected distinct NAME=ws://HOST:PORT (or NAME=lerobot:DIR) entries, got {entry!r}")
             out[name] = url
         return out
 

@@ -135,9 +135,20 @@ def prepare(out: Path, man: Dict[str, Any], resume: bool) -> List[Dict[str, Any]
 
 
 def main(argv: Optional[List[str]] = None) -> int:
+    from ..serving.local import LocalServers
+
+    local = LocalServers()  # `--policies NAME=lerobot:DIR`: servers this run starts and stops
+    try:
+        return _main(argv, local)
+    finally:
+        local.close()
+
+
+def _main(argv: Optional[List[str]], local: Any) -> int:
     session = None
     try:
         cfg, rt, opts = parse(argv)
+        cfg = local.start(cfg)
         out = Path(opts.out) if opts.out else default_out(cfg)
         checkpoints = preflight(cfg, rt.checkpoints)
         man = manifest(cfg, rt, checkpoints)

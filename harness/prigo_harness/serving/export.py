@@ -30,11 +30,11 @@ import numpy as np
 from .. import core
 from ..errors import ConfigError, PriGoError
 from ..vocabulary import CLASS_NAMES, SUITES
+from .local import POLICY_PYTHON
 from .observation import ENV_STATE, STATE, split
 
 #: The simulators' control rate (robosuite's control_freq 20): the dataset's fps.
 FPS = 20
-DEFAULT_POLICY_PYTHON = Path(__file__).resolve().parents[3] / ".venv-policy" / "bin" / "python"
 
 
 def write_npz(demos: Path, suite: str, path: Path) -> dict:
@@ -59,7 +59,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--demos", required=True, help="folder holding <suite>.hdf5 (or the file)")
     p.add_argument("--out", required=True, help="dataset root to create (must not exist)")
     p.add_argument("--repo-id", help="the dataset's repo id (default local/<suite>)")
-    p.add_argument("--policy-python", default=str(DEFAULT_POLICY_PYTHON), help="the policy environment's python (writes the dataset)")
+    p.add_argument("--policy-python", default=str(POLICY_PYTHON), help="the policy environment's python (writes the dataset)")
     return p
 
 
