@@ -96,6 +96,8 @@ class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray], RecordConstructorArgs):
     """
 
     metadata = {"render_modes": []}
+    #: The core's layout preset of this env's actions (the guidance wrapper reads it).
+    action_layout = "metaworld"
 
     def __init__(
         self,

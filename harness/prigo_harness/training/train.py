@@ -45,8 +45,8 @@ import numpy as np
 from .. import _core
 from ..errors import CheckpointError, ConfigError
 from ..policies.checkpoints import meta
-from ..policies.obs import PROPRIO_KEYS, state_vectors
-from ..vocabulary import DEFAULT_THRESHOLDS, LABEL_SOURCES, POLICIES, SUITES, TAXONOMIES, check_names
+from ..policies.obs import FLAT_KEY, PROPRIO_DIM, PROPRIO_KEYS, state_vectors
+from ..vocabulary import ALL_SUITES, DEFAULT_THRESHOLDS, LABEL_SOURCES, POLICIES, TAXONOMIES, check_names
 
 #: The core's policy kinds and the names of their checkpoints (``dp``, ``fp``).
 KINDS = dict(zip(("diffusion", "flow"), POLICIES))
@@ -74,6 +74,8 @@ class DemoArrays:
     #: actions where the file has them and ``labels_from`` is ``intended``, else ``actions``.
     label_actions: np.ndarray
     labels_from: str
+    #: The core's action layout preset of the actions (the file's ``action_layout``).
+    layout: str = "libero"
 
     def info(self) -> str:
         return json.dumps({"suite": self.suite, "source": self.source, "obs_keys": [*PROPRIO_KEYS, "object_state"],
@@ -106,6 +108,7 @@ def read_demos(path: Path, episodes_per_task: Optional[int] = None, labels_from:
             thr = DEFAULT_THRESHOLDS._asdict() if raw_thr is None else json.loads(raw_thr)
             suite = str(data.attrs.get("suite", Path(path).stem))
             source = labels_from or str(data.attrs.get("labels_from", "executed"))
+            layout = str(data.attrs.get("action_layout", "libero"))
             names = sorted((k for k in data if k.startswith("demo_")), key=lambda k: int(k.split("_")[1]))
             for k in names:
                 g = data[k]
@@ -113,7 +116,8 @@ def read_demos(path: Path, episodes_per_task: Optional[int] = None, labels_from:
                 if episodes_per_task is not None and per_task.get(task, 0) >= episodes_per_task:
                     continue
                 per_task[task] = per_task.get(task, 0) + 1
-                raw.append({k: np.asarray(g["obs"][k]) for k in (*PROPRIO_KEYS, "object_state")})
+                keys = (FLAT_KEY,) if FLAT_KEY in g["obs"] else (*PROPRIO_KEYS, "object_state")
+                raw.append({k: np.asarray(g["obs"][k]) for k in keys})
                 acts.append(np.asarray(g["actions"], dtype=np.float64))
                 if source == "intended" and "intended_actions" not in g:
                     raise ConfigError(f"{path}:{k} has no intended_actions (written before they were recorded); "
@@ -128,11 +132,18 @@ def read_demos(path: Path, episodes_per_task: Optional[int] = None, labels_from:
     if not raw:
         raise ConfigError(f"{path} holds no demonstrations")
     # Tasks of a suite may hold different numbers of objects: pad to the widest.
-    object_dim = max(r["object_state"].shape[1] for r in raw)
+    object_dim = max(r["object_state"].shape[1] if "object_state" in r else r[FLAT_KEY].shape[1] - PROPRIO_DIM for r in raw)
     obs = [state_vectors(r, object_dim) for r in raw]
     return DemoArrays(suite, np.concatenate(obs), np.concatenate(acts), ends, instr, tasks,
                       (float(thr["trans"]), float(thr["rot"]), float(thr["grip"])), str(path), noise,
-                      np.concatenate(label_acts), source)
+                      np.concatenate(label_acts), source, layout)
+
+
+def layout_config(layout: str) -> dict:
+    """The PANet config override that sets a layout preset (the config's default is LIBERO's)."""
+    lay = _core.ActionLayout.preset(layout)
+    return {"layout": {"dim": lay.dim, "translation": list(lay.translation), "gripper": lay.gripper, "forward": lay.forward,
+                       "rotation": None if lay.rotation is None else list(lay.rotation), "gripper_convention": lay.gripper_convention}}
 
 
 def progress_bar(total: int, desc: str, enabled: bool = True) -> tuple[Callable[[int, float], None], Callable[[], None]]:
@@ -167,6 +178,8 @@ def train_panet(d: DemoArrays, taxonomy: str, out: Path, *, steps: int = PANET_S
                 seed: int = 0, f16: bool = True, config: Optional[dict] = None, class_weight_power: float = 0.0,
                 event_window: int = 0, progress: bool = True) -> Any:
     update, close = progress_bar(steps, f"panet_{taxonomy} {d.suite}", progress)
+    if d.layout != "libero":
+        config = {**layout_config(d.layout), **(config or {})}
     try:
         return _core.train_panet(d.obs, d.label_actions, d.episode_ends, d.instructions, out=str(out), thresholds=d.thresholds,
                                  taxonomy=taxonomy, steps=steps, batch_size=batch_size, lr=lr, seed=seed, f16=f16,
@@ -177,7 +190,7 @@ def train_panet(d: DemoArrays, taxonomy: str, out: Path, *, steps: int = PANET_S
 
 
 def _common(ap: argparse.ArgumentParser, steps: int, lr: float, batch: int) -> None:
-    ap.add_argument("--suite", required=True, choices=SUITES)
+    ap.add_argument("--suite", required=True, choices=ALL_SUITES)
     ap.add_argument("--demos", type=Path, default=Path("demos"), help="directory with <suite>.hdf5, or the file")
     ap.add_argument("--out", type=Path, required=True, help="checkpoint path (<stem>.json + <stem>.safetensors)")
     ap.add_argument("--episodes-per-task", type=int, default=None)
