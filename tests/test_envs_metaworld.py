@@ -169,3 +169,29 @@ def test_oracle_look_ahead_is_what_the_env_would_do():
     np.testing.assert_array_equal(looked, np.stack(real))
     assert np.array_equal(target.argmax(-1), oracle.last_labels) and set(oracle.last_labels.tolist()) <= {0, 1, 2, 3}
     env.close(), scratch.close()
+
+
+def test_demos_train_a_panet_in_the_metaworld_layout(tmp_path):
+    import h5py
+
+    from prigo_harness import _core
+    from prigo_harness.training import demos
+    from prigo_harness.training.train import read_demos, train_panet
+
+    assert demos.main(["--suite", "metaworld_mt10", "--tasks", "drawer-close-v3", "reach-v3", "--episodes", "1",
+                       "--out", str(tmp_path), "--no-progress"]) == 0
+    with h5py.File(tmp_path / "metaworld_mt10.hdf5") as f:
+        g = f["data/demo_0"]
+        assert f["data"].attrs["action_layout"] == "metaworld" and f["data"].attrs["labels_from"] == "intended"
+        assert g["intended_actions"].shape == g["actions"].shape and g["actions"].shape[1] == 4
+        labels = g["labels"][:]
+        assert not set(labels.tolist()) & set(ROTATION)
+        np.testing.assert_array_equal(labels, core.hard_labels(g["intended_actions"][:].astype(np.float64), trans=0.1,
+                                                               rot=0.15, grip=0.5, layout=MW))
+    d = read_demos(tmp_path / "metaworld_mt10.hdf5")
+    assert d.obs.shape[1] == 39 and d.actions.shape[1] == 4 and d.layout == "metaworld"
+    train_panet(d, "no_push_pull", tmp_path / "panet", steps=2, progress=False)
+    panet = _core.PANet.load(str(tmp_path / "panet.json"))
+    p = np.asarray(panet.predict(np.repeat(d.obs[None, :1], panet.n_obs_steps, axis=1), ["reach the goal position"]))
+    out = [i for i, n in enumerate(core.class_names("no_push_pull")) if "rotation" in n]
+    assert np.all(p[..., out] == 0.0) and np.allclose(p.sum(-1), 1.0, atol=1e-5)

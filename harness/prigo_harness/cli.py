@@ -32,6 +32,7 @@ COMMANDS = {
     "export-lerobot": ("prigo_harness.serving.export:main", "a suite's HDF5 demos as a LeRobotDataset v3.0 (written by .venv-policy)"),
     "expert-report": ("prigo_harness.tools.expert_report:main", "the scripted experts on every init state (or --histograms DIR); writes results/experts.md"),
     "metaworld-experts": ("prigo_harness.tools.metaworld_experts:main", "Meta-World's scripted policies on a Meta-World suite; writes results/metaworld.md"),
+    "metaworld-tables": ("prigo_harness.tools.metaworld_tables:main", "per-task success of a Meta-World run (Wilson, McNemar); writes results/metaworld.md"),
 }
 
 
