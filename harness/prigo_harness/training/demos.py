@@ -212,6 +212,30 @@ def _labels(args: argparse.Namespace, ep: dict[str, Any], thr: dict[str, float],
     return label_actions(source.astype(np.float64), **thr, layout=layout)
 
 
+def task_demos(f: Any, env: Any, suite: Any, task: Any, args: argparse.Namespace, thr: dict[str, float],
+               record: Callable[[Any, int, float, int], dict[str, Any]], done_one: Callable[[int], Any],
+               layout: str = "libero") -> None:
+    """``args.episodes`` successful demos of one task appended to ``f``: ``record(env, init,
+    noise, seed)`` runs one expert episode; a failed attempt is retried from the next init
+    state, with its own seed."""
+    done, attempt = 0, 0
+    while done < args.episodes:
+        if attempt >= 4 * args.episodes + 10:
+            raise PriGoError(f"expert keeps failing on {task.name!r}: {done} of {attempt} attempts succeeded")
+        init = attempt % suite.num_init_states
+        seed = args.seed * 100_003 + task.index * 1009 + attempt
+        ep = record(env, init, args.noise, seed)
+        attempt += 1
+        if not ep["success"]:
+            continue
+        append_demo(f, ep, _labels(args, ep, thr, layout), {
+            "task": task.name, "task_index": task.index, "instruction": task.instruction,
+            "init_state": init, "success": True, "noise": args.noise, "seed": seed,
+        })
+        done += 1
+        done_one(1)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m prigo_harness demos``; returns the exit status."""
     args = parse_args(argv)
@@ -251,23 +275,7 @@ def main(argv: list[str] | None = None) -> int:
         data.attrs["labels_from"] = args.labels_from
         for task in tasks:
             env = envs.make(suite.name, task.index, variant=args.variant, render=args.render)
-            done, attempt = 0, 0
-            while done < args.episodes:
-                if attempt >= 4 * args.episodes + 10:
-                    raise PriGoError(f"expert keeps failing on {task.name!r}: {done} of {attempt} attempts succeeded")
-                # A failed attempt is retried from the next init state, with its own seed.
-                init = attempt % suite.num_init_states
-                seed = args.seed * 100_003 + task.index * 1009 + attempt
-                ep = record_episode(env, init, args.noise, seed)
-                attempt += 1
-                if not ep["success"]:
-                    continue
-                append_demo(f, ep, _labels(args, ep, thr), {
-                    "task": task.name, "task_index": task.index, "instruction": task.instruction,
-                    "init_state": init, "success": True, "noise": args.noise, "seed": seed,
-                })
-                done += 1
-                bar.update(1)
+            task_demos(f, env, suite, task, args, thr, record_episode, bar.update)
             env.close()
         write_total(data)
     bar.close()

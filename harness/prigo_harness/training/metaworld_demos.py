@@ -37,10 +37,10 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError, PriGoError
+from ..errors import ConfigError
 from ..rollout import rollout
 from ..vocabulary import CLASS_NAMES
-from .demos import THRESHOLD_FLAGS, Recording, _labels, append_demo, write_total
+from .demos import THRESHOLD_FLAGS, Recording, task_demos, write_total
 
 #: The core's action layout preset of Meta-World's actions.
 LAYOUT = "metaworld"
@@ -102,22 +102,7 @@ def metaworld_main(args: argparse.Namespace) -> int:
         data.attrs["labels_taxonomy"] = json.dumps(list(CLASS_NAMES))
         for task in tasks:
             env = envs.make(suite.name, task.index)
-            done, attempt = 0, 0
-            while done < args.episodes:
-                if attempt >= 4 * args.episodes + 10:
-                    raise PriGoError(f"expert keeps failing on {task.name!r}: {done} of {attempt} attempts succeeded")
-                init = attempt % suite.num_init_states
-                seed = args.seed * 100_003 + task.index * 1009 + attempt
-                ep = record_episode(env, init, args.noise, seed)
-                attempt += 1
-                if not ep["success"]:
-                    continue
-                append_demo(f, ep, _labels(args, ep, thr, LAYOUT), {
-                    "task": task.name, "task_index": task.index, "instruction": task.instruction,
-                    "init_state": init, "success": True, "noise": args.noise, "seed": seed,
-                })
-                done += 1
-                bar.update(1)
+            task_demos(f, env, suite, task, args, thr, record_episode, bar.update, LAYOUT)
             env.close()
         write_total(data)
     bar.close()
