@@ -74,7 +74,7 @@ def test_no_renderer_without_video(runs):
     rec = worker.run(key)
     env = next(iter(worker._envs.values()))
     assert env.unwrapped.sim_env.sim._render_context_offscreen is None
-    assert measured([rec]) == measured([records[key]])  # a worker with a reused env: the same episode
+    assert measured([rec]) == measured([records[key]])  # a fresh worker: the recorded episode again
     worker.close()
 
 

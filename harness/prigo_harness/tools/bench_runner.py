@@ -16,7 +16,7 @@ import os
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, List, Optional
+from typing import Any, Dict, List, Optional
 
 import numpy as np
 
@@ -129,6 +129,72 @@ def render_cost(suite: str, policy: str, pairs: int, steps: int, root: Optional[
     return out
 
 
+def section_loop(a: argparse.Namespace) -> List[str]:
+    lrs = {st: loop_vs_raw(a.suite, a.policy, a.steps, a.rounds, a.checkpoints, st) for st in STEPPINGS}
+    return [
+        f"## 1. Full loop vs raw env ({a.suite} task 0, {a.rounds} episodes of {a.steps} steps each, interleaved)",
+        "",
+        "| env stepping | full loop (steps/s) | zero actions (steps/s) | ratio |",
+        "|---|---|---|---|",
+        *(f"| {st} | {lr['loop_sps']:.1f} | {lr['raw_sps']:.1f} | {lr['loop_sps'] / lr['raw_sps']:.2f} |" for st, lr in lrs.items()),
+        "",
+        "With native stepping the env is several times faster, so the policy's sampling (10 U-Net",
+        "evaluations per chunk of 8 steps) takes the larger share of the loop.",
+    ]
+
+
+def section_workers(a: argparse.Namespace) -> List[str]:
+    wk = workers(a.suite, a.policy, a.episodes, a.steps, a.checkpoints)
+    return [
+        f"## 2. Process pool: {wk['episodes']} episodes (both arms), --workers 2 vs 1",
+        "",
+        "| workers 1 (s) | workers 2 (s) | speed-up |",
+        "|---|---|---|",
+        f"| {wk['w1_s']:.1f} | {wk['w2_s']:.1f} | {wk['w1_s'] / wk['w2_s']:.2f}x |",
+    ]
+
+
+def section_video(a: argparse.Namespace) -> List[str]:
+    os.environ.setdefault("MUJOCO_GL", "egl")  # robosuite's offscreen context; no display needed
+    rc = render_cost(a.suite, a.policy, a.video_pairs, a.steps, a.checkpoints)
+
+    def ms(seconds: float, n: int) -> float:
+        return 1e3 * seconds / max(1, n)
+
+    return [
+        f"## 3. Videos: {a.video_pairs} pairs (nopg, pg) replayed without and with the camera, interleaved",
+        "",
+        f"{rc['steps']} env steps per variant; the camera is robosuite's offscreen EGL context on the env's own",
+        "simulator (agentview, 256 x 256, no shadows, reflections or multisampling; Mesa's software",
+        "rasterizer here, no GPU); the pair videos are composed (two panels, strips, legend: 512 x 352) and",
+        f"encoded by imageio-ffmpeg's libx264. Replays whose record differs from the camera-less run of the same key: {rc['differ']}.",
+        "",
+        "| replay (ms/step) | replay + camera (ms/step) | rendering (ms/step) | compose + encode (ms/frame) | video total / replay |",
+        "|---|---|---|---|---|",
+        f"| {ms(rc['plain_s'], rc['steps']):.1f} | {ms(rc['camera_s'], rc['steps']):.1f} | "
+        f"{ms(rc['camera_s'] - rc['plain_s'], rc['steps']):.1f} | {ms(rc['encode_s'], rc['frames']):.1f} | "
+        f"{(rc['camera_s'] + rc['encode_s']) / rc['plain_s']:.2f}x |",
+    ]
+
+
+SECTIONS = {"1": section_loop, "2": section_workers, "3": section_video}
+
+
+def merge(old: str, fresh: Dict[str, str]) -> List[str]:
+    """The sections of ``old`` (a previous runner.md) with those in ``fresh`` replaced."""
+    kept = {}
+    head, *parts = old.split("\n## ")
+    # A file of the one-command format: its command line goes into each of its sections.
+    command = next((line for line in head.splitlines() if line.startswith("Command: ")), None)
+    for part in parts:
+        heading, _, rest = part.rstrip("\n").partition("\n")
+        if command and "`python -m prigo_harness" not in rest:
+            rest = f"\n{command}\n{rest}"
+        kept[heading.split(".", 1)[0]] = f"## {heading}\n{rest}"
+    kept.update(fresh)
+    return [kept[k] for k in sorted(kept)]
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     p = argparse.ArgumentParser(prog="python -m prigo_harness bench-runner", description=__doc__.splitlines()[0])
     p.add_argument("--suite", default="libero_goal")
@@ -137,56 +203,28 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--rounds", type=int, default=4)
     p.add_argument("--episodes", type=int, default=8)
     p.add_argument("--video-pairs", type=int, default=2, help="pairs replayed with and without the camera (section 3)")
+    p.add_argument("--sections", default="1,2,3", help="sections to measure (others are kept from --out as they were)")
     p.add_argument("--checkpoints")
     p.add_argument("--out", default="results/bench/runner.md")
     a = p.parse_args(argv)
-    t0 = time.perf_counter()
-    lrs = {st: loop_vs_raw(a.suite, a.policy, a.steps, a.rounds, a.checkpoints, st) for st in STEPPINGS}
-    wk = workers(a.suite, a.policy, a.episodes, a.steps, a.checkpoints)
-    os.environ.setdefault("MUJOCO_GL", "egl")  # robosuite's offscreen context; no display needed
-    rc = render_cost(a.suite, a.policy, a.video_pairs, a.steps, a.checkpoints)
-
-    def ms(seconds: float, n: int) -> float:
-        return 1e3 * seconds / max(1, n)
-    text = "\n".join(
-        [
-            "# Runner benchmark",
-            "",
-            f"Command: `python -m prigo_harness bench-runner --suite {a.suite} --policy {a.policy} --episodes {a.episodes} --steps {a.steps}"
-            f" --video-pairs {a.video_pairs}` "
-            f"({time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores; {time.perf_counter() - t0:.0f} s).",
-            "",
-            f"## 1. Full loop vs raw env ({a.suite} task 0, {a.rounds} episodes of {a.steps} steps each, interleaved)",
-            "",
-            "| env stepping | full loop (steps/s) | zero actions (steps/s) | ratio |",
-            "|---|---|---|---|",
-            *(f"| {st} | {lr['loop_sps']:.1f} | {lr['raw_sps']:.1f} | {lr['loop_sps'] / lr['raw_sps']:.2f} |" for st, lr in lrs.items()),
-            "",
-            "With native stepping the env is several times faster, so the policy's sampling (10 U-Net",
-            "evaluations per chunk of 8 steps) takes the larger share of the loop.",
-            "",
-            f"## 2. Process pool: {wk['episodes']} episodes (both arms), --workers 2 vs 1",
-            "",
-            "| workers 1 (s) | workers 2 (s) | speed-up |",
-            "|---|---|---|",
-            f"| {wk['w1_s']:.1f} | {wk['w2_s']:.1f} | {wk['w1_s'] / wk['w2_s']:.2f}x |",
-            "",
-            f"## 3. Videos: {a.video_pairs} pairs (nopg, pg) replayed without and with the camera, interleaved",
-            "",
-            f"{rc['steps']} env steps per variant; the camera is robosuite's offscreen EGL context on the env's own",
-            "simulator (agentview, 256 x 256, no shadows, reflections or multisampling); the pair videos are composed",
-            f"(two panels, strips, legend: 512 x 352) and encoded by imageio-ffmpeg's libx264. Replays whose record",
-            f"differs from the camera-less run of the same key: {rc['differ']}.",
-            "",
-            "| replay (ms/step) | replay + camera (ms/step) | rendering (ms/step) | compose + encode (ms/frame) | video total / replay |",
-            "|---|---|---|---|---|",
-            f"| {ms(rc['plain_s'], rc['steps']):.1f} | {ms(rc['camera_s'], rc['steps']):.1f} | "
-            f"{ms(rc['camera_s'] - rc['plain_s'], rc['steps']):.1f} | {ms(rc['encode_s'], rc['frames']):.1f} | "
-            f"{(rc['camera_s'] + rc['encode_s']) / rc['plain_s']:.2f}x |",
-            "",
-        ]
-    )
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(text)
+    chosen = [x.strip() for x in a.sections.split(",") if x.strip()]
+    bad = [x for x in chosen if x not in SECTIONS]
+    if bad or not chosen:
+        p.error(f"--sections: choose from {', '.join(SECTIONS)}, got {a.sections!r}")
+    out = Path(a.out)
+    fresh = {}
+    for k in chosen:
+        t0 = time.perf_counter()
+        lines = SECTIONS[k](a)
+        load = os.getloadavg()[0]
+        cmd = (f"python -m prigo_harness bench-runner --suite {a.suite} --policy {a.policy} --episodes {a.episodes} "
+               f"--steps {a.steps} --rounds {a.rounds} --video-pairs {a.video_pairs} --sections {k}")
+        fresh[k] = "\n".join([lines[0], "", f"`{cmd}` ({time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores, "
+                                            f"load average {load:.1f} at the end; {time.perf_counter() - t0:.0f} s).", *lines[1:]])
+    sections = merge(out.read_text() if out.exists() else "", fresh)
+    text = "\n".join(["# Runner benchmark", "", "Each section: the command that measured it, side by side in that one run.", "",
+                      "\n\n".join(sections), ""])
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
     print(text)
     return 0
