@@ -3,7 +3,7 @@ under each a strip of the episode's primitives.
 
 Each panel is the arm's camera frame with a title (the arm, and its outcome once it
 ended), then the strip: one column per env step on a time axis shared by both panels,
-coloured by class (:func:`class_colour`, by name, so a class has one colour in every
+coloured by class (:func:`class_colour`: one colour per class name, the same in every
 taxonomy), a row for the executed hard label (full taxonomy) and, for a guided arm, a
 row per target (PANet's argmax; for the oracle arm the oracle's class and PANet's), a
 white cursor at the current step and a tick where the arm ended. From the frame where an
@@ -24,7 +24,7 @@ import numpy as np
 
 from .. import _core
 from ..errors import ConfigError
-from ..vocabulary import CHAIN_LENGTH, CLASS_NAMES, arm_label
+from ..vocabulary import CHAIN_LENGTH, CLASS_NAMES, TAXONOMIES, arm_label
 from .frames import FRAME_SIZE
 
 FPS = 20  # the envs' control frequency: the video runs in real time
@@ -35,17 +35,17 @@ GUTTER = 52  # the strip rows' names
 LEGEND_H = 32
 GREEN, RED, AMBER = (40, 170, 60), (210, 40, 40), (230, 160, 20)
 
-#: One colour per class name (matplotlib's tab10 order); the ablations' merged classes
-#: take the colour of the class they absorb most of.
-_PALETTE = {
-    "idle": (150, 150, 150), "grasp": (31, 119, 180), "release": (255, 127, 14), "push": (44, 160, 44),
-    "pull": (214, 39, 40), "rotation": (148, 103, 189), "push+rotation": (140, 86, 75),
-    "pull+rotation": (227, 119, 194), "translate": (23, 190, 207), "translate+rotation": (188, 189, 34),
-}
+#: tab10's colours (and two more), given in order to the class names of every taxonomy:
+#: a class keeps its colour in every video and every taxonomy.
+_COLOURS = [(150, 150, 150), (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+            (140, 86, 75), (227, 119, 194), (23, 190, 207), (188, 189, 34), (255, 187, 120), (152, 223, 138)]
+ALL_CLASSES = tuple(dict.fromkeys(n for t in TAXONOMIES for n in _core.class_names(t)))
 
 
 def class_colour(name: str) -> Tuple[int, int, int]:
-    return _PALETTE.get(name, (90, 90, 90))
+    if name not in ALL_CLASSES:
+        return (90, 90, 90)
+    return _COLOURS[ALL_CLASSES.index(name) % len(_COLOURS)]
 
 
 @dataclass
@@ -144,12 +144,14 @@ class Panel:
         return np.concatenate([self.title_done if done else self.title_running, frame, strip], axis=0)
 
 
-def _legend(width: int) -> np.ndarray:
+def _legend(width: int, arms: Sequence[Arm]) -> np.ndarray:
+    """The classes of the full taxonomy, and those of an ablated one that a panel shows."""
     from PIL import Image, ImageDraw
 
     img = Image.new("RGB", (width, LEGEND_H), (20, 20, 20))
     d = ImageDraw.Draw(img)
-    names = list(CLASS_NAMES) + [n for n in ("translate", "translate+rotation")]
+    shown = {n for a in arms for _, _, names in a.rows() for n in names}
+    names = [n for n in ALL_CLASSES if n in CLASS_NAMES or n in shown]
     x, y = 4, 3
     for n in names:
         w = 16 + int(d.textlength(n, font=_font(10)))
@@ -179,7 +181,7 @@ def write_pair_video(path: Path, arms: Sequence[Arm]) -> Dict[str, Any]:
     horizon = max(a.steps for a in arms)
     n_rows = max(len(a.rows()) for a in arms)
     panels = [Panel(a, horizon, n_rows) for a in arms]
-    legend = _legend(FRAME_SIZE * len(arms))
+    legend = _legend(FRAME_SIZE * len(arms), arms)
     first = _pad16(np.concatenate([np.concatenate([p.compose(0) for p in panels], axis=1), legend], axis=0))
     size = (first.shape[1], first.shape[0])
     path.parent.mkdir(parents=True, exist_ok=True)
