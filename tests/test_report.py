@@ -79,7 +79,10 @@ def test_no_renderer_without_video(runs):
 
 
 def test_replay_one_episode_and_refusals(runs, tmp_path):
-    run = runs[0]
+    import shutil
+
+    run = tmp_path / "plain"
+    shutil.copytree(runs[0], run)  # the plain run stays without videos for the other tests
     cmd = [sys.executable, "-m", "prigo_harness", "replay", str(run)]
     ok = subprocess.run([*cmd, "--episode", "libero_goal-t1-i0-s0-fp-pg-full", "--single"], capture_output=True, text=True, cwd=ROOT)
     assert ok.returncode == 0, ok.stderr
