@@ -195,3 +195,20 @@ def test_demos_train_a_panet_in_the_metaworld_layout(tmp_path):
     p = np.asarray(panet.predict(np.repeat(d.obs[None, :1], panet.n_obs_steps, axis=1), ["reach the goal position"]))
     out = [i for i, n in enumerate(core.class_names("no_push_pull")) if "rotation" in n]
     assert np.all(p[..., out] == 0.0) and np.allclose(p.sum(-1), 1.0, atol=1e-5)
+
+
+def test_run_on_the_shipped_metaworld_checkpoints(tmp_path):
+    """`run --suites metaworld_mt10`: the three arms paired on the shipped FP and PANet."""
+    import json
+
+    from prigo_harness.run.runner import main
+
+    args = ["--suites", "metaworld_mt10", "--tasks", "0,2", "--episodes", "1", "--policies", "fp", "--step-budget", "16",
+            "--arms", "nopg,pg,oracle", "--workers", "1", "--out", str(tmp_path), "--no-progress"]
+    assert main(args) == 0
+    recs = [json.loads(line) for line in (tmp_path / "records.jsonl").read_text().splitlines()]
+    assert len(recs) == 6 and not any("error" in r for r in recs)
+    for r in recs:
+        assert r["steps"] == 16 and not any(r["label_hist"][c] for c in ROTATION)
+        if r["arm"] == "oracle":
+            assert set(r["timeline"]["oracle"]) <= {0, 1, 2, 3, 4}

@@ -2,7 +2,7 @@
 run tables have the paper's LIBERO columns; these have one row per Meta-World task).
 
 Usage:
-    python -m prigo_harness metaworld-tables RUN_DIR [--out results/metaworld.md]
+    python -m prigo_harness metaworld-tables RUN_DIR [RUN_DIR ...] [--out results/metaworld.md]
 
 For each policy: success per task and arm in %, with the 95% Wilson interval over all
 tasks, and the exact paired McNemar p of each guided arm against ``nopg`` (pairs share
@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional
 
 from .._core import mcnemar_exact, wilson_interval
-from ..vocabulary import arm_label
+from ..vocabulary import ARMS, arm_label
 
 
 def _pct(k: int, n: int) -> str:
@@ -38,12 +38,12 @@ def section(records: List[Dict[str, Any]], suite: str, run: str) -> List[str]:
     spec = load_suite(suite)
     recs = [r for r in records if r.get("suite") == suite and "error" not in r]
     errors = sum(1 for r in records if r.get("suite") == suite and "error" in r)
-    arms = sorted({arm_label(r["arm"], r["taxonomy"]) for r in recs}, key=lambda a: (a != "nopg", a))
+    arms = sorted({arm_label(r["arm"], r["taxonomy"]) for r in recs}, key=lambda a: (ARMS.index(a.split("/")[0]), a))
     by: Dict[tuple, Dict[tuple, bool]] = defaultdict(dict)
     for r in recs:
         by[(r["policy"], arm_label(r["arm"], r["taxonomy"]))][(r["task"], r["init_state"], r["seed"])] = bool(r["success"])
     lines = [f"## Policies ({suite})", "",
-             f"Run `{run}`: success per task (successes / episodes), then over all tasks in % with the 95% Wilson",
+             f"Runs `{run}`: success per task (successes / episodes), then over all tasks in % with the 95% Wilson",
              "interval; McNemar: exact paired p of the arm against nopg (same task, init state, seed, noise)."
              + (f" {errors} error records left out." if errors else ""), ""]
     for policy in sorted({r["policy"] for r in recs}):
@@ -74,11 +74,12 @@ def main(argv: Optional[List[str]] = None) -> int:
 
     ap = argparse.ArgumentParser(prog="python -m prigo_harness metaworld-tables", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("run", type=Path)
+    ap.add_argument("runs", type=Path, nargs="+", help="run folders (e.g. one per policy)")
     ap.add_argument("--suite", default=METAWORLD_SUITES[0], choices=METAWORLD_SUITES)
     ap.add_argument("--out", type=Path, default=Path("results") / "metaworld.md")
     a = ap.parse_args(argv)
-    lines = section(read_records(a.run / "records.jsonl"), a.suite, str(a.run))
+    records = [r for run in a.runs for r in read_records(run / "records.jsonl")]
+    lines = section(records, a.suite, ", ".join(str(r) for r in a.runs))
     write_section(a.out, lines)
     print("\n".join(lines))
     return 0
