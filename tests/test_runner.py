@@ -75,10 +75,10 @@ def test_an_episode_error_is_recorded_and_the_run_goes_on(checkpoints, tmp_path,
 
     real = worker.Worker._episode
 
-    def flaky(self, key):
+    def flaky(self, key, tap=None):
         if key.task == 3 and key.arm == "pg":
             raise RuntimeError("simulated crash")
-        return real(self, key)
+        return real(self, key, tap)
 
     monkeypatch.setattr(worker.Worker, "_episode", flaky)
     assert main(args(tmp_path / "err", checkpoints, "--workers", "1", "--executor", "serial")) == 0

@@ -187,6 +187,8 @@ class ChunkStats:
         self.ms: list = []
         self.before: list = []
         self.after: list = []
+        self.guided_steps = 0
+        self.loss_rises = 0
         self.steps = 0
 
     def add(self, t: Transition) -> None:
@@ -212,6 +214,9 @@ class ChunkStats:
             self.before.append(float(np.mean(g["loss_before"])))
         if "loss_after" in g:
             self.after.append(float(np.mean(g["loss_after"])))
+            # One value per guided denoising step of this chunk.
+            self.guided_steps += int(np.size(g["loss_after"]))
+            self.loss_rises += int(np.sum(np.asarray(g["loss_after"]) > np.asarray(g["loss_before"])))
 
     def record(self) -> Dict[str, Any]:
         rec: Dict[str, Any] = {
@@ -227,6 +232,8 @@ class ChunkStats:
             rec["loss_before"] = float(np.mean(self.before))
         if self.after:
             rec["loss_after"] = float(np.mean(self.after))
+            rec["guided_steps"] = self.guided_steps
+            rec["loss_rises"] = self.loss_rises
         return rec
 
 

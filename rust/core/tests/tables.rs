@@ -153,3 +153,26 @@ fn an_oracle_arm_gets_its_rows_its_mcnemar_and_panets_online_accuracy() {
     let again: Vec<String> = build_tables(&records()).iter().map(|t| t.markdown()).collect();
     assert_eq!(again, without);
 }
+
+#[test]
+fn guided_steps_table_counts_updates_that_raised_the_loss() {
+    let mut v = records();
+    assert!(build_tables(&v).iter().all(|t| t.name != "guided_steps"), "no table without the counts");
+    // 20 guided episodes of 30 updates each; 3 of them raised the loss in every episode.
+    for r in v.iter_mut().filter(|r| r.suite == "libero_goal" && r.arm == "pg" && r.taxonomy == "full" && !r.is_error()) {
+        r.loss_before = Some(2.0);
+        r.loss_after = Some(1.5);
+        r.guided_steps = Some(30);
+        r.loss_rises = Some(3);
+    }
+    let tables = build_tables(&v);
+    let t = tables.iter().find(|t| t.name == "guided_steps").expect("the table");
+    let (lo, hi) = wilson(60, 600, Z95);
+    assert_eq!(t.rows, vec![vec!["libero_goal".to_string(), "dp".into(), "pg/full".into(), "2.000".into(), "1.500".into(),
+                                 "600".into(), format!("10.0 [{:.1}, {:.1}]", 100.0 * lo, 100.0 * hi)]]);
+    // More rises than updates is not a record.
+    let mut bad = serde_json::to_value(&v[1]).unwrap();
+    bad["loss_rises"] = json!(31);
+    let err = check_record(&bad.to_string()).unwrap_err().to_string();
+    assert!(err.contains("loss_rises"), "{err}");
+}

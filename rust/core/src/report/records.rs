@@ -133,6 +133,13 @@ record_struct! {
         /// record still parses (and one written from Rust without it has no such key).
         #[serde(default, skip_serializing_if = "Option::is_none")]
         pub mujoco_warnings: Option<BTreeMap<String, u64>>,
+        /// Guided updates applied in the episode (chunks x guided denoising steps), and how
+        /// many of them left the guidance loss at the clean estimate higher than before
+        /// (the step overshot). Guided episodes; added within version 1 (optional).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub guided_steps: Option<u64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub loss_rises: Option<u64>,
     }
 }
 
@@ -185,6 +192,11 @@ impl EpisodeRecord {
                 if let Some(bad) = ids.iter().find(|i| usize::from(**i) >= N_LABELS) {
                     return Err(format!("field `timeline.{what}`: label {bad} is not a primitive id 0..{N_LABELS}"));
                 }
+            }
+        }
+        if let (Some(r), n) = (self.loss_rises, self.guided_steps.unwrap_or(0)) {
+            if r > n {
+                return Err(format!("field `loss_rises`: {r} exceeds `guided_steps` ({n})"));
             }
         }
         let floats = [("sample_ms", self.sample_ms), ("loss_before", self.loss_before), ("loss_after", self.loss_after), ("wall_s", self.wall_s)];

@@ -363,11 +363,52 @@ fn online_accuracy_table(records: &[EpisodeRecord]) -> Table {
     }
 }
 
+/// What the guided updates did to their own objective, per cell: the mean loss at the
+/// clean estimate before and after an update, and the share of updates that raised it
+/// (a step that overshoots jumps across Eq. 2's thresholds into other classes).
+fn guided_steps_table(records: &[EpisodeRecord]) -> Table {
+    #[derive(Default)]
+    struct Acc {
+        before: f64,
+        after: f64,
+        episodes: u64,
+        steps: u64,
+        rises: u64,
+    }
+    let mut acc: BTreeMap<(String, String, String), Acc> = BTreeMap::new();
+    for e in records.iter().filter(|e| e.arm != "nopg" && !e.is_error()) {
+        let (Some(b), Some(a), Some(n), Some(r)) = (e.loss_before, e.loss_after, e.guided_steps, e.loss_rises) else { continue };
+        let c = acc.entry((e.suite.clone(), e.policy.clone(), format!("{}/{}", e.arm, e.taxonomy))).or_default();
+        c.before += b;
+        c.after += a;
+        c.episodes += 1;
+        c.steps += n;
+        c.rises += r;
+    }
+    let rows = acc
+        .into_iter()
+        .filter(|(_, c)| c.steps > 0)
+        .map(|((suite, policy, arm), c)| {
+            let k = c.episodes as f64;
+            let (lo, hi) = wilson(c.rises, c.steps, Z95);
+            vec![suite, policy, arm, format!("{:.3}", c.before / k), format!("{:.3}", c.after / k), c.steps.to_string(),
+                 format!("{:.1} [{:.1}, {:.1}]", 100.0 * c.rises as f64 / c.steps as f64, 100.0 * lo, 100.0 * hi)]
+        })
+        .collect();
+    Table {
+        name: "guided_steps".into(),
+        title: "Guided updates: mean loss at the clean estimate before / after, and % of updates that raised it [95% Wilson]".into(),
+        header: ["suite", "policy", "arm", "loss before", "loss after", "updates", "loss rose (%)"].iter().map(|s| s.to_string()).collect(),
+        rows,
+    }
+}
+
 /// Every table the records support (empty ones are dropped).
 pub fn build_tables(records: &[EpisodeRecord]) -> Vec<Table> {
     let mut t = vec![success_table(records), chains_table(records), ablation_table(records)];
     t.extend(primitive_tables(records));
     t.push(online_accuracy_table(records));
+    t.push(guided_steps_table(records));
     t.push(overhead_table(records));
     t.retain(|t| !t.rows.is_empty());
     t
