@@ -77,9 +77,12 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("runs", type=Path, nargs="+", help="run folders (e.g. one per policy)")
     ap.add_argument("--suite", default=METAWORLD_SUITES[0], choices=METAWORLD_SUITES)
     ap.add_argument("--out", type=Path, default=Path("results") / "metaworld.md")
+    ap.add_argument("--note", default="", help="a line put under the heading (e.g. the run commands)")
     a = ap.parse_args(argv)
     records = [r for run in a.runs for r in read_records(run / "records.jsonl")]
     lines = section(records, a.suite, ", ".join(str(r) for r in a.runs))
+    if a.note:
+        lines[2:2] = [a.note, ""]
     write_section(a.out, lines)
     print("\n".join(lines))
     return 0
