@@ -27,6 +27,16 @@ Example (the whole pipeline on one task's demos, one training step per model, ~2
     ['dp', 'fp', 'panet_full', 'panet_no_hybrid', 'panet_no_push_pull']
     >>> (tmp / "res" / "reference.md").read_text().splitlines()[0]
     '# Reference checkpoints'
+
+PANets only, on more demos than the policies, the policies kept as they are:
+    >>> with contextlib.redirect_stdout(io.StringIO()):
+    ...     status = main(["--suites", "libero_goal", "--skip-demos", "--demos", str(tmp / "demos"),
+    ...                    "--episodes", "2", "--panet-episodes", "5", "--keep-policies", "--event-window", "2",
+    ...                    "--panet-steps", "1", "--out", str(tmp / "ck"), "--results", str(tmp / "res"), "--no-progress"])
+    >>> meta(load_policy(tmp / "ck" / "libero_goal" / "fp.json"))["training"]["n_episodes"]
+    5
+    >>> meta(load_panet(tmp / "ck" / "libero_goal" / "panet_full.json"))["training"]["n_episodes"]
+    5
 """
 
 from __future__ import annotations
@@ -46,7 +56,8 @@ from ..errors import PriGoError
 from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
 from ..vocabulary import CHAIN_SUITE, SUITES, TAXONOMIES
 from .label_noise import noise_ceiling
-from .train import KINDS, PANET_LR, PANET_STEPS, POLICY_STEPS, DemoArrays, read_demos, train_panet, train_policy
+from .train import (KINDS, PANET_EVENT_WINDOW, PANET_LR, PANET_STEPS, POLICY_STEPS, DemoArrays, read_demos, train_panet,
+                    train_policy)
 
 #: The paper's Fig. 3 labels of the full taxonomy.
 FIG3 = ["Idle", "Grasp", "Rel.", "Push", "Pull", "Rot.", "Push+Rot.", "Pull+Rot."]
@@ -171,17 +182,24 @@ def reusable(path: Path, load: Any, data_hash: str, steps: int, lr: Optional[flo
 def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     row: dict[str, Any] = {"suite": suite}
     chains = suite == CHAIN_SUITE
-    n = a.chain_demos if chains else a.episodes
+    panet_episodes = a.panet_episodes or a.episodes
+    n = a.chain_demos if chains else max(a.episodes, panet_episodes)
     path = ensure_demos(suite, a.demos, n, a.seed) if not a.skip_demos else a.demos / f"{suite}.hdf5"
     d: DemoArrays = read_demos(path, None if chains else a.episodes)
+    # PANets may learn from more demos than the policies (a classifier needs more states).
+    dp = d if chains or panet_episodes == a.episodes else read_demos(path, panet_episodes)
     row["demos"] = {"episodes": len(d.episode_ends), "steps": int(len(d.actions)), "tasks": len(set(d.tasks)),
-                    "labels_from": d.labels_from, "label_histogram": label_histogram(d)}
+                    "panet_episodes": len(dp.episode_ends), "labels_from": dp.labels_from,
+                    "label_histogram": label_histogram(dp), "event_window": a.event_window}
     out = a.out / suite
     data_hash = _core.demo_hash(d.obs, d.actions, d.episode_ends, d.instructions) if a.reuse else ""
     # PANets learn labels of other actions (the intended ones, by default): their own hash.
-    label_hash = _core.demo_hash(d.obs, d.label_actions, d.episode_ends, d.instructions) if a.reuse else ""
+    label_hash = _core.demo_hash(dp.obs, dp.label_actions, dp.episode_ends, dp.instructions) if a.reuse else ""
     for kind, name in KINDS.items():
-        p = reusable(out / name, load_policy, data_hash, a.policy_steps, None, a.seed) if a.reuse else None
+        if a.keep_policies:
+            p = load_policy((out / name).with_suffix(".json"))
+        else:
+            p = reusable(out / name, load_policy, data_hash, a.policy_steps, None, a.seed) if a.reuse else None
         if p is None:
             p = train_policy(d, kind, out / name, steps=a.policy_steps, seed=a.seed, progress=not a.no_progress)
         row[name] = meta(p)["training"]
@@ -198,14 +216,14 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     for tax in TAXONOMIES:
         p = reusable(out / f"panet_{tax}", load_panet, label_hash, a.panet_steps, a.panet_lr, a.seed) if a.reuse else None
         if p is None:
-            p = train_panet(d, tax, out / f"panet_{tax}", steps=a.panet_steps, lr=a.panet_lr, seed=a.seed,
-                            progress=not a.no_progress)
+            p = train_panet(dp, tax, out / f"panet_{tax}", steps=a.panet_steps, lr=a.panet_lr, seed=a.seed,
+                            event_window=a.event_window, progress=not a.no_progress)
         row[f"panet_{tax}"] = meta(p)["training"]
         # Labels of the intended actions carry no noise: the ceiling is for executed ones.
-        row[f"panet_{tax}"]["noise_ceiling"] = noise_ceiling(d, tax) if d.labels_from == "executed" else None
+        row[f"panet_{tax}"]["noise_ceiling"] = noise_ceiling(dp, tax) if dp.labels_from == "executed" else None
         if tax == "full":
             confusion_tables(suite, row["panet_full"]["eval"], a.results / "panet", row["panet_full"]["noise_ceiling"],
-                             d.labels_from)
+                             dp.labels_from)
     return row
 
 
@@ -242,12 +260,14 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float) -> s
         for suite, name, per_task in succ:
             lines.append(f"- {suite} {name}: " + ", ".join(f"{k} {100 * v:.0f}%" for k, v in per_task.items()))
     lines += ["", "## Labels of the demos (full taxonomy, % of steps)", "",
-              "| suite | labels from | " + " | ".join(FIG3) + " |", "|---" * (len(FIG3) + 2) + "|",
-              "| paper (LIBERO) | executed | " + " | ".join(f"{v:.1f}" for v in PAPER_HISTOGRAM) + " |"]
+              "| suite | PANet demos | labels from | " + " | ".join(FIG3) + " |", "|---" * (len(FIG3) + 3) + "|",
+              "| paper (LIBERO) | - | executed | " + " | ".join(f"{v:.1f}" for v in PAPER_HISTOGRAM) + " |"]
     for r in rows:
-        h = r["demos"]["label_histogram"]
-        lines.append(f"| {r['suite']} | {r['demos']['labels_from']} | " + " | ".join(f"{v:.1f}" for v in h) + " |")
-    lines += ["", "Demos per suite: " + ", ".join(f"{r['suite']} {r['demos']['episodes']} episodes / {r['demos']['steps']} steps"
+        dm = r["demos"]
+        lines.append(f"| {r['suite']} | {dm['panet_episodes']} | {dm['labels_from']} | "
+                     + " | ".join(f"{v:.1f}" for v in dm["label_histogram"]) + " |")
+    lines += ["", f"Event window {a.event_window}: the steps around each grasp / release that the PANets label with it.",
+              "", "Demos per suite: " + ", ".join(f"{r['suite']} {r['demos']['episodes']} episodes / {r['demos']['steps']} steps"
                                                 for r in rows), ""]
     return "\n".join(lines)
 
@@ -264,6 +284,11 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap.add_argument("--policy-steps", type=int, default=POLICY_STEPS)
     ap.add_argument("--panet-steps", type=int, default=PANET_STEPS)
     ap.add_argument("--panet-lr", type=float, default=PANET_LR)
+    ap.add_argument("--panet-episodes", type=int, default=None, help="demos per task for the PANets (default --episodes)")
+    ap.add_argument("--event-window", type=int, default=PANET_EVENT_WINDOW,
+                    help="steps around each grasp / release labelled with it for the PANets")
+    ap.add_argument("--keep-policies", action="store_true",
+                    help="keep the policies already in --out (their checkpoints record their own demos) and train PANets only")
     ap.add_argument("--eval-inits", type=int, default=0, help="held-out nominal init states per task for unguided success")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--reuse", action="store_true",

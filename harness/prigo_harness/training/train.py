@@ -54,6 +54,9 @@ KINDS = dict(zip(("diffusion", "flow"), POLICIES))
 POLICY_STEPS = 4000
 PANET_STEPS = 1000
 PANET_LR = 1e-3
+#: Steps around each grasp / release that the shipped PANets label with it (Eq. 2 makes
+#: them single-step events; see results/reference.md).
+PANET_EVENT_WINDOW = 0
 
 
 @dataclass
