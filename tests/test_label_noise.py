@@ -8,8 +8,9 @@ from prigo_harness.training.train import DemoArrays
 
 def demos(actions, noise):
     n = len(actions)
-    return DemoArrays("libero_goal", np.zeros((n, 10)), np.asarray(actions, float), [n // 2, n], ["a", "a"], ["t", "t"],
-                      (0.1, 0.15, 0.5), "mem", [noise, noise])
+    a = np.asarray(actions, float)
+    return DemoArrays("libero_goal", np.zeros((n, 10)), a, [n // 2, n], ["a", "a"], ["t", "t"],
+                      (0.1, 0.15, 0.5), "mem", [noise, noise], a, "executed")
 
 
 def test_smoothed_keeps_a_ramp_and_the_gripper():
