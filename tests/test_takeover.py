@@ -90,3 +90,20 @@ def test_an_expert_made_mid_episode_takes_over_and_one_made_at_reset_does_not():
     fresh.act(None)
     env.close()
     assert mid.takeover and not fresh.takeover
+
+
+def test_a_wrist_past_its_range_turns_back_without_recursing():
+    # A hand a policy left with the last joint near its limit: the turn to heading 0 that
+    # guards the wrist is itself not guarded again (it used to recurse without end).
+    env = envs.make("libero_goal", task="open_the_top_drawer_of_the_cabinet")
+    rollout(env, lambda obs: np.zeros(7), seed=0, init_state=0, max_steps=2)
+    sim = env.unwrapped.sim_env
+    j = sim.robots[0]._ref_joint_pos_indexes[-1]
+    sim.sim.data.qpos[j] = -2.6
+    sim.sim.forward()
+    expert = Expert(env.unwrapped, takeover=True)
+    expert._fresh = True
+    assert not expert._wrist_ok(0.0)
+    actions = list(expert.move(sim.eef_pos(), 0.0, max_steps=5))
+    env.close()
+    assert actions and all(np.isfinite(a).all() for a in actions)

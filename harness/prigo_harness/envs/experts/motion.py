@@ -85,13 +85,15 @@ class Motion:
 
     def move(
         self, target: np.ndarray | Callable[[], np.ndarray], yaw: float | Callable[[], float], speed: float = FAST,
-        tol: float = 0.01, max_steps: int = 80,
+        tol: float = 0.01, max_steps: int = 80, wrist_check: bool = True,
     ) -> Gen:
         """Tracks ``target`` at heading ``yaw`` (each a value or a function of the state)."""
-        if self._fresh and not self._wrist_ok(yaw() if callable(yaw) else yaw):
+        if wrist_check and self._fresh and not self._wrist_ok(yaw() if callable(yaw) else yaw):
             # The controller turns the short way, which from a hand a policy left turned far
-            # can run the wrist into its limit; the way back to heading 0 cannot.
-            yield from self.move(self.sim.eef_pos(), 0.0, FAST, tol=0.05, max_steps=40)
+            # can run the wrist into its limit; the way back to heading 0 cannot. That turn
+            # is not checked again: from a wrist out of range even heading 0 may fail the
+            # check, and checking it would recurse without end.
+            yield from self.move(self.sim.eef_pos(), 0.0, FAST, tol=0.05, max_steps=40, wrist_check=False)
         for _ in range(max_steps):
             goal = target() if callable(target) else target
             a, dp, dr = self._command(np.asarray(goal, dtype=float), yaw() if callable(yaw) else yaw, speed)
