@@ -91,10 +91,17 @@ def measure(lerobot: str, rounds: int, iters: int, threads: int) -> Dict[str, Li
         for fn in calls.values():  # warm-up
             fn()
         out: Dict[str, List[float]] = {k: [] for k in calls}
+        served: List[float] = []  # the server's own time per chunk (its reply's server_ms)
+
+        def guided_served() -> None:
+            calls["server guided"]()
+            served.append(remote.last_server_ms)
+
+        timed = {**calls, "server guided": guided_served}
         for _ in range(rounds):
-            for k, fn in calls.items():
+            for k, fn in timed.items():
                 out[k].append(_mean_ms(fn, iters))
-        out["_server_ms"] = [remote.last_server_ms]
+            out.setdefault("_server_ms", []).append(float(np.mean(served[-iters:])))
         out["_params"] = [float(local.policy.identity()["parameters"])]
         return out
     finally:
@@ -123,9 +130,11 @@ def report(t: Dict[str, List[float]], lerobot: str, rounds: int, iters: int, thr
         f"| server / in-process (guided) | {r('server guided', 'in-process guided'):.3f} | <= 1.10 |",
         f"| guided / unguided through the server | {r('server guided', 'server'):.3f} | <= 1.05 |",
         f"| LeRobot DP in-process / native candle DP | {r('in-process', 'native DP'):.3f} | (comparison) |", "",
-        f"The LeRobot DP has {int(t['_params'][0]):,} parameters (the native DP 1.3 M). The socket's share is the "
-        f"difference of the first two rows: the server itself spent {t['_server_ms'][0]:.2f} ms on the last guided "
-        "chunk (its `server_ms`), the rest is msgpack, loopback WebSocket and the client.",
+        f"The LeRobot DP has {int(t['_params'][0]):,} parameters (the native DP 1.3 M). Of a guided chunk through "
+        f"the server, the server itself spends {min(t['_server_ms']):.2f} ms (best round's mean of its replies' "
+        "`server_ms`: observation queue, torch U-Net, the core's loop and guidance); the rest is msgpack, the "
+        "loopback WebSocket and the client. Ratios within a few percent of 1 are within the round-to-round noise "
+        "of a shared machine (the in-process guided / unguided pair, whose true ratio is just above 1, shows its size).",
     ]
     return "\n".join(lines) + "\n"
 
