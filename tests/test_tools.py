@@ -3,7 +3,8 @@ tiny sizes: expert-report (the sweep and the label histograms) and bench-envs.""
 
 from prigo_harness.tools import bench_envs, expert_report
 from prigo_harness.training import demos
-from prigo_harness.vocabulary import CLASS_NAMES, SUITES
+from prigo_harness.envs.spec import load_suite
+from prigo_harness.vocabulary import CLASS_NAMES, METAWORLD_SUITES, SUITES
 
 
 def test_expert_report_sweep(tmp_path):
@@ -32,8 +33,12 @@ def test_expert_report_histograms(tmp_path):
 def test_bench_envs_writes_a_row_per_env(tmp_path):
     out = tmp_path / "envs.md"
     assert bench_envs.main(["--steps", "5", "--rounds", "1", "--resets", "1", "--out", str(out)]) == 0
-    rows = [line.split(" | ")[0].lstrip("| ") for line in out.read_text().splitlines() if line.startswith("| ")][1:]
-    assert rows == ["Lift", *SUITES]
+    from prigo_harness.tools.bench_metaworld import SECTION
+
+    robosuite, metaworld = out.read_text().split(SECTION)
+    first = lambda text: [line.split(" | ")[0].lstrip("| ") for line in text.splitlines() if line.startswith("| ")][1:]  # noqa: E731
+    assert first(robosuite) == ["Lift", *SUITES]
+    assert first(metaworld) == [t.name for t in load_suite(METAWORLD_SUITES[0]).tasks] + ["**median**"]
 
 
 def test_tool_commands_resolve_to_their_main():
