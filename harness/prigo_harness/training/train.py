@@ -81,7 +81,9 @@ class DemoArrays:
     layout: str = "libero"
 
     def info(self) -> str:
-        return json.dumps({"suite": self.suite, "source": self.source, "obs_keys": [*PROPRIO_KEYS, "object_state"],
+        # Meta-World's demos (the only non-LIBERO layout) store the flat observation.
+        keys = [FLAT_KEY] if self.layout != "libero" else [*PROPRIO_KEYS, "object_state"]
+        return json.dumps({"suite": self.suite, "source": self.source, "obs_keys": keys,
                            "episodes": len(self.episode_ends), "tasks": sorted(set(self.tasks)),
                            "labels_from": self.labels_from})
 
