@@ -56,7 +56,7 @@ from ..errors import PriGoError
 from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
 from ..vocabulary import CHAIN_SUITE, SUITES, TAXONOMIES
 from .label_noise import noise_ceiling
-from .train import (KINDS, PANET_EVENT_WINDOW, PANET_LR, PANET_STEPS, POLICY_STEPS, DemoArrays, read_demos, train_panet,
+from .train import (KINDS, PANET_EPISODES, PANET_EVENT_WINDOW, PANET_LR, PANET_STEPS, POLICY_STEPS, DemoArrays, read_demos, train_panet,
                     train_policy)
 
 #: The paper's Fig. 3 labels of the full taxonomy.
@@ -182,7 +182,7 @@ def reusable(path: Path, load: Any, data_hash: str, steps: int, lr: Optional[flo
 def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     row: dict[str, Any] = {"suite": suite}
     chains = suite == CHAIN_SUITE
-    panet_episodes = a.panet_episodes or a.episodes
+    panet_episodes = a.panet_episodes
     n = a.chain_demos if chains else max(a.episodes, panet_episodes)
     path = ensure_demos(suite, a.demos, n, a.seed) if not a.skip_demos else a.demos / f"{suite}.hdf5"
     d: DemoArrays = read_demos(path, None if chains else a.episodes)
@@ -262,7 +262,7 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float) -> s
     lines += ["", "## Labels of the demos (full taxonomy, % of steps)", "",
               "| suite | PANet demos | labels from | " + " | ".join(FIG3) + " |", "|---" * (len(FIG3) + 3) + "|",
               "| paper (LIBERO) | - | executed | " + " | ".join(f"{v:.1f}" for v in PAPER_HISTOGRAM) + " |"]
-    for r in rows:
+    for r in (r for r in rows if "label_histogram" in r["demos"]):  # rows of earlier builds may lack it
         dm = r["demos"]
         lines.append(f"| {r['suite']} | {dm['panet_episodes']} | {dm['labels_from']} | "
                      + " | ".join(f"{v:.1f}" for v in dm["label_histogram"]) + " |")
@@ -284,7 +284,7 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap.add_argument("--policy-steps", type=int, default=POLICY_STEPS)
     ap.add_argument("--panet-steps", type=int, default=PANET_STEPS)
     ap.add_argument("--panet-lr", type=float, default=PANET_LR)
-    ap.add_argument("--panet-episodes", type=int, default=None, help="demos per task for the PANets (default --episodes)")
+    ap.add_argument("--panet-episodes", type=int, default=PANET_EPISODES, help="demos per task for the PANets")
     ap.add_argument("--event-window", type=int, default=PANET_EVENT_WINDOW,
                     help="steps around each grasp / release labelled with it for the PANets")
     ap.add_argument("--keep-policies", action="store_true",
@@ -297,13 +297,26 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
+def merged(rows: list[dict[str, Any]], path: Path) -> list[dict[str, Any]]:
+    """``rows`` with the rows of ``path`` (an earlier reference.json) for the suites not
+    rebuilt now, in the vocabulary's suite order: a build of some suites keeps the others."""
+    try:
+        old = json.loads(path.read_text()) if path.is_file() else []
+    except json.JSONDecodeError as e:
+        raise PriGoError(f"{path} is not JSON ({e}); move it away to rebuild the report from scratch") from e
+    by_suite = {r["suite"]: r for r in old if isinstance(r, dict) and "suite" in r}
+    by_suite.update({r["suite"]: r for r in rows})
+    return sorted(by_suite.values(), key=lambda r: SUITES.index(r["suite"]) if r["suite"] in SUITES else len(SUITES))
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     a = parse_args(argv)
     t0 = time.perf_counter()
-    rows = []
+    rows: list[dict[str, Any]] = []
     for suite in a.suites:
         rows.append(build_suite(suite, a))
         a.results.mkdir(parents=True, exist_ok=True)
+        rows = merged(rows, a.results / "reference.json")
         (a.results / "reference.json").write_text(json.dumps(rows, indent=1))
     text = report(rows, a, time.perf_counter() - t0)
     (a.results / "reference.md").write_text(text)

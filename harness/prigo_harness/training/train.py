@@ -56,7 +56,9 @@ PANET_STEPS = 1000
 PANET_LR = 1e-3
 #: Steps around each grasp / release that the shipped PANets label with it (Eq. 2 makes
 #: them single-step events; see results/reference.md).
-PANET_EVENT_WINDOW = 0
+PANET_EVENT_WINDOW = 2
+#: Demos per task the shipped PANets learn from (the policies: build-reference --episodes).
+PANET_EPISODES = 40
 
 
 @dataclass
@@ -232,8 +234,9 @@ def main_panet(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="prigo_harness train-panet", description="Train a PANet primitive classifier in Rust.")
     ap.add_argument("--taxonomy", default="full", choices=TAXONOMIES)
     ap.add_argument("--class-weight-power", type=float, default=0.0)
-    ap.add_argument("--event-window", type=int, default=0,
-                    help="also label the N steps before and after each grasp / release with it (default 0: Eq. 2 as it is)")
+    ap.add_argument("--event-window", type=int, default=PANET_EVENT_WINDOW,
+                    help=f"also label the N steps before and after each grasp / release with it (default {PANET_EVENT_WINDOW}; "
+                         "0: Eq. 2 as it is)")
     ap.add_argument("--labels-from", choices=LABEL_SOURCES, default=None,
                     help="label the intended or the executed actions (default: the demo file's labels_from)")
     _common(ap, PANET_STEPS, PANET_LR, 128)
