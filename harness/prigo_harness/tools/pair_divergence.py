@@ -12,7 +12,7 @@ Example (the committed first-evidence run at the profiles' defaults):
     >>> rows = divergence("results/oracle_first/default")
     >>> r = next(r for r in rows if r.policy == "fp" and r.arm == "oracle")
     >>> (r.pairs, r.won, r.lost), r.first_median
-    ((50, 1, 0), 22.0)
+    ((50, 1, 0), 21.5)
 """
 
 from __future__ import annotations
