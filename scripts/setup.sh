@@ -28,7 +28,9 @@ fi
 # root with apt; elsewhere the test is skipped, and says why.
 if ! command -v chromium >/dev/null 2>&1; then
     if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
-        apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
+        # A failed install costs the browser test only, not the whole set-up.
+        { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } \
+            || echo "setup: installing Debian's chromium failed: the report's browser test will be skipped" >&2
     else
         echo "setup: no chromium and no apt-get as root: the report's browser test will be skipped" >&2
     fi
