@@ -231,7 +231,8 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float) -> s
     trained = sum(r[n]["seconds"] for r in rows for n in [*KINDS.values(), *(f"panet_{t}" for t in TAXONOMIES)])
     lines = ["# Reference checkpoints", "",
              f"Built by `python -m prigo_harness build-reference` on this machine: {trained / 60:.0f} min of training "
-             f"as recorded in the checkpoints (this invocation {total / 60:.1f} min{', reusing them' if a.reuse else ''}) "
+             f"as recorded in the checkpoints (this invocation {total / 60:.1f} min{', reusing them' if a.reuse else ''}"
+             f"{', the policies kept as they were' if a.keep_policies else ''}) "
              f"(policies {a.policy_steps} steps, PANets {a.panet_steps} steps at lr {a.panet_lr}, seed {a.seed}, "
              f"{a.episodes} demos per task). Losses are the mean of the first and last logging window.", "",
              "## Policies", "", "| suite | policy | params | time (s) | loss first -> last | unguided success |",
