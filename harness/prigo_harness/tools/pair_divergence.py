@@ -18,15 +18,15 @@ Example (the committed first-evidence run at the profiles' defaults):
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence
 
 import numpy as np
 
-from ..run.episodes import EpisodeKey
+from ..report.paired import paired_cells
 from ..run.records import RECORDS, read_records
-from ..vocabulary import GUIDED_ARMS
+from ..vocabulary import CHAIN_SUITE, GUIDED_ARMS
 
 
 @dataclass(frozen=True)
@@ -48,31 +48,30 @@ class Divergence:
 
 
 def divergence(run: str | Path) -> list[Divergence]:
-    """The rows of one run folder (records with errors are left out, as in the tables)."""
-    recs = [r for r in read_records(Path(run) / RECORDS) if not r.get("error") and r.get("success") is not None]
-    twins = {EpisodeKey.of(r): r for r in recs if r["arm"] == "nopg"}
+    """The rows of one run folder, pooled over its LIBERO-style suites (full taxonomy; pairs
+    with an error record on either side are left out, as in the tables)."""
+    cells = paired_cells(read_records(Path(run) / RECORDS))
     rows = []
-    for policy in sorted({r["policy"] for r in recs}):
+    for policy in sorted({c.policy for c in cells}):
         for arm in GUIDED_ARMS:
-            guided = [r for r in recs if r["policy"] == policy and r["arm"] == arm and r.get("taxonomy", "full") == "full"]
-            # The twin: the same episode key in the unguided arm.
-            pairs = [(twins[k], r) for r in guided if (k := replace(EpisodeKey.of(r), arm="nopg", taxonomy="full")) in twins]
+            pairs = [p for c in cells if (c.policy, c.arm, c.taxonomy) == (policy, arm, "full") and c.suite != CHAIN_SUITE
+                     for p in c.pairs if p.verdict != "error"]
             if not pairs:
                 continue
             first, share = [], []
-            for a, b in pairs:
-                la, lb = a["timeline"]["labels"], b["timeline"]["labels"]
+            for p in pairs:
+                la, lb = p.nopg["timeline"]["labels"], p.guided["timeline"]["labels"]
                 n = min(len(la), len(lb))
                 differ = [i for i in range(n) if la[i] != lb[i]]
                 first.append(differ[0] if differ else n)
                 share.append(len(differ) / max(n, 1))
             on_target = None
             if arm == "oracle":
-                hits = sum(sum(x == y for x, y in zip(r["timeline"]["labels"], r["timeline"]["oracle"])) for _, r in pairs)
-                steps = sum(len(r["timeline"]["oracle"]) for _, r in pairs)
+                hits = sum(sum(x == y for x, y in zip(p.guided["timeline"]["labels"], p.guided["timeline"]["oracle"])) for p in pairs)
+                steps = sum(len(p.guided["timeline"]["oracle"]) for p in pairs)
                 on_target = hits / max(steps, 1)
-            rows.append(Divergence(policy, arm, len(pairs), sum((not a["success"]) and b["success"] for a, b in pairs),
-                                   sum(a["success"] and not b["success"] for a, b in pairs), float(np.median(first)),
+            rows.append(Divergence(policy, arm, len(pairs), sum(p.verdict == "won" for p in pairs),
+                                   sum(p.verdict == "lost" for p in pairs), float(np.median(first)),
                                    float(np.mean(share)), on_target))
     return rows
 
