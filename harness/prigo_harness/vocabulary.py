@@ -53,6 +53,8 @@ CLASS_NAMES: tuple[str, ...] = tuple(_core.class_names("full"))
 #: Which action the demos' hard labels (and so the PANets) come from: the expert's
 #: intended action, before its exploration noise (the default), or the executed one.
 LABEL_SOURCES = ("intended", "executed")
+#: The demo file's dataset of each label source (``data/demo_<k>/<key>``).
+LABEL_SOURCE_KEYS = {"intended": "intended_actions", "executed": "actions"}
 
 #: Physics stepping of the envs: the control step in the Rust core or robosuite's own
 #: Python controller; ``auto`` (envs only) picks native wherever it is supported.

@@ -52,7 +52,7 @@ import numpy as np
 
 from ..errors import ConfigError, PriGoError
 from ..rollout import Transition, rollout
-from ..vocabulary import CHAIN_SUITE, CLASS_NAMES, DEFAULT_THRESHOLDS, LABEL_SOURCES, METAWORLD_SUITES
+from ..vocabulary import CHAIN_SUITE, CLASS_NAMES, DEFAULT_THRESHOLDS, LABEL_SOURCE_KEYS, LABEL_SOURCES, METAWORLD_SUITES
 
 # Thresholds as --trans/--rot/--grip flags and as the file's label_thresholds attribute.
 THRESHOLD_FLAGS = DEFAULT_THRESHOLDS._asdict()
@@ -208,8 +208,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 def _labels(args: argparse.Namespace, ep: dict[str, Any], thr: dict[str, float], layout: str = "libero") -> np.ndarray | None:
     if args.no_labels:
         return None
-    source = ep["intended_actions"] if args.labels_from == "intended" else ep["actions"]
-    return label_actions(source.astype(np.float64), **thr, layout=layout)
+    return label_actions(ep[LABEL_SOURCE_KEYS[args.labels_from]].astype(np.float64), **thr, layout=layout)
 
 
 def task_demos(f: Any, env: Any, suite: Any, task: Any, args: argparse.Namespace, thr: dict[str, float],

@@ -46,7 +46,7 @@ from .. import _core
 from ..errors import CheckpointError, ConfigError
 from ..policies.checkpoints import meta
 from ..policies.obs import FLAT_KEY, PROPRIO_DIM, PROPRIO_KEYS, state_vectors
-from ..vocabulary import ALL_SUITES, DEFAULT_THRESHOLDS, LABEL_SOURCES, POLICIES, TAXONOMIES, check_names
+from ..vocabulary import ALL_SUITES, DEFAULT_THRESHOLDS, LABEL_SOURCE_KEYS, LABEL_SOURCES, POLICIES, TAXONOMIES, check_names
 
 #: The core's policy kinds and the names of their checkpoints (``dp``, ``fp``).
 KINDS = dict(zip(("diffusion", "flow"), POLICIES))
@@ -126,10 +126,10 @@ def read_demos(path: Path, episodes_per_task: Optional[int] = None, labels_from:
                 keys = (FLAT_KEY,) if FLAT_KEY in g["obs"] else (*PROPRIO_KEYS, "object_state")
                 raw.append({k: np.asarray(g["obs"][k]) for k in keys})
                 acts.append(np.asarray(g["actions"], dtype=np.float64))
-                if source == "intended" and "intended_actions" not in g:
+                if LABEL_SOURCE_KEYS[source] not in g:
                     raise ConfigError(f"{path}:{k} has no intended_actions (written before they were recorded); "
                                       "rewrite the demos or pass --labels-from executed")
-                label_acts.append(np.asarray(g["intended_actions" if source == "intended" else "actions"], dtype=np.float64))
+                label_acts.append(np.asarray(g[LABEL_SOURCE_KEYS[source]], dtype=np.float64))
                 ends.append(sum(len(a) for a in acts))
                 instr.append(str(g.attrs["instruction"]))
                 tasks.append(task)
