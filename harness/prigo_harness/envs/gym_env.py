@@ -151,8 +151,9 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
 
     # ------------------------------------------------------------ init states
     def init_state(self, index: int) -> InitState:
-        """Initial state ``index`` of this task and variant (exactly reproducible)."""
-        i = check_index(index, self.suite.num_init_states)
+        """Initial state ``index`` of this task and variant (exactly reproducible); the
+        calibration states follow the evaluation ones (``SuiteSpec.total_init_states``)."""
+        i = check_index(index, self.suite.total_init_states)
         seed = (self.suite.seed, self.task_spec.index, self.variant_id, i)
         return sample_init_state(self.scene_specs, self.footprints, TABLE_TOP, seed, grow=self.region_grow)
 

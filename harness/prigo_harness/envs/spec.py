@@ -27,6 +27,9 @@ from ..errors import ConfigError
 from .objects import kind
 
 SUITES_ENV = "PRIGO_SUITES_DIR"
+#: Calibration init states per task of a robosuite suite (its TOML may say
+#: ``calibration_init_states``): indices 50-59 beside LIBERO's 50 evaluation states.
+CALIBRATION_INIT_STATES = 10
 
 
 def suites_dir() -> Path:
@@ -87,6 +90,15 @@ class SuiteSpec:
     tasks: tuple[TaskSpec, ...]
     shifted: ShiftSpec
     benchmark: str | None = None  # Meta-World suites: MT10 / MT50 (envs/metaworld_tasks.py)
+    calibration_init_states: int = 0
+    """Init states after the evaluation ones (indices num_init_states ..
+    num_init_states + this - 1), drawn by the same seeded rule, that no evaluation uses:
+    ``calibrate`` tunes guidance on them. Random resets never draw them."""
+
+    @property
+    def total_init_states(self) -> int:
+        """Every valid init-state index is below this: evaluation and calibration states."""
+        return self.num_init_states + self.calibration_init_states
 
     def task(self, key: int | str) -> TaskSpec:
         """A task by index or name; unknown keys raise :class:`ConfigError` listing the valid ones."""
@@ -158,6 +170,7 @@ def parse_suite(raw: dict[str, Any]) -> SuiteSpec:
             step_budget=int(raw["step_budget"]),
             seed=int(raw["seed"]),
             num_init_states=int(raw.get("num_init_states", 50)),
+            calibration_init_states=int(raw.get("calibration_init_states", CALIBRATION_INIT_STATES)),
             tasks=tuple(tasks),
             shifted=shifted,
         )

@@ -23,7 +23,8 @@ from .config import RunConfig, Runtime, build, load
 
 USAGE = """python -m prigo_harness run [--profile quick|full|nightly] [--suites ...] [--policies dp,fp]
     [--arms nopg,pg,oracle] [--ablation] [--episodes N | --init-states N --chains N] [--workers N]
-    [--out DIR] [--resume] [--seed S] [--guidance KEY=VALUE ...] [--executor serial|process|ray] [--video N]"""
+    [--out DIR] [--resume] [--seed S] [--guidance KEY=VALUE ...] [--guidance-profile FILE]
+    [--executor serial|process|ray] [--video N]"""
 
 
 def parser() -> argparse.ArgumentParser:
@@ -36,6 +37,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--ablation", action="store_true", default=None, help="add PG with the no_push_pull and no_hybrid taxonomies")
     p.add_argument("--episodes", help="shorthand: init states per task and chains per arm")
     p.add_argument("--init-states", dest="n_init_states", help="init states per task (indices 0..N-1)")
+    p.add_argument("--first-init-state", dest="first_init_state",
+                   help="first init-state index (default 0; 50..59 are the calibration states)")
     p.add_argument("--chains", dest="n_chains", help="chains per arm")
     p.add_argument("--tasks", help="comma-separated task indices (default: all)")
     p.add_argument("--step-budget", help="override every suite's step budget (smoke runs)")
@@ -43,6 +46,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--n-action-steps", help="actions executed per chunk (default 8)")
     p.add_argument("--guidance", action="append", metavar="KEY=VALUE",
                    help="one guidance setting over the profile's, e.g. eta=0.5 (repeatable; fields of GuidanceSettings)")
+    p.add_argument("--guidance-profile", dest="guidance_profile", metavar="FILE",
+                   help="per-policy guidance ([guidance.POLICY] tables, e.g. written by calibrate); --guidance still wins")
     p.add_argument("--oracle-flip", dest="oracle_flip", help="oracle arm: probability per position of a wrong target class (default 0)")
     p.add_argument("--oracle-smoothing", dest="oracle_smoothing", help="oracle arm: epsilon of the one-hot target (default 0.05)")
     p.add_argument("--seed", help="run seed (replaces the profile's seeds)")
@@ -76,13 +81,16 @@ def parse(argv: Optional[List[str]]) -> Tuple[RunConfig, Runtime, argparse.Names
     overrides: Dict[str, Any] = {
         "suites": a.suites, "policies": a.policies, "arms": a.arms, "ablation": a.ablation, "tasks": a.tasks,
         "n_init_states": a.n_init_states if a.n_init_states is not None else a.episodes, "n_chains": chains,
+        "first_init_state": a.first_init_state,
         "step_budget": a.step_budget, "stepping": a.stepping, "n_action_steps": a.n_action_steps,
         "seeds": None if a.seed is None else [a.seed],
         "oracle_flip": a.oracle_flip, "oracle_smoothing": a.oracle_smoothing,
     }
-    cfg = load(a.profile, guidance=guidance_settings(a.guidance), **overrides)
+    cfg = load(a.profile, guidance=guidance_settings(a.guidance), guidance_profile=a.guidance_profile, **overrides)
     rt_values = {k: getattr(a, k) for k in ("workers", "executor", "address", "connect_timeout_s", "checkpoints", "video")}
     rt = build(Runtime, {k: v for k, v in rt_values.items() if v is not None}, "")
     if rt.video and ("nopg" not in cfg.arms or not cfg.taxonomies):
         raise ConfigError("--video films pairs: the arms must include nopg and a guided arm (pg or oracle)")
+    if cfg.policy_guidance and rt.executor == "ray":  # Ray's actors are built once, with one guidance
+        raise ConfigError("--guidance-profile runs on the serial or process executor, not on ray")
     return cfg, rt, a

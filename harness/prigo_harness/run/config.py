@@ -36,6 +36,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple, Union, get_args, get_ori
 from .. import _core, core
 from ..envs.spec import load_suite, suites_dir
 from ..errors import ConfigError, PriGoError
+from .guidance_profile import read_guidance_profile
 from ..vocabulary import (
     ABLATION_TAXONOMIES, ARMS, CHAIN_SUITE, DEFAULT_ARMS, DEFAULT_STEPPING, GUIDED_ARMS, DEFAULT_THRESHOLDS, EXECUTORS, POLICIES, STEPPINGS,
     ALL_SUITES, SUITES, Thresholds, check_names,
@@ -78,6 +79,18 @@ class GuidanceSettings:
 
 
 @dataclass(frozen=True)
+class PolicyGuidance:
+    """One policy's own guidance settings (a guidance profile's ``[guidance.NAME]``
+    table, e.g. written by ``calibrate``): they replace ``RunConfig.guidance`` for that
+    policy's guided arms."""
+
+    policy: str
+    """The policy they apply to (a name of ``RunConfig.policies``)."""
+    guidance: GuidanceSettings = field(default_factory=GuidanceSettings)
+    """Its settings."""
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """What a run measures: hashed into the manifest; two runs of one hash pair up."""
 
@@ -88,7 +101,13 @@ class RunConfig:
     tasks: Union[Tuple[int, ...], str] = "all"
     """``all`` or task indices (the same indices in every suite)."""
     n_init_states: int = 1
-    """Init states per task: indices 0 .. n-1 (the evaluation protocol uses 0..49)."""
+    """Init states per task: indices first_init_state .. first_init_state + n - 1 (the
+    evaluation protocol uses 0..49)."""
+    first_init_state: int = 0
+    """The first init-state index. 0: the evaluation states; a suite's calibration states
+    follow them (``SuiteSpec.calibration_init_states``: 50..59), which ``calibrate`` uses
+    and no evaluation does. A run's states lie all in one of the two ranges. Left out of
+    the manifest's config (and hash) at 0, so earlier runs keep their hash."""
     n_chains: int = 5
     """Chains per arm: the first n of ``suites/chains.json``."""
     policies: Tuple[str, ...] = POLICIES
@@ -107,7 +126,10 @@ class RunConfig:
     step_budget: Optional[int] = None
     """Override every suite's step budget (smoke runs); None keeps the suites' own."""
     guidance: GuidanceSettings = field(default_factory=GuidanceSettings)
-    """The guided update's settings (the same for every guided arm)."""
+    """The guided update's settings (every guided arm of a policy without its own)."""
+    policy_guidance: Tuple[PolicyGuidance, ...] = ()
+    """Per-policy settings (``run --guidance-profile FILE``) replacing ``guidance`` for
+    those policies; hashed, and left out of the manifest's config when empty."""
     oracle_smoothing: float = 0.05
     """The oracle target: one-hot on the expert's primitive, smoothed by this epsilon."""
     oracle_flip: float = 0.0
@@ -132,6 +154,7 @@ class RunConfig:
         if self.stepping not in STEPPINGS:
             raise ConfigError(f"unknown stepping {self.stepping!r}; valid: {', '.join(STEPPINGS)}")
         _at_least("n_init_states", self.n_init_states, 1)
+        _at_least("first_init_state", self.first_init_state, 0)
         _at_least("n_chains", self.n_chains, 0)
         _at_least("n_action_steps", self.n_action_steps, 1)
         if not 0.0 <= self.oracle_smoothing < 1.0:
@@ -147,11 +170,32 @@ class RunConfig:
         for suite in self.suites:
             if suite != CHAIN_SUITE:
                 _check_suite(suite, self)
+        named = [pg.policy for pg in self.policy_guidance]
+        if len(set(named)) != len(named) or not set(named) <= set(self.policies):
+            raise ConfigError(f"policy_guidance: one entry per policy of the run ({', '.join(self.policies)}), got {named}")
         for taxonomy in self.taxonomies:
-            try:
-                self.guidance.build(taxonomy)
-            except PriGoError as e:
-                raise ConfigError(f"guidance: {e}") from None
+            for name, settings in (("guidance", self.guidance), *((f"guidance.{pg.policy}", pg.guidance) for pg in self.policy_guidance)):
+                try:
+                    settings.build(taxonomy)
+                except PriGoError as e:
+                    raise ConfigError(f"{name}: {e}") from None
+
+    def guidance_for(self, policy: str) -> GuidanceSettings:
+        """The guidance settings of ``policy``'s guided arms."""
+        for pg in self.policy_guidance:
+            if pg.policy == policy:
+                return pg.guidance
+        return self.guidance
+
+    def for_policy(self, policy: str) -> "RunConfig":
+        """This config with ``guidance`` = ``policy``'s settings: what a worker running that
+        policy's episodes is built from (the worker reads ``guidance``)."""
+        return dataclasses.replace(self, guidance=self.guidance_for(policy))
+
+    @property
+    def init_states(self) -> range:
+        """The init-state indices of every task."""
+        return range(self.first_init_state, self.first_init_state + self.n_init_states)
 
     @property
     def server_map(self) -> Dict[str, str]:
@@ -180,8 +224,13 @@ class RunConfig:
         return tuple(out)
 
     def to_dict(self) -> Dict[str, Any]:
-        """JSON-ready (tuples as lists): the manifest's ``config``."""
-        return json.loads(json.dumps(dataclasses.asdict(self)))
+        """JSON-ready (tuples as lists): the manifest's ``config``; fields added later are
+        left out at their defaults, so configs that do not use them keep their hash."""
+        out = json.loads(json.dumps(dataclasses.asdict(self)))
+        for name, default in (("first_init_state", 0), ("policy_guidance", [])):
+            if out[name] == default:
+                del out[name]
+        return out
 
     def hash(self) -> str:
         """sha256 of the canonical JSON of the config without ``servers`` (16 hex digits)."""
@@ -231,9 +280,13 @@ def load_profiles() -> Dict[str, Any]:
         return tomllib.load(f)
 
 
-def load(profile: str = "quick", guidance: Optional[Mapping[str, Any]] = None, **overrides: Any) -> RunConfig:
+def load(profile: str = "quick", guidance: Optional[Mapping[str, Any]] = None, guidance_profile: Optional[str] = None,
+         **overrides: Any) -> RunConfig:
     """The profile's config with ``overrides`` (RunConfig field names; None values are
-    ignored) and single ``guidance`` settings on top of the profile's, validated."""
+    ignored) and single ``guidance`` settings on top of the profile's, validated.
+    ``guidance_profile`` (a TOML file, :func:`read_guidance_profile`) gives policies of
+    the run their own settings: the profile's guidance, then the file's table of that
+    policy, then ``guidance`` (the command line's, which wins everywhere)."""
     raw = load_profiles()
     profiles = raw.get("profiles", {})
     if profile not in profiles:
@@ -241,6 +294,8 @@ def load(profile: str = "quick", guidance: Optional[Mapping[str, Any]] = None, *
     values = dict(profiles[profile])
     g = dict(raw.get("guidance", {}))
     g.update(values.pop("guidance", {}))
+    per_policy = read_guidance_profile(guidance_profile) if guidance_profile else {}
+    base = dict(g)
     g.update(guidance or {})
     values.update({k: v for k, v in overrides.items() if v is not None})
     values["profile"] = profile
@@ -249,6 +304,14 @@ def load(profile: str = "quick", guidance: Optional[Mapping[str, Any]] = None, *
         values["policies"] = tuple(e.partition("=")[0] for e in entries)
         values["servers"] = (*coerce(Tuple[str, ...], values.get("servers", ()), "servers"), *(e for e in entries if "=" in e))
     values["guidance"] = build(GuidanceSettings, g, "guidance.")
+    policies = coerce(Tuple[str, ...], values.get("policies", POLICIES), "policies")
+    unknown = sorted(set(per_policy) - set(policies) - set(POLICIES))
+    if unknown:
+        raise ConfigError(f"guidance profile {guidance_profile}: unknown policies {unknown}; this run's: {', '.join(policies)}")
+    values["policy_guidance"] = tuple(
+        PolicyGuidance(p, build(GuidanceSettings, {**base, **per_policy[p], **(guidance or {})}, f"guidance.{p}."))
+        for p in policies if p in per_policy
+    )
     return build(RunConfig, values, "")
 
 
@@ -343,12 +406,19 @@ def _at_least(name: str, value: int, low: int) -> None:
 
 def _check_suite(suite: str, cfg: RunConfig) -> None:
     spec = load_suite(suite)
-    if cfg.n_init_states > spec.num_init_states:
-        raise ConfigError(f"{suite} has {spec.num_init_states} init states, asked for {cfg.n_init_states}")
+    first, last = cfg.first_init_state, cfg.first_init_state + cfg.n_init_states - 1
+    if first < spec.num_init_states and last >= spec.num_init_states:
+        if first == 0:
+            raise ConfigError(f"{suite} has {spec.num_init_states} init states, asked for {cfg.n_init_states}")
+        raise ConfigError(f"init states {first}..{last} of {suite} mix evaluation (0..{spec.num_init_states - 1}) "
+                          f"and calibration states; a run uses one range")
+    if last >= spec.total_init_states:
+        raise ConfigError(f"{suite} has init states 0..{spec.total_init_states - 1} ({spec.num_init_states} for evaluation, "
+                          f"{spec.calibration_init_states} for calibration), asked for {first}..{last}")
     if cfg.tasks != "all":
         bad = [t for t in cfg.tasks if not 0 <= t < len(spec.tasks)]
         if bad:
             raise ConfigError(f"{suite} has tasks 0..{len(spec.tasks) - 1}, asked for {bad}")
 
 
-__all__ = ["GuidanceSettings", "RunConfig", "Runtime", "load", "build", "coerce"]
+__all__ = ["GuidanceSettings", "PolicyGuidance", "RunConfig", "Runtime", "load", "build", "coerce", "read_guidance_profile"]

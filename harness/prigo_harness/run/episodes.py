@@ -89,7 +89,7 @@ def episode_keys(cfg: RunConfig) -> List[EpisodeKey]:
         else:
             n = len(load_suite(suite).tasks)
             tasks = range(n) if cfg.tasks == "all" else cfg.tasks
-            units = [(t, i, None) for t in tasks for i in range(cfg.n_init_states)]
+            units = [(t, i, None) for t in tasks for i in cfg.init_states]
         for task, init, chain in units:
             for seed in cfg.seeds:
                 for policy in cfg.policies:

@@ -22,11 +22,16 @@ def header(cfg: RunConfig, rt: Runtime, config_hash: str, todo: int, done: int, 
         f"prigo run: profile {cfg.profile}, config {config_hash}",
         f"  suites    {', '.join(cfg.suites)} ({tasks}, {cfg.n_init_states} init state(s) per task, {cfg.n_chains} chain(s) per arm)",
         f"  policies  {', '.join(cfg.policies)}   arms {arms}   seeds {', '.join(map(str, cfg.seeds))}",
-        f"  guidance  eta {g.eta:g} ({g.eta_schedule}), temperature {g.temperature:g}, {g.scores} scores, window {tuple(g.window)}",
+        f"  guidance  {_settings(g)}",
+        *(f"  guidance  {pg.policy}: {_settings(pg.guidance)} (guidance profile)" for pg in cfg.policy_guidance),
         f"  episodes  {todo} to run, {done} already recorded; {rt.workers} worker(s), {rt.executor} executor, {cfg.stepping} stepping",
         f"  records   {out}  (config and versions in manifest.json, robosuite's log in run.log)",
     ]
     return "\n".join(lines)
+
+
+def _settings(g: Any) -> str:
+    return f"eta {g.eta:g} ({g.eta_schedule}), temperature {g.temperature:g}, {g.scores} scores, window {tuple(g.window)}"
 
 
 class Progress:

@@ -22,7 +22,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Tuple
 
 from .. import _core, console
 from ..envs.spec import load_suite
@@ -100,7 +100,8 @@ def preflight(cfg: RunConfig, root: Optional[str]) -> Dict[str, Any]:
         for t in cfg.taxonomies:
             n = ckpt.load_panet(suite, t, root=root)
             info[f"{suite}/panet_{t}"] = {"thresholds": list(n.thresholds), "horizon": n.horizon}
-            cfg.guidance.build(t, Thresholds(*n.thresholds))  # a checkpoint's thresholds can still be bad
+            for name in cfg.policies:  # a checkpoint's thresholds can still be bad
+                cfg.guidance_for(name).build(t, Thresholds(*n.thresholds))
     return info
 
 
@@ -144,54 +145,73 @@ def main(argv: Optional[List[str]] = None) -> int:
         local.close()
 
 
+def open_run(cfg: RunConfig, rt: Runtime, out: Path, resume: bool) -> Tuple[Dict[str, Any], Any, List[Dict[str, Any]]]:
+    """(manifest, Ray session or None, records already there) of the run of ``cfg`` in
+    ``out``, after every check (PriGoError before anything is written on bad input)."""
+    checkpoints = preflight(cfg, rt.checkpoints)
+    man = manifest(cfg, rt, checkpoints)
+    # Ray is connected and its workers built before the run folder is touched.
+    session = connect(rt, cfg)
+    try:
+        return man, session, prepare(out, man, resume)
+    except BaseException:
+        if session is not None:
+            session.close()
+        raise
+
+
+def pending(cfg: RunConfig, done: List[Dict[str, Any]]) -> Tuple[List[EpisodeKey], int]:
+    """(the keys still to run, how many are recorded): a policy server's failure is not
+    the episode's, so --resume runs those episodes again."""
+    have = {EpisodeKey.of(r) for r in done if r.get("error", {}).get("type") != "ServerError"}
+    return [k for k in episode_keys(cfg) if k not in have], len(have)
+
+
 def _main(argv: Optional[List[str]], local: Any) -> int:
     session = None
     try:
         cfg, rt, opts = parse(argv)
         cfg = local.start(cfg)
         out = Path(opts.out) if opts.out else default_out(cfg)
-        checkpoints = preflight(cfg, rt.checkpoints)
-        man = manifest(cfg, rt, checkpoints)
-        # Ray is connected and its workers built before the run folder is touched.
-        session = connect(rt, cfg)
-        done = prepare(out, man, opts.resume)
+        man, session, done = open_run(cfg, rt, out, opts.resume)
     except PriGoError as e:
-        if session is not None:
-            session.close()
         print(f"error: {e}", file=sys.stderr)
         return 2
     console.set_log_file(out / LOG, verbose=opts.verbose)
-    # A policy server's failure is not the episode's: --resume runs those episodes again.
-    have = {EpisodeKey.of(r) for r in done if r.get("error", {}).get("type") != "ServerError"}
-    todo = [k for k in episode_keys(cfg) if k not in have]
-    print(header(cfg, rt, man["config_hash"], len(todo), len(have), out), file=sys.stderr)
+    todo, n_have = pending(cfg, done)
+    print(header(cfg, rt, man["config_hash"], len(todo), n_have, out), file=sys.stderr)
     if opts.verbose:
         print(json.dumps({"config": man["config"], "runtime": man["runtime"]}, indent=2), file=sys.stderr)
     try:
-        return _run(cfg, rt, out, todo, len(have), session, not opts.no_progress)
+        return _run(cfg, rt, out, todo, n_have, session, not opts.no_progress)
     finally:
         if session is not None:
             session.close()
 
 
-def _run(cfg: RunConfig, rt: Runtime, out: Path, todo: List[EpisodeKey], n_done: int, session: Any, bar: bool) -> int:
-    writer = RecordsWriter(out / RECORDS)
+def record_episodes(cfg: RunConfig, rt: Runtime, out: Path, todo: List[EpisodeKey], n_done: int, session: Any, bar: bool) -> None:
+    """Runs ``todo`` and appends each record to ``out``'s records as it lands; an
+    interruption or a fault (KeyboardInterrupt, PriGoError) propagates with every record
+    so far kept."""
     progress = Progress(len(todo) + n_done, n_done, bar)
-    written = 0
+    writer = RecordsWriter(out / RECORDS)
     try:
         for rec in execute(rt, cfg, todo, session=session):
             writer.write(rec)
-            written += 1
             progress.update(rec)
-    except (KeyboardInterrupt, PriGoError) as e:
+    finally:
         progress.close()
         writer.close()
+
+
+def _run(cfg: RunConfig, rt: Runtime, out: Path, todo: List[EpisodeKey], n_done: int, session: Any, bar: bool) -> int:
+    try:
+        record_episodes(cfg, rt, out, todo, n_done, session, bar)
+    except (KeyboardInterrupt, PriGoError) as e:
         what = "interrupted" if isinstance(e, KeyboardInterrupt) else f"the run stopped: {e}"
-        print(f"\n{what}\n{n_done + written} records are kept in {out / RECORDS}; continue with:\n"
+        print(f"\n{what}\n{(out / RECORDS).read_text().count(chr(10))} records are kept in {out / RECORDS}; continue with:\n"
               f"  python -m prigo_harness run --resume --out {out} (and the same options)", file=sys.stderr)
         return 130 if isinstance(e, KeyboardInterrupt) else EXIT_FAULT
-    progress.close()
-    writer.close()
     print(write_tables(out))
     from ..report.html import write_report
 
