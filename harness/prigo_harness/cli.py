@@ -30,6 +30,7 @@ COMMANDS = {
     "serve": ("prigo_harness.serving.serve", "serve a policy over WebSocket (LeRobot DP, any SamplingPolicy); run it in .venv-policy"),
     "bench-remote": ("prigo_harness.tools.bench_remote", "a served LeRobot DP per chunk: server vs in-process, guided vs not, native DP; writes results/bench/remote.md"),
     "export-lerobot": ("prigo_harness.serving.export:main", "a suite's HDF5 demos as a LeRobotDataset v3.0 (written by .venv-policy)"),
+    "calibrate": ("prigo_harness.tools.calibrate:main", "choose guidance settings per policy on calibration init states (50-59); writes a guidance profile"),
     "pair-divergence": ("prigo_harness.tools.pair_divergence:main", "how far guided arms moved from their unguided twins (won/lost pairs, primitives, oracle target)"),
     "expert-report": ("prigo_harness.tools.expert_report:main", "the scripted experts on every init state (or --histograms DIR); writes results/experts.md"),
     "metaworld-experts": ("prigo_harness.tools.metaworld_experts:main", "Meta-World's scripted policies on a Meta-World suite; writes results/metaworld.md"),
