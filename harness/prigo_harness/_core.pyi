@@ -57,6 +57,9 @@ class Guidance:
         normalize_grad: bool = False,
         dim_mask: Optional[Sequence[bool]] = None,
         track_loss_after: bool = True,
+        step_rule: str = "raw",
+        max_step: float = 0.05,
+        max_halvings: int = 8,
         temperature: float = 0.5,
         taxonomy: str = "full",
         scores: str = "paper",
@@ -82,6 +85,9 @@ class Guidance:
     def n_classes(self) -> int: ...
     @property
     def thresholds(self) -> Optional[Tuple[float, float, float]]: ...
+    def soft_distribution(self, chunk: F64, *, prev_width: F64) -> F64:
+        """Soft distributions (B x H x C) of a B x H x A chunk in physical units under
+        these settings."""
     def with_eta(self, eta: float) -> "Guidance": ...
     def with_normalizer(self, scale: Sequence[float], offset: Sequence[float]) -> "Guidance": ...
 

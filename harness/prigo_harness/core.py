@@ -217,7 +217,9 @@ class SampleResult:
     """A sampled chunk and the guidance statistics of its guided steps.
 
     ``stats`` holds ``step`` and ``eta`` (one value per guided step) and ``loss_before``,
-    ``loss_after`` and ``grad_norm`` (guided steps x B); it is empty without guidance.
+    ``loss_after``, ``grad_norm``, ``step_len`` (the largest move of one action, physical
+    units), ``halvings`` and ``rejected`` (the step rule's, see ``Guidance``) (guided
+    steps x B); it is empty without guidance.
     """
 
     sample: np.ndarray

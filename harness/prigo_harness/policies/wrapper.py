@@ -75,8 +75,10 @@ class PrimitiveGuidanceWrapper(gym.Wrapper, RecordConstructorArgs):
     that adds to the env's: ``executed_actions`` (k x A), ``labels`` (their hard labels,
     full taxonomy, with the previous width carried across chunks), ``panet`` (the target
     distribution, guided only), ``guidance`` (``loss_before``, ``loss_after``,
-    ``grad_norm`` per guided denoising step), ``sample_ms`` (PANet plus sampling) and
-    ``chunk`` (its index).
+    ``grad_norm``, ``step_len``, ``halvings``, ``rejected`` per guided denoising step),
+    ``soft_entropy`` (guided only: the mean entropy of the guidance's soft distribution
+    over the executed actions), ``sample_ms`` (PANet plus sampling) and ``chunk`` (its
+    index).
 
     Args:
         env: a prigo suite or chain env (its info must carry ``instruction``).
@@ -183,6 +185,11 @@ class PrimitiveGuidanceWrapper(gym.Wrapper, RecordConstructorArgs):
         acts = np.stack(executed)
         trans, rot, grip = self.thresholds
         labels = core.hard_labels(acts, trans=trans, rot=rot, grip=grip, prev_width=self._prev_width, layout=self.layout)
+        extra = {}
+        if self.guided:
+            # How sharp the guidance objective is on what was executed (uniform: ln C).
+            p = self.guidance.soft_distribution(acts[None], prev_width=np.array([self._prev_width]))[0]
+            extra["soft_entropy"] = float(np.mean(-np.sum(p * np.log(np.clip(p, 1e-300, None)), axis=-1)))
         self._prev_width = float(self.layout.width(float(acts[-1, self.layout.gripper])))
         self._obs, self._info = obs, info
         info = dict(info)
@@ -193,6 +200,7 @@ class PrimitiveGuidanceWrapper(gym.Wrapper, RecordConstructorArgs):
             guidance={k: np.asarray(v).mean(axis=-1) if np.ndim(v) == 2 else np.asarray(v) for k, v in stats.items()},
             sample_ms=sample_ms,
             chunk=self._chunk,
+            **extra,
         )
         self._chunk += 1
         return obs, total, terminated, truncated, info

@@ -60,6 +60,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--video", help="after the run, render the first N pairs of each cell as side-by-side videos (default 0)")
+    p.add_argument("--warn-loss-rises", dest="warn_loss_rises",
+                   help="warn when more than this fraction of a cell's guided updates raised the loss (default 0.1)")
     p.add_argument("--verbose", action="store_true", help="print the whole config and every robosuite log line")
     return p
 
@@ -87,7 +89,7 @@ def parse(argv: Optional[List[str]]) -> Tuple[RunConfig, Runtime, argparse.Names
         "oracle_flip": a.oracle_flip, "oracle_smoothing": a.oracle_smoothing,
     }
     cfg = load(a.profile, guidance=guidance_settings(a.guidance), guidance_profile=a.guidance_profile, **overrides)
-    rt_values = {k: getattr(a, k) for k in ("workers", "executor", "address", "connect_timeout_s", "checkpoints", "video")}
+    rt_values = {k: getattr(a, k) for k in ("workers", "executor", "address", "connect_timeout_s", "checkpoints", "video", "warn_loss_rises")}
     rt = build(Runtime, {k: v for k, v in rt_values.items() if v is not None}, "")
     if rt.video and ("nopg" not in cfg.arms or not cfg.taxonomies):
         raise ConfigError("--video films pairs: the arms must include nopg and a guided arm (pg or oracle)")

@@ -44,6 +44,9 @@ from ..vocabulary import (
 
 #: The core's guidance defaults, the only ones (the binding's signature equals them).
 _G = _core.Guidance.defaults()
+#: Guidance keys added after runs were published: in the manifest, but left out of the
+#: hash at their defaults, so those runs keep their hash (and --resume).
+_LATER_GUIDANCE_KEYS = ("step_rule", "max_step", "max_halvings")
 
 
 @dataclass(frozen=True)
@@ -67,6 +70,14 @@ class GuidanceSettings:
     """Clip each update's gradient to this norm (None: no clipping)."""
     normalize_grad: bool = _G["normalize_grad"]
     """Divide the gradient by its norm (the step length is then eta)."""
+    step_rule: str = _G["step_rule"]
+    """``raw`` (the paper's eta * grad), ``bounded`` (no action moves by more than
+    ``max_step``) or ``backtracking`` (the bounded step, halved until the loss at the clean
+    estimate falls by Armijo's condition, else rejected: the loss never rises)."""
+    max_step: float = _G["max_step"]
+    """Bounded / backtracking: the most one action may move per update, physical units."""
+    max_halvings: int = _G["max_halvings"]
+    """Backtracking: halvings tried before a step is rejected."""
 
     def build(self, taxonomy: str, thresholds: Thresholds = DEFAULT_THRESHOLDS, layout: str = "libero") -> core.Guidance:
         """The core's ``Guidance`` for one taxonomy; ``thresholds`` (the PANet's) feed the
@@ -233,8 +244,12 @@ class RunConfig:
         return out
 
     def hash(self) -> str:
-        """sha256 of the canonical JSON of the config without ``servers`` (16 hex digits)."""
+        """sha256 of the canonical JSON of the config without ``servers`` and without the
+        later guidance keys at their defaults (16 hex digits)."""
         measured = {k: v for k, v in self.to_dict().items() if k != "servers"}
+        for name in _LATER_GUIDANCE_KEYS:
+            if measured["guidance"][name] == _G[name]:
+                del measured["guidance"][name]
         return hashlib.sha256(json.dumps(measured, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -257,11 +272,16 @@ class Runtime:
     """Paired videos per cell (suite x policy x guided arm), rendered after the run by
     replaying its first N pairs (:mod:`prigo_harness.report.replay`); 0: none, and no
     renderer is created. The records do not depend on it."""
+    warn_loss_rises: float = 0.1
+    """Warn after the run when more than this fraction of a cell's guided updates raised
+    the guidance loss (the step overshot; ``--guidance step_rule=backtracking`` cannot)."""
 
     def __post_init__(self) -> None:
         _check_types(self, "")
         _at_least("workers", self.workers, 1)
         _at_least("video", self.video, 0)
+        if not 0.0 <= self.warn_loss_rises <= 1.0:
+            raise ConfigError(f"warn_loss_rises must be in [0, 1], got {self.warn_loss_rises}")
         if self.executor not in EXECUTORS:
             raise ConfigError(f"unknown executor {self.executor!r}; valid: {', '.join(EXECUTORS)}")
         if self.address is not None and self.executor != "ray":

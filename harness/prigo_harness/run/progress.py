@@ -31,7 +31,8 @@ def header(cfg: RunConfig, rt: Runtime, config_hash: str, todo: int, done: int, 
 
 
 def _settings(g: Any) -> str:
-    return f"eta {g.eta:g} ({g.eta_schedule}), temperature {g.temperature:g}, {g.scores} scores, window {tuple(g.window)}"
+    rule = "" if g.step_rule == "raw" else f", {g.step_rule} steps (max {g.max_step:g})"
+    return f"eta {g.eta:g} ({g.eta_schedule}), temperature {g.temperature:g}, {g.scores} scores, window {tuple(g.window)}{rule}"
 
 
 class Progress:

@@ -175,7 +175,9 @@ class OracleTarget:
 class ChunkStats:
     """Per-episode statistics from the wrapper's chunk infos: hard-label histogram and
     timeline, PANet's argmax (and its confusion against the executed labels, full
-    taxonomy only), sampling time and the guidance loss before and after each update."""
+    taxonomy only), sampling time, the guidance loss before and after each update, what
+    the step rule did (shrunk / rejected steps, step length), the soft distribution's
+    entropy and the first chunk's executed actions."""
 
     def __init__(self, confusion: bool, oracle: Optional[OracleTarget] = None) -> None:
         self.confusion = np.zeros((8, 8), dtype=np.int64) if confusion else None
@@ -189,6 +191,11 @@ class ChunkStats:
         self.after: list = []
         self.guided_steps = 0
         self.loss_rises = 0
+        self.shrunk = 0
+        self.rejected = 0
+        self.step_len: list = []
+        self.entropy: list = []
+        self.first_chunk: Optional[list] = None
         self.steps = 0
 
     def add(self, t: Transition) -> None:
@@ -209,7 +216,16 @@ class ChunkStats:
             p = self.oracle.last_panet
             pred = np.argmax(p, axis=-1) if p.ndim == 2 else np.full(len(labels), np.argmax(p))
             self.timeline["panet"] += pred[: len(labels)].tolist()
+        if self.first_chunk is None:
+            self.first_chunk = np.asarray(info["executed_actions"], dtype=np.float64).tolist()
+        if "soft_entropy" in info:
+            self.entropy.append(info["soft_entropy"])
         g = info["guidance"]
+        if "halvings" in g:
+            # Batch-averaged per guided step: > 0 where the (single) element was halved.
+            self.shrunk += int(np.sum((np.asarray(g["halvings"]) > 0) & (np.asarray(g["rejected"]) == 0)))
+            self.rejected += int(np.sum(np.asarray(g["rejected"]) > 0))
+            self.step_len.append(float(np.mean(g["step_len"])))
         if "loss_before" in g:
             self.before.append(float(np.mean(g["loss_before"])))
         if "loss_after" in g:
@@ -234,6 +250,14 @@ class ChunkStats:
             rec["loss_after"] = float(np.mean(self.after))
             rec["guided_steps"] = self.guided_steps
             rec["loss_rises"] = self.loss_rises
+        if self.step_len:
+            rec["steps_shrunk"] = self.shrunk
+            rec["steps_rejected"] = self.rejected
+            rec["step_len"] = float(np.mean(self.step_len))
+        if self.entropy:
+            rec["soft_entropy"] = float(np.mean(self.entropy))
+        if self.first_chunk is not None:
+            rec["first_chunk"] = self.first_chunk
         return rec
 
 

@@ -145,10 +145,6 @@ fn samplers_are_exact_on_an_oracle_denoiser() {
     }
 }
 
-fn smooth_denoiser(x: &[f64], t: f64) -> Vec<f64> {
-    x.iter().enumerate().map(|(i, v)| 0.5 * v.tanh() + 0.1 * (t * 0.01 + i as f64).sin()).collect()
-}
-
 fn schedulers() -> Vec<(&'static str, Box<dyn Scheduler>)> {
     vec![
         ("ddpm", Box::new(Ddpm::new(DiffusionConfig::default()).unwrap())),

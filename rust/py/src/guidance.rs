@@ -1,13 +1,16 @@
 //! `Guidance`: PriGo's knobs plus the soft-classification config, validated once.
 
+use crate::convert::{flat, to_array};
 use crate::errors::{to_py, IntoPyResult};
 use crate::layout::PyActionLayout;
-use crate::soft::soft_config;
+use crate::soft::{chunk_shape, soft_config};
 use prigo_core::labels::scores::ScoreVariant;
-use prigo_core::labels::soft::SoftConfig;
+use prigo_core::labels::soft::{self, SoftConfig};
 use prigo_core::sampling::guidance::{CheckedGuidanceConfig, EtaSchedule, GuidanceConfig};
+use prigo_core::sampling::step_rule::StepRule;
 use prigo_core::shape::Normalizer;
 use pyo3::prelude::*;
+use numpy::PyReadonlyArrayDyn;
 use pyo3::types::PyDict;
 
 /// The (trans, rot, grip) thresholds calibrated scores carry; None for the paper's.
@@ -41,7 +44,7 @@ impl PyGuidance {
     // here, and tests/test_stubs.py checks that they agree.
     #[new]
     #[pyo3(signature = (*, eta=0.05, eta_schedule="constant", window=(0.0, 1.0), repeats=1, clip_grad_norm=None,
-        normalize_grad=false, dim_mask=None, track_loss_after=true, temperature=0.5, taxonomy="full", scores="paper", thresholds=None,
+        normalize_grad=false, dim_mask=None, track_loss_after=true, step_rule="raw", max_step=0.05, max_halvings=8, temperature=0.5, taxonomy="full", scores="paper", thresholds=None,
         layout=None, scale=None, offset=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -54,6 +57,9 @@ impl PyGuidance {
         normalize_grad: bool,
         dim_mask: Option<Vec<bool>>,
         track_loss_after: bool,
+        step_rule: &str,
+        max_step: f64,
+        max_halvings: usize,
         temperature: f64,
         taxonomy: &str,
         scores: &str,
@@ -75,6 +81,9 @@ impl PyGuidance {
             normalize_grad,
             dim_mask,
             track_loss_after,
+            step_rule: StepRule::parse(step_rule).py_err(py)?,
+            max_step,
+            max_halvings,
         };
         let config = config.check().py_err(py)?;
         let soft = soft_config(py, &layout, taxonomy, scores, temperature, thresholds)?;
@@ -101,6 +110,9 @@ impl PyGuidance {
         d.set_item("normalize_grad", g.normalize_grad)?;
         d.set_item("dim_mask", g.dim_mask)?;
         d.set_item("track_loss_after", g.track_loss_after)?;
+        d.set_item("step_rule", g.step_rule.name())?;
+        d.set_item("max_step", g.max_step)?;
+        d.set_item("max_halvings", g.max_halvings)?;
         d.set_item("temperature", s.temperature)?;
         d.set_item("taxonomy", s.taxonomy.name())?;
         d.set_item("scores", s.scores.name())?;
@@ -134,6 +146,22 @@ impl PyGuidance {
     #[getter]
     fn n_classes(&self) -> usize {
         self.soft.n_classes()
+    }
+
+    /// The soft distributions of a B x H x A chunk in physical units under these settings
+    /// (temperature, taxonomy, scores, layout): B x H x C, as `soft_distribution`.
+    #[pyo3(signature = (chunk, *, prev_width))]
+    fn soft_distribution<'py>(
+        &self,
+        py: Python<'py>,
+        chunk: PyReadonlyArrayDyn<'py, f64>,
+        prev_width: PyReadonlyArrayDyn<'py, f64>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let c = flat(py, "chunk", &chunk, &[3])?;
+        let pw = flat(py, "prev_width", &prev_width, &[1])?;
+        let shape = chunk_shape(&c.shape);
+        let p = soft::soft_distribution(&self.soft, shape, &c.data, &pw.data).py_err(py)?;
+        to_array(py, p, &[shape.batch, shape.horizon, self.soft.n_classes()])
     }
 
     /// The same settings with another eta (e.g. eta = 0 for the unguided twin).

@@ -85,7 +85,8 @@ pub(crate) fn build_guidance(
 }
 
 /// The guidance statistics of a run as a dict (`step`, `eta`: S values; `loss_before`,
-/// `grad_norm` and, when tracked, `loss_after`: S x B); empty without guidance.
+/// `grad_norm`, `step_len`, `halvings`, `rejected` and, when tracked, `loss_after`:
+/// S x B); empty without guidance.
 pub(crate) fn stats_dict<'py>(py: Python<'py>, s: &[StepStats], batch: usize) -> PyResult<Bound<'py, PyDict>> {
     let stats = PyDict::new(py);
     let rows = |f: &dyn Fn(&StepStats) -> &Vec<f64>| -> Vec<f64> { s.iter().flat_map(|st| f(st).clone()).collect() };
@@ -97,6 +98,10 @@ pub(crate) fn stats_dict<'py>(py: Python<'py>, s: &[StepStats], batch: usize) ->
             stats.set_item("loss_after", to_array(py, rows(&|st| &st.loss_after), &[s.len(), batch])?)?;
         }
         stats.set_item("grad_norm", to_array(py, rows(&|st| &st.grad_norm), &[s.len(), batch])?)?;
+        stats.set_item("step_len", to_array(py, rows(&|st| &st.step_len), &[s.len(), batch])?)?;
+        let counts = |f: &dyn Fn(&StepStats) -> &Vec<u32>| -> Vec<f64> { s.iter().flat_map(|st| f(st).iter().map(|&c| f64::from(c))).collect() };
+        stats.set_item("halvings", to_array(py, counts(&|st| &st.halvings), &[s.len(), batch])?)?;
+        stats.set_item("rejected", to_array(py, counts(&|st| &st.rejected), &[s.len(), batch])?)?;
     }
     Ok(stats)
 }
@@ -211,8 +216,9 @@ impl PySampler {
 
     /// Runs the whole sampling loop in Rust, calling `denoiser(sample, t)` once per
     /// step. Returns `(sample, stats)`: the final B x H x A sample (float64) and a dict
-    /// of guidance statistics (`step`, `eta`: S values; `loss_before`, `grad_norm` and,
-    /// with `track_loss_after`, `loss_after`: S x B), empty without guidance.
+    /// of guidance statistics (`step`, `eta`: S values; `loss_before`, `grad_norm`,
+    /// `step_len`, `halvings`, `rejected` and, with `track_loss_after`, `loss_after`:
+    /// S x B), empty without guidance.
     #[pyo3(signature = (denoiser, *, batch, horizon, action_dim, noise=None, seed=0, guidance=None, target=None,
         prev_width=None, float32=true))]
     #[allow(clippy::too_many_arguments)]

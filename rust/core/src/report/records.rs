@@ -140,6 +140,24 @@ record_struct! {
         pub guided_steps: Option<u64>,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         pub loss_rises: Option<u64>,
+        /// Guided updates whose step the backtracking rule halved, and those it rejected
+        /// (the sample did not move); the mean largest move of one action per update, in
+        /// physical units (issue 15 §0). Guided episodes; optional within version 1.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub steps_shrunk: Option<u64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub steps_rejected: Option<u64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub step_len: Option<f64>,
+        /// Mean entropy (nats) of the guidance's soft distribution over the executed
+        /// actions: near ln(classes) the objective cannot tell primitives apart.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub soft_entropy: Option<f64>,
+        /// The executed actions of the first chunk (k x A). An arm's first chunk and its
+        /// twin's start from one state and one noise, so their difference is exactly what
+        /// guidance changed.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pub first_chunk: Option<Vec<Vec<f64>>>,
     }
 }
 
@@ -199,7 +217,22 @@ impl EpisodeRecord {
                 return Err(format!("field `loss_rises`: {r} exceeds `guided_steps` ({n})"));
             }
         }
-        let floats = [("sample_ms", self.sample_ms), ("loss_before", self.loss_before), ("loss_after", self.loss_after), ("wall_s", self.wall_s)];
+        for (name, v) in [("steps_shrunk", self.steps_shrunk), ("steps_rejected", self.steps_rejected)] {
+            if let Some(v) = v.filter(|v| *v > self.guided_steps.unwrap_or(0)) {
+                return Err(format!("field `{name}`: {v} exceeds `guided_steps` ({})", self.guided_steps.unwrap_or(0)));
+            }
+        }
+        if let Some(bad) = self.first_chunk.iter().flatten().flatten().find(|v| !v.is_finite()) {
+            return Err(format!("field `first_chunk`: {bad} is not finite"));
+        }
+        let floats = [
+            ("sample_ms", self.sample_ms),
+            ("loss_before", self.loss_before),
+            ("loss_after", self.loss_after),
+            ("wall_s", self.wall_s),
+            ("step_len", self.step_len),
+            ("soft_entropy", self.soft_entropy),
+        ];
         if let Some((name, v)) = floats.iter().find_map(|(n, v)| v.filter(|v| !v.is_finite()).map(|v| (n, v))) {
             return Err(format!("field `{name}`: {v} is not finite"));
         }

@@ -6,6 +6,7 @@
 
 use crate::error::{check_positive, Error, Result};
 use crate::labels::soft::Objective;
+use crate::sampling::step_rule::{action_step_len, backtrack, bound_steps, StepOutcome, StepRule, MAX_HALVINGS_LIMIT};
 use crate::shape::{ChunkShape, Normalizer};
 use serde::{Deserialize, Serialize};
 
@@ -55,8 +56,16 @@ pub struct GuidanceConfig {
     /// Which action dims guidance may move (`None`: all).
     pub dim_mask: Option<Vec<bool>>,
     /// Also evaluate the loss after each update (one extra loss evaluation per step;
-    /// `loss_before` and the gradient norm come free).
+    /// `loss_before` and the gradient norm come free; backtracking has it anyway).
     pub track_loss_after: bool,
+    /// Which step an update takes ([`StepRule`]): raw (the paper's), bounded or
+    /// backtracking.
+    pub step_rule: StepRule,
+    /// Bounded and backtracking steps: the most one action may move per update, in
+    /// physical action units (Euclidean norm over its dims).
+    pub max_step: f64,
+    /// Backtracking: the most halvings before a step is rejected.
+    pub max_halvings: usize,
 }
 
 impl Default for GuidanceConfig {
@@ -72,6 +81,9 @@ impl Default for GuidanceConfig {
             normalize_grad: false,
             dim_mask: None,
             track_loss_after: true,
+            step_rule: StepRule::Raw,
+            max_step: 0.05,
+            max_halvings: 8,
         }
     }
 }
@@ -109,6 +121,10 @@ impl GuidanceConfig {
         if let Some(c) = self.clip_grad_norm {
             check_positive("clip_grad_norm", c)?;
         }
+        check_positive("max_step", self.max_step)?;
+        if self.max_halvings > MAX_HALVINGS_LIMIT {
+            return Err(Error::config(format!("max_halvings must be <= {MAX_HALVINGS_LIMIT}, got {}", self.max_halvings)));
+        }
         Ok(())
     }
 }
@@ -125,6 +141,13 @@ pub struct StepStats {
     pub loss_after: Vec<f64>,
     /// Norm of the (first) applied gradient, in the sampler's normalized space.
     pub grad_norm: Vec<f64>,
+    /// Halvings of the accepted step, summed over the repeats (backtracking; else 0).
+    pub halvings: Vec<u32>,
+    /// Repeats whose step was rejected (backtracking; else 0).
+    pub rejected: Vec<u32>,
+    /// The largest displacement of one action by the update, in physical units, summed
+    /// over the repeats.
+    pub step_len: Vec<f64>,
 }
 
 /// A ready-to-apply guidance: knobs, the objective and the normalizer that maps the
@@ -205,28 +228,63 @@ impl Guidance {
         };
         let shape = self.objective.shape;
         let per = shape.horizon * shape.dim;
+        let batch = clean.len() / per;
+        let scale = &self.normalizer.scale;
         let mut grad = vec![0.0; clean.len()];
+        let mut step = vec![0.0; clean.len()];
         let mut stats = StepStats {
             step: i,
             eta,
             loss_before: Vec::new(),
             loss_after: Vec::new(),
             grad_norm: Vec::new(),
+            halvings: vec![0; batch],
+            rejected: vec![0; batch],
+            step_len: vec![0.0; batch],
         };
+        let mut accepted: Option<Vec<f64>> = None;
         for r in 0..self.config.repeats {
             let losses = self.loss_grad_normalized(&clean, Some(&mut grad));
+            // Armijo's predicted decrease needs the unshaped gradient.
+            let raw = if self.config.step_rule == StepRule::Backtracking { Some(grad.clone()) } else { None };
             let norms = self.shape_gradient(&mut grad, per);
+            for (s, g) in step.iter_mut().zip(&grad) {
+                *s = eta * g;
+            }
+            if self.config.step_rule != StepRule::Raw {
+                bound_steps(&mut step, per, scale, self.config.max_step);
+            }
+            let outcomes: Vec<StepOutcome> = match &raw {
+                Some(raw) => {
+                    let loss = |x: &[f64]| self.loss_grad_normalized(x, None);
+                    let (o, l) = backtrack(&clean, raw, &losses, &mut step, per, scale, self.config.max_halvings, &loss);
+                    accepted = Some(l);
+                    o
+                }
+                None => {
+                    accepted = None;
+                    step.chunks(per)
+                        .map(|s| StepOutcome { halvings: 0, rejected: false, step_len: action_step_len(s, scale) })
+                        .collect()
+                }
+            };
+            for (e, o) in outcomes.iter().enumerate() {
+                stats.halvings[e] += o.halvings * u32::from(!o.rejected);
+                stats.rejected[e] += u32::from(o.rejected);
+                stats.step_len[e] += o.step_len;
+            }
             if r == 0 {
                 stats.loss_before = losses;
                 stats.grad_norm = norms;
             }
-            for ((p, c), g) in prev.iter_mut().zip(clean.iter_mut()).zip(&grad) {
-                *p -= eta * g;
-                *c -= eta * g;
+            for ((p, c), s) in prev.iter_mut().zip(clean.iter_mut()).zip(&step) {
+                *p -= s;
+                *c -= s;
             }
         }
         if self.config.track_loss_after {
-            stats.loss_after = self.loss_grad_normalized(&clean, None);
+            // Backtracking's accepted loss is exactly the loss at the moved estimate.
+            stats.loss_after = accepted.unwrap_or_else(|| self.loss_grad_normalized(&clean, None));
         }
         Some(stats)
     }

@@ -7,3 +7,4 @@ pub mod flow;
 pub mod guidance;
 pub mod sampler;
 pub mod schedule;
+pub mod step_rule;

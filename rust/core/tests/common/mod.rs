@@ -62,3 +62,8 @@ pub fn random_objective(rng: &mut Rng, cfg: SoftConfig, shape: ChunkShape, per_s
 pub fn random_chunk(rng: &mut Rng, n: usize, scale: f64) -> Vec<f64> {
     (0..n).map(|_| scale * rng.normal()).collect()
 }
+
+/// A smooth, deterministic stand-in denoiser for sampler-loop properties.
+pub fn smooth_denoiser(x: &[f64], t: f64) -> Vec<f64> {
+    x.iter().enumerate().map(|(i, v)| 0.5 * v.tanh() + 0.1 * (t * 0.01 + i as f64).sin()).collect()
+}
