@@ -131,7 +131,7 @@ class SamplingPolicyAdapter:
     def sample_chunk(self, obs, instruction, noise, seed, guidance=None, target=None, prev_width=1.0):
         cond = self.policy.condition(obs, instruction)
         g = None if guidance is None else guidance.with_normalizer(self.scale.tolist(), self.offset.tolist())
-        t = None if target is None else self._aligned(np.asarray(target, dtype=np.float64))[None]
+        t = None if target is None else align_target(np.asarray(target, dtype=np.float64), self.first_action)[None]
         out = self.policy.schedule.sample(
             lambda x, tt: self.policy.predict(cond, x, tt),
             batch=1,
@@ -146,10 +146,12 @@ class SamplingPolicyAdapter:
         chunk = out.sample[0, self.first_action:].astype(np.float64) * self.scale + self.offset
         return chunk, out.stats
 
-    def _aligned(self, target: np.ndarray) -> np.ndarray:
-        """PANet's H x C target (from the current observation on) on the sampled
-        positions: the sampled actions before ``first_action`` take its first row."""
-        if target.ndim != 2 or self.first_action == 0:
-            return target
-        k = np.clip(np.arange(target.shape[0]) - self.first_action, 0, None)
-        return target[k]
+
+def align_target(target: np.ndarray, first_action: int) -> np.ndarray:
+    """PANet's H x C target (from the current observation on) on the sampled positions
+    of a policy whose chunk is executed from ``first_action``: the sampled actions
+    before it take the target's first row (a C-vector target applies everywhere)."""
+    if target.ndim != 2 or first_action == 0:
+        return target
+    k = np.clip(np.arange(target.shape[0]) - first_action, 0, None)
+    return target[k]

@@ -6,6 +6,7 @@ mod denoiser;
 mod errors;
 mod guidance;
 mod layout;
+mod lerobot;
 mod models;
 mod pose;
 mod records;
@@ -25,6 +26,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<sampler::PySampler>()?;
     m.add_class::<models::PyNativePolicy>()?;
     m.add_class::<models::PyPanet>()?;
+    m.add_class::<lerobot::PyLeRobotPolicy>()?;
     m.add_class::<stepping::PyNativeStepper>()?;
     m.add_function(wrap_pyfunction!(models::demo_hash, m)?)?;
     m.add_function(wrap_pyfunction!(models::train_policy, m)?)?;

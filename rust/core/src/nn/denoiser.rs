@@ -6,13 +6,24 @@ use crate::sampling::sampler::{Denoiser, DenoiserFailure};
 use crate::shape::ChunkShape;
 use candle_core::{Device, Tensor};
 
-pub struct NativeDenoiser<'a> {
-    pub net: &'a PolicyNet,
+/// A network that predicts from a sample (B, H, A), times (B,) and a condition (B, G).
+pub trait ChunkNet {
+    fn forward(&self, sample: &Tensor, t: &Tensor, cond: &Tensor) -> candle_core::Result<Tensor>;
+}
+
+impl ChunkNet for PolicyNet {
+    fn forward(&self, sample: &Tensor, t: &Tensor, cond: &Tensor) -> candle_core::Result<Tensor> {
+        PolicyNet::forward(self, sample, t, cond)
+    }
+}
+
+pub struct NativeDenoiser<'a, N: ChunkNet + ?Sized = PolicyNet> {
+    pub net: &'a N,
     /// (B, G) global condition of the batch.
     pub cond: Tensor,
 }
 
-impl NativeDenoiser<'_> {
+impl<N: ChunkNet + ?Sized> NativeDenoiser<'_, N> {
     fn run(&self, sample: &[f64], shape: ChunkShape, t: f64) -> candle_core::Result<Vec<f32>> {
         let dev = Device::Cpu;
         let x: Vec<f32> = sample.iter().map(|&v| v as f32).collect();
@@ -22,7 +33,7 @@ impl NativeDenoiser<'_> {
     }
 }
 
-impl Denoiser for NativeDenoiser<'_> {
+impl<N: ChunkNet + ?Sized> Denoiser for NativeDenoiser<'_, N> {
     fn predict(&mut self, sample: &[f64], shape: ChunkShape, t: f64, out: &mut [f64]) -> Result<(), DenoiserFailure> {
         let y = self.run(sample, shape, t).map_err(|e| DenoiserFailure::Failed(format!("native network: {e}")))?;
         if y.len() != out.len() {

@@ -8,12 +8,17 @@
 //! - [`train`]: AdamW + EMA loop; [`train_policy`], [`train_panet`].
 //! - [`checkpoint`]: the JSON + safetensors pair and its typed errors.
 //! - [`denoiser`]: a policy network as a core `Denoiser`.
+//! - [`lerobot_unet`], [`lerobot_config`], [`lerobot_policy`]: LeRobot DiffusionPolicy
+//!   checkpoints (`config.json` + `model.safetensors` + processors) run natively.
 
 pub mod checkpoint;
 pub mod data;
 pub mod denoiser;
 pub mod fused;
 pub mod layers;
+pub mod lerobot_config;
+pub mod lerobot_policy;
+pub mod lerobot_unet;
 pub mod panet;
 pub mod params;
 pub mod policy;
