@@ -190,7 +190,7 @@ class Calibration:
         """Every part's config is valid before anything runs (ConfigError otherwise)."""
         for s in self.settings:
             self.part_config(0, self.base.policies[:1], self.arms, s.guidance)
-        self.part_config(len(self.rungs) - 1, self.base.policies, ("nopg",), self.base.guidance)
+        dataclasses.replace(self.base, first_init_state=self.first, n_init_states=self.n_states)  # the whole range
 
     def run_part(self, cfg: RunConfig, name: str) -> List[Dict[str, Any]]:
         folder = self.out / "parts" / name
@@ -334,7 +334,7 @@ class Calibration:
             "Columns: gain = mean paired difference of success to the nopg twins (McNemar p from the won / lost "
             "pairs); loss = the guidance loss at the clean estimate, mean per guided update, before -> after; rises / "
             "shrunk / rejected = share of guided updates that raised the loss / that the step rule shrank / rejected; "
-            "soft entropy of the executed chunks; first-chunk Δa = mean Euclidean distance per executed step between the first "
+            "step = mean largest move of one action per update (physical units); soft entropy of the executed chunks; first-chunk Δa = mean Euclidean distance per executed step between the first "
             "chunk and its nopg twin's (same state and noise), action units. '-': the records do not carry the field.",
             *(f"\n![gain vs eta, {p}](gain_vs_eta_{p}.png)" for p in plots),
         ]

@@ -47,6 +47,8 @@ class ArmSummary:
     loss_rises: int = 0
     steps_shrunk: Optional[int] = None
     steps_rejected: Optional[int] = None
+    step_len: Optional[float] = None
+    """Mean length of a guided update: the largest move of one action (physical units)."""
     soft_entropy: Optional[float] = None
     first_chunk_delta: Optional[float] = None
     """Mean over pairs of the mean Euclidean distance, per executed step of the first
@@ -105,6 +107,7 @@ def summarize(records: Sequence[Record], arm: str) -> ArmSummary:
         loss_after=_mean([r["loss_after"] for r in guided if "loss_after" in r]),
         guided_steps=_total(guided, "guided_steps") or 0, loss_rises=_total(guided, "loss_rises") or 0,
         steps_shrunk=_total(guided, "steps_shrunk"), steps_rejected=_total(guided, "steps_rejected"),
+        step_len=_mean([r["step_len"] for r in guided if "step_len" in r]),
         soft_entropy=_mean([r["soft_entropy"] for r in guided if "soft_entropy" in r]),
         first_chunk_delta=_mean(deltas),
     )
@@ -120,7 +123,7 @@ def _num(v: Optional[float], fmt: str = "{:.3g}") -> str:
 
 
 HEADER = ("| rung | setting | arm | n | success % [95% Wilson] | nopg % | gain (pp) | won / lost | McNemar p "
-          "| loss before -> after | rises | shrunk | rejected | soft entropy (nats) | first-chunk Δa |")
+          "| loss before -> after | rises | shrunk | rejected | step | soft entropy (nats) | first-chunk Δa |")
 
 
 def table_row(rung: int, label: str, s: ArmSummary) -> str:
@@ -130,7 +133,7 @@ def table_row(rung: int, label: str, s: ArmSummary) -> str:
     loss = f"{_num(s.loss_before)} -> {_num(s.loss_after)}" if s.loss_before is not None else "-"
     return (f"| {rung} | {label} | {s.arm} | {s.pairs} | {succ} | {nopg} | {100 * s.gain:+.1f} | {s.won} / {s.lost} "
             f"| {s.p:.3g} | {loss} | {_share(s.loss_rises, s.guided_steps)} | {_share(s.steps_shrunk, s.guided_steps)} "
-            f"| {_share(s.steps_rejected, s.guided_steps)} | {_num(s.soft_entropy)} | {_num(s.first_chunk_delta, '{:.4f}')} |")
+            f"| {_share(s.steps_rejected, s.guided_steps)} | {_num(s.step_len)} | {_num(s.soft_entropy)} | {_num(s.first_chunk_delta, '{:.4f}')} |")
 
 
 # ------------------------------------------------------------------ plots

@@ -1,0 +1,110 @@
+"""`calibrate` on a tiny grid (two settings, one task, one calibration init state, a short
+step budget, the tiny checkpoints) and `run --guidance-profile`: the profile it writes
+applies exactly the chosen settings; bad grids and init-state ranges exit 2."""
+
+import json
+
+import pytest
+from conftest import SUITE, measured, run_args
+
+from prigo_harness.errors import ConfigError
+from prigo_harness.run.config import load
+from prigo_harness.run.guidance_profile import read_guidance_profile, write_guidance_profile
+from prigo_harness.run.records import RECORDS, read_records
+from prigo_harness.run.runner import main as run_main
+from prigo_harness.tools.calibrate import main, parse_grid
+
+
+def calibrate_args(out, ckpt, *extra):
+    return ["--suites", SUITE, "--tasks", "0", "--policies", "fp", "--arms", "pg", "--grid", "eta=0.5,0.01",
+            "--init-states", "1", "--step-budget", "16", "--workers", "1", "--checkpoints", str(ckpt), "--out", str(out), *extra]
+
+
+@pytest.fixture(scope="module")
+def calibration(tmp_path_factory, checkpoints):
+    out = tmp_path_factory.mktemp("calibration")
+    assert main(calibrate_args(out, checkpoints)) == 0
+    return out
+
+
+def test_tiny_grid_writes_report_plots_and_profile(calibration):
+    result = json.loads((calibration / "calibration.json").read_text())
+    rows = {r["values"]["eta"]: r for r in result["rows"]}
+    assert set(rows) == {0.5, 0.01} and result["rungs"] == [[0, 1]]
+    for r in rows.values():
+        pg = r["arms"]["pg"]
+        assert pg["pairs"] == 1 and pg["errors"] == 0 and pg["won"] + pg["lost"] <= 1
+        assert pg["loss_before"] is not None and pg["guided_steps"] > 0
+    # The held-out states: every record of every part is on init state 50, none on 0..49.
+    parts = sorted((calibration / "parts").iterdir())
+    assert [p.name.split("-")[0] for p in parts] == ["fp", "fp", "nopg"]
+    assert {r["init_state"] for p in parts for r in read_records(p / RECORDS)} == {50}
+    # The rule: the largest pg gain, ties to the smaller eta.
+    best = max(rows.values(), key=lambda r: (r["arms"]["pg"]["gain"], -r["values"]["eta"]))
+    chosen = read_guidance_profile(str(calibration / "profile.toml"))
+    assert chosen["fp"]["eta"] == best["values"]["eta"] and result["chosen"]["fp"] == best["setting"]
+    md = (calibration / "calibration.md").read_text()
+    assert "Rule: successive halving" in md and "McNemar" in md and md.count("| fp") == 0 and md.count("| 0 | `g") == 2
+    assert (calibration / "gain_vs_eta_fp.png").stat().st_size > 1000
+
+
+def test_resume_reruns_nothing(calibration, checkpoints):
+    assert main(calibrate_args(calibration, checkpoints)) == 2  # an existing calibration needs --resume
+    assert main(calibrate_args(calibration, checkpoints, "--resume")) == 0
+    result = json.loads((calibration / "calibration.json").read_text())
+    assert [p["ran"] for p in result["parts"]] == [0, 0, 0]
+
+
+def test_guidance_profile_applies_its_settings(calibration, checkpoints, tmp_path):
+    profile = calibration / "profile.toml"
+    eta = read_guidance_profile(str(profile))["fp"]["eta"]
+    assert run_main(run_args(tmp_path / "profiled", checkpoints, "--workers", "1", "--guidance-profile", str(profile))) == 0
+    assert run_main(run_args(tmp_path / "flag", checkpoints, "--workers", "1", "--guidance", f"eta={eta}")) == 0
+    profiled = read_records(tmp_path / "profiled" / RECORDS)
+    assert measured(profiled) == measured(read_records(tmp_path / "flag" / RECORDS))
+    man = json.loads((tmp_path / "profiled" / "manifest.json").read_text())
+    assert man["config"]["policy_guidance"][0]["guidance"]["eta"] == eta
+    # A profile with another eta changes the guided episodes, not the unguided ones.
+    other = tmp_path / "other.toml"
+    write_guidance_profile(other, {"fp": {"eta": 3.0, "scores": "calibrated"}})
+    assert run_main(run_args(tmp_path / "other", checkpoints, "--workers", "1", "--guidance-profile", str(other))) == 0
+    again = read_records(tmp_path / "other" / RECORDS)
+    by_arm = lambda recs, arm: measured([r for r in recs if r["arm"] == arm])  # noqa: E731
+    assert by_arm(again, "nopg") == by_arm(profiled, "nopg") and by_arm(again, "pg") != by_arm(profiled, "pg")
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--grid", "etta=0.1"], "unknown grid key 'etta'"),
+    (["--grid", "eta=abc"], "grid.eta[0] must be a number, got 'abc'"),
+    (["--grid", "window=[[0, 1], [0.5]]"], "grid.window[1] must have 2 values"),
+    (["--grid", "scores=paper,fancy"], 'unknown score variant "fancy"'),
+    (["--first-init-state", "45", "--init-states", "10"], "mix evaluation"),
+    (["--init-states", "11"], "init states 0..59"),
+])
+def test_bad_grid_or_states_exit_2_and_write_nothing(checkpoints, tmp_path, capsys, extra, message):
+    out = tmp_path / "bad"
+    args = calibrate_args(out, checkpoints)
+    if extra[0] == "--grid":
+        args = args[: args.index("--grid")] + args[args.index("--grid") + 2:]
+    else:
+        args = args[: args.index("--init-states")] + args[args.index("--init-states") + 2:]
+    assert main(args + extra) == 2
+    assert message in capsys.readouterr().err and not out.exists()
+
+
+def test_grid_values_are_typed():
+    assert parse_grid(["eta=0.1,0.1,1", "window=[[0, 1], [0.5, 1]]", "normalize_grad=true,false"]) == {
+        "eta": (0.1, 1.0), "window": ((0.0, 1.0), (0.5, 1.0)), "normalize_grad": (True, False)}
+    with pytest.raises(ConfigError, match="no values"):
+        parse_grid(["eta=[]"])
+
+
+def test_bad_guidance_profiles_are_config_errors(tmp_path):
+    bad = tmp_path / "bad.toml"
+    for text, message in [("[guidance.fp]\neta = 'x'\n", "guidance.fp.eta must be a number"),
+                          ("[guidance.fq]\neta = 1\n", "unknown policies ['fq']"),
+                          ("eta = 1\n", "expected only [guidance.POLICY] tables"),
+                          ("[guidance.fp\n", "not TOML")]:
+        bad.write_text(text)
+        with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("(", r"\(")):
+            load("quick", suites=(SUITE,), guidance_profile=str(bad))
