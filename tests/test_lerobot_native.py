@@ -197,7 +197,7 @@ def test_the_chunk_policy_keeps_lerobots_queue_and_aligns_the_chunk():
     np.testing.assert_array_equal(later, direct[0, 1:])
     twin.reset(obs[0])
     np.testing.assert_array_equal(twin.sample_chunk(obs[0], "", noise, seed=3)[0], first)
-    assert p.identity()["model_sha256"] == twin.identity()["model_sha256"] and p.identity()["runtime"] == "native"
+    assert p.identity["model_sha256"] == twin.identity["model_sha256"] and p.identity["runtime"] == "native"
 
 
 def test_the_chunk_policy_guides_toward_a_target():
@@ -218,3 +218,37 @@ def test_the_chunk_policy_guides_toward_a_target():
     p.reset(obs)
     zero, _ = p.sample_chunk(obs, "", noise, seed=0, guidance=g.with_eta(0.0), target=target, prev_width=0.04)
     np.testing.assert_array_equal(zero, plain)
+
+
+# ------------------------------------------------------------ run --policies NAME=lerobot:DIR
+def run_native(out, ckpt, policy_dir, *extra):
+    from prigo_harness.run.runner import main
+
+    return main(["--suites", "libero_goal", "--tasks", "0", "--episodes", "1", "--policies", f"lerobot=lerobot:{policy_dir}",
+                 "--step-budget", "24", "--workers", "1", "--out", str(out), "--checkpoints", str(ckpt), "--no-progress", *extra])
+
+
+def test_run_uses_the_checkpoint_in_process_with_paired_guided_arms(checkpoints, tmp_path):
+    from prigo_harness.run.records import RECORDS, read_records
+
+    out = tmp_path / "run"
+    assert run_native(out, checkpoints, ISSUE16) == 0
+    recs = {r["arm"]: r for r in read_records(out / RECORDS)}
+    assert sorted(recs) == ["nopg", "pg"] and not any("error" in r for r in recs.values())
+    assert recs["nopg"]["steps"] == recs["pg"]["steps"] == 24 and recs["pg"]["chunks"] == 3
+    assert recs["pg"]["loss_after"] < recs["pg"]["loss_before"]
+    man = json.loads((out / "manifest.json").read_text())
+    entry = man["checkpoints"]["libero_goal/lerobot"]
+    assert entry["checkpoint"] == str(ISSUE16) and entry["identity"]["runtime"] == "native"
+    assert man["config"]["servers"] == [f"lerobot=lerobot:{ISSUE16}"]
+    assert run_native(out, checkpoints, ISSUE16, "--resume") == 0  # the same checkpoint: nothing left to do
+    assert len(read_records(out / RECORDS)) == 2
+
+
+def test_run_refuses_an_image_checkpoint_before_anything_is_written(checkpoints, ckpt, tmp_path, capsys):
+    cfg = json.loads((ckpt / "config.json").read_text())
+    cfg["input_features"]["observation.image"] = {"type": "VISUAL", "shape": [3, 96, 96]}
+    (ckpt / "config.json").write_text(json.dumps(cfg))
+    out = tmp_path / "none"
+    assert run_native(out, checkpoints, ckpt) == 2
+    assert "lerobot-server:DIR" in capsys.readouterr().err and not out.exists()

@@ -28,7 +28,7 @@ def test_resume_accepts_a_moved_server_and_refuses_another_policy(tmp_path):
 def test_served_names_are_checked():
     with pytest.raises(ConfigError, match="served policies cannot be named like the reference ones"):
         load("quick", policies="dp=ws://127.0.0.1:1")
-    with pytest.raises(ConfigError, match="expected distinct NAME=ws://HOST:PORT"):
+    with pytest.raises(ConfigError, match="expected distinct NAME=lerobot:DIR, NAME=ws://HOST:PORT or NAME=lerobot-server:DIR"):
         load("quick", policies="x=http://127.0.0.1:1")
     with pytest.raises(ConfigError, match="unknown policies"):
         load("quick", policies="nobody")

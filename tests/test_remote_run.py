@@ -65,7 +65,7 @@ def test_an_unreachable_server_exits_2_before_anything_is_written(checkpoints, t
 
 def test_run_starts_and_stops_a_local_server_itself(tiny_lerobot, checkpoints, tmp_path):  # noqa: F811
     out = tmp_path / "one"
-    assert main(args(out, checkpoints, f"lerobot:{tiny_lerobot}", "--arms", "nopg")) == 0
+    assert main(args(out, checkpoints, f"lerobot-server:{tiny_lerobot}", "--arms", "nopg")) == 0
     (rec,) = read_records(out / RECORDS)
     assert rec["steps"] == 24 and "error" not in rec
     man = json.loads((out / "manifest.json").read_text())

@@ -23,7 +23,7 @@ Example:
     ...        "robot0_gripper_qpos": np.zeros(2), "object_state": np.zeros(24)}
     >>> p.reset(obs)
     >>> chunk, stats = p.sample_chunk(obs, "", np.zeros((16, 7)), seed=0)
-    >>> chunk.shape, p.identity()["sampler"]  # executed from n_obs_steps - 1 = 1
+    >>> chunk.shape, p.identity["sampler"]  # executed from n_obs_steps - 1 = 1
     ((15, 7), 'ddim')
 """
 
@@ -76,8 +76,10 @@ class LeRobotNativePolicy:
         twin._identity = self._identity
         return twin
 
+    @property
     def identity(self) -> Dict[str, Any]:
-        """What the manifest records (``--resume`` refuses another policy under the name)."""
+        """What the manifest records (``--resume`` refuses another policy under the name),
+        as :attr:`RemotePolicy.identity <prigo_harness.serving.client.RemotePolicy>`."""
         if self._identity is None:
             digest = None
             if self.checkpoint is not None:
@@ -88,6 +90,9 @@ class LeRobotNativePolicy:
                               "steps": int(self.steps or self.model.steps), "n_obs_steps": self.n_obs_steps,
                               "horizon": self.horizon, "prigo": _core.__version__}
         return dict(self._identity)
+
+    def close(self) -> None:
+        """Nothing to release (a :class:`RemotePolicy` closes its connection here)."""
 
     # ---------------------------------------------------------- observations
     def _push(self, obs: Obs) -> None:

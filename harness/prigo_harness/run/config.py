@@ -147,11 +147,13 @@ class RunConfig:
     """Probability per chunk position that the oracle's class is replaced by another,
     uniformly: the oracle's accuracy as a knob (1 - flip)."""
     servers: Tuple[str, ...] = ()
-    """``NAME=ws://HOST:PORT`` of each policy served by ``serve`` (``--policies
-    NAME=URL`` adds one; ``NAME=lerobot:DIR``: ``run`` starts and stops a local server
-    for that checkpoint itself); ``policies`` may then name it. Recorded, not hashed: a server
-    may move between a run and its resume; the manifest records and ``--resume``
-    checks the served policy's identity instead."""
+    """``NAME=ADDRESS`` of each policy outside the reference checkpoints (``--policies
+    NAME=ADDRESS`` adds one; :mod:`prigo_harness.policies.external`): ``lerobot:DIR`` a
+    LeRobot DiffusionPolicy checkpoint run natively in-process, ``ws://HOST:PORT`` a
+    policy served by ``serve``, ``lerobot-server:DIR`` a local server that ``run`` starts
+    and stops for that checkpoint; ``policies`` may then name it. Recorded, not hashed: a
+    server may move between a run and its resume; the manifest records and ``--resume``
+    checks the policy's identity instead."""
 
     def __post_init__(self) -> None:
         _check_types(self, "")
@@ -210,12 +212,15 @@ class RunConfig:
 
     @property
     def server_map(self) -> Dict[str, str]:
-        """Served policy name -> its address, from ``servers``."""
+        """Addressed policy name -> its address, from ``servers``."""
+        from ..policies.external import SCHEMES
+
         out: Dict[str, str] = {}
         for entry in self.servers:
             name, sep, url = entry.partition("=")
-            if not sep or not name or not url.startswith(("ws://", "wss://", "lerobot:")) or name in out:
-                raise ConfigError(f"servers: expected distinct NAME=ws://HOST:PORT (or NAME=lerobot:DIR) entries, got {entry!r}")
+            if not sep or not name or not url.startswith(SCHEMES) or name in out:
+                raise ConfigError(f"servers: expected distinct NAME=lerobot:DIR, NAME=ws://HOST:PORT or NAME=lerobot-server:DIR "
+                                  f"entries, got {entry!r}")
             out[name] = url
         return out
 

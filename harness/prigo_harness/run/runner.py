@@ -88,11 +88,12 @@ def preflight(cfg: RunConfig, root: Optional[str]) -> Dict[str, Any]:
     servers = cfg.server_map
     for suite in cfg.suites:
         for name in cfg.policies:
-            if name in servers:  # reachable now, and who it is: the manifest records it
-                from ..serving.client import RemotePolicy
+            if name in servers:  # loadable or reachable now, and who it is: the manifest records it
+                from ..policies.external import open_policy
 
-                r = RemotePolicy(servers[name])
-                info[f"{suite}/{name}"] = {"horizon": r.horizon, "action_dim": r.action_dim, "server": r.url, "identity": r.identity}
+                r = open_policy(servers[name])
+                where = {"server": r.url} if hasattr(r, "url") else {"checkpoint": r.checkpoint}
+                info[f"{suite}/{name}"] = {"horizon": r.horizon, "action_dim": r.action_dim, **where, "identity": r.identity}
                 r.close()
                 continue
             p = ckpt.load_policy(suite, name, root=root)
@@ -138,7 +139,7 @@ def prepare(out: Path, man: Dict[str, Any], resume: bool) -> List[Dict[str, Any]
 def main(argv: Optional[List[str]] = None) -> int:
     from ..serving.local import LocalServers
 
-    local = LocalServers()  # `--policies NAME=lerobot:DIR`: servers this run starts and stops
+    local = LocalServers()  # `--policies NAME=lerobot-server:DIR`: servers this run starts and stops
     try:
         return _main(argv, local)
     finally:

@@ -62,10 +62,10 @@ class Worker:
     def policy(self, suite: str, name: str) -> NativeChunkPolicy:
         if (suite, name) not in self._policies:
             url = self.cfg.server_map.get(name)
-            if url is not None:  # served by `serve`: one connection (one server session) per worker
-                from ..serving.client import RemotePolicy
+            if url is not None:  # lerobot:DIR in-process, or a server (one connection, one session per worker)
+                from ..policies.external import open_policy
 
-                self._policies[(suite, name)] = RemotePolicy(url)
+                self._policies[(suite, name)] = open_policy(url)
             else:
                 self._policies[(suite, name)] = NativeChunkPolicy(self._ckpt.load_policy(suite, name, root=self.root))
         return self._policies[(suite, name)]

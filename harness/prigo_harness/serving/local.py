@@ -1,7 +1,10 @@
-"""`run` in one command: ``--policies NAME=lerobot:DIR`` starts a local policy server
-for the LeRobot checkpoint ``DIR`` in the policy environment before the run and stops
-it after; the run itself then sees ``NAME=ws://127.0.0.1:PORT`` like any served policy
-(the manifest records that address and the policy's identity).
+"""`run` in one command through the policy server: ``--policies NAME=lerobot-server:DIR``
+starts a local policy server for the LeRobot checkpoint ``DIR`` in the policy
+environment (torch) before the run and stops it after; the run itself then sees
+``NAME=ws://127.0.0.1:PORT`` like any served policy (the manifest records that address
+and the policy's identity). ``NAME=lerobot:DIR`` runs the same checkpoint natively in
+the harness process instead (:mod:`prigo_harness.policies.lerobot_native`); the server
+remains the path for what the native loader refuses (image features).
 """
 
 from __future__ import annotations
@@ -16,11 +19,12 @@ from pathlib import Path
 from typing import Any, List, Optional
 
 from ..errors import ConfigError, ServerError
+from ..policies.external import SERVER
 
 #: The policy environment's interpreter (scripts/setup.sh creates it).
 POLICY_PYTHON = Path(__file__).resolve().parents[3] / ".venv-policy" / "bin" / "python"
-#: ``NAME=lerobot:DIR``: a server this process starts.
-LOCAL = "lerobot:"
+#: ``NAME=lerobot-server:DIR``: a server this process starts.
+LOCAL = SERVER
 START_TIMEOUT_S = 180.0
 
 
@@ -31,7 +35,7 @@ class LocalServers:
         self.procs: List[subprocess.Popen] = []
 
     def start(self, cfg: Any) -> Any:
-        """``cfg`` with each ``lerobot:DIR`` server replaced by the address of a server started for it."""
+        """``cfg`` with each ``lerobot-server:DIR`` entry replaced by the address of a server started for it."""
         if not any(url.startswith(LOCAL) for url in cfg.server_map.values()):
             return cfg
         if not POLICY_PYTHON.is_file():
