@@ -252,3 +252,19 @@ def test_run_refuses_an_image_checkpoint_before_anything_is_written(checkpoints,
     out = tmp_path / "none"
     assert run_native(out, checkpoints, ckpt) == 2
     assert "lerobot-server:DIR" in capsys.readouterr().err and not out.exists()
+
+
+def test_the_benchmark_compares_both_sides_on_the_same_chunks(tmp_path):
+    import policy_env
+
+    if not policy_env.available():
+        pytest.skip(policy_env.SKIP_REASON)
+    from prigo_harness.tools import bench_lerobot_native
+
+    out = tmp_path / "bench.md"
+    assert bench_lerobot_native.main(["--rounds", "1", "--iters", "1", "--out", str(out)]) == 0
+    text = out.read_text()
+    rows = [line for line in text.splitlines() if line.startswith(("| DDIM", "| DDPM"))]
+    assert [r.split(" | ")[:2] for r in rows] == [["| DDIM-10", "1"], ["| DDIM-10", "8"], ["| DDPM-100", "1"], ["| DDPM-100", "8"]]
+    agree = [float(x) for x in text.split("agree within ")[1].split(" (B = 1) and ")[0:1] + [text.split(" (B = 1) and ")[1].split(" ")[0]]]
+    assert max(agree) < 1e-4

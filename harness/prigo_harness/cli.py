@@ -28,6 +28,7 @@ COMMANDS = {
     "bench-models": ("prigo_harness.tools.bench_models", "benchmark the native networks; writes results/bench/models.md"),
     "bench-envs": ("prigo_harness.tools.bench_envs:main", "env steps/s of every suite against robosuite's Lift; writes results/bench/envs.md"),
     "serve": ("prigo_harness.serving.serve", "serve a policy over WebSocket (LeRobot DP, any SamplingPolicy); run it in .venv-policy"),
+    "bench-lerobot-native": ("prigo_harness.tools.bench_lerobot_native", "a LeRobot DP checkpoint per chunk: native vs torch, B 1 / 8, DDIM-10 / DDPM-100, guided; writes results/bench/lerobot_native.md"),
     "bench-remote": ("prigo_harness.tools.bench_remote", "a served LeRobot DP per chunk: server vs in-process, guided vs not, native DP; writes results/bench/remote.md"),
     "export-lerobot": ("prigo_harness.serving.export:main", "a suite's HDF5 demos as a LeRobotDataset v3.0 (written by .venv-policy)"),
     "calibrate": ("prigo_harness.tools.calibrate:main", "choose guidance settings per policy on calibration init states (50-59); writes a guidance profile"),

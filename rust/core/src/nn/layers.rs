@@ -206,17 +206,6 @@ impl Conv1d {
         Ok(Conv1d { weight, frozen, bias: conv.bias().cloned(), kernel, padding, stride })
     }
 
-    /// A conv over given weights (C_out, C_in, k) and bias (C_out,), e.g. one derived from
-    /// another layer's (LeRobot's transposed convolution, `nn::lerobot_unet`).
-    pub fn from_parts(weight: Tensor, bias: Option<Tensor>, padding: usize, stride: usize) -> Result<Self> {
-        if stride == 0 {
-            candle_core::bail!("conv1d stride must be > 0");
-        }
-        let kernel = weight.dims3()?.2;
-        let frozen = if weight.is_variable() { None } else { Some(Self::matmul_weight(&weight)?) };
-        Ok(Conv1d { weight, frozen, bias, kernel, padding, stride })
-    }
-
     /// w[o, c, j] as rows j * C_in + c of a contiguous (k*C_in, C_out) matrix.
     fn matmul_weight(w: &Tensor) -> Result<Tensor> {
         let (c_out, c_in, k) = w.dims3()?;

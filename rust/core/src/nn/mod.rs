@@ -9,7 +9,8 @@
 //! - [`checkpoint`]: the JSON + safetensors pair and its typed errors.
 //! - [`denoiser`]: a policy network as a core `Denoiser`.
 //! - [`lerobot_unet`], [`lerobot_config`], [`lerobot_policy`]: LeRobot DiffusionPolicy
-//!   checkpoints (`config.json` + `model.safetensors` + processors) run natively.
+//!   checkpoints (`config.json` + `model.safetensors` + processors) run natively, with
+//!   the inference ops of [`lerobot_ops`].
 
 pub mod checkpoint;
 pub mod data;
@@ -17,6 +18,7 @@ pub mod denoiser;
 pub mod fused;
 pub mod layers;
 pub mod lerobot_config;
+pub mod lerobot_ops;
 pub mod lerobot_policy;
 pub mod lerobot_unet;
 pub mod panet;
