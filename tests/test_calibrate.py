@@ -126,3 +126,20 @@ def test_budget_sizes_a_seeded_subset_that_fits(checkpoints, tmp_path):
     assert a.projected_s(len(a.entered)) <= 120 < a.projected_s(len(a.entered) + 1)
     assert [s.slug for s in a.entered] == [s.slug for s in b.entered]  # seeded
     assert json.loads((tmp_path / "a" / "plan.json").read_text())["entered"] == [s.slug for s in a.entered]
+
+
+def test_a_kept_worker_pool_runs_config_after_config_like_fresh_runs(checkpoints):
+    from prigo_harness.run.episodes import episode_keys
+    from prigo_harness.run.executors import serial
+    from prigo_harness.run.executors.pool import WorkerPool
+
+    configs = [load("quick", suites=(SUITE,), tasks=(0, 3), policies=("fp",), arms=("pg",), step_budget=16,
+                    first_init_state=50, guidance={"eta": eta}) for eta in ("0.01", "3.0", "0.01")]
+    pool = WorkerPool(2, str(checkpoints))
+    try:
+        kept = [measured(pool.run(episode_keys(c), c)) for c in configs]
+        assert len(pool.pool.slots) == 2  # the same two processes throughout
+    finally:
+        pool.close()
+    assert kept == [measured(serial(c, episode_keys(c), str(checkpoints))) for c in configs]
+    assert kept[0] == kept[2] != kept[1]

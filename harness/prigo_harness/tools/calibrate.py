@@ -45,6 +45,7 @@ from ..errors import ConfigError, PriGoError
 from ..run.arguments import guidance_settings
 from ..run.config import GuidanceSettings, RunConfig, Runtime, build, coerce, load
 from ..run.guidance_profile import write_guidance_profile
+from ..run.executors.pool import WorkerPool
 from ..run.records import RECORDS, read_records, write_json_atomic
 from ..run.runner import LOG, open_run, pending, record_episodes
 from ..vocabulary import CHAIN_SUITE, GUIDED_ARMS
@@ -179,6 +180,9 @@ class Calibration:
         self.parts: List[Dict[str, Any]] = []
         self.entered: List[Setting] = settings
         self.stopped: Optional[str] = None
+        # One pool of worker processes for every part: each part only rebuilds the
+        # workers' models and envs, not the processes (a pool's start-up is seconds).
+        self.pool = WorkerPool(rt.workers, rt.checkpoints) if rt.workers > 1 else None
 
     # --------------------------------------------------------------- configs
     def part_config(self, rung: int, policies: Tuple[str, ...], arms: Tuple[str, ...], guidance: GuidanceSettings) -> RunConfig:
@@ -195,14 +199,10 @@ class Calibration:
     def run_part(self, cfg: RunConfig, name: str) -> List[Dict[str, Any]]:
         folder = self.out / "parts" / name
         t0 = time.perf_counter()
-        _, session, done = open_run(cfg, self.rt, folder, resume=True)
-        try:
-            todo, n_have = pending(cfg, done)
-            if todo:
-                record_episodes(cfg, self.rt, folder, todo, n_have, session, bar=False)
-        finally:
-            if session is not None:
-                session.close()
+        _, _, done = open_run(cfg, self.rt, folder, resume=True)  # the process executor: no session
+        todo, n_have = pending(cfg, done)
+        if todo:
+            record_episodes(cfg, self.rt, folder, todo, n_have, self.pool, bar=False)
         wall = time.perf_counter() - t0
         records = read_records(folder / RECORDS)
         cost = self.clock.guided_s if cfg.taxonomies else self.clock.nopg_s
@@ -388,6 +388,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     except PriGoError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2 if isinstance(e, ConfigError) else 3
+    finally:
+        if cal.pool is not None:
+            cal.pool.close()
     profile = cal.write(command, time.perf_counter() - t0)
     print(f"calibration: {cal.out / 'calibration.md'}; guidance profile: {profile}", file=sys.stderr)
     return 0

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any, Dict, Iterator, List, Optional
 from ..config import RunConfig, Runtime
 from ..episodes import EpisodeKey
 from ..worker import Worker
-from .pool import process_pool
+from .pool import WorkerPool, process_pool
 
 if TYPE_CHECKING:
     from .ray import RayExecutor
@@ -54,14 +54,17 @@ def connect(rt: Runtime, cfg: Optional[RunConfig] = None) -> Optional["RayExecut
     return rx
 
 
-def execute(rt: Runtime, cfg: RunConfig, keys: List[EpisodeKey], session: Optional["RayExecutor"] = None) -> Iterator[Dict[str, Any]]:
+def execute(rt: Runtime, cfg: RunConfig, keys: List[EpisodeKey], session: Optional[Any] = None) -> Iterator[Dict[str, Any]]:
     """Records of `keys`, as they finish. For ``ray``, `session` is a started
-    :func:`connect` (left open); without one a local instance is started and shut down."""
+    :func:`connect` (left open); without one a local instance is started and shut down.
+    For ``process``, `session` may be a :class:`~.pool.WorkerPool` the caller keeps open."""
     if cfg.policy_guidance:  # a worker reads cfg.guidance: one pass per policy, each with its own
         return _per_policy(rt, cfg, keys, session)
     if rt.executor == "serial" or (rt.executor == "process" and rt.workers == 1):
         return serial(cfg, keys, rt.checkpoints)
     if rt.executor == "process":
+        if isinstance(session, WorkerPool):  # kept across runs by the caller (calibrate)
+            return session.run(keys, cfg)
         return process_pool(cfg, keys, rt.workers, rt.checkpoints)
     if session is not None:
         return session.run(keys)
@@ -71,8 +74,14 @@ def execute(rt: Runtime, cfg: RunConfig, keys: List[EpisodeKey], session: Option
 
 
 def _per_policy(rt: Runtime, cfg: RunConfig, keys: List[EpisodeKey], session: Optional["RayExecutor"]) -> Iterator[Dict[str, Any]]:
-    """The keys of each policy in turn, on workers built from ``cfg.for_policy``."""
-    for policy in cfg.policies:
-        mine = [k for k in keys if k.policy == policy]
-        if mine:
-            yield from execute(rt, dataclasses.replace(cfg.for_policy(policy), policy_guidance=()), mine, session)
+    """The keys of each policy in turn, on workers rebuilt from ``cfg.for_policy`` (one
+    pool of processes for all of them)."""
+    own = WorkerPool(rt.workers, rt.checkpoints) if session is None and rt.executor == "process" and rt.workers > 1 else None
+    try:
+        for policy in cfg.policies:
+            mine = [k for k in keys if k.policy == policy]
+            if mine:
+                yield from execute(rt, dataclasses.replace(cfg.for_policy(policy), policy_guidance=()), mine, session or own)
+    finally:
+        if own is not None:
+            own.close()

@@ -65,6 +65,13 @@ def _serve(conn: Connection, cfg: RunConfig, checkpoints: Optional[str], log: st
             key = conn.recv()
             if key is None:
                 return
+            if isinstance(key, RunConfig):  # the next run's config (WorkerPool.run): a fresh Worker
+                worker.close()
+                worker = Worker(key, checkpoints)
+                if hook is not None:
+                    hook(worker)
+                conn.send(READY)
+                continue
             conn.send(worker.run(key))
     except (EOFError, BrokenPipeError):  # the parent is gone
         return
@@ -78,6 +85,8 @@ class _Slot:
     proc: Any
     conn: Connection
     log: Path
+    cfg: Any = None
+    """The config this worker was built from (or has been sent)."""
     key: Optional[EpisodeKey] = None
     deaths: int = 0
     ready: bool = False
@@ -99,7 +108,7 @@ class _Pool:
         proc = self.ctx.Process(target=_serve, args=(child, self.cfg, self.checkpoints, str(log), self.hook), daemon=True)
         proc.start()
         child.close()
-        return _Slot(index, proc, parent, log, deaths=deaths, start_failures=start_failures)
+        return _Slot(index, proc, parent, log, cfg=self.cfg, deaths=deaths, start_failures=start_failures)
 
     def close(self) -> None:
         for s in self.slots:
@@ -149,12 +158,46 @@ def process_pool(
     Worker: tests use it to inject faults. Raises SimulationError when workers keep dying
     (:data:`MAX_DEATHS_PER_WORKER` per slot), or die :data:`MAX_START_FAILURES` times in a
     row before they are ready (a broken install: no episode is to blame)."""
-    queue: Deque[EpisodeKey] = deque(keys)
-    losses: Dict[EpisodeKey, int] = {}
-    pool = _Pool(cfg, checkpoints, hook, _log_dir())
-    pool.slots = [pool.start(i) for i in range(min(workers, len(keys)) or 1)]
-    remaining = len(keys)
+    pool = WorkerPool(workers, checkpoints, hook)
     try:
+        yield from pool.run(keys, cfg)
+    finally:
+        pool.close()
+
+
+class WorkerPool:
+    """The healing worker processes of :func:`process_pool`, kept across runs: each
+    :meth:`run` may bring another config, which the live workers rebuild their Worker
+    from (models, guidance and envs anew; the processes, their imports and their logs
+    stay), so many short runs (``calibrate``'s) do not each pay a pool's start-up."""
+
+    def __init__(self, workers: int, checkpoints: Optional[str] = None, hook: Optional[Callable[[Worker], None]] = None) -> None:
+        self.workers, self.checkpoints, self.hook = workers, checkpoints, hook
+        self.pool: Optional[_Pool] = None
+
+    def run(self, keys: List[EpisodeKey], cfg: RunConfig) -> Iterator[Dict[str, Any]]:
+        """Records of ``keys`` under ``cfg``, as they finish (see :func:`process_pool`)."""
+        if self.pool is not None and any(s.key is not None for s in self.pool.slots):
+            self.close()  # an abandoned run's episodes are still out: their answers must not land here
+        if self.pool is None:
+            self.pool = _Pool(cfg, self.checkpoints, self.hook, _log_dir())
+        pool = self.pool
+        pool.cfg = cfg
+        for s in pool.slots:
+            if s.cfg != cfg:  # a fresh Worker of the new config; no episode until it is ready
+                s.cfg, s.ready = cfg, False
+                try:
+                    s.conn.send(cfg)
+                except (BrokenPipeError, OSError):
+                    pass  # a dead worker: its sentinel fires and it is restarted
+        while len(pool.slots) < (min(self.workers, len(keys)) or 1):
+            pool.slots.append(pool.start(len(pool.slots)))
+        queue: Deque[EpisodeKey] = deque(keys)
+        losses: Dict[EpisodeKey, int] = {}
+        remaining = len(keys)
+        for s in pool.slots:
+            if s.ready:
+                _feed(s, queue)
         while remaining:
             ready = wait([s.conn for s in pool.slots] + [s.proc.sentinel for s in pool.slots])
             for s in list(pool.slots):
@@ -193,8 +236,11 @@ def process_pool(
                     if s.deaths + 1 > MAX_DEATHS_PER_WORKER:
                         raise SimulationError(f"worker {s.index} died {s.deaths + 1} times ({_cause(s)}); last lines:\n{_tail(s.log)}")
                     pool.slots[pool.slots.index(s)] = pool.start(s.index, s.deaths + 1)
-    finally:
-        pool.close()
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.close()
+            self.pool = None
 
 
 def _feed(slot: _Slot, queue: Deque[EpisodeKey]) -> None:
