@@ -5,6 +5,7 @@
 use crate::convert::{flat, to_array};
 use crate::errors::{guarded, to_py, IntoPyResult};
 use crate::guidance::PyGuidance;
+use crate::models::initial_noise;
 use crate::sampler::{build_guidance, stats_dict};
 use numpy::PyReadonlyArrayDyn;
 use prigo_core::nn::lerobot_config::SchedulerType;
@@ -124,14 +125,9 @@ impl PyLeRobotPolicy {
                 name => SamplerKind::parse(name.unwrap_or(self.sampler()), Some(steps.unwrap_or(self.steps()))).py_err(py)?,
             };
             let shape = p.shape(b);
-            let init = noise.map(|n| flat(py, "noise", &n, &[3])).transpose()?;
-            if let Some(f) = &init {
-                if f.shape != [shape.batch, shape.horizon, shape.dim] {
-                    return Err(to_py(py, Error::shape("noise", shape.describe(), format!("{:?}", f.shape))));
-                }
-            }
+            let init = initial_noise(py, noise, shape)?;
             let guided = guidance.map(|g| build_guidance(py, g, shape, target, prev_width, p.normalizers.action.clone())).transpose()?;
-            let out = p.sample_chunk(&o.data, b, kind, init.map(|f| f.data), seed, guided.as_ref()).py_err(py)?;
+            let out = p.sample_chunk(&o.data, b, kind, init, seed, guided.as_ref()).py_err(py)?;
             let stats = stats_dict(py, &out.stats, b)?;
             Ok((to_array(py, out.sample, &[shape.batch, shape.horizon, shape.dim])?, stats))
         })

@@ -13,6 +13,7 @@ use prigo_core::nn::panet::{Panet, PanetConfig};
 use prigo_core::nn::params::WeightDtype;
 use prigo_core::nn::policy::{Policy, PolicyConfig, PolicyKind, SamplerKind};
 use prigo_core::nn::train::OptimConfig;
+use prigo_core::shape::ChunkShape;
 use prigo_core::nn::train_panet::{train_panet as core_train_panet, PanetTrainConfig};
 use prigo_core::nn::train_policy::train_policy as core_train_policy;
 use prigo_core::Error;
@@ -49,6 +50,16 @@ fn obs_batch(py: Python<'_>, obs: &PyReadonlyArrayDyn<'_, f64>, n_obs: usize, ob
         return Err(to_py(py, Error::shape("obs", format!("({batch}, {n_obs}, {obs_dim}) (one row per instruction)"), format!("{:?}", f.shape))));
     }
     Ok(f.data)
+}
+
+/// A chunk's B x H x A initial noise, if given, checked against `shape`.
+pub(crate) fn initial_noise(py: Python<'_>, noise: Option<PyReadonlyArrayDyn<'_, f64>>, shape: ChunkShape) -> PyResult<Option<Vec<f64>>> {
+    let Some(n) = noise else { return Ok(None) };
+    let f = flat(py, "noise", &n, &[3])?;
+    if f.shape != [shape.batch, shape.horizon, shape.dim] {
+        return Err(to_py(py, Error::shape("noise", shape.describe(), format!("{:?}", f.shape))));
+    }
+    Ok(Some(f.data))
 }
 
 fn demos(py: Python<'_>, obs: PyReadonlyArrayDyn<'_, f64>, actions: PyReadonlyArrayDyn<'_, f64>, episode_ends: Vec<usize>, instructions: Vec<String>) -> PyResult<Demos> {
@@ -217,14 +228,9 @@ impl PyNativePolicy {
             };
             let kind = SamplerKind::parse(sampler.unwrap_or(default), steps).py_err(py)?;
             let shape = self.inner.shape(b);
-            let init = noise.map(|n| flat(py, "noise", &n, &[3])).transpose()?;
-            if let Some(f) = &init {
-                if f.shape != [shape.batch, shape.horizon, shape.dim] {
-                    return Err(to_py(py, Error::shape("noise", shape.describe(), format!("{:?}", f.shape))));
-                }
-            }
+            let init = initial_noise(py, noise, shape)?;
             let guided = guidance.map(|g| build_guidance(py, g, shape, target, prev_width, cfg.action_norm.clone())).transpose()?;
-            let out = self.inner.sample_chunk(&o, &instructions, kind, init.map(|f| f.data), seed, guided.as_ref()).py_err(py)?;
+            let out = self.inner.sample_chunk(&o, &instructions, kind, init, seed, guided.as_ref()).py_err(py)?;
             let stats = stats_dict(py, &out.stats, b)?;
             Ok((to_array(py, out.sample, &[shape.batch, shape.horizon, shape.dim])?, stats))
         })
