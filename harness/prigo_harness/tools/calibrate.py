@@ -44,12 +44,11 @@ from ..envs.spec import load_suite
 from ..errors import ConfigError, PriGoError
 from ..run.arguments import guidance_settings
 from ..run.config import GuidanceSettings, RunConfig, Runtime, build, coerce, load
-from ..run.guidance_profile import write_guidance_profile
 from ..run.executors.pool import WorkerPool
 from ..run.records import RECORDS, read_records, write_json_atomic
 from ..run.runner import LOG, open_run, pending, record_episodes
 from ..vocabulary import CHAIN_SUITE, GUIDED_ARMS
-from .calibration_report import HEADER, plot_gain_vs_eta, summarize, table_row
+from .calibration_report import summarize
 
 #: The issue's grid; a key enters only where GuidanceSettings has the field.
 DEFAULT_GRID: Tuple[Tuple[str, Tuple[Any, ...]], ...] = (
@@ -302,50 +301,10 @@ class Calibration:
                 f"calibration pairs, ties to the smaller eta, then the earlier grid position")
 
     def write(self, command: str, wall_s: float) -> Path:
-        from .calibration_report import plot_gain_vs_eta
+        """calibration.md / .json, the plots and profile.toml; the profile's path."""
+        from .calibration_report import write_calibration
 
-        rows, lines = [], []
-        for p in self.base.policies:
-            lines += ["", f"## {p}", "", HEADER, "|" + "---|" * (HEADER.count("|") - 1)]
-            ran = sorted((s for s in self.settings if (p, s.slug) in self.reached), key=lambda s: (-self.reached[(p, s.slug)], self.rank_key(p, s)))
-            for s in ran:
-                row = {"policy": p, "setting": s.slug, "values": s.values, "guidance": dataclasses.asdict(s.guidance),
-                       "rung": self.reached[(p, s.slug)], "arms": {}, "rung0": self.rung0.get((p, s.slug))}
-                for a in self.arms:
-                    summary = summarize(self.records_of(p, s), a)
-                    row["arms"][a] = summary.as_dict()
-                    lines.append(table_row(row["rung"], f"`{s.slug}` {s.label}", summary))
-                rows.append(row)
-        chosen = {p: self.chosen(p) for p in self.base.policies}
-        profile = self.out / "profile.toml"
-        write_guidance_profile(profile, {p: dataclasses.asdict(s.guidance) for p, s in chosen.items() if s is not None},
-                               [f"Guidance profile written by: {command}", f"Rule: {self.rule()}",
-                                *(f"{p}: {s.slug} {s.label}" for p, s in chosen.items() if s is not None)])
-        plots = [p for p in self.base.policies if plot_gain_vs_eta(rows, p, self.out / f"gain_vs_eta_{p}.png")]
-        head = [
-            "# Guidance calibration", "", "```bash", command, "```", "",
-            f"Suites {', '.join(self.base.suites)}, tasks {self.base.tasks}, calibration init states "
-            f"{self.first}..{self.first + self.n_states - 1}, seeds {list(self.base.seeds)}, arms nopg + {', '.join(self.arms)}, "
-            f"{len(self.settings)} settings in the grid, {len(self.entered)} entered; {len(self.parts)} runs, "
-            f"{wall_s / 60:.1f} min wall with {self.rt.workers} worker(s).", "",
-            f"Rule: {self.rule()}.", "" if self.stopped is None else f"\nStopped early: {self.stopped}.\n",
-            "Chosen (written to `profile.toml`, for `run --guidance-profile`):", "",
-            *(f"- **{p}**: " + (f"`{s.slug}` {s.label}" if s else "none (no setting ran)") for p, s in chosen.items()), "",
-            "Columns: gain = mean paired difference of success to the nopg twins (McNemar p from the won / lost "
-            "pairs); loss = the guidance loss at the clean estimate, mean per guided update, before -> after; rises / "
-            "shrunk / rejected = share of guided updates that raised the loss / that the step rule shrank / rejected; "
-            "step = mean largest move of one action per update (physical units); soft entropy of the executed chunks; first-chunk Δa = mean Euclidean distance per executed step between the first "
-            "chunk and its nopg twin's (same state and noise), action units. '-': the records do not carry the field.",
-            *(f"\n![gain vs eta, {p}](gain_vs_eta_{p}.png)" for p in plots),
-        ]
-        (self.out / "calibration.md").write_text("\n".join(head + lines) + "\n")
-        write_json_atomic(self.out / "calibration.json", {
-            "command": command, "rule": self.rule(), "rungs": self.rungs, "first_init_state": self.first,
-            "budget_min": self.budget_min, "stopped": self.stopped, "wall_s": round(wall_s, 1), "parts": self.parts,
-            "grid_size": len(self.settings), "entered": [s.slug for s in self.entered],
-            "chosen": {p: (s.slug if s else None) for p, s in chosen.items()}, "rows": rows,
-        })
-        return profile
+        return write_calibration(self, command, wall_s)
 
 
 # ------------------------------------------------------------------ command line

@@ -18,6 +18,7 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
@@ -26,6 +27,8 @@ import numpy as np
 
 from .._core import mcnemar_exact, wilson_interval
 from ..report.paired import paired_cells
+from ..run.guidance_profile import write_guidance_profile
+from ..run.records import write_json_atomic
 
 Record = Dict[str, Any]
 
@@ -185,4 +188,56 @@ def plot_gain_vs_eta(rows: List[Dict[str, Any]], policy: str, path: Path) -> boo
     return True
 
 
-__all__ = ["ArmSummary", "summarize", "HEADER", "table_row", "plot_gain_vs_eta"]
+# ------------------------------------------------------------------ the whole report
+def write_calibration(cal: Any, command: str, wall_s: float) -> Path:
+    """Writes a finished :class:`~prigo_harness.tools.calibrate.Calibration`'s
+    ``calibration.md`` / ``.json``, gain-vs-eta plots and ``profile.toml`` (its path)."""
+    rows, lines = [], []
+    for p in cal.base.policies:
+        lines += ["", f"## {p}", "", HEADER, "|" + "---|" * (HEADER.count("|") - 1)]
+        ran = sorted((s for s in cal.settings if (p, s.slug) in cal.reached), key=lambda s: (-cal.reached[(p, s.slug)], cal.rank_key(p, s)))
+        for s in ran:
+            row = {"policy": p, "setting": s.slug, "values": s.values, "guidance": dataclasses.asdict(s.guidance),
+                   "rung": cal.reached[(p, s.slug)], "arms": {}, "rung0": cal.rung0.get((p, s.slug))}
+            for a in cal.arms:
+                summary = summarize(cal.records_of(p, s), a)
+                row["arms"][a] = summary.as_dict()
+                lines.append(table_row(row["rung"], f"`{s.slug}` {s.label}", summary))
+            rows.append(row)
+    chosen = {p: cal.chosen(p) for p in cal.base.policies}
+    profile = cal.out / "profile.toml"
+    write_guidance_profile(profile, {p: dataclasses.asdict(s.guidance) for p, s in chosen.items() if s is not None},
+                           [f"Guidance profile written by: {command}", f"Rule: {cal.rule()}",
+                            *(f"{p}: {s.slug} {s.label}" for p, s in chosen.items() if s is not None)])
+    every = cal.nopg + [r for recs in cal.guided.values() for r in recs]
+    episodes, episode_s = len(every), sum(float(r.get("wall_s", 0.0)) for r in every)
+    plots = [p for p in cal.base.policies if plot_gain_vs_eta(rows, p, cal.out / f"gain_vs_eta_{p}.png")]
+    head = [
+        "# Guidance calibration", "", "```bash", command, "```", "",
+        f"Suites {', '.join(cal.base.suites)}, tasks {cal.base.tasks}, calibration init states "
+        f"{cal.first}..{cal.first + cal.n_states - 1}, seeds {list(cal.base.seeds)}, arms nopg + {', '.join(cal.arms)}, "
+        f"{len(cal.settings)} settings in the grid, {len(cal.entered)} entered; {len(cal.parts)} runs of "
+        f"{episodes} episodes ({episode_s / 60:.1f} episode-minutes: the sum of the records' wall_s), this sitting "
+        f"{wall_s / 60:.1f} min wall with {cal.rt.workers} worker(s).", "",
+        f"Rule: {cal.rule()}.", "" if cal.stopped is None else f"\nStopped early: {cal.stopped}.\n",
+        "Chosen (written to `profile.toml`, for `run --guidance-profile`):", "",
+        *(f"- **{p}**: " + (f"`{s.slug}` {s.label}" if s else "none (no setting ran)") for p, s in chosen.items()), "",
+        "Columns: gain = mean paired difference of success to the nopg twins (McNemar p from the won / lost "
+        "pairs); loss = the guidance loss at the clean estimate, mean per guided update, before -> after; rises / "
+        "shrunk / rejected = share of guided updates that raised the loss / that the step rule shrank / rejected; "
+        "step = mean largest move of one action per update (physical units); soft entropy of the executed chunks; first-chunk Δa = mean Euclidean distance per executed step between the first "
+        "chunk and its nopg twin's (same state and noise), action units. '-': the records do not carry the field.",
+        *(f"\n![gain vs eta, {p}](gain_vs_eta_{p}.png)" for p in plots),
+    ]
+    (cal.out / "calibration.md").write_text("\n".join(head + lines) + "\n")
+    write_json_atomic(cal.out / "calibration.json", {
+        "command": command, "rule": cal.rule(), "rungs": cal.rungs, "first_init_state": cal.first,
+        "budget_min": cal.budget_min, "stopped": cal.stopped, "wall_s": round(wall_s, 1), "episodes": episodes,
+        "episode_s": round(episode_s, 1), "parts": cal.parts,
+        "grid_size": len(cal.settings), "entered": [s.slug for s in cal.entered],
+        "chosen": {p: (s.slug if s else None) for p, s in chosen.items()}, "rows": rows,
+    })
+    return profile
+
+
+__all__ = ["ArmSummary", "summarize", "HEADER", "table_row", "plot_gain_vs_eta", "write_calibration"]
