@@ -115,17 +115,21 @@ def test_budget_sizes_a_seeded_subset_that_fits(checkpoints, tmp_path):
 
     def sized(out):
         cal, _ = setup(["--suites", SUITE, "--tasks", "0", "--policies", "fp", "--arms", "pg", "--grid", "temperature=0.1,0.5",
-                        "--grid", "eta=0.01,0.1,1", "--init-states", "4", "--budget-min", "2", "--workers", "1",
+                        "--grid", "eta=0.01,0.1,1", "--init-states", "4", "--budget-min", "1", "--workers", "1",
                         "--checkpoints", str(checkpoints), "--out", str(out)])
         cal.clock.nopg_s = [10.0, 2.0]  # as if the first rung's unguided run took 5 s per episode
-        cal.size_grid()
+        cal.size_grid(0)
         return cal
 
     a, b = sized(tmp_path / "a"), sized(tmp_path / "b")
     assert 2 <= len(a.entered) < len(a.settings) == 6
-    assert a.projected_s(len(a.entered)) <= 120 < a.projected_s(len(a.entered) + 1)
+    assert a.projected_s(len(a.entered)) <= 60 < a.projected_s(len(a.entered) + 1)
     assert [s.slug for s in a.entered] == [s.slug for s in b.entered]  # seeded
     assert json.loads((tmp_path / "a" / "plan.json").read_text())["entered"] == [s.slug for s in a.entered]
+    a.clock.guided_s = [10.0, 4.0]  # guided episodes turn out cheaper: more settings enter, the first ones stay
+    first = list(a.entered)
+    a.size_grid(1)
+    assert len(a.entered) > len(first) and a.entered[: len(first)] == first
 
 
 def test_a_kept_worker_pool_runs_config_after_config_like_fresh_runs(checkpoints):

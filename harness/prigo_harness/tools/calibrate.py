@@ -13,10 +13,12 @@ and noise: common random numbers).
 Successive halving over init states: rung r adds init states so that a setting of rung
 r has run 1, 2, 4, ... of them (capped at ``--init-states``), every task of every suite
 each; after each rung the better half of each policy's settings (by the choice rule)
-goes on. With ``--budget-min N`` the cost per episode measured on the first rung's
-unguided run sizes the grid: if the whole halving would not fit, a seeded random subset
-of the grid enters (the largest that fits), and a rung stops early, before a part whose
-projected time would overrun the budget.
+goes on. With ``--budget-min N`` the grid is sized by the cost per episode measured so
+far (the first rung's unguided run, then each guided run): the settings entering are
+the first n of a seeded random order of the grid, n the largest (at least 2) whose first
+rung and first halving fit in the time left, re-sized after each setting of the first
+rung (n only grows); later rungs run while the budget lasts, and a rung stops before a
+run whose projected time would overrun it.
 
 Choice rule (per policy, written in the report): among the settings that reached the
 last rung, the largest mean paired gain of the ``--choose-by`` arm (pg by default: the
@@ -219,15 +221,15 @@ class Calibration:
         """The choice rule: larger gain first, then smaller eta, then grid order."""
         return (-summarize(self.records_of(policy, s), self.choose_by).gain, s.guidance.eta, s.index)
 
-    def projected_s(self, n: int) -> float:
-        """Seconds the halving would take from here with ``n`` settings per policy entering."""
-        total, survivors = 0.0, n
-        for r, (_, count) in enumerate(self.rungs):
-            units = self.units(count)
-            if r > 0:
-                total += units * len(self.base.policies) * self.clock.per_episode(False)
-            total += len(self.base.policies) * survivors * units * len(self.arms) * self.clock.per_episode(True)
-            survivors = max(1, math.ceil(survivors / 2))
+    def projected_s(self, n: int, done: int = 0) -> float:
+        """Seconds from here for ``n`` settings in the first rung (``done`` of them run
+        already) and the first halving (rung 1 for the better half)."""
+        guided, unguided = self.clock.per_episode(True), self.clock.per_episode(False)
+        policies, arms = len(self.base.policies), len(self.arms)
+        total = policies * (n - done) * self.units(self.rungs[0][1]) * arms * guided
+        if len(self.rungs) > 1:
+            units = self.units(self.rungs[1][1])
+            total += policies * units * (unguided + math.ceil(n / 2) * arms * guided)
         return total
 
     def units(self, count: int) -> int:
@@ -235,56 +237,69 @@ class Calibration:
         n_tasks = sum(len(load_suite(s).tasks) if self.base.tasks == "all" else len(self.base.tasks) for s in self.base.suites)
         return n_tasks * count * len(self.base.seeds)
 
-    def size_grid(self) -> None:
-        """With a budget: the largest seeded random subset of the grid whose halving fits
-        (kept in plan.json, so a resumed calibration enters the same settings)."""
+    def size_grid(self, done: int) -> None:
+        """With a budget, before the first rung and after each of its settings: the
+        settings entering are the first n of a seeded random order of the grid, n the
+        largest (at least 2) whose first rung and first halving fit in the time left at
+        the cost measured so far; n only grows. Kept in plan.json, so a resumed
+        calibration enters at least the same settings."""
         plan = self.out / "plan.json"
-        if plan.exists():
+        if done == 0 and plan.exists():
             slugs = json.loads(plan.read_text())["entered"]
-            self.entered = [s for s in self.settings if s.slug in slugs]
-            return
-        if self.budget_min is None:
-            write_json_atomic(plan, {"entered": [s.slug for s in self.entered]})
-            return
-        left = self.clock.left()
-        n = len(self.settings)
-        while n > 1 and self.projected_s(n) > left:
-            n -= 1
-        if n < len(self.settings):
-            pick = sorted(random.Random(self.base.seeds[0]).sample(range(len(self.settings)), n))
-            self.entered = [self.settings[i] for i in pick]
+            by_slug = {s.slug: s for s in self.settings}
+            self.entered = [by_slug[x] for x in slugs if x in by_slug]
+        elif done == 0 and self.budget_min is not None:
+            self.entered = []
+        if self.budget_min is not None:
+            order = self.entered + [self.settings[i] for i in random.Random(self.base.seeds[0]).sample(range(len(self.settings)), len(self.settings))
+                                    if self.settings[i] not in self.entered]
+            n = len(self.entered)
+            while n < len(order) and (n < 2 or self.projected_s(n + 1, done) <= self.clock.left()):
+                n += 1
+            if n > len(self.entered) or done == 0:
+                print(f"calibrate: {n} of {len(self.settings)} settings enter (first rung and halving projected "
+                      f"{self.projected_s(n, done) / 60:.1f} min of {self.clock.left() / 60:.1f} left)", file=sys.stderr)
+            self.entered = order[:n]
         write_json_atomic(plan, {"entered": [s.slug for s in self.entered]})
-        print(f"calibrate: {len(self.entered)} of {len(self.settings)} settings enter (projected "
-              f"{self.projected_s(len(self.entered)) / 60:.1f} min of {left / 60:.1f} left)", file=sys.stderr)
 
     # --------------------------------------------------------------- the halving
     def run(self) -> None:
-        survivors = {p: list(self.settings) for p in self.base.policies}
+        survivors: Dict[str, List[Setting]] = {}
         for r, (_, count) in enumerate(self.rungs):
             self.nopg += self.run_part(self.part_config(r, self.base.policies, ("nopg",), self.base.guidance), f"nopg-r{r}")
             if r == 0:
-                self.size_grid()
-                survivors = {p: list(self.entered) for p in self.base.policies}
-            for p in self.base.policies:
-                for s in survivors[p]:
+                self.size_grid(0)
+            i = 0
+            while i < len(self.entered):  # the first rung's list may grow as it runs
+                s = self.entered[i]
+                i += 1
+                for p in self.base.policies:
+                    if r > 0 and s not in survivors[p]:
+                        continue
                     need = self.units(count) * len(self.arms) * self.clock.per_episode(True)
                     if need > self.clock.left():
                         self.stopped = f"budget: rung {r} stopped before {p} {s.slug} (needs ~{need:.0f} s, {self.clock.left():.0f} s left)"
                         print(f"calibrate: {self.stopped}", file=sys.stderr)
                         return
-                    cfg = self.part_config(r, (p,), self.arms, s.guidance)
-                    recs = self.run_part(cfg, f"{p}-{s.slug}-r{r}")
-                    self.guided.setdefault((p, s.slug), []).extend(recs)
-                    self.reached[(p, s.slug)] = r
-                    if r == 0:
-                        self.rung0[(p, s.slug)] = {a: summarize(self.records_of(p, s), a).as_dict() for a in self.arms}
-                    summary = summarize(self.records_of(p, s), self.choose_by)
-                    print(f"calibrate: rung {r} {p} {s.slug} {s.label}: {self.choose_by} {summary.success}/{summary.pairs} "
-                          f"vs nopg {summary.nopg_success}/{summary.pairs} (gain {100 * summary.gain:+.1f} pp), "
-                          f"{self.parts[-1]['wall_s']:.1f} s", file=sys.stderr)
-                if r + 1 < len(self.rungs):
-                    ranked = sorted(survivors[p], key=lambda s: self.rank_key(p, s))
+                    self.run_setting(r, p, s)
+                if r == 0:
+                    self.size_grid(i)
+            if r + 1 < len(self.rungs):
+                for p in self.base.policies:
+                    ranked = sorted(self.entered if r == 0 else survivors[p], key=lambda s: self.rank_key(p, s))
                     survivors[p] = ranked[: max(1, math.ceil(len(ranked) / 2))]
+
+    def run_setting(self, r: int, p: str, s: Setting) -> None:
+        """Setting ``s``'s guided arms of policy ``p`` on rung ``r``'s init states."""
+        recs = self.run_part(self.part_config(r, (p,), self.arms, s.guidance), f"{p}-{s.slug}-r{r}")
+        self.guided.setdefault((p, s.slug), []).extend(recs)
+        self.reached[(p, s.slug)] = r
+        if r == 0:
+            self.rung0[(p, s.slug)] = {a: summarize(self.records_of(p, s), a).as_dict() for a in self.arms}
+        summary = summarize(self.records_of(p, s), self.choose_by)
+        print(f"calibrate: rung {r} {p} {s.slug} {s.label}: {self.choose_by} {summary.success}/{summary.pairs} "
+              f"vs nopg {summary.nopg_success}/{summary.pairs} (gain {100 * summary.gain:+.1f} pp), "
+              f"{self.parts[-1]['wall_s']:.1f} s", file=sys.stderr)
 
     def chosen(self, policy: str) -> Optional[Setting]:
         ran = [s for s in self.settings if (policy, s.slug) in self.reached]
@@ -295,8 +310,11 @@ class Calibration:
 
     # --------------------------------------------------------------- outputs
     def rule(self) -> str:
+        budget = "" if self.budget_min is None else (
+            f"; with a budget of {self.budget_min:g} min, the first n settings of a seeded random order of the grid enter, "
+            "n the largest whose first rung and first halving fit at the measured cost, and rungs run while the budget lasts")
         return (f"successive halving over the calibration init states (rungs of {[c for _, c in self.rungs]} new states, "
-                f"the better half of each policy's settings goes on); chosen per policy: among the settings that "
+                f"the better half of each policy's settings goes on{budget}); chosen per policy: among the settings that "
                 f"reached the last rung, the largest mean paired gain of the {self.choose_by} arm over all their "
                 f"calibration pairs, ties to the smaller eta, then the earlier grid position")
 
