@@ -8,9 +8,11 @@ round, so both see the same load: torch in-process in the policy environment (a
 subprocess of ``.venv-policy`` that times LeRobot's ``generate_actions`` with the
 pre/post processors, ``torch.set_num_threads(1)``) and the native path in this process
 (``_core.LeRobotPolicy.sample_chunk``, normalisation included, ``RAYON_NUM_THREADS=1``),
-unguided and guided (eta 0.05 toward the reference libero_goal PANet's prediction). Each
-figure is the best (minimum) of the rounds' means. The DDIM chunks of both sides are
-compared too (DDPM's per-step noise differs: torch draws its own).
+unguided and guided (eta 0.05 toward the reference libero_goal PANet's prediction;
+alternated call by call with the unguided one). Each figure is the median of every
+timed call over the rounds, the estimate least moved by the spikes of a shared machine.
+The DDIM chunks of both sides are compared too (DDPM's per-step noise differs: torch
+draws its own).
 """
 
 from __future__ import annotations
@@ -21,13 +23,23 @@ import os
 import platform
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
 from ..policies.checkpoints import CHECKPOINTS
-from .bench_remote import _mean_ms
+
+
+def _calls_ms(fn: Any, n: int) -> List[float]:
+    """Milliseconds of each of n calls of fn."""
+    out = []
+    for _ in range(n):
+        t = time.perf_counter()
+        fn()
+        out.append((time.perf_counter() - t) * 1e3)
+    return out
 
 SUITE = "libero_goal"
 DEFAULT = CHECKPOINTS / "lerobot" / "libero_goal_dp"
@@ -71,7 +83,7 @@ def _torch_worker(checkpoint: str) -> None:
             noise = torch.tensor(msg["noise"], dtype=torch.float32)
             reply: Dict[str, Any] = {"parameters": sum(p.numel() for p in policy.parameters()), "torch": torch.__version__}
         elif msg["cmd"] == "time":
-            reply = {"ms": _mean_ms(lambda: chunk(msg["b"], msg["sampler"]), msg["iters"])}
+            reply = {"ms": _calls_ms(lambda: chunk(msg["b"], msg["sampler"]), msg["iters"])}
         else:
             reply = {"chunk": chunk(msg["b"], msg["sampler"]).numpy().tolist()}
         print(json.dumps(reply), flush=True)
@@ -134,24 +146,26 @@ def measure(checkpoint: str, rounds: int, iters: int) -> Dict[str, Any]:
         for _ in range(rounds):
             for b, s in CELLS:
                 n = iters if s == "ddim" else max(1, iters // 5)
-                times.setdefault(f"torch {s} {b}", []).append(torch_side.ask(cmd="time", b=b, sampler=s, iters=n)["ms"])
-                times.setdefault(f"native {s} {b}", []).append(_mean_ms(lambda: native(b, s, False), n))
-                times.setdefault(f"guided {s} {b}", []).append(_mean_ms(lambda: native(b, s, True), n))
+                times.setdefault(f"torch {s} {b}", []).extend(torch_side.ask(cmd="time", b=b, sampler=s, iters=n)["ms"])
+                for _ in range(n):  # unguided and guided alternated call by call
+                    times.setdefault(f"native {s} {b}", []).extend(_calls_ms(lambda: native(b, s, False), 1))
+                    times.setdefault(f"guided {s} {b}", []).extend(_calls_ms(lambda: native(b, s, True), 1))
     finally:
         torch_side.close()
     return {"times": times, "agree": agree, "parameters": info["parameters"], "torch": info["torch"]}
 
 
 def report(m: Dict[str, Any], checkpoint: str, rounds: int, iters: int) -> str:
-    best = {k: min(v) for k, v in m["times"].items()}
+    best = {k: float(np.median(v)) for k, v in m["times"].items()}
+    checkpoint = os.path.relpath(checkpoint) if Path(checkpoint).resolve().is_relative_to(Path.cwd()) else checkpoint
     lines = [
         "# LeRobot DiffusionPolicy: native (candle) vs LeRobot's torch, per chunk", "",
         f"`RAYON_NUM_THREADS=1 python -m prigo_harness bench-lerobot-native --lerobot {checkpoint} --rounds {rounds} "
         f"--iters {iters}` ({platform.processor() or platform.machine()}, {os.cpu_count()} cores shared with other jobs; "
         f"native on RAYON_NUM_THREADS={os.environ.get('RAYON_NUM_THREADS')}, torch {m['torch']} with "
         f"set_num_threads(1) in the policy environment). The checkpoint has {m['parameters']:,} parameters, H = 16. "
-        f"Best of {rounds} rounds' means ({iters} chunks per DDIM cell, {max(1, iters // 5)} per DDPM cell), "
-        "torch and native interleaved cell by cell. torch: LeRobot's `generate_actions` path "
+        f"Medians of every call over {rounds} rounds ({iters} chunks per DDIM cell and round, {max(1, iters // 5)} per DDPM "
+        "cell), torch and native interleaved cell by cell, native guided and unguided call by call. torch: LeRobot's `generate_actions` path "
         "(preprocessor, `conditional_sample`, postprocessor); native: `_core.LeRobotPolicy.sample_chunk` "
         "(normalisation, the core's loop, unnormalisation). Guided: eta 0.05 toward the reference libero_goal "
         "PANet's prediction.", "",
