@@ -147,3 +147,24 @@ def test_a_kept_worker_pool_runs_config_after_config_like_fresh_runs(checkpoints
         pool.close()
     assert kept == [measured(serial(c, episode_keys(c), str(checkpoints))) for c in configs]
     assert kept[0] == kept[2] != kept[1]
+
+
+def test_calibration_init_states_follow_the_evaluation_ones_by_the_same_rule():
+    import numpy as np
+
+    from prigo_harness import envs
+    from prigo_harness.envs.scene import TABLE_TOP
+    from prigo_harness.envs.init_states import sample_init_state
+    from prigo_harness.envs.spec import load_suite
+
+    spec = load_suite(SUITE)
+    assert (spec.num_init_states, spec.calibration_init_states, spec.total_init_states) == (50, 10, 60)
+    env = envs.gym_env.SuiteEnv(SUITE, 0)
+    try:
+        s50 = env.init_state(50)
+        rule = sample_init_state(env.scene_specs, env.footprints, TABLE_TOP, (spec.seed, 0, 0, 50))
+        for name in s50.poses:
+            np.testing.assert_array_equal(s50.poses[name], rule.poses[name])
+        assert not all(np.allclose(s50.poses[n], env.init_state(49).poses[n]) for n in s50.poses)
+    finally:
+        env.close()

@@ -88,8 +88,8 @@ def test_bad_names_and_init_state_raise_config_error(goal_env):
         gym.make("prigo/libero_goal-v0", task=10)
     with pytest.raises(ConfigError, match="valid variants"):
         gym.make("prigo/libero_goal-v0", variant="weird")
-    for bad in (50, -1, 2.5):
-        with pytest.raises(ConfigError, match=r"\[0, 50\)"):
+    for bad in (60, -1, 2.5):  # 0..49 evaluation, 50..59 calibration states
+        with pytest.raises(ConfigError, match=r"\[0, 60\)"):
             goal_env.reset(options={"init_state": bad})
 
 
