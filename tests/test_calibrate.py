@@ -168,3 +168,10 @@ def test_calibration_init_states_follow_the_evaluation_ones_by_the_same_rule():
         assert not all(np.allclose(s50.poses[n], env.init_state(49).poses[n]) for n in s50.poses)
     finally:
         env.close()
+
+
+def test_run_refuses_a_guidance_profile_on_ray(calibration, checkpoints, tmp_path, capsys):
+    args = run_args(tmp_path / "ray", checkpoints, "--executor", "ray", "--guidance-profile", str(calibration / "profile.toml"))
+    assert run_main(args) == 2
+    assert "--guidance-profile runs on the serial or process executor" in capsys.readouterr().err
+    assert not (tmp_path / "ray").exists()
