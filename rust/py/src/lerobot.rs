@@ -80,7 +80,7 @@ impl PyLeRobotPolicy {
 
     #[getter]
     fn n_params(&self) -> usize {
-        self.inner.n_params()
+        self.inner.n_params
     }
 
     /// physical action = normalized * action_scale + action_offset (the postprocessor's).

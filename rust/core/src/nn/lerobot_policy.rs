@@ -31,6 +31,8 @@ pub const PREFIX: &str = "diffusion.unet";
 pub struct LeRobotPolicy {
     pub config: LeRobotConfig,
     pub normalizers: LeRobotNormalizers,
+    /// Number of network parameters (every tensor of `model.safetensors` is one of them).
+    pub n_params: usize,
     net: LeRobotUnet,
 }
 
@@ -74,7 +76,8 @@ impl LeRobotPolicy {
         LeRobotUnet::new(&config.unet, fresh.builder().pp(PREFIX)).map_err(nn_err("lerobot architecture"))?;
         check_weights(&weights, &fresh, &file)?;
         let net = LeRobotUnet::new(&config.unet, frozen_builder(&weights).pp(PREFIX)).map_err(nn_err("lerobot weights"))?;
-        Ok(LeRobotPolicy { config, normalizers, net })
+        let n_params = weights.values().map(|t| t.elem_count()).sum();
+        Ok(LeRobotPolicy { config, normalizers, n_params, net })
     }
 
     /// Width of one observation: `observation.state` then `observation.environment_state`.
@@ -139,11 +142,5 @@ impl LeRobotPolicy {
         let norm = out.sample.clone();
         self.normalizers.action.to_physical(&norm, &mut out.sample);
         Ok(out)
-    }
-
-    /// Number of network parameters.
-    pub fn n_params(&self) -> usize {
-        let fresh = SeededParams::new(0);
-        LeRobotUnet::new(&self.config.unet, fresh.builder().pp(PREFIX)).map(|_| fresh.n_params()).unwrap_or(0)
     }
 }
