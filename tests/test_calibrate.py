@@ -57,9 +57,13 @@ def test_resume_reruns_nothing(calibration, checkpoints):
 
 def test_guidance_profile_applies_its_settings(calibration, checkpoints, tmp_path):
     profile = calibration / "profile.toml"
-    eta = read_guidance_profile(str(profile))["fp"]["eta"]
+    chosen = read_guidance_profile(str(profile))["fp"]
+    eta = chosen["eta"]
+    # The same values as flags (which also win over the shipped suites/ profile).
+    text = lambda v: ",".join(map(str, v)) if isinstance(v, list) else str(v).lower()  # noqa: E731
+    flags = [a for k, v in chosen.items() for a in ("--guidance", f"{k}={text(v)}")]
     assert run_main(run_args(tmp_path / "profiled", checkpoints, "--workers", "1", "--guidance-profile", str(profile))) == 0
-    assert run_main(run_args(tmp_path / "flag", checkpoints, "--workers", "1", "--guidance", f"eta={eta}")) == 0
+    assert run_main(run_args(tmp_path / "flag", checkpoints, "--workers", "1", *flags)) == 0
     profiled = read_records(tmp_path / "profiled" / RECORDS)
     assert measured(profiled) == measured(read_records(tmp_path / "flag" / RECORDS))
     man = json.loads((tmp_path / "profiled" / "manifest.json").read_text())
@@ -170,8 +174,14 @@ def test_calibration_init_states_follow_the_evaluation_ones_by_the_same_rule():
         env.close()
 
 
-def test_run_refuses_a_guidance_profile_on_ray(calibration, checkpoints, tmp_path, capsys):
-    args = run_args(tmp_path / "ray", checkpoints, "--executor", "ray", "--guidance-profile", str(calibration / "profile.toml"))
-    assert run_main(args) == 2
-    assert "--guidance-profile runs on the serial or process executor" in capsys.readouterr().err
-    assert not (tmp_path / "ray").exists()
+def test_a_worker_builds_each_policys_own_guidance(tmp_path):
+    """One worker serves every policy of a run (process pool, Ray, replay): the guided arms
+    of each policy get that policy's settings from the profile."""
+    from prigo_harness.run.worker import Worker
+
+    profile = tmp_path / "p.toml"
+    write_guidance_profile(profile, {"fp": {"eta": 3.0, "step_rule": "backtracking"}})
+    cfg = load("quick", suites=(SUITE,), policies=("dp", "fp"), guidance_profile=str(profile))
+    w = Worker(cfg, None)
+    assert w.guidance("fp", SUITE, "full").eta == 3.0
+    assert w.guidance("dp", SUITE, "full").eta == cfg.guidance.eta

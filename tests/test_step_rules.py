@@ -49,8 +49,9 @@ def test_step_rule_settings_are_checked():
 def test_a_backtracking_run_records_its_steps_and_a_raw_overshoot_warns(checkpoints, tmp_path, capfd):
     out = tmp_path / "bt"
     assert main(args(out, checkpoints, "--tasks", "0", "--workers", "1", "--guidance", "step_rule=backtracking",
-                     "--guidance", "eta=5", "--guidance", "scores=calibrated", "--guidance", "temperature=0.1")) == 0
-    g = json.loads((out / "manifest.json").read_text())["config"]["guidance"]
+                     "--guidance", "eta=5", "--guidance", "scores=calibrated", "--guidance", "temperature=0.1",
+                     "--guidance", "max_step=0.05", "--guidance", "window=0,1")) == 0
+    g = json.loads((out / "manifest.json").read_text())["config"]["policy_guidance"][0]["guidance"]
     assert g["step_rule"] == "backtracking" and g["max_step"] == 0.05
     recs = {r["arm"]: r for r in read_records(out / RECORDS)}
     pg = recs["pg"]
@@ -63,7 +64,8 @@ def test_a_backtracking_run_records_its_steps_and_a_raw_overshoot_warns(checkpoi
 
     raw = tmp_path / "raw"
     assert main(args(raw, checkpoints, "--tasks", "0", "--workers", "1", "--guidance", "eta=50", "--guidance",
-                     "scores=calibrated", "--guidance", "temperature=0.1", "--warn-loss-rises", "0")) == 0
+                     "scores=calibrated", "--guidance", "temperature=0.1", "--guidance", "step_rule=raw",
+                     "--warn-loss-rises", "0")) == 0
     rec = {r["arm"]: r for r in read_records(raw / RECORDS)}["pg"]
     err = capfd.readouterr().err
     assert rec["loss_rises"] > 0 and "raised the guidance loss" in err and "step_rule=backtracking" in err

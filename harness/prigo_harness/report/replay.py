@@ -70,10 +70,6 @@ class Replayer:
         one_thread_per_worker()  # as in the run's workers: the same single-threaded networks
         self.run_dir = run
         self.cfg, checkpoints, self.records = load_run(run)
-        # One Worker per policy when the run gave policies their own guidance (a
-        # worker reads cfg.guidance), as the run's executor did.
-        self.workers = {p: Worker(self.cfg.for_policy(p), checkpoints) for p in self.cfg.policies} \
-            if self.cfg.policy_guidance else {}
         self.worker = Worker(self.cfg, checkpoints)
 
     def replay(self, key: EpisodeKey) -> tuple:
@@ -84,7 +80,7 @@ class Replayer:
             taps.append(FrameTap(env))
             return taps[-1]
 
-        rec = self.workers.get(key.policy, self.worker).run(key, tap=tap)
+        rec = self.worker.run(key, tap=tap)
         if not taps:  # the episode failed before its env was stepped (e.g. a missing checkpoint)
             raise PriGoError(f"replay of {key.slug()} failed before its first step: {rec.get('error', {}).get('message')}")
         return rec, taps[0]
@@ -116,8 +112,7 @@ class Replayer:
         }
 
     def close(self) -> None:
-        for w in (self.worker, *self.workers.values()):
-            w.close()
+        self.worker.close()
 
 
 def update_index(run: Path, summaries: List[Dict[str, Any]]) -> None:

@@ -93,6 +93,4 @@ def parse(argv: Optional[List[str]]) -> Tuple[RunConfig, Runtime, argparse.Names
     rt = build(Runtime, {k: v for k, v in rt_values.items() if v is not None}, "")
     if rt.video and ("nopg" not in cfg.arms or not cfg.taxonomies):
         raise ConfigError("--video films pairs: the arms must include nopg and a guided arm (pg or oracle)")
-    if cfg.policy_guidance and rt.executor == "ray":  # Ray's actors are built once, with one guidance
-        raise ConfigError("--guidance-profile runs on the serial or process executor, not on ray")
     return cfg, rt, a

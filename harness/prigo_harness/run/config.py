@@ -200,11 +200,6 @@ class RunConfig:
                 return pg.guidance
         return self.guidance
 
-    def for_policy(self, policy: str) -> "RunConfig":
-        """This config with ``guidance`` = ``policy``'s settings: what a worker running that
-        policy's episodes is built from (the worker reads ``guidance``)."""
-        return dataclasses.replace(self, guidance=self.guidance_for(policy))
-
     @property
     def init_states(self) -> range:
         """The init-state indices of every task."""
@@ -309,9 +304,10 @@ def load(profile: str = "quick", guidance: Optional[Mapping[str, Any]] = None, g
          **overrides: Any) -> RunConfig:
     """The profile's config with ``overrides`` (RunConfig field names; None values are
     ignored) and single ``guidance`` settings on top of the profile's, validated.
-    ``guidance_profile`` (a TOML file, :func:`read_guidance_profile`) gives policies of
-    the run their own settings: the profile's guidance, then the file's table of that
-    policy, then ``guidance`` (the command line's, which wins everywhere)."""
+    ``guidance_profile`` (a TOML file, :func:`read_guidance_profile`; default: the one
+    ``profiles.toml`` names, relative to ``suites/``) gives policies of the run their own
+    settings: the profile's guidance, then the file's table of that policy, then
+    ``guidance`` (the command line's, which wins everywhere)."""
     raw = load_profiles()
     profiles = raw.get("profiles", {})
     if profile not in profiles:
@@ -319,6 +315,11 @@ def load(profile: str = "quick", guidance: Optional[Mapping[str, Any]] = None, g
     values = dict(profiles[profile])
     g = dict(raw.get("guidance", {}))
     g.update(values.pop("guidance", {}))
+    # profiles.toml may name a guidance profile (top level or per profile; a path relative
+    # to suites/): the calibrated per-policy defaults. --guidance-profile replaces it.
+    shipped = values.pop("guidance_profile", raw.get("guidance_profile"))
+    if guidance_profile is None and shipped:
+        guidance_profile = str(suites_dir() / coerce(str, shipped, "guidance_profile"))
     per_policy = read_guidance_profile(guidance_profile) if guidance_profile else {}
     base = dict(g)
     g.update(guidance or {})

@@ -55,7 +55,7 @@ class Worker:
         self.root = checkpoints
         self._policies: Dict[Tuple[str, str], NativeChunkPolicy] = {}
         self._panets: Dict[Tuple[str, str], NativePredictor] = {}
-        self._guidance: Dict[Tuple[str, str], core.Guidance] = {}
+        self._guidance: Dict[Tuple[str, str, str], core.Guidance] = {}
         self._envs: Dict[Tuple[str, int], gym.Env] = {}
         self._scratch: Dict[Tuple[str, int], gym.Env] = {}
 
@@ -75,13 +75,14 @@ class Worker:
             self._panets[(suite, taxonomy)] = NativePredictor(self._ckpt.load_panet(suite, taxonomy, root=self.root))
         return self._panets[(suite, taxonomy)]
 
-    def guidance(self, suite: str, taxonomy: str) -> core.Guidance:
-        """Built once per (suite, taxonomy): the calibrated scores use that PANet's thresholds."""
-        if (suite, taxonomy) not in self._guidance:
+    def guidance(self, policy: str, suite: str, taxonomy: str) -> core.Guidance:
+        """Built once per (policy, suite, taxonomy): a policy may have its own settings (a
+        guidance profile), and the calibrated scores use that PANet's thresholds."""
+        if (policy, suite, taxonomy) not in self._guidance:
             thresholds = Thresholds(*self.panet(suite, taxonomy).model.thresholds)
             layout = "metaworld" if suite in METAWORLD_SUITES else "libero"
-            self._guidance[(suite, taxonomy)] = self.cfg.guidance.build(taxonomy, thresholds, layout)
-        return self._guidance[(suite, taxonomy)]
+            self._guidance[(policy, suite, taxonomy)] = self.cfg.guidance_for(policy).build(taxonomy, thresholds, layout)
+        return self._guidance[(policy, suite, taxonomy)]
 
     def env(self, key: EpisodeKey, cache: Optional[Dict[Tuple[str, int], gym.Env]] = None) -> Tuple[gym.Env, bool]:
         """The episode's env (or, with the scratch cache, the oracle's look-ahead copy of
@@ -113,7 +114,7 @@ class Worker:
         guided = key.arm in GUIDED_ARMS
         panet = self.panet(key.suite, key.taxonomy) if guided else None
         thresholds = Thresholds(*panet.model.thresholds) if panet else DEFAULT_THRESHOLDS
-        guidance = self.guidance(key.suite, key.taxonomy) if guided else None
+        guidance = self.guidance(key.policy, key.suite, key.taxonomy) if guided else None
         if guided:
             check_compatible(policy, panet, guidance)
         env, owned = self.env(key)

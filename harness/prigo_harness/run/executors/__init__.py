@@ -16,7 +16,6 @@ Example:
 
 from __future__ import annotations
 
-import dataclasses
 from typing import TYPE_CHECKING, Any, Dict, Iterator, List, Optional
 
 from ..config import RunConfig, Runtime
@@ -58,8 +57,6 @@ def execute(rt: Runtime, cfg: RunConfig, keys: List[EpisodeKey], session: Option
     """Records of `keys`, as they finish. For ``ray``, `session` is a started
     :func:`connect` (left open); without one a local instance is started and shut down.
     For ``process``, `session` may be a :class:`~.pool.WorkerPool` the caller keeps open."""
-    if cfg.policy_guidance:  # a worker reads cfg.guidance: one pass per policy, each with its own
-        return _per_policy(rt, cfg, keys, session)
     if rt.executor == "serial" or (rt.executor == "process" and rt.workers == 1):
         return serial(cfg, keys, rt.checkpoints)
     if rt.executor == "process":
@@ -71,17 +68,3 @@ def execute(rt: Runtime, cfg: RunConfig, keys: List[EpisodeKey], session: Option
     from .ray import ray_pool
 
     return ray_pool(cfg, keys, rt.workers, rt.checkpoints, rt.address, rt.connect_timeout_s)
-
-
-def _per_policy(rt: Runtime, cfg: RunConfig, keys: List[EpisodeKey], session: Optional["RayExecutor"]) -> Iterator[Dict[str, Any]]:
-    """The keys of each policy in turn, on workers rebuilt from ``cfg.for_policy`` (one
-    pool of processes for all of them)."""
-    own = WorkerPool(rt.workers, rt.checkpoints) if session is None and rt.executor == "process" and rt.workers > 1 else None
-    try:
-        for policy in cfg.policies:
-            mine = [k for k in keys if k.policy == policy]
-            if mine:
-                yield from execute(rt, dataclasses.replace(cfg.for_policy(policy), policy_guidance=()), mine, session or own)
-    finally:
-        if own is not None:
-            own.close()

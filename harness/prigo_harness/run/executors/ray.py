@@ -153,8 +153,8 @@ class EpisodeActor:
         for suite in cfg.suites:
             for name in cfg.policies:
                 self.worker.policy(suite, name)
-            for tax in cfg.taxonomies:
-                self.worker.guidance(suite, tax)
+                for tax in cfg.taxonomies:
+                    self.worker.guidance(name, suite, tax)
 
     def pid(self) -> int:
         return os.getpid()
