@@ -81,3 +81,15 @@ def test_episode_keys_pair_the_arms():
     assert [vocabulary.arm_label(k.arm, k.taxonomy) for k in twins] == ["nopg", "pg/full", "pg/no_push_pull", "pg/no_hybrid"]
     assert len({k.env_seed for k in twins}) == 1
     assert len({k.env_seed for k in keys}) == 10 * 2 + 3
+
+
+def test_dp_sampler_reaches_the_workers_policy_and_keeps_default_hashes():
+    from prigo_harness.run.worker import Worker
+
+    base, ddpm = load("quick", policies=("dp",)), load("quick", policies=("dp",), dp_sampler="ddpm")
+    assert "dp_sampler" not in base.to_dict() and ddpm.to_dict()["dp_sampler"] == "ddpm"
+    assert base.hash() != ddpm.hash()
+    assert Worker(ddpm, None).policy("libero_goal", "dp").sampler == "ddpm"
+    assert Worker(base, None).policy("libero_goal", "dp").sampler == "ddim"
+    with pytest.raises(ConfigError, match="unknown dp_sampler 'euler'"):
+        load("quick", dp_sampler="euler")

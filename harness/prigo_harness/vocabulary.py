@@ -59,6 +59,10 @@ LABEL_SOURCE_KEYS = {"intended": "intended_actions", "executed": "actions"}
 #: Physics stepping of the envs: the control step in the Rust core or robosuite's own
 #: Python controller; ``auto`` (envs only) picks native wherever it is supported.
 STEPPINGS = ("native", "robosuite")
+#: How the reference DP samples: DDIM with 10 steps (the default) or DDPM with 100 (its
+#: training schedule; 10x the network calls).
+DP_SAMPLERS = ("ddim", "ddpm")
+DEFAULT_DP_SAMPLER = "ddim"
 ENV_STEPPINGS = ("auto", *STEPPINGS)
 DEFAULT_STEPPING = "native"
 

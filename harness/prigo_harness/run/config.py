@@ -38,7 +38,7 @@ from ..envs.spec import load_suite, suites_dir
 from ..errors import ConfigError, PriGoError
 from .guidance_profile import read_guidance_profile
 from ..vocabulary import (
-    ABLATION_TAXONOMIES, ARMS, CHAIN_SUITE, DEFAULT_ARMS, DEFAULT_STEPPING, GUIDED_ARMS, DEFAULT_THRESHOLDS, EXECUTORS, POLICIES, STEPPINGS,
+    ABLATION_TAXONOMIES, ARMS, CHAIN_SUITE, DEFAULT_DP_SAMPLER, DP_SAMPLERS, DEFAULT_ARMS, DEFAULT_STEPPING, GUIDED_ARMS, DEFAULT_THRESHOLDS, EXECUTORS, POLICIES, STEPPINGS,
     ALL_SUITES, SUITES, Thresholds, check_names,
 )
 
@@ -119,6 +119,9 @@ class RunConfig:
     follow them (``SuiteSpec.calibration_init_states``: 50..59), which ``calibrate`` uses
     and no evaluation does. A run's states lie all in one of the two ranges. Left out of
     the manifest's config (and hash) at 0, so earlier runs keep their hash."""
+    dp_sampler: str = DEFAULT_DP_SAMPLER
+    """How the reference DP samples: ``ddim`` (10 steps) or ``ddpm`` (100 steps, its
+    training schedule). Left out of the manifest's config (and hash) at ``ddim``."""
     n_chains: int = 5
     """Chains per arm: the first n of ``suites/chains.json``."""
     policies: Tuple[str, ...] = POLICIES
@@ -168,6 +171,8 @@ class RunConfig:
             raise ConfigError(f"unknown stepping {self.stepping!r}; valid: {', '.join(STEPPINGS)}")
         _at_least("n_init_states", self.n_init_states, 1)
         _at_least("first_init_state", self.first_init_state, 0)
+        if self.dp_sampler not in DP_SAMPLERS:
+            raise ConfigError(f"unknown dp_sampler {self.dp_sampler!r}; valid: {', '.join(DP_SAMPLERS)}")
         _at_least("n_chains", self.n_chains, 0)
         _at_least("n_action_steps", self.n_action_steps, 1)
         if not 0.0 <= self.oracle_smoothing < 1.0:
@@ -238,7 +243,7 @@ class RunConfig:
         """JSON-ready (tuples as lists): the manifest's ``config``; fields added later are
         left out at their defaults, so configs that do not use them keep their hash."""
         out = json.loads(json.dumps(dataclasses.asdict(self)))
-        for name, default in (("first_init_state", 0), ("policy_guidance", [])):
+        for name, default in (("first_init_state", 0), ("policy_guidance", []), ("dp_sampler", DEFAULT_DP_SAMPLER)):
             if out[name] == default:
                 del out[name]
         return out

@@ -67,7 +67,8 @@ class Worker:
 
                 self._policies[(suite, name)] = open_policy(url)
             else:
-                self._policies[(suite, name)] = NativeChunkPolicy(self._ckpt.load_policy(suite, name, root=self.root))
+                sampler = self.cfg.dp_sampler if name == "dp" else None
+                self._policies[(suite, name)] = NativeChunkPolicy(self._ckpt.load_policy(suite, name, root=self.root), sampler)
         return self._policies[(suite, name)]
 
     def panet(self, suite: str, taxonomy: str) -> NativePredictor:
