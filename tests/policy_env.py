@@ -29,7 +29,9 @@ def available() -> bool:
     return PYTHON.exists()
 
 
-SKIP_REASON = "the policy environment .venv-policy is absent (bash scripts/setup.sh creates it)"
+_SKIPPED = ROOT / ".venv-policy.skipped"  # written by scripts/setup.sh when the disk is too small
+SKIP_REASON = ("the policy environment .venv-policy was " + _SKIPPED.read_text().strip() if _SKIPPED.exists()
+               else "the policy environment .venv-policy is absent (bash scripts/setup.sh creates it)")
 
 
 def run(*args: str, timeout: float = 300) -> str:

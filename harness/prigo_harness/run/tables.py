@@ -29,22 +29,36 @@ def write_tables(out: Path) -> str:
 
 def main(argv: Optional[List[str]] = None) -> int:
     """`python -m prigo_harness tables RUN_DIR`: re-render tables and plots from records;
+    `tables RUN RUN ... --out DIR`: one table of runs that differ only in init states or
+    seeds (:mod:`prigo_harness.run.merge`);
     `tables --trend DIR`: the nightly trend over DIR's run folders (:mod:`prigo_harness.run.trend`)."""
     p = argparse.ArgumentParser(prog="python -m prigo_harness tables")
-    p.add_argument("run", nargs="?", help="run folder holding records.jsonl")
+    p.add_argument("run", nargs="*", help="run folder holding records.jsonl; several: merged into --out first")
+    p.add_argument("--out", metavar="DIR", help="with several run folders: the merged folder (records, manifest, tables)")
     p.add_argument("--trend", metavar="DIR", help="folder of nightly run folders (e.g. results/nightly): trend.md, .csv, .png")
     p.add_argument("--alpha", type=float, default=0.05, help="significance level of the night-to-night flags (--trend)")
     a = p.parse_args(argv)
-    if (a.run is None) == (a.trend is None):
-        p.error("give either a run folder or --trend DIR")
+    if bool(a.run) == (a.trend is not None):
+        p.error("give either run folders or --trend DIR")
+    if len(a.run) > 1 and a.out is None:
+        p.error("several run folders merge into --out DIR")
+    if len(a.run) == 1 and a.out is not None:
+        p.error("--out is for merging several run folders")
     try:
         if a.trend is not None:
             from .trend import write_trend
 
             print(write_trend(Path(a.trend), a.alpha))
             print(f"trend.md, trend.csv, trend.png, index.html: {a.trend}", file=sys.stderr)
+        elif len(a.run) > 1:
+            from .merge import merge_runs
+
+            merged = merge_runs([Path(r) for r in a.run], Path(a.out))
+            print(f"merged {len(a.run)} runs: init states {merged['init_states'][0]}..{merged['init_states'][-1]}, "
+                  f"seeds {merged['seeds']} -> {a.out}", file=sys.stderr)
+            print(write_tables(Path(a.out)))
         else:
-            print(write_tables(Path(a.run)))
+            print(write_tables(Path(a.run[0])))
     except PriGoError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
