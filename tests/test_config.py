@@ -93,3 +93,22 @@ def test_dp_sampler_reaches_the_workers_policy_and_keeps_default_hashes():
     assert Worker(base, None).policy("libero_goal", "dp").sampler == "ddim"
     with pytest.raises(ConfigError, match="unknown dp_sampler 'euler'"):
         load("quick", dp_sampler="euler")
+
+
+def test_variant_reaches_the_workers_env_and_keeps_default_hashes():
+    from prigo_harness.run.episodes import EpisodeKey
+    from prigo_harness.run.worker import Worker
+
+    base, shifted = load("quick", suites=("libero_goal",)), load("quick", suites=("libero_goal",), variant="shifted")
+    assert "variant" not in base.to_dict() and shifted.to_dict()["variant"] == "shifted"
+    assert base.hash() != shifted.hash()
+    key = episode_keys(shifted)[0]
+    assert isinstance(key, EpisodeKey)
+    for cfg in (base, shifted):
+        env, owned = Worker(cfg, None).env(key)
+        assert env.unwrapped.variant == cfg.variant and not owned
+        env.close()
+    with pytest.raises(ConfigError, match="unknown variant 'tilted'"):
+        load("quick", variant="tilted")
+    with pytest.raises(ConfigError, match="Meta-World suites have only the nominal variant"):
+        load("quick", suites=("metaworld_mt10",), variant="shifted")

@@ -56,3 +56,24 @@ def test_other_experiments_and_shared_keys_do_not_merge(serial_run, second_state
         tables_main([str(serial_run), str(second_state)])
     with pytest.raises(RecordsError, match="must not be one of the runs"):
         merge_runs([serial_run, second_state], serial_run)
+
+
+def test_success_plot_keeps_oracle_apart_and_takes_full_rates(tmp_path, monkeypatch):
+    # n = 100 with 0 and 100 successes: Wilson's ends equal the rate up to rounding (a
+    # negative error bar made matplotlib raise on results/paper's merged Table 1).
+    from prigo_harness.run import plots
+
+    base = {"suite": "libero_goal", "task": 0, "seed": 0, "policy": "fp", "taxonomy": "full", "chain": None}
+    recs = [{**base, "init_state": i, "arm": arm, "success": ok}
+            for i in range(100) for arm, ok in (("nopg", False), ("pg", True), ("oracle", i < 50))]
+    import matplotlib.axes
+
+    seen, original = [], matplotlib.axes.Axes.bar
+
+    def bar(self, xs, ys, *args, label=None, **kwargs):  # the real bar, watched
+        seen.append((label, list(ys)))
+        return original(self, xs, ys, *args, label=label, **kwargs)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "bar", bar)
+    assert plots.plot_success(recs, tmp_path / "success.png") and (tmp_path / "success.png").stat().st_size > 0
+    assert sorted(seen) == [("fp nopg", [0.0]), ("fp oracle/full", [50.0]), ("fp pg/full", [100.0])]

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from conftest import run_args as args
 
-from prigo_harness import core, errors
-from prigo_harness.run.records import RECORDS, loss_rise_warnings, read_records
+from prigo_harness import _core, core, errors
+from prigo_harness.run.records import RECORDS, read_records
 from prigo_harness.run.runner import main
 
 
@@ -71,9 +71,16 @@ def test_a_backtracking_run_records_its_steps_and_a_raw_overshoot_warns(checkpoi
     assert rec["loss_rises"] > 0 and "raised the guidance loss" in err and "step_rule=backtracking" in err
 
 
-def test_loss_rise_warnings_count_per_cell():
-    r = {"suite": "s", "policy": "fp", "arm": "pg", "taxonomy": "full"}
-    recs = [{**r, "guided_steps": 10, "loss_rises": 1}, {**r, "guided_steps": 10, "loss_rises": 2}, {**r, "arm": "nopg"}]
-    assert loss_rise_warnings(recs, 0.2) == []
-    (line,) = loss_rise_warnings(recs, 0.1)
-    assert "s fp pg/full: 3 of 20 guided updates (15%)" in line
+def test_loss_rise_warnings_read_the_records_file(tmp_path):
+    # The aggregation is the core's (rust/core/tests/tables.rs); here the binding reads a file and names it.
+    r = {"suite": "libero_goal", "task": 0, "init_state": 0, "seed": 0, "policy": "fp", "arm": "pg", "taxonomy": "full",
+         "chain": None, "success": True, "steps": 8, "chunks": 1, "sample_ms": 1.0, "wall_s": 0.1,
+         "label_hist": [8, 0, 0, 0, 0, 0, 0, 0], "timeline": {"labels": [0] * 8, "panet": []},
+         "loss_before": 2.0, "loss_after": 1.0, "guided_steps": 10}
+    path = tmp_path / RECORDS
+    path.write_text(json.dumps({**r, "loss_rises": 1}) + "\n" + json.dumps({**r, "init_state": 1, "loss_rises": 2}) + "\n")
+    assert _core.loss_rise_warnings(str(path), 0.2) == []
+    (line,) = _core.loss_rise_warnings(str(path), 0.1)
+    assert "libero_goal fp pg/full: 3 of 20 guided updates (15%)" in line
+    with pytest.raises(errors.RecordsError, match="missing.jsonl"):
+        _core.loss_rise_warnings(str(tmp_path / "missing.jsonl"), 0.1)

@@ -35,6 +35,7 @@ ALL_SUITES = (*SUITES, *METAWORLD_SUITES)
 CHAIN_LENGTH: int = int(_core.CHAIN_LENGTH)
 #: Scene variants: the nominal one and the distribution-shifted one.
 VARIANTS = ("nominal", "shifted")
+DEFAULT_VARIANT = "nominal"
 
 #: The reference policies: a diffusion policy (DDIM-10 by default) and a flow policy.
 POLICIES = ("dp", "fp")

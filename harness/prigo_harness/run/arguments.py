@@ -41,6 +41,7 @@ def parser() -> argparse.ArgumentParser:
                    help="first init-state index (default 0; 50..59 are the calibration states)")
     p.add_argument("--chains", dest="n_chains", help="chains per arm")
     p.add_argument("--dp-sampler", dest="dp_sampler", help="the reference DP's sampler: ddim (10 steps, default) or ddpm (100)")
+    p.add_argument("--variant", help="scene variant: nominal (default) or shifted (the distribution shift)")
     p.add_argument("--tasks", help="comma-separated task indices (default: all)")
     p.add_argument("--step-budget", help="override every suite's step budget (smoke runs)")
     p.add_argument("--stepping", help="native (default: the control step in the Rust core) or robosuite (its Python controller)")
@@ -84,7 +85,7 @@ def parse(argv: Optional[List[str]]) -> Tuple[RunConfig, Runtime, argparse.Names
     overrides: Dict[str, Any] = {
         "suites": a.suites, "policies": a.policies, "arms": a.arms, "ablation": a.ablation, "tasks": a.tasks,
         "n_init_states": a.n_init_states if a.n_init_states is not None else a.episodes, "n_chains": chains,
-        "first_init_state": a.first_init_state, "dp_sampler": a.dp_sampler,
+        "first_init_state": a.first_init_state, "dp_sampler": a.dp_sampler, "variant": a.variant,
         "step_budget": a.step_budget, "stepping": a.stepping, "n_action_steps": a.n_action_steps,
         "seeds": None if a.seed is None else [a.seed],
         "oracle_flip": a.oracle_flip, "oracle_smoothing": a.oracle_smoothing,

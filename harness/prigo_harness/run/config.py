@@ -38,15 +38,40 @@ from ..envs.spec import load_suite, suites_dir
 from ..errors import ConfigError, PriGoError
 from .guidance_profile import read_guidance_profile
 from ..vocabulary import (
-    ABLATION_TAXONOMIES, ARMS, CHAIN_SUITE, DEFAULT_DP_SAMPLER, DP_SAMPLERS, DEFAULT_ARMS, DEFAULT_STEPPING, GUIDED_ARMS, DEFAULT_THRESHOLDS, EXECUTORS, POLICIES, STEPPINGS,
+    ABLATION_TAXONOMIES, ARMS, CHAIN_SUITE, DEFAULT_DP_SAMPLER, DEFAULT_VARIANT, VARIANTS, METAWORLD_SUITES, DP_SAMPLERS, DEFAULT_ARMS, DEFAULT_STEPPING, GUIDED_ARMS, DEFAULT_THRESHOLDS, EXECUTORS, POLICIES, STEPPINGS,
     ALL_SUITES, SUITES, Thresholds, check_names,
 )
 
 #: The core's guidance defaults, the only ones (the binding's signature equals them).
 _G = _core.Guidance.defaults()
-#: Guidance keys added after runs were published: in the manifest, but left out of the
-#: hash at their defaults, so those runs keep their hash (and --resume).
-_LATER_GUIDANCE_KEYS = ("step_rule", "max_step", "max_halvings")
+#: Config fields added after runs were published (a path of keys, its default): at that
+#: default they are left out of the manifest's config, and so of the hash, so the runs
+#: made before them keep their hash, their --resume and their merges (run/merge.py).
+LATER_FIELDS: Tuple[Tuple[Tuple[str, ...], Any], ...] = (
+    (("first_init_state",), 0),
+    (("policy_guidance",), []),
+    (("dp_sampler",), DEFAULT_DP_SAMPLER),
+    (("variant",), DEFAULT_VARIANT),
+    *((("guidance", k), _G[k]) for k in ("step_rule", "max_step", "max_halvings")),
+)
+
+
+def without_later_defaults(config: Mapping[str, Any]) -> Dict[str, Any]:
+    """A copy of a JSON config with every :data:`LATER_FIELDS` entry at its default removed:
+    the one rule that keeps published runs comparable.
+
+    Example:
+        >>> without_later_defaults({"dp_sampler": "ddim", "guidance": {"eta": 2.0, "step_rule": "raw"}, "variant": "shifted"})
+        {'guidance': {'eta': 2.0}, 'variant': 'shifted'}
+    """
+    out = json.loads(json.dumps(config))
+    for path, default in LATER_FIELDS:
+        parent = out
+        for key in path[:-1]:
+            parent = parent.get(key, {}) if isinstance(parent, dict) else {}
+        if isinstance(parent, dict) and path[-1] in parent and parent[path[-1]] == default:
+            del parent[path[-1]]
+    return out
 
 
 @dataclass(frozen=True)
@@ -122,6 +147,11 @@ class RunConfig:
     dp_sampler: str = DEFAULT_DP_SAMPLER
     """How the reference DP samples: ``ddim`` (10 steps) or ``ddpm`` (100 steps, its
     training schedule). Left out of the manifest's config (and hash) at ``ddim``."""
+    variant: str = DEFAULT_VARIANT
+    """Scene variant of every LIBERO-style suite and chain: ``nominal``, or ``shifted``
+    (placements outside the nominal region, extra distractors, observation noise: the
+    paper's distribution shift; ``suites/*.toml``'s ``[shifted]`` tables). Meta-World has
+    only ``nominal``. Left out of the manifest's config (and hash) at ``nominal``."""
     n_chains: int = 5
     """Chains per arm: the first n of ``suites/chains.json``."""
     policies: Tuple[str, ...] = POLICIES
@@ -173,6 +203,10 @@ class RunConfig:
         _at_least("first_init_state", self.first_init_state, 0)
         if self.dp_sampler not in DP_SAMPLERS:
             raise ConfigError(f"unknown dp_sampler {self.dp_sampler!r}; valid: {', '.join(DP_SAMPLERS)}")
+        if self.variant not in VARIANTS:
+            raise ConfigError(f"unknown variant {self.variant!r}; valid: {', '.join(VARIANTS)}")
+        if self.variant != DEFAULT_VARIANT and set(self.suites) & set(METAWORLD_SUITES):
+            raise ConfigError(f"variant {self.variant!r}: Meta-World suites have only the nominal variant")
         _at_least("n_chains", self.n_chains, 0)
         _at_least("n_action_steps", self.n_action_steps, 1)
         if not 0.0 <= self.oracle_smoothing < 1.0:
@@ -240,21 +274,13 @@ class RunConfig:
         return tuple(out)
 
     def to_dict(self) -> Dict[str, Any]:
-        """JSON-ready (tuples as lists): the manifest's ``config``; fields added later are
-        left out at their defaults, so configs that do not use them keep their hash."""
-        out = json.loads(json.dumps(dataclasses.asdict(self)))
-        for name, default in (("first_init_state", 0), ("policy_guidance", []), ("dp_sampler", DEFAULT_DP_SAMPLER)):
-            if out[name] == default:
-                del out[name]
-        return out
+        """JSON-ready (tuples as lists): the manifest's ``config``, without the fields added
+        later at their defaults (:func:`without_later_defaults`)."""
+        return without_later_defaults(dataclasses.asdict(self))
 
     def hash(self) -> str:
-        """sha256 of the canonical JSON of the config without ``servers`` and without the
-        later guidance keys at their defaults (16 hex digits)."""
+        """sha256 of the canonical JSON of :meth:`to_dict` without ``servers`` (16 hex digits)."""
         measured = {k: v for k, v in self.to_dict().items() if k != "servers"}
-        for name in _LATER_GUIDANCE_KEYS:
-            if measured["guidance"][name] == _G[name]:
-                del measured["guidance"][name]
         return hashlib.sha256(json.dumps(measured, sort_keys=True).encode()).hexdigest()[:16]
 
 

@@ -35,6 +35,7 @@ from typing import Any, Dict, List, Sequence
 
 from .. import _core
 from ..errors import RecordsError
+from .config import without_later_defaults
 from .records import MANIFEST, RECORDS, read_records, write_json_atomic
 
 #: Config fields that may differ between merged runs: what a run covers, not how.
@@ -70,7 +71,9 @@ def _init_states(config: Dict[str, Any]) -> List[int]:
 
 def _experiment(man: Dict[str, Any]) -> Dict[str, Any]:
     """What must agree between merged runs: the manifest less coverage, time and runtime."""
-    config = {k: v for k, v in man.get("config", {}).items() if k not in COVERAGE_FIELDS}
+    # Manifests written before a field existed lack it; the config's own rule drops it at
+    # its default from newer ones too, so such runs still merge.
+    config = {k: v for k, v in without_later_defaults(man.get("config", {})).items() if k not in COVERAGE_FIELDS}
     protocol = {k: v for k, v in man.get("protocol", {}).items() if k != "seeds"}
     return {"config": config, "protocol": protocol,
             **{k: man.get(k) for k in ("checkpoints", "record_schema", "versions")}}

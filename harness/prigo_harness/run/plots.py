@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any, Dict, List
 
 from .._core import wilson_interval
+from ..vocabulary import arm_label
 from .records import RECORDS, read_records
 
 CLASSES = ["idle", "grasp", "release", "push", "pull", "rotation", "push+rot", "pull+rot"]
@@ -22,8 +23,7 @@ def plot_success(records: List[Dict[str, Any]], path: Path) -> bool:
     groups: Dict[tuple, List[bool]] = defaultdict(list)
     for r in records:
         if "success" in r and not r.get("error"):
-            arm = r["arm"] if r["arm"] == "nopg" else f"pg/{r['taxonomy']}"
-            groups[(r["suite"], r["policy"], arm)].append(bool(r["success"]))
+            groups[(r["suite"], r["policy"], arm_label(r["arm"], r["taxonomy"]))].append(bool(r["success"]))
     if not groups:
         return False
     suites = sorted({g[0] for g in groups})
@@ -40,8 +40,9 @@ def plot_success(records: List[Dict[str, Any]], path: Path) -> bool:
             a, b = wilson_interval(k, n)
             xs.append(i + (j - (len(series) - 1) / 2) * width)
             ys.append(100 * k / n)
-            lo.append(100 * (k / n - a))
-            hi.append(100 * (b - k / n))
+            # Clamped: at k = 0 or k = n the interval's end equals the rate up to rounding.
+            lo.append(max(0.0, 100 * (k / n - a)))
+            hi.append(max(0.0, 100 * (b - k / n)))
         ax.bar(xs, ys, width, yerr=[lo, hi], capsize=3, label=f"{policy} {arm}")
     ax.set_xticks(range(len(suites)), [s.replace("libero_", "") for s in suites])
     ax.set_ylabel("success (%)")

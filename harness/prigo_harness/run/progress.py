@@ -9,7 +9,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any, Dict, List
 
-from ..vocabulary import arm_label
+from ..vocabulary import DEFAULT_VARIANT, arm_label
 from .config import RunConfig, Runtime
 
 
@@ -18,9 +18,12 @@ def header(cfg: RunConfig, rt: Runtime, config_hash: str, todo: int, done: int, 
     g = cfg.guidance
     arms = ", ".join(arm_label(a, t) for a, t in cfg.arm_pairs())
     tasks = "all tasks" if cfg.tasks == "all" else f"tasks {', '.join(map(str, cfg.tasks))}"
+    states = cfg.init_states
+    span = f"init states {states.start}-{states.stop - 1}" if len(states) > 1 else f"init state {states.start}"
+    scene = "" if cfg.variant == DEFAULT_VARIANT else f", {cfg.variant} scenes"
     lines = [
         f"prigo run: profile {cfg.profile}, config {config_hash}",
-        f"  suites    {', '.join(cfg.suites)} ({tasks}, {cfg.n_init_states} init state(s) per task, {cfg.n_chains} chain(s) per arm)",
+        f"  suites    {', '.join(cfg.suites)} ({tasks}, {span} of each{scene}, {cfg.n_chains} chain(s) per arm)",
         f"  policies  {', '.join(cfg.policies)}   arms {arms}   seeds {', '.join(map(str, cfg.seeds))}",
         f"  guidance  {_settings(g)}",
         *(f"  guidance  {pg.policy}: {_settings(pg.guidance)} (guidance profile)" for pg in cfg.policy_guidance),

@@ -26,7 +26,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any, Dict, List, Tuple
+from typing import Any, Dict, List
 
 from .. import _core
 from ..errors import RecordsError
@@ -96,26 +96,3 @@ class RecordsWriter:
     def close(self) -> None:
         self._f.close()
 
-
-def loss_rise_warnings(records: List[Dict[str, Any]], fraction: float) -> List[str]:
-    """One line per (suite, policy, arm, taxonomy) cell in which more than ``fraction`` of
-    the guided updates raised the guidance loss at the clean estimate: the step overshot,
-    so guidance there pushed the chunk away from its own target.
-
-    Example:
-        >>> r = {"suite": "libero_goal", "policy": "fp", "arm": "pg", "taxonomy": "full"}
-        >>> loss_rise_warnings([{**r, "guided_steps": 100, "loss_rises": 30}], 0.1)[0][:40]
-        'warning: libero_goal fp pg/full: 30 of 1'
-    """
-    cells: Dict[Tuple[str, str, str, str], List[int]] = {}
-    for r in records:
-        if r.get("guided_steps"):
-            c = cells.setdefault((r["suite"], r["policy"], r["arm"], r.get("taxonomy", "full")), [0, 0])
-            c[0] += r.get("loss_rises", 0)
-            c[1] += r["guided_steps"]
-    return [
-        f"warning: {s} {p} {a}/{t}: {rises} of {n} guided updates ({rises / n:.0%}) raised the guidance loss "
-        f"(more than {fraction:.0%}); the step overshoots: try --guidance step_rule=backtracking or a smaller eta"
-        for (s, p, a, t), (rises, n) in sorted(cells.items())
-        if rises > fraction * n
-    ]

@@ -33,7 +33,7 @@ from .config import RunConfig, Runtime
 from .episodes import ENV_SEED_RULE, EpisodeKey, episode_keys
 from .executors import connect, execute
 from .progress import Progress, header
-from .records import MANIFEST, RECORDS, RecordsWriter, loss_rise_warnings, read_records, write_json_atomic
+from .records import MANIFEST, RECORDS, RecordsWriter, read_records, write_json_atomic
 from .tables import write_tables
 
 LOG = "run.log"
@@ -214,7 +214,7 @@ def _run(cfg: RunConfig, rt: Runtime, out: Path, todo: List[EpisodeKey], n_done:
               f"  python -m prigo_harness run --resume --out {out} (and the same options)", file=sys.stderr)
         return 130 if isinstance(e, KeyboardInterrupt) else EXIT_FAULT
     print(write_tables(out))
-    for line in loss_rise_warnings(read_records(out / RECORDS), rt.warn_loss_rises):
+    for line in _core.loss_rise_warnings(str(out / RECORDS), rt.warn_loss_rises):
         print(line, file=sys.stderr)
     from ..report.html import write_report
 

@@ -89,7 +89,7 @@ class Worker:
         """The episode's env (or, with the scratch cache, the oracle's look-ahead copy of
         it), and whether the caller owns (and closes) it."""
         cache = self._envs if cache is None else cache
-        kwargs: Dict[str, Any] = {"stepping": self.cfg.stepping, "step_budget": self.cfg.step_budget}
+        kwargs: Dict[str, Any] = {"stepping": self.cfg.stepping, "step_budget": self.cfg.step_budget, "variant": self.cfg.variant}
         if key.suite == CHAIN_SUITE:
             # A chain env is bound to its chain; chains are not revisited, so no cache.
             return envs.make(CHAIN_SUITE, chain=key.chain, **kwargs), True

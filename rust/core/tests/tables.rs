@@ -2,7 +2,7 @@
 
 use prigo_core::report::records::{check_record, parse_records, EpisodeRecord, RecordError};
 use prigo_core::report::stats::{mcnemar_exact, wilson, Z95};
-use prigo_core::report::tables::{build_tables, write_tables};
+use prigo_core::report::tables::{build_tables, guided_cells, loss_rise_warnings, write_tables};
 use serde_json::json;
 
 fn rec(suite: &str, init: i64, policy: &str, arm: &str, taxonomy: &str, success: bool) -> EpisodeRecord {
@@ -51,7 +51,7 @@ fn success_table_counts_intervals_and_pairs() {
     assert_eq!(row("w/ PG"), format!("80.0 [{:.1}, {:.1}] n=20 (1 err)", 100.0 * lo, 100.0 * hi));
     assert!(row("w/o PG").starts_with("50.0 ["));
     // Discordant pairs: 6 where only PG succeeded, 0 the other way.
-    assert_eq!(row("McNemar p (pairs)"), format!("{:.3} (20)", mcnemar_exact(0, 6)));
+    assert_eq!(row("McNemar p (pairs: won / lost)"), format!("{:.3} (20: 6 / 0)", mcnemar_exact(0, 6)));
     assert_eq!(s.rows.iter().find(|r| r[1] == "w/o PG").unwrap()[1 + 1], "-");
 }
 
@@ -66,10 +66,15 @@ fn chains_ablation_primitives_overhead() {
     assert!(pg[2].starts_with("85.0 ["), "{}", pg[2]);
     let mean: f64 = (0..40).map(|i| ((i + 1) % 6) as f64).sum::<f64>() / 40.0;
     assert!(pg[7].starts_with(&format!("{mean:.2} [")), "{}", pg[7]);
+    // Table 6: dp's pg target on Goal and on the average, beside no-PG (10 of 20), then
+    // the average's paired p per variant: no_hybrid 12 vs 10 (2 discordant pairs: p 0.5).
     let ab = &t[2];
-    assert_eq!(ab.rows[0][1], "Goal");
-    assert_eq!(ab.rows[0][2], "-");
-    assert!(ab.rows[0][3].starts_with("60.0"));
+    assert_eq!(ab.header, ["policy", "target", "suite", "w/o PG", "w/o PP", "w/o HP", "FULL"]);
+    assert_eq!(ab.rows[0][..3], ["dp", "pg", "Goal"]);
+    assert!(ab.rows[0][3].starts_with("50.0") && ab.rows[0][4] == "-", "{:?}", ab.rows[0]);
+    assert!(ab.rows[0][5].starts_with("60.0") && ab.rows[0][6].starts_with("80.0"), "{:?}", ab.rows[0]);
+    assert_eq!(ab.rows[1][2], "Average");
+    assert_eq!(ab.rows[2][2..], ["Average: McNemar p vs w/o PG (pairs: won / lost)", "", "-", "0.500 (20: 2 / 0)", "0.031 (20: 6 / 0)"]);
     let conf = &t[4];
     assert_eq!(conf.rows[0][1], "100.0"); // idle row: 3 + 1 on the diagonal, all in column 0
     assert_eq!(conf.rows[1][1], "25.0");
@@ -142,8 +147,8 @@ fn an_oracle_arm_gets_its_rows_its_mcnemar_and_panets_online_accuracy() {
     let success = tables.iter().find(|t| t.name == "success").unwrap();
     let row = success.rows.iter().find(|r| r[1] == "w/ oracle").expect("an oracle row");
     assert!(row[4].starts_with("95.0 "), "{row:?}");
-    let p = success.rows.iter().find(|r| r[1] == "McNemar p oracle vs nopg (pairs)").expect("its McNemar row");
-    assert_eq!(p[4], format!("{:.3} (20)", mcnemar_exact(0, 9)));  // 9 pairs changed, all one way: 0.0039
+    let p = success.rows.iter().find(|r| r[1] == "McNemar p oracle vs nopg (pairs: won / lost)").expect("its McNemar row");
+    assert_eq!(p[4], format!("{:.3} (20: 9 / 0)", mcnemar_exact(0, 9)));  // 9 pairs won, none lost: 0.0039
     let online = tables.iter().find(|t| t.name == "panet_online").unwrap();
     assert_eq!(online.rows, vec![vec!["libero_goal".to_string(), "dp".into(), {
         let (lo, hi) = wilson(60, 80, Z95);
@@ -175,4 +180,27 @@ fn guided_steps_table_counts_updates_that_raised_the_loss() {
     bad["loss_rises"] = json!(31);
     let err = check_record(&bad.to_string()).unwrap_err().to_string();
     assert!(err.contains("loss_rises"), "{err}");
+}
+
+fn guided(arm: &str, taxonomy: &str, updates: u64, rises: u64) -> EpisodeRecord {
+    let mut r = rec("libero_goal", 0, "fp", arm, taxonomy, true);
+    (r.guided_steps, r.loss_rises, r.loss_before, r.loss_after) = (Some(updates), Some(rises), Some(2.0), Some(1.0));
+    r
+}
+
+#[test]
+fn loss_rise_warnings_share_the_guided_steps_aggregation() {
+    // pg/full: 3 of 20 updates rose (15%); oracle/full: 1 of 20 (5%); nopg is never guided.
+    let v = vec![guided("pg", "full", 10, 1), guided("pg", "full", 10, 2), guided("oracle", "full", 20, 1), guided("nopg", "full", 0, 0)];
+    assert!(loss_rise_warnings(&v, 0.2).is_empty());
+    let w = loss_rise_warnings(&v, 0.1);
+    assert_eq!(w.len(), 1);
+    assert!(w[0].starts_with("warning: libero_goal fp pg/full: 3 of 20 guided updates (15%) raised the guidance loss"), "{}", w[0]);
+    assert_eq!(loss_rise_warnings(&v, 0.0).len(), 2);
+    let cells = guided_cells(&v);
+    assert_eq!(cells.iter().map(|c| (c.arm.as_str(), c.updates, c.rises, c.episodes)).collect::<Vec<_>>(),
+               vec![("oracle/full", 20, 1, 1), ("pg/full", 20, 3, 2)]);
+    let table = build_tables(&v).into_iter().find(|t| t.name == "guided_steps").unwrap();
+    assert_eq!(table.rows.len(), 2);
+    assert_eq!(table.rows[1][3..6], ["2.000", "1.000", "20"]);
 }

@@ -39,6 +39,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(pose::absolute_to_delta, m)?)?;
     m.add_function(wrap_pyfunction!(pose::delta_to_absolute, m)?)?;
     m.add_function(wrap_pyfunction!(tables::write_tables, m)?)?;
+    m.add_function(wrap_pyfunction!(tables::loss_rise_warnings, m)?)?;
     m.add_function(wrap_pyfunction!(stats::wilson_interval, m)?)?;
     m.add_function(wrap_pyfunction!(stats::mcnemar_exact, m)?)?;
     m.add_function(wrap_pyfunction!(stats::fisher_exact, m)?)?;

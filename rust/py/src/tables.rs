@@ -2,7 +2,7 @@
 
 use crate::errors::{guarded, IntoPyResult};
 use prigo_core::report::records::parse_records;
-use prigo_core::report::tables::{build_tables, write_tables as core_write};
+use prigo_core::report::tables::{build_tables, loss_rise_warnings as core_warnings, write_tables as core_write};
 use prigo_core::Error;
 use pyo3::prelude::*;
 use std::path::Path;
@@ -12,16 +12,26 @@ use std::path::Path;
 #[pyfunction]
 pub fn write_tables(py: Python<'_>, records: &str, out_dir: &str) -> PyResult<String> {
     guarded(py, || {
-        let text = std::fs::read_to_string(records).map_err(|e| Error::Records(format!("{records}: {e}"))).py_err(py)?;
-        // Name the file as well as the line.
-        let recs = parse_records(&text)
-            .map_err(|e| match e {
-                Error::Records(m) => Error::Records(format!("{records}: {m}")),
-                other => other,
-            })
-            .py_err(py)?;
+        let recs = read(records).py_err(py)?;
         let tables = build_tables(&recs);
         core_write(&tables, Path::new(out_dir)).py_err(py)?;
         Ok(tables.iter().map(|t| t.markdown()).collect::<Vec<_>>().join("\n"))
+    })
+}
+
+/// One warning line per guided cell of the records at `records` in which more than
+/// `fraction` of the updates raised the guidance loss (the aggregation of the
+/// guided_steps table).
+#[pyfunction]
+pub fn loss_rise_warnings(py: Python<'_>, records: &str, fraction: f64) -> PyResult<Vec<String>> {
+    guarded(py, || Ok(core_warnings(&read(records).py_err(py)?, fraction)))
+}
+
+/// The records of the file at `path`; an error names the file as well as the line.
+fn read(path: &str) -> prigo_core::Result<Vec<prigo_core::report::records::EpisodeRecord>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::Records(format!("{path}: {e}")))?;
+    parse_records(&text).map_err(|e| match e {
+        Error::Records(m) => Error::Records(format!("{path}: {m}")),
+        other => other,
     })
 }

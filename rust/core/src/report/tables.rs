@@ -113,9 +113,29 @@ fn rate(records: &[EpisodeRecord], suite: Option<&str>, policy: &str, arm: &str,
     r
 }
 
-/// Exact McNemar p of a guided arm (full taxonomy) vs no-PG over matched episodes of a
-/// suite and policy.
-fn paired_p(records: &[EpisodeRecord], suite: Option<&str>, policy: &str, guided: &str) -> (f64, u64) {
+/// A guided arm against its no-PG twins: the exact McNemar p, the matched pairs, and the
+/// discordant ones (won: only the guided twin succeeded; lost: only the unguided one).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Paired {
+    p: f64,
+    pairs: u64,
+    won: u64,
+    lost: u64,
+}
+
+impl Paired {
+    /// `p (pairs: won / lost)`, or `-` without pairs.
+    fn cell(&self) -> String {
+        if self.pairs == 0 {
+            return "-".into();
+        }
+        format!("{} ({}: {} / {})", p_value(self.p), self.pairs, self.won, self.lost)
+    }
+}
+
+/// A guided arm of a taxonomy vs no-PG over matched episodes of a suite (or the four)
+/// and policy.
+fn paired_p(records: &[EpisodeRecord], suite: Option<&str>, policy: &str, guided: &str, taxonomy: &str) -> Paired {
     let mut nopg = BTreeMap::new();
     let mut pg = BTreeMap::new();
     for e in records.iter().filter(|e| !e.is_error() && e.policy == policy && e.success.is_some()) {
@@ -125,22 +145,22 @@ fn paired_p(records: &[EpisodeRecord], suite: Option<&str>, policy: &str, guided
         }
         match (e.arm.as_str(), e.taxonomy.as_str()) {
             ("nopg", _) => nopg.insert(e.pair_key(), e.success == Some(true)),
-            (a, "full") if a == guided => pg.insert(e.pair_key(), e.success == Some(true)),
+            (a, t) if a == guided && t == taxonomy => pg.insert(e.pair_key(), e.success == Some(true)),
             _ => None,
         };
     }
-    let (mut b, mut c, mut n) = (0, 0, 0);
+    let (mut lost, mut won, mut pairs) = (0, 0, 0);
     for (k, a) in &nopg {
         if let Some(g) = pg.get(k) {
-            n += 1;
+            pairs += 1;
             match (a, g) {
-                (true, false) => b += 1,
-                (false, true) => c += 1,
+                (true, false) => lost += 1,
+                (false, true) => won += 1,
                 _ => {}
             }
         }
     }
-    (mcnemar_exact(b, c), n)
+    Paired { p: mcnemar_exact(lost, won), pairs, won, lost }
 }
 
 /// A p-value with three significant digits.
@@ -166,12 +186,9 @@ fn success_table(records: &[EpisodeRecord]) -> Table {
             rows.push(row);
         }
         for guided in arms.iter().filter(|a| **a != "nopg") {
-            let label = if *guided == "pg" { "McNemar p (pairs)".to_string() } else { format!("McNemar p {guided} vs nopg (pairs)") };
+            let label = if *guided == "pg" { "McNemar p (pairs: won / lost)".to_string() } else { format!("McNemar p {guided} vs nopg (pairs: won / lost)") };
             let mut row = vec![p.clone(), label];
-            row.extend(suites.iter().map(|s| match paired_p(records, *s, &p, guided) {
-                (_, 0) => "-".to_string(),
-                (pv, n) => format!("{} ({n})", p_value(pv)),
-            }));
+            row.extend(suites.iter().map(|s| paired_p(records, *s, &p, guided, "full").cell()));
             rows.push(row);
         }
     }
@@ -232,35 +249,54 @@ fn chains_table(records: &[EpisodeRecord]) -> Table {
     }
 }
 
+/// Paper Table 6: success per taxonomy variant of each guided target (PANet `pg`, and
+/// the `oracle` bound where the run has it), per suite and on the average, beside the
+/// unguided arm; then the average's paired McNemar p of each variant against no-PG.
 fn ablation_table(records: &[EpisodeRecord]) -> Table {
     let variants = [("no_push_pull", "w/o PP"), ("no_hybrid", "w/o HP"), ("full", "FULL")];
-    let header: Vec<String> = ["policy", "suite"].iter().map(|s| s.to_string()).chain(variants.iter().map(|(_, n)| n.to_string())).collect();
+    let header: Vec<String> = ["policy", "target", "suite", "w/o PG"]
+        .iter()
+        .map(|s| s.to_string())
+        .chain(variants.iter().map(|(_, n)| n.to_string()))
+        .collect();
     let mut rows = Vec::new();
+    let suites: Vec<(Option<&str>, &str)> = SUITES.iter().map(|(s, n)| (Some(*s), *n)).chain([(None, "Average")]).collect();
     for p in policies(records) {
-        for (suite, name) in SUITES {
-            let cells: Vec<Rate> = variants.iter().map(|(t, _)| rate(records, Some(suite), &p, "pg", t)).collect();
-            if cells.iter().any(|c| c.n > 0) && cells.iter().filter(|c| c.n > 0).count() > 1 {
-                rows.push([p.clone(), name.to_string()].into_iter().chain(cells.iter().map(Rate::cell)).collect());
-            }
-        }
-        let lens: Vec<String> = variants
-            .iter()
-            .map(|(t, _)| {
-                let (v, _) = chain_lengths(records, &p, "pg", t);
-                if v.is_empty() {
-                    "-".into()
-                } else {
-                    format!("{:.2}", v.iter().sum::<f64>() / v.len() as f64)
+        for target in arms(records).into_iter().filter(|a| *a != "nopg") {
+            let mut shown = false;
+            for (suite, name) in &suites {
+                let cells: Vec<Rate> = variants.iter().map(|(t, _)| rate(records, *suite, &p, target, t)).collect();
+                if cells.iter().filter(|c| c.n > 0).count() > 1 {
+                    let base = rate(records, *suite, &p, "nopg", "full");
+                    rows.push([p.clone(), target.to_string(), name.to_string(), base.cell()].into_iter().chain(cells.iter().map(Rate::cell)).collect());
+                    shown = suite.is_none();
                 }
-            })
-            .collect();
-        if lens.iter().filter(|l| *l != "-").count() > 1 {
-            rows.push([p.clone(), "Chains (avg. len.)".to_string()].into_iter().chain(lens).collect());
+            }
+            if shown {
+                let ps = variants.iter().map(|(t, _)| paired_p(records, None, &p, target, t).cell());
+                rows.push([p.clone(), target.to_string(), "Average: McNemar p vs w/o PG (pairs: won / lost)".to_string(), String::new()].into_iter().chain(ps).collect());
+            }
+            let lens: Vec<String> = variants
+                .iter()
+                .map(|(t, _)| {
+                    let (v, _) = chain_lengths(records, &p, target, t);
+                    if v.is_empty() {
+                        "-".into()
+                    } else {
+                        format!("{:.2}", v.iter().sum::<f64>() / v.len() as f64)
+                    }
+                })
+                .collect();
+            if lens.iter().filter(|l| *l != "-").count() > 1 {
+                let (base, _) = chain_lengths(records, &p, "nopg", "full");
+                let base = if base.is_empty() { "-".into() } else { format!("{:.2}", base.iter().sum::<f64>() / base.len() as f64) };
+                rows.push([p.clone(), target.to_string(), "Chains (avg. len.)".to_string(), base].into_iter().chain(lens).collect());
+            }
         }
     }
     Table {
         name: "ablation".into(),
-        title: "Ablation of the primitive taxonomy (PG arm), success %".into(),
+        title: "Ablation of the primitive taxonomy (Table 6): success % [95% Wilson] per guided target; Average pools the four suites".into(),
         header,
         rows,
     }
@@ -363,36 +399,68 @@ fn online_accuracy_table(records: &[EpisodeRecord]) -> Table {
     }
 }
 
+/// What the guided updates of one (suite, policy, arm/taxonomy) cell did to their own
+/// objective, summed over its episodes.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct GuidedCell {
+    pub suite: String,
+    pub policy: String,
+    /// `arm/taxonomy`, e.g. `pg/full`.
+    pub arm: String,
+    pub episodes: u64,
+    /// Sums over episodes of the mean loss at the clean estimate before / after an update.
+    pub loss_before: f64,
+    pub loss_after: f64,
+    /// Guided updates, and those that raised the loss.
+    pub updates: u64,
+    pub rises: u64,
+}
+
+/// The guided cells of the records with at least one update, in key order: one
+/// aggregation for the table and for the run's overshoot warning.
+pub fn guided_cells(records: &[EpisodeRecord]) -> Vec<GuidedCell> {
+    let mut acc: BTreeMap<(String, String, String), GuidedCell> = BTreeMap::new();
+    for e in records.iter().filter(|e| e.arm != "nopg" && !e.is_error()) {
+        let (Some(b), Some(a), Some(n), Some(r)) = (e.loss_before, e.loss_after, e.guided_steps, e.loss_rises) else { continue };
+        let key = (e.suite.clone(), e.policy.clone(), format!("{}/{}", e.arm, e.taxonomy));
+        let c = acc.entry(key.clone()).or_insert_with(|| GuidedCell { suite: key.0, policy: key.1, arm: key.2, ..Default::default() });
+        c.loss_before += b;
+        c.loss_after += a;
+        c.episodes += 1;
+        c.updates += n;
+        c.rises += r;
+    }
+    acc.into_values().filter(|c| c.updates > 0).collect()
+}
+
+/// One line per guided cell in which more than `fraction` of the updates raised the
+/// guidance loss at the clean estimate: the step overshot, so guidance there pushed the
+/// chunk away from its own target.
+pub fn loss_rise_warnings(records: &[EpisodeRecord], fraction: f64) -> Vec<String> {
+    guided_cells(records)
+        .into_iter()
+        .filter(|c| c.rises as f64 > fraction * c.updates as f64)
+        .map(|c| {
+            format!(
+                "warning: {} {} {}: {} of {} guided updates ({:.0}%) raised the guidance loss (more than {:.0}%); \
+                 the step overshoots: try --guidance step_rule=backtracking or a smaller eta",
+                c.suite, c.policy, c.arm, c.rises, c.updates, 100.0 * c.rises as f64 / c.updates as f64, 100.0 * fraction
+            )
+        })
+        .collect()
+}
+
 /// What the guided updates did to their own objective, per cell: the mean loss at the
 /// clean estimate before and after an update, and the share of updates that raised it
 /// (a step that overshoots jumps across Eq. 2's thresholds into other classes).
 fn guided_steps_table(records: &[EpisodeRecord]) -> Table {
-    #[derive(Default)]
-    struct Acc {
-        before: f64,
-        after: f64,
-        episodes: u64,
-        steps: u64,
-        rises: u64,
-    }
-    let mut acc: BTreeMap<(String, String, String), Acc> = BTreeMap::new();
-    for e in records.iter().filter(|e| e.arm != "nopg" && !e.is_error()) {
-        let (Some(b), Some(a), Some(n), Some(r)) = (e.loss_before, e.loss_after, e.guided_steps, e.loss_rises) else { continue };
-        let c = acc.entry((e.suite.clone(), e.policy.clone(), format!("{}/{}", e.arm, e.taxonomy))).or_default();
-        c.before += b;
-        c.after += a;
-        c.episodes += 1;
-        c.steps += n;
-        c.rises += r;
-    }
-    let rows = acc
+    let rows = guided_cells(records)
         .into_iter()
-        .filter(|(_, c)| c.steps > 0)
-        .map(|((suite, policy, arm), c)| {
+        .map(|c| {
             let k = c.episodes as f64;
-            let (lo, hi) = wilson(c.rises, c.steps, Z95);
-            vec![suite, policy, arm, format!("{:.3}", c.before / k), format!("{:.3}", c.after / k), c.steps.to_string(),
-                 format!("{:.1} [{:.1}, {:.1}]", 100.0 * c.rises as f64 / c.steps as f64, 100.0 * lo, 100.0 * hi)]
+            let (lo, hi) = wilson(c.rises, c.updates, Z95);
+            vec![c.suite, c.policy, c.arm, format!("{:.3}", c.loss_before / k), format!("{:.3}", c.loss_after / k), c.updates.to_string(),
+                 format!("{:.1} [{:.1}, {:.1}]", 100.0 * c.rises as f64 / c.updates as f64, 100.0 * lo, 100.0 * hi)]
         })
         .collect();
     Table {
