@@ -21,7 +21,7 @@ fi
 #   - Before a first install, free disk is checked: a disk that fills mid-install (seen
 #     on a CI machine) leaves a broken env and fails every later step. Below the need the
 #     env is skipped, loudly, and the reason goes to .venv-policy.skipped for the tests.
-POLICY_NEED_GB=13
+POLICY_NEED_GB=${PRIGO_POLICY_NEED_GB:-13}  # overridable to test the refusal
 rm -f .venv-policy.skipped
 if [ "${PRIGO_POLICY_ENV:-1}" != 0 ]; then
     want=$(sha256sum requirements-policy.txt | cut -d' ' -f1)
