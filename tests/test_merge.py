@@ -30,6 +30,7 @@ def test_merged_halves_equal_the_run_of_both_states(serial_run, second_state, ch
     (packed / (RECORDS + ".gz")).write_bytes(gzip.compress((packed / RECORDS).read_bytes()))
     (packed / RECORDS).unlink()
     assert tables_main([str(packed), str(second_state), "--out", str(tmp_path / "merged")]) == 0
+    assert tables_main([str(packed)]) == 0 and (packed / "tables" / "success.png").exists()  # a shipped run re-renders
     merged = read_records(tmp_path / "merged" / RECORDS)
     assert sorted({r["init_state"] for r in merged}) == [0, 1] and len(merged) == 8
     assert main(run_args(tmp_path / "both", checkpoints, "--workers", "1", "--episodes", "2")) == 0

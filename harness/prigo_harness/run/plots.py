@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from pathlib import Path
-from typing import Any, Dict, List
+from typing import Any, Dict, List, Optional
 
 from .._core import wilson_interval
 from ..vocabulary import arm_label
@@ -80,8 +80,10 @@ def plot_timelines(records: List[Dict[str, Any]], path: Path, n: int = 4) -> boo
     return True
 
 
-def plot_all(run: Path) -> None:
-    records = read_records(run / RECORDS)
+def plot_all(run: Path, records_file: Optional[Path] = None) -> None:
+    """``run/tables/success.png`` and ``timeline.png`` from the run's records (or those
+    of ``records_file``)."""
+    records = read_records(records_file or run / RECORDS)
     out = run / "tables"
     out.mkdir(parents=True, exist_ok=True)
     plot_success(records, out / "success.png")

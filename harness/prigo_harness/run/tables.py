@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 from pathlib import Path
 from typing import List, Optional
 
@@ -17,13 +18,25 @@ from .records import RECORDS
 
 
 def write_tables(out: Path) -> str:
-    """Writes ``<out>/tables`` from ``<out>/records.jsonl``; returns the Markdown."""
-    md_text = _core.write_tables(str(out / RECORDS), str(out / "tables"))
+    """Writes ``<out>/tables`` from ``<out>/records.jsonl`` (or, where only that is
+    shipped, ``records.jsonl.gz``); returns the Markdown."""
+    records = out / RECORDS
+    if not records.exists() and (out / (RECORDS + ".gz")).exists():
+        from .merge import run_records_text
+
+        with tempfile.TemporaryDirectory() as tmp:  # the core reads a file
+            (Path(tmp) / RECORDS).write_text(run_records_text(out))
+            return _write(out, Path(tmp) / RECORDS)
+    return _write(out, records)
+
+
+def _write(out: Path, records: Path) -> str:
+    md_text = _core.write_tables(str(records), str(out / "tables"))
     try:
         from .plots import plot_all
     except ImportError:  # matplotlib is optional for the tables themselves
         return md_text
-    plot_all(out)
+    plot_all(out, records)
     return md_text
 
 
