@@ -66,6 +66,14 @@ fn chains_ablation_primitives_overhead() {
     assert!(pg[2].starts_with("85.0 ["), "{}", pg[2]);
     let mean: f64 = (0..40).map(|i| ((i + 1) % 6) as f64).sum::<f64>() / 40.0;
     assert!(pg[7].starts_with(&format!("{mean:.2} [")), "{}", pg[7]);
+    // Paired with the nopg twins (completed i % 6): +1 on 34 chains, -5 on 6 (i % 6 == 5).
+    assert!(pg[9].starts_with("0.10 [") && pg[9].ends_with("(n=40)"), "{}", pg[9]);
+    assert_eq!(pg[10], format!("34 / 6, {:.2e}", mcnemar_exact(6, 34)));
+    let nopg = c.rows.iter().find(|r| r[1] == "w/o PG").unwrap();
+    assert_eq!(nopg[9..], ["-", "-"]);
+    // A chains-only run has no Table 1 rows.
+    let chains_only: Vec<EpisodeRecord> = records().into_iter().filter(|r| r.suite == "chains").collect();
+    assert!(build_tables(&chains_only).iter().all(|t| t.name != "success"));
     // Table 6: dp's pg target on Goal and on the average, beside no-PG (10 of 20), then
     // the average's paired p per variant: no_hybrid 12 vs 10 (2 discordant pairs: p 0.5).
     let ab = &t[2];

@@ -178,7 +178,9 @@ fn success_table(records: &[EpisodeRecord]) -> Table {
     header.push("Average".into());
     let mut rows = Vec::new();
     let suites: Vec<Option<&str>> = SUITES.iter().map(|(s, _)| Some(*s)).chain([None]).collect();
-    for p in policies(records) {
+    // A chains-only or Meta-World-only run has no Table 1: no rows of dashes.
+    let in_suites = |p: &str| records.iter().any(|e| e.policy == p && SUITES.iter().any(|(s, _)| e.suite == *s));
+    for p in policies(records).into_iter().filter(|p| in_suites(p)) {
         let arms = arms(records);
         for arm in &arms {
             let mut row = vec![p.clone(), arm_name(arm).to_string()];
@@ -217,10 +219,25 @@ fn ci_cell(mean: f64, (lo, hi): (f64, f64), scale: f64, digits: usize) -> String
     format!("{:.d$} [{:.d$}, {:.d$}]", mean * scale, lo * scale, hi * scale, d = digits)
 }
 
+/// A guided arm's chains against their no-PG twins (same chain, seed and noise): the
+/// per-pair length differences.
+fn chain_pairs(records: &[EpisodeRecord], policy: &str, arm: &str, taxonomy: &str) -> Vec<f64> {
+    let lengths = |a: &str, t: &str| -> BTreeMap<_, f64> {
+        records
+            .iter()
+            .filter(|e| e.suite == CHAINS && e.policy == policy && e.arm == a && (a == "nopg" || e.taxonomy == t) && !e.is_error())
+            .filter_map(|e| e.completed.map(|c| (e.pair_key(), f64::from(c))))
+            .collect()
+    };
+    let base = lengths("nopg", "full");
+    lengths(arm, taxonomy).into_iter().filter_map(|(k, g)| base.get(&k).map(|b| g - b)).collect()
+}
+
 fn chains_table(records: &[EpisodeRecord]) -> Table {
     let mut header = vec!["policy".to_string(), "arm".to_string()];
     header.extend((1..=CHAIN_LENGTH).map(|k| format!("{k}/{CHAIN_LENGTH} (%)")));
-    header.extend(["Avg. Len.".to_string(), "n".to_string()]);
+    header.extend(["Avg. Len.".to_string(), "n".to_string(), "vs w/o PG: len. diff. [95% paired bootstrap]".to_string(),
+                   "longer / shorter, sign test p".to_string()]);
     let mut rows = Vec::new();
     for p in policies(records) {
         for arm in arms(records) {
@@ -238,12 +255,24 @@ fn chains_table(records: &[EpisodeRecord]) -> Table {
             let m = lens.iter().sum::<f64>() / lens.len() as f64;
             row.push(ci_cell(m, bootstrap_mean_ci(&lens, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED), 1.0, 2));
             row.push(if errors > 0 { format!("{} ({errors} err)", lens.len()) } else { lens.len().to_string() });
+            // Paired: the mean length difference to the unguided twin, and the exact sign
+            // test on the pairs whose lengths differ (ties carry no sign).
+            let diffs = if arm == "nopg" { Vec::new() } else { chain_pairs(records, &p, arm, "full") };
+            if diffs.is_empty() {
+                row.extend(["-".to_string(), "-".to_string()]);
+            } else {
+                let m = diffs.iter().sum::<f64>() / diffs.len() as f64;
+                row.push(format!("{} (n={})", ci_cell(m, bootstrap_mean_ci(&diffs, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED), 1.0, 2), diffs.len()));
+                let longer = diffs.iter().filter(|d| **d > 0.0).count() as u64;
+                let shorter = diffs.iter().filter(|d| **d < 0.0).count() as u64;
+                row.push(format!("{longer} / {shorter}, {}", p_value(mcnemar_exact(shorter, longer))));
+            }
             rows.push(row);
         }
     }
     Table {
         name: "chains".into(),
-        title: "Chains: tasks completed in a row, % [95% bootstrap interval], and average length".into(),
+        title: "Chains: tasks completed in a row, % [95% bootstrap interval], average length, and the paired comparison with the unguided twins".into(),
         header,
         rows,
     }
