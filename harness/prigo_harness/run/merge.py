@@ -28,7 +28,6 @@ Example:
 
 from __future__ import annotations
 
-import gzip
 import json
 from pathlib import Path
 from typing import Any, Dict, List, Sequence
@@ -36,22 +35,12 @@ from typing import Any, Dict, List, Sequence
 from .. import _core
 from ..errors import RecordsError
 from .config import without_later_defaults
-from .records import MANIFEST, RECORDS, read_records, write_json_atomic
+from .records import MANIFEST, RECORDS, read_records, run_records_text, write_json_atomic
 
 #: Config fields that may differ between merged runs: what a run covers, not how.
 COVERAGE_FIELDS = ("n_init_states", "first_init_state", "seeds")
 #: The record fields that make an episode's key (``rust/core/src/report/records.rs``).
 KEY_FIELDS = ("suite", "task", "init_state", "seed", "policy", "arm", "taxonomy", "chain")
-
-
-def run_records_text(run: Path) -> str:
-    """The records of a run folder as text: records.jsonl, else records.jsonl.gz."""
-    plain, packed = run / RECORDS, run / (RECORDS + ".gz")
-    if plain.exists():
-        return plain.read_text()
-    if packed.exists():
-        return gzip.decompress(packed.read_bytes()).decode()
-    raise RecordsError(f"{run}: neither {RECORDS} nor {RECORDS}.gz")
 
 
 def _manifest(run: Path) -> Dict[str, Any]:

@@ -23,6 +23,7 @@ Example:
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
 from pathlib import Path
@@ -55,6 +56,26 @@ def read_records(path: Path) -> List[Dict[str, Any]]:
         lines = _core.parse_records(path.read_text())
     except RecordsError as e:
         raise RecordsError(f"{path}: {e}") from None
+    return [json.loads(line) for line in lines]
+
+
+def run_records_text(run: Path) -> str:
+    """The records of a run folder as text: ``records.jsonl``, else its gzipped copy
+    ``records.jsonl.gz`` (how results/ ships large runs)."""
+    plain, packed = run / RECORDS, run / (RECORDS + ".gz")
+    if plain.exists():
+        return plain.read_text()
+    if packed.exists():
+        return gzip.decompress(packed.read_bytes()).decode()
+    raise RecordsError(f"{run}: neither {RECORDS} nor {RECORDS}.gz")
+
+
+def read_run_records(run: Path) -> List[Dict[str, Any]]:
+    """:func:`read_records` of a run folder, shipped plain or gzipped."""
+    try:
+        lines = _core.parse_records(run_records_text(run))
+    except RecordsError as e:
+        raise RecordsError(f"{run}: {e}") from None
     return [json.loads(line) for line in lines]
 
 

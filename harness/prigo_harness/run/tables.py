@@ -14,7 +14,7 @@ from typing import List, Optional
 
 from .. import _core
 from ..errors import PriGoError
-from .records import RECORDS
+from .records import RECORDS, run_records_text
 
 
 def write_tables(out: Path) -> str:
@@ -22,8 +22,6 @@ def write_tables(out: Path) -> str:
     shipped, ``records.jsonl.gz``); returns the Markdown."""
     records = out / RECORDS
     if not records.exists() and (out / (RECORDS + ".gz")).exists():
-        from .merge import run_records_text
-
         with tempfile.TemporaryDirectory() as tmp:  # the core reads a file
             (Path(tmp) / RECORDS).write_text(run_records_text(out))
             return _write(out, Path(tmp) / RECORDS)

@@ -68,7 +68,7 @@ def section(records: List[Dict[str, Any]], suite: str, run: str) -> List[str]:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    from ..run.records import read_records
+    from ..run.records import read_run_records
     from ..vocabulary import METAWORLD_SUITES
     from .expert_report import write_section
 
@@ -79,7 +79,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("results") / "metaworld.md")
     ap.add_argument("--note", default="", help="a line put under the heading (e.g. the run commands)")
     a = ap.parse_args(argv)
-    records = [r for run in a.runs for r in read_records(run / "records.jsonl")]
+    records = [r for run in a.runs for r in read_run_records(run)]
     lines = section(records, a.suite, ", ".join(str(r) for r in a.runs))
     if a.note:
         lines[2:2] = [a.note, ""]
