@@ -96,13 +96,19 @@ def test_bad_names_and_init_state_raise_config_error(goal_env):
 def test_shifted_variant_adds_distractor_noise_and_wider_placement():
     nominal = envs.gym_env.SuiteEnv("libero_goal", 5)
     shifted = envs.gym_env.SuiteEnv("libero_goal", 5, variant="shifted")
-    # The distractor (a ball) adds its pose to the object state.
+    # The distractor (a ball) has its own key: object_state keeps the nominal layout, so a
+    # policy trained on nominal scenes reads the same features (a run of the shifted
+    # variant once failed on every episode with a longer object_state).
     (ball,) = shifted.suite.shifted.distractors
-    added = [k for k in shifted.object_state_keys if k not in nominal.object_state_keys]
-    assert added == [f"{ball.name}_{k}" for k in ("pos_x", "pos_y", "pos_z", "quat_x", "quat_y", "quat_z", "quat_w")]
+    assert shifted.object_state_keys == nominal.object_state_keys
+    assert shifted.distractor_state_keys == [f"{ball.name}_{k}" for k in ("pos_x", "pos_y", "pos_z", "quat_x", "quat_y", "quat_z", "quat_w")]
+    assert "distractor_state" not in nominal.observation_space.spaces
     o1, _ = shifted.reset(seed=0, options={"init_state": 0})
     o2, _ = shifted.reset(seed=1, options={"init_state": 0})
+    assert o1["object_state"].shape == nominal.observation_space["object_state"].shape and o1["distractor_state"].shape == (7,)
+    assert shifted.observation_space.contains(o1)
     assert not np.allclose(o1["object_state"], o2["object_state"])  # observation noise
+    check_env(shifted)
     region = [o for o in nominal.task_spec.objects if o.name == "bowl"][0].region
     for i in range(5):
         x, y = shifted.init_state(i).poses["bowl"][:2]

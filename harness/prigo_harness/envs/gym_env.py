@@ -8,7 +8,9 @@ Observation (a :class:`gymnasium.spaces.Dict`, all float64):
 - ``robot0_joint_pos`` (7): arm joint angles (rad);
 - ``object_state`` (N): per free object position (3) and quaternion xyzw (4), then each
   fixture's joint value (drawer/slider m, knob rad, button m); the names are in
-  :attr:`SuiteEnv.object_state_keys`;
+  :attr:`SuiteEnv.object_state_keys`; the same layout in both variants;
+- ``distractor_state`` (7 per distractor) only in the ``shifted`` variant: its distractors'
+  position and quaternion (:attr:`SuiteEnv.distractor_state_keys`);
 - ``agentview_image`` (H x W x 3 uint8) only when ``render=True``.
 
 Action: 7-D, LIBERO's OSC_POSE delta (dx, dy, dz, droll, dpitch, dyaw) in [-1, 1]
@@ -113,10 +115,21 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
             for n, o in self.sim_env.mj_objects.items()
             if self.sim_env.kinds[n].free
         }
-        self.object_state_keys = self.sim_env.object_state_keys()
+        # A policy sees the task's objects in the layout it was trained on, in both variants:
+        # the distractors' poses go to their own key, not into the middle of object_state
+        # (the free objects come before the fixtures' joints there).
+        keys = self.sim_env.object_state_keys()
+        names = [o.name for o in self.suite.shifted.distractors] if shifted else []
+        mine = [any(k.startswith(f"{n}_pos_") or k.startswith(f"{n}_quat_") or k == f"{n}_joint" for n in names) for k in keys]
+        self._task_idx = np.array([i for i, d in enumerate(mine) if not d], dtype=np.int64)
+        self._distractor_idx = np.array([i for i, d in enumerate(mine) if d], dtype=np.int64)
+        self.object_state_keys = [keys[i] for i in self._task_idx]
+        self.distractor_state_keys = [keys[i] for i in self._distractor_idx]
         box = lambda n: spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float64)  # noqa: E731
         obs_spaces: dict[str, spaces.Space] = {k: box(n) for k, n in PROPRIO.items()}
         obs_spaces["object_state"] = box(len(self.object_state_keys))
+        if self.distractor_state_keys:
+            obs_spaces["distractor_state"] = box(len(self.distractor_state_keys))
         if render:
             size = self.sim_env.camera_heights[0]
             obs_spaces["agentview_image"] = spaces.Box(0, 255, shape=(size, size, 3), dtype=np.uint8)
@@ -221,7 +234,9 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
         state = self.sim_env.object_state()
         if self.obs_noise > 0:
             state = state + self.np_random.normal(0.0, self.obs_noise, size=state.shape)
-        obs["object_state"] = state
+        obs["object_state"] = state[self._task_idx]
+        if len(self._distractor_idx):
+            obs["distractor_state"] = state[self._distractor_idx]
         if self.render_mode is not None:
             # robosuite renders with OpenGL's origin at the bottom; flip to image convention.
             obs["agentview_image"] = np.ascontiguousarray(raw["agentview_image"][::-1])
