@@ -94,10 +94,13 @@ def test_a_bad_middle_line_names_the_line():
 
 
 def test_committed_records_load():
-    files = sorted(ROOT.glob("results/**/records.jsonl"))
-    assert files
+    import gzip
+
+    # Plain and gzipped (how results/ ships large runs); the Rust twin of this test reads plain files only.
+    files = sorted([*ROOT.glob("results/**/records.jsonl"), *ROOT.glob("results/**/records.jsonl.gz")])
+    assert any(f.suffix == ".gz" for f in files) and any(f.suffix == ".jsonl" for f in files)
     for f in files:
-        text = f.read_text()
+        text = gzip.decompress(f.read_bytes()).decode() if f.suffix == ".gz" else f.read_text()
         lines = [s for s in text.split("\n") if s.strip()]
         for s in lines:
             _core.check_record(s)
