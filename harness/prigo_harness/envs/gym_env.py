@@ -119,8 +119,8 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
         # the distractors' poses go to their own key, not into the middle of object_state
         # (the free objects come before the fixtures' joints there).
         keys = self.sim_env.object_state_keys()
-        names = [o.name for o in self.suite.shifted.distractors] if shifted else []
-        mine = [any(k.startswith(f"{n}_pos_") or k.startswith(f"{n}_quat_") or k == f"{n}_joint" for n in names) for k in keys]
+        names = {o.name for o in self.suite.shifted.distractors} if shifted else set()
+        mine = [owner in names for owner in self.sim_env.object_state_owners()]
         self._task_idx = np.array([i for i, d in enumerate(mine) if not d], dtype=np.int64)
         self._distractor_idx = np.array([i for i, d in enumerate(mine) if d], dtype=np.int64)
         self.object_state_keys = [keys[i] for i in self._task_idx]

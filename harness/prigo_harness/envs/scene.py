@@ -302,6 +302,10 @@ class SceneEnv(ManipulationEnv):
         parts += [np.array([self.joint(n)]) for n in self.joint_qpos]
         return np.concatenate(parts) if parts else np.zeros(0)
 
+    def object_state_owners(self) -> list[str]:
+        """The object each entry of :meth:`object_state` belongs to, in order."""
+        return [n for n in self.free_qpos for _ in range(7)] + list(self.joint_qpos)
+
     def object_state_keys(self) -> list[str]:
         """Names of the entries of :meth:`object_state`, in order."""
         keys: list[str] = []

@@ -32,10 +32,9 @@ import json
 from pathlib import Path
 from typing import Any, Dict, List, Sequence
 
-from .. import _core
 from ..errors import RecordsError
 from .config import without_later_defaults
-from .records import MANIFEST, RECORDS, read_records, run_records_text, write_json_atomic
+from .records import MANIFEST, RECORDS, parse_lines, read_records, run_records_text, write_json_atomic
 
 #: Config fields that may differ between merged runs: what a run covers, not how.
 COVERAGE_FIELDS = ("n_init_states", "first_init_state", "seeds")
@@ -96,12 +95,7 @@ def merge_runs(runs: Sequence[Path], out: Path) -> Dict[str, Any]:
     lines: List[str] = []
     seen: Dict[tuple, Path] = {}
     for run in runs:
-        text = run_records_text(Path(run))
-        try:
-            kept = _core.parse_records(text)
-        except RecordsError as e:
-            raise RecordsError(f"{run}: {e}") from None
-        for line in kept:
+        for line in parse_lines(run_records_text(Path(run)), Path(run)):
             rec = json.loads(line)
             key = tuple(json.dumps(rec.get(k)) for k in KEY_FIELDS)
             if key in seen:

@@ -45,6 +45,15 @@ def write_json_atomic(path: Path, data: Any) -> None:
     tmp.replace(path)
 
 
+def parse_lines(text: str, where: Path) -> List[str]:
+    """The kept lines of a records text (the core's :func:`parse_records`), its errors
+    naming ``where`` as well as the line."""
+    try:
+        return _core.parse_records(text)
+    except RecordsError as e:
+        raise RecordsError(f"{where}: {e}") from None
+
+
 def read_records(path: Path) -> List[Dict[str, Any]]:
     """The records of a file as the tables see them (the core's schema,
     ``rust/core/src/report/records.rs``): a torn last line is ignored, a later record of
@@ -52,11 +61,7 @@ def read_records(path: Path) -> List[Dict[str, Any]]:
     naming the line and the field."""
     if not path.exists():
         return []
-    try:
-        lines = _core.parse_records(path.read_text())
-    except RecordsError as e:
-        raise RecordsError(f"{path}: {e}") from None
-    return [json.loads(line) for line in lines]
+    return [json.loads(line) for line in parse_lines(path.read_text(), path)]
 
 
 def run_records_text(run: Path) -> str:
@@ -72,11 +77,7 @@ def run_records_text(run: Path) -> str:
 
 def read_run_records(run: Path) -> List[Dict[str, Any]]:
     """:func:`read_records` of a run folder, shipped plain or gzipped."""
-    try:
-        lines = _core.parse_records(run_records_text(run))
-    except RecordsError as e:
-        raise RecordsError(f"{run}: {e}") from None
-    return [json.loads(line) for line in lines]
+    return [json.loads(line) for line in parse_lines(run_records_text(run), run)]
 
 
 def open_records(path: Path) -> None:

@@ -202,10 +202,15 @@ fn success_table(records: &[EpisodeRecord]) -> Table {
     }
 }
 
+/// The chain records of (policy, arm, taxonomy); nopg has one taxonomy-free arm.
+fn chains_of<'a>(records: &'a [EpisodeRecord], policy: &'a str, arm: &'a str, taxonomy: &'a str) -> impl Iterator<Item = &'a EpisodeRecord> {
+    records.iter().filter(move |e| e.suite == CHAINS && e.policy == policy && e.arm == arm && (arm == "nopg" || e.taxonomy == taxonomy))
+}
+
 fn chain_lengths(records: &[EpisodeRecord], policy: &str, arm: &str, taxonomy: &str) -> (Vec<f64>, u64) {
     let mut v = Vec::new();
     let mut errors = 0;
-    for e in records.iter().filter(|e| e.suite == CHAINS && e.policy == policy && e.arm == arm && (arm == "nopg" || e.taxonomy == taxonomy)) {
+    for e in chains_of(records, policy, arm, taxonomy) {
         match (e.is_error(), e.completed) {
             (true, _) => errors += 1,
             (false, Some(c)) => v.push(c as f64),
@@ -223,9 +228,8 @@ fn ci_cell(mean: f64, (lo, hi): (f64, f64), scale: f64, digits: usize) -> String
 /// per-pair length differences.
 fn chain_pairs(records: &[EpisodeRecord], policy: &str, arm: &str, taxonomy: &str) -> Vec<f64> {
     let lengths = |a: &str, t: &str| -> BTreeMap<_, f64> {
-        records
-            .iter()
-            .filter(|e| e.suite == CHAINS && e.policy == policy && e.arm == a && (a == "nopg" || e.taxonomy == t) && !e.is_error())
+        chains_of(records, policy, a, t)
+            .filter(|e| !e.is_error())
             .filter_map(|e| e.completed.map(|c| (e.pair_key(), f64::from(c))))
             .collect()
     };
@@ -305,21 +309,14 @@ fn ablation_table(records: &[EpisodeRecord]) -> Table {
                 let ps = variants.iter().map(|(t, _)| paired_p(records, None, &p, target, t).cell());
                 rows.push([p.clone(), target.to_string(), "Average: McNemar p vs w/o PG (pairs: won / lost)".to_string(), String::new()].into_iter().chain(ps).collect());
             }
-            let lens: Vec<String> = variants
-                .iter()
-                .map(|(t, _)| {
-                    let (v, _) = chain_lengths(records, &p, target, t);
-                    if v.is_empty() {
-                        "-".into()
-                    } else {
-                        format!("{:.2}", v.iter().sum::<f64>() / v.len() as f64)
-                    }
-                })
-                .collect();
+            // The average chain length of an arm, or "-" without chains.
+            let avg_len = |arm: &str, t: &str| {
+                let (v, _) = chain_lengths(records, &p, arm, t);
+                if v.is_empty() { "-".to_string() } else { format!("{:.2}", v.iter().sum::<f64>() / v.len() as f64) }
+            };
+            let lens: Vec<String> = variants.iter().map(|(t, _)| avg_len(target, t)).collect();
             if lens.iter().filter(|l| *l != "-").count() > 1 {
-                let (base, _) = chain_lengths(records, &p, "nopg", "full");
-                let base = if base.is_empty() { "-".into() } else { format!("{:.2}", base.iter().sum::<f64>() / base.len() as f64) };
-                rows.push([p.clone(), target.to_string(), "Chains (avg. len.)".to_string(), base].into_iter().chain(lens).collect());
+                rows.push([p.clone(), target.to_string(), "Chains (avg. len.)".to_string(), avg_len("nopg", "full")].into_iter().chain(lens).collect());
             }
         }
     }
