@@ -185,3 +185,44 @@ def test_a_worker_builds_each_policys_own_guidance(tmp_path):
     w = Worker(cfg, None)
     assert w.guidance("fp", SUITE, "full").eta == 3.0
     assert w.guidance("dp", SUITE, "full").eta == cfg.guidance.eta
+
+
+def test_ddpm_is_its_own_kind_and_update_profile_keeps_the_others(checkpoints, tmp_path):
+    import shutil
+
+    import numpy as np
+    from conftest import OBS_DIM, TINY_POLICY
+
+    from prigo_harness import _core
+
+    ckpt = tmp_path / "ckpt"
+    shutil.copytree(checkpoints, ckpt)
+    rng = np.random.default_rng(1)  # a tiny DP beside the fixture's FP and PANet
+    _core.train_policy(rng.normal(size=(40, OBS_DIM)), np.clip(rng.normal(size=(40, 7)), -1, 1), [20, 40],
+                       ["open the top drawer of the cabinet", "press the button"], kind="diffusion",
+                       out=str(ckpt / SUITE / "dp"), config=TINY_POLICY, steps=3, batch_size=8)
+    checkpoints = ckpt
+    shipped = tmp_path / "shipped.toml"
+    write_guidance_profile(shipped, {"fp": {"eta": 0.7}, "dp": {"eta": 0.3}}, ["the earlier calibration"])
+    out = tmp_path / "ddpm"
+    args = calibrate_args(out, checkpoints, "--dp-sampler", "ddpm", "--update-profile", str(shipped))
+    args[args.index("--policies") + 1] = "dp"
+    assert main(args) == 0
+    own = read_guidance_profile(str(out / "profile.toml"))
+    assert set(own) == {"dp_ddpm"}
+    parts = [p for p in (out / "parts").iterdir() if not p.name.startswith("nopg")]
+    man = json.loads((parts[0] / "manifest.json").read_text())
+    assert man["config"]["dp_sampler"] == "ddpm"  # the parts sampled by DDPM
+    merged = read_guidance_profile(str(shipped))
+    assert merged["fp"] == {"eta": 0.7} and merged["dp"] == {"eta": 0.3} and merged["dp_ddpm"] == own["dp_ddpm"]
+    text = shipped.read_text()
+    assert text.startswith("# the earlier calibration\n") and "--dp-sampler ddpm" in text
+    # `run` picks each kind's table: DDPM -> dp_ddpm, DDIM -> dp.
+    def eta(sampler, profile=shipped):
+        cfg = load("quick", suites=(SUITE,), policies=("dp",), arms=("nopg", "pg"), dp_sampler=sampler, guidance_profile=str(profile))
+        return cfg.guidance_for("dp").eta
+    assert eta("ddpm") == own["dp_ddpm"]["eta"] and eta("ddim") == 0.3
+    # A profile without a dp_ddpm table: DDPM falls back to dp's settings.
+    only_dp = tmp_path / "only_dp.toml"
+    write_guidance_profile(only_dp, {"dp": {"eta": 0.3}})
+    assert eta("ddpm", only_dp) == 0.3

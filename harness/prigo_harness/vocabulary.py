@@ -64,6 +64,10 @@ STEPPINGS = ("native", "robosuite")
 #: training schedule; 10x the network calls).
 DP_SAMPLERS = ("ddim", "ddpm")
 DEFAULT_DP_SAMPLER = "ddim"
+#: The policy kinds a guidance profile has a ``[guidance.KIND]`` table for: a reference
+#: policy's name, except that the DP sampled by DDPM-100 is its own kind (ten times the
+#: guided updates of DDIM-10 per chunk, so its own step bound).
+GUIDANCE_KINDS = ("dp", "dp_ddpm", "fp")
 ENV_STEPPINGS = ("auto", *STEPPINGS)
 DEFAULT_STEPPING = "native"
 
@@ -91,6 +95,16 @@ DEFAULT_THRESHOLDS = Thresholds(trans=0.1, rot=0.15, grip=0.5)
 def arm_label(arm: str, taxonomy: str) -> str:
     """The label of an arm in tables and progress bars: ``nopg`` or ``pg/<taxonomy>``."""
     return arm if arm == "nopg" else f"{arm}/{taxonomy}"
+
+
+def guidance_kind(policy: str, dp_sampler: str = DEFAULT_DP_SAMPLER) -> str:
+    """The guidance-profile table of ``policy``: ``dp_ddpm`` for the reference DP sampled
+    by DDPM, else the policy's own name (served policies included).
+
+    >>> guidance_kind("dp", "ddpm"), guidance_kind("dp"), guidance_kind("fp", "ddpm")
+    ('dp_ddpm', 'dp', 'fp')
+    """
+    return "dp_ddpm" if policy == "dp" and dp_sampler == "ddpm" else policy
 
 
 def check_names(what: str, values: Sequence[str], valid: Sequence[str]) -> tuple[str, ...]:

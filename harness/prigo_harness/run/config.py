@@ -39,7 +39,7 @@ from ..errors import ConfigError, PriGoError
 from .guidance_profile import read_guidance_profile
 from ..vocabulary import (
     ABLATION_TAXONOMIES, ARMS, CHAIN_SUITE, DEFAULT_DP_SAMPLER, DEFAULT_VARIANT, VARIANTS, METAWORLD_SUITES, DP_SAMPLERS, DEFAULT_ARMS, DEFAULT_STEPPING, GUIDED_ARMS, DEFAULT_THRESHOLDS, EXECUTORS, POLICIES, STEPPINGS,
-    ALL_SUITES, SUITES, Thresholds, check_names,
+    ALL_SUITES, GUIDANCE_KINDS, SUITES, Thresholds, check_names, guidance_kind,
 )
 
 #: The core's guidance defaults, the only ones (the binding's signature equals them).
@@ -337,8 +337,9 @@ def load(profile: str = "quick", guidance: Optional[Mapping[str, Any]] = None, g
     ignored) and single ``guidance`` settings on top of the profile's, validated.
     ``guidance_profile`` (a TOML file, :func:`read_guidance_profile`; default: the one
     ``profiles.toml`` names, relative to ``suites/``) gives policies of the run their own
-    settings: the profile's guidance, then the file's table of that policy, then
-    ``guidance`` (the command line's, which wins everywhere)."""
+    settings: the profile's guidance, then the file's table of that policy's kind
+    (:func:`~prigo_harness.vocabulary.guidance_kind`: ``dp_ddpm`` for DP with
+    ``dp_sampler="ddpm"``), then ``guidance`` (the command line's, which wins everywhere)."""
     raw = load_profiles()
     profiles = raw.get("profiles", {})
     if profile not in profiles:
@@ -362,12 +363,16 @@ def load(profile: str = "quick", guidance: Optional[Mapping[str, Any]] = None, g
         values["servers"] = (*coerce(Tuple[str, ...], values.get("servers", ()), "servers"), *(e for e in entries if "=" in e))
     values["guidance"] = build(GuidanceSettings, g, "guidance.")
     policies = coerce(Tuple[str, ...], values.get("policies", POLICIES), "policies")
-    unknown = sorted(set(per_policy) - set(policies) - set(POLICIES))
+    unknown = sorted(set(per_policy) - set(policies) - set(GUIDANCE_KINDS))
     if unknown:
         raise ConfigError(f"guidance profile {guidance_profile}: unknown policies {unknown}; this run's: {', '.join(policies)}")
+    # Each policy's table is its kind's (dp sampled by DDPM: dp_ddpm); a DDPM run whose
+    # profile has no dp_ddpm table falls back to dp's, the closest calibrated settings.
+    sampler = coerce(str, values.get("dp_sampler", DEFAULT_DP_SAMPLER), "dp_sampler")
+    tables = {p: per_policy.get(guidance_kind(p, sampler), per_policy.get(p)) for p in policies}
     values["policy_guidance"] = tuple(
-        PolicyGuidance(p, build(GuidanceSettings, {**base, **per_policy[p], **(guidance or {})}, f"guidance.{p}."))
-        for p in policies if p in per_policy
+        PolicyGuidance(p, build(GuidanceSettings, {**base, **t, **(guidance or {})}, f"guidance.{guidance_kind(p, sampler)}."))
+        for p, t in tables.items() if t is not None
     )
     return build(RunConfig, values, "")
 

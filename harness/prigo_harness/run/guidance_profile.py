@@ -67,4 +67,17 @@ def write_guidance_profile(path: Path, settings: Mapping[str, Mapping[str, Any]]
     os.replace(tmp, path)
 
 
-__all__ = ["read_guidance_profile", "write_guidance_profile", "toml_value"]
+def update_guidance_profile(path: Path, settings: Mapping[str, Mapping[str, Any]], comments: Iterable[str] = ()) -> None:
+    """Replaces (or adds) ``settings``' tables in the profile at ``path`` (made if
+    missing), keeping its other tables and its ``#`` lines, then ``comments``: one file
+    holds the calibrations of several policy kinds (``calibrate --update-profile``)."""
+    path = Path(path)
+    old: Dict[str, Dict[str, Any]] = {}
+    kept: list = []
+    if path.exists():
+        old = read_guidance_profile(str(path))
+        kept = [line[1:].strip() for line in path.read_text().splitlines() if line.startswith("#")]
+    write_guidance_profile(path, {**old, **settings}, [*kept, *comments])
+
+
+__all__ = ["read_guidance_profile", "write_guidance_profile", "update_guidance_profile", "toml_value"]

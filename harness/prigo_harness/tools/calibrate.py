@@ -20,6 +20,12 @@ rung and first halving fit in the time left, re-sized after each setting of the 
 rung (n only grows); later rungs run while the budget lasts, and a rung stops before a
 run whose projected time would overrun it.
 
+``--dp-sampler ddpm`` calibrates the reference DP sampled by DDPM-100 as its own policy
+kind (ten times DDIM-10's guided updates per chunk): its choice is the profile's
+``[guidance.dp_ddpm]`` table, which ``run --dp-sampler ddpm`` reads. ``--update-profile
+FILE`` also writes the chosen tables into FILE, keeping its other kinds' tables, so one
+profile holds every kind's calibration.
+
 Choice rule (per policy, written in the report): among the settings that reached the
 last rung, the largest mean paired gain of the ``--choose-by`` arm (pg by default: the
 PANet target) over all their calibration pairs; ties go to the smaller eta, then to the
@@ -46,6 +52,7 @@ from ..envs.spec import load_suite
 from ..errors import ConfigError, PriGoError
 from ..run.arguments import guidance_settings
 from ..run.config import GuidanceSettings, RunConfig, Runtime, build, coerce, load
+from ..run.guidance_profile import read_guidance_profile
 from ..run.executors.pool import WorkerPool
 from ..run.records import RECORDS, read_records, write_json_atomic
 from ..run.runner import LOG, open_run, pending, record_episodes
@@ -168,9 +175,10 @@ class Calibration:
     """One calibration: its parts' configs, the halving, the choice and the report."""
 
     def __init__(self, base: RunConfig, rt: Runtime, settings: List[Setting], arms: Tuple[str, ...], choose_by: str,
-                 first: int, n_states: int, out: Path, budget_min: Optional[float]) -> None:
+                 first: int, n_states: int, out: Path, budget_min: Optional[float], update_profile: Optional[Path] = None) -> None:
         self.base, self.rt, self.settings, self.arms, self.choose_by = base, rt, settings, arms, choose_by
         self.first, self.n_states, self.out = first, n_states, out
+        self.update_profile = update_profile
         self.budget_min = budget_min
         self.clock = Clock(None if budget_min is None else 60.0 * budget_min)
         self.rungs = ladder(n_states)
@@ -342,6 +350,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--init-states", type=int, help="calibration init states per task (default: all the suite's, 10)")
     p.add_argument("--budget-min", type=float, help="minutes this sitting may take (successive halving sized to fit)")
     p.add_argument("--step-budget", help="override every suite's step budget (smoke runs)")
+    p.add_argument("--dp-sampler", dest="dp_sampler", help="the reference DP's sampler: ddim (default) or ddpm; a DDPM "
+                   "calibration writes the dp_ddpm table, which `run --dp-sampler ddpm` uses")
+    p.add_argument("--update-profile", dest="update_profile", metavar="FILE", help="also write the chosen tables into this "
+                   "guidance profile (made if missing), keeping its other policies' tables")
     p.add_argument("--seed", default="0", help="run seed")
     p.add_argument("--workers", default="2", help="worker processes")
     p.add_argument("--checkpoints", help="checkpoint folder (default: the shipped ones)")
@@ -379,7 +391,7 @@ def setup(argv: Optional[List[str]]) -> Tuple[Calibration, str]:
     if (out / "parts").exists() and not a.resume:
         raise ConfigError(f"{out} already holds a calibration; pass --resume to continue it or choose another --out")
     base = load(a.profile, guidance=guidance_settings(a.guidance), suites=a.suites, tasks=a.tasks, policies=a.policies,
-                step_budget=a.step_budget, seeds=[a.seed], arms="nopg")
+                step_budget=a.step_budget, seeds=[a.seed], arms="nopg", dp_sampler=a.dp_sampler)
     if CHAIN_SUITE in base.suites:
         raise ConfigError("calibrate runs task suites; chains have no init states to hold out")
     arms = coerce(Tuple[str, ...], a.arms, "arms")
@@ -398,7 +410,10 @@ def setup(argv: Optional[List[str]]) -> Tuple[Calibration, str]:
     grid = parse_grid(a.grid) if a.grid else default_grid()
     settings = expand(grid, base.guidance)
     rt = build(Runtime, {"workers": a.workers, **({"checkpoints": a.checkpoints} if a.checkpoints else {})}, "")
-    cal = Calibration(base, rt, settings, arms, choose_by, first, n_states, out, a.budget_min)
+    update = Path(a.update_profile) if a.update_profile else None
+    if update is not None and update.exists():
+        read_guidance_profile(str(update))  # a bad file is refused before anything runs
+    cal = Calibration(base, rt, settings, arms, choose_by, first, n_states, out, a.budget_min, update)
     cal.check()  # every part's config (init-state range included) is valid
     out.mkdir(parents=True, exist_ok=True)
     console.set_log_file(out / LOG, verbose=False)

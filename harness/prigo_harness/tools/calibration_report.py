@@ -27,7 +27,8 @@ import numpy as np
 
 from .._core import mcnemar_exact, wilson_interval
 from ..report.paired import paired_cells
-from ..run.guidance_profile import write_guidance_profile
+from ..run.guidance_profile import update_guidance_profile, write_guidance_profile
+from ..vocabulary import guidance_kind
 from ..run.records import write_json_atomic
 
 Record = Dict[str, Any]
@@ -194,7 +195,7 @@ def write_calibration(cal: Any, command: str, wall_s: float) -> Path:
     ``calibration.md`` / ``.json``, gain-vs-eta plots and ``profile.toml`` (its path)."""
     rows, lines = [], []
     for p in cal.base.policies:
-        lines += ["", f"## {p}", "", HEADER, "|" + "---|" * (HEADER.count("|") - 1)]
+        lines += ["", f"## {guidance_kind(p, cal.base.dp_sampler)}", "", HEADER, "|" + "---|" * (HEADER.count("|") - 1)]
         ran = sorted((s for s in cal.settings if (p, s.slug) in cal.reached), key=lambda s: (-cal.reached[(p, s.slug)], cal.rank_key(p, s)))
         for s in ran:
             row = {"policy": p, "setting": s.slug, "values": s.values, "guidance": dataclasses.asdict(s.guidance),
@@ -204,11 +205,15 @@ def write_calibration(cal: Any, command: str, wall_s: float) -> Path:
                 row["arms"][a] = summary.as_dict()
                 lines.append(table_row(row["rung"], f"`{s.slug}` {s.label}", summary))
             rows.append(row)
-    chosen = {p: cal.chosen(p) for p in cal.base.policies}
+    # The profile's tables are the policy kinds' (dp sampled by DDPM: dp_ddpm).
+    chosen = {guidance_kind(p, cal.base.dp_sampler): cal.chosen(p) for p in cal.base.policies}
     profile = cal.out / "profile.toml"
-    write_guidance_profile(profile, {p: dataclasses.asdict(s.guidance) for p, s in chosen.items() if s is not None},
-                           [f"Guidance profile written by: {command}", f"Rule: {cal.rule()}",
-                            *(f"{p}: {s.slug} {s.label}" for p, s in chosen.items() if s is not None)])
+    tables = {k: dataclasses.asdict(s.guidance) for k, s in chosen.items() if s is not None}
+    comments = [f"Guidance profile written by: {command}", f"Rule: {cal.rule()}",
+                *(f"{k}: {s.slug} {s.label}" for k, s in chosen.items() if s is not None)]
+    write_guidance_profile(profile, tables, comments)
+    if cal.update_profile is not None:
+        update_guidance_profile(cal.update_profile, tables, comments)
     every = cal.nopg + [r for recs in cal.guided.values() for r in recs]
     episodes, episode_s = len(every), sum(float(r.get("wall_s", 0.0)) for r in every)
     plots = [p for p in cal.base.policies if plot_gain_vs_eta(rows, p, cal.out / f"gain_vs_eta_{p}.png")]
@@ -220,7 +225,8 @@ def write_calibration(cal: Any, command: str, wall_s: float) -> Path:
         f"{episodes} episodes ({episode_s / 60:.1f} episode-minutes: the sum of the records' wall_s), this sitting "
         f"{wall_s / 60:.1f} min wall with {cal.rt.workers} worker(s).", "",
         f"Rule: {cal.rule()}.", "" if cal.stopped is None else f"\nStopped early: {cal.stopped}.\n",
-        "Chosen (written to `profile.toml`, for `run --guidance-profile`):", "",
+        "Chosen (written to `profile.toml`, for `run --guidance-profile`" + (
+            "" if cal.update_profile is None else f", and into `{cal.update_profile}`") + "):", "",
         *(f"- **{p}**: " + (f"`{s.slug}` {s.label}" if s else "none (no setting ran)") for p, s in chosen.items()), "",
         "Columns: gain = mean paired difference of success to the nopg twins (McNemar p from the won / lost "
         "pairs); loss = the guidance loss at the clean estimate, mean per guided update, before -> after; rises / "
