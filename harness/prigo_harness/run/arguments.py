@@ -23,7 +23,7 @@ from .config import RunConfig, Runtime, build, load
 
 USAGE = """python -m prigo_harness run [--profile quick|full|nightly] [--suites ...] [--policies dp,fp]
     [--arms nopg,pg,oracle] [--ablation] [--episodes N | --init-states N --chains N] [--workers N]
-    [--out DIR] [--resume] [--seed S] [--guidance KEY=VALUE ...] [--guidance-profile FILE]
+    [--out DIR] [--resume] [--reuse RUN ...] [--seed S] [--guidance KEY=VALUE ...] [--guidance-profile FILE]
     [--executor serial|process|ray] [--video N]"""
 
 
@@ -60,6 +60,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoints", help="checkpoint folder (default: the shipped ones)")
     p.add_argument("--out", help="run folder (default runs/<profile>-<time>; nightly: results/nightly/<date>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--reuse", action="append", metavar="RUN", default=[],
+                   help="take the episodes this run folder recorded under what reaches their arm (run/reuse.py) "
+                        "instead of running them again (repeatable; the first folder holding a key gives it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--video", help="after the run, render the first N pairs of each cell as side-by-side videos (default 0)")
     p.add_argument("--warn-loss-rises", dest="warn_loss_rises",
@@ -79,7 +82,7 @@ def guidance_settings(pairs: Optional[List[str]]) -> Dict[str, str]:
 
 
 def parse(argv: Optional[List[str]]) -> Tuple[RunConfig, Runtime, argparse.Namespace]:
-    """(config, runtime, the remaining options: out, resume, no_progress, verbose)."""
+    """(config, runtime, the remaining options: out, resume, reuse, no_progress, verbose)."""
     a = parser().parse_args(argv)
     chains = a.n_chains if a.n_chains is not None else a.episodes
     overrides: Dict[str, Any] = {

@@ -42,12 +42,13 @@ COVERAGE_FIELDS = ("n_init_states", "first_init_state", "seeds")
 KEY_FIELDS = ("suite", "task", "init_state", "seed", "policy", "arm", "taxonomy", "chain")
 
 
-def _manifest(run: Path) -> Dict[str, Any]:
+def read_manifest(run: Path) -> Dict[str, Any]:
+    """A run folder's manifest; a folder without one, or a bad one, is a RecordsError."""
     path = run / MANIFEST
     try:
         return json.loads(path.read_text())
     except FileNotFoundError:
-        raise RecordsError(f"{run}: no {MANIFEST}; only run folders merge") from None
+        raise RecordsError(f"{run}: no {MANIFEST}; not a run folder") from None
     except json.JSONDecodeError as e:
         raise RecordsError(f"{path}: not JSON ({e})") from None
 
@@ -86,7 +87,7 @@ def merge_runs(runs: Sequence[Path], out: Path) -> Dict[str, Any]:
         raise RecordsError(f"{out}: the merged folder must not be one of the runs")
     if (out / RECORDS).exists():
         raise RecordsError(f"{out} already holds records; refusing to overwrite a run")
-    mans = [_manifest(Path(r)) for r in runs]
+    mans = [read_manifest(Path(r)) for r in runs]
     shared = _experiment(mans[0])
     for run, man in zip(runs[1:], mans[1:]):
         other = _experiment(man)

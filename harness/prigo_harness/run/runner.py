@@ -5,7 +5,8 @@ The config is built and validated once (:mod:`prigo_harness.run.arguments`,
 manifest (config, its hash, package versions, the protocol) is written before any
 episode runs; each finished episode is appended to ``records.jsonl`` (validated
 against the core's record schema, flushed, fsynced). ``--resume`` skips the episodes
-already recorded; a folder holding another config's run is refused. Tables (CSV,
+already recorded; a folder holding another config's run is refused. ``--reuse RUN`` takes
+the episodes another run recorded under what reaches their arm (:mod:`.reuse`). Tables (CSV,
 Markdown, JSON, by the Rust core) and plots go to ``<out>/tables``. Bad input exits
 with code 2 and changes nothing.
 
@@ -22,7 +23,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from .. import _core, console
 from ..envs.spec import load_suite
@@ -146,11 +147,17 @@ def main(argv: Optional[List[str]] = None) -> int:
         local.close()
 
 
-def open_run(cfg: RunConfig, rt: Runtime, out: Path, resume: bool) -> Tuple[Dict[str, Any], Any, List[Dict[str, Any]]]:
+def open_run(cfg: RunConfig, rt: Runtime, out: Path, resume: bool, reuse: Sequence[Path] = ()
+             ) -> Tuple[Dict[str, Any], Any, List[Dict[str, Any]]]:
     """(manifest, Ray session or None, records already there) of the run of ``cfg`` in
-    ``out``, after every check (PriGoError before anything is written on bad input)."""
+    ``out``, after every check, the ``--reuse`` folders' included (PriGoError before
+    anything is written on bad input)."""
     checkpoints = preflight(cfg, rt.checkpoints)
     man = manifest(cfg, rt, checkpoints)
+    if reuse:
+        from .reuse import check_reusable
+
+        check_reusable(man, reuse)
     # Ray is connected and its workers built before the run folder is touched.
     session = connect(rt, cfg)
     try:
@@ -168,18 +175,45 @@ def pending(cfg: RunConfig, done: List[Dict[str, Any]]) -> Tuple[List[EpisodeKey
     return [k for k in episode_keys(cfg) if k not in have], len(have)
 
 
+def take_reused(cfg: RunConfig, man: Dict[str, Any], out: Path, runs: List[Path], todo: List[EpisodeKey],
+                n_have: int) -> Tuple[List[EpisodeKey], int]:
+    """Appends the records of ``todo``'s keys that ``runs`` hold under what reaches their
+    arm (:mod:`prigo_harness.run.reuse`) and notes them in the manifest's
+    ``reused_from``; returns what is left to run and how many are recorded now."""
+    from .reuse import reusable
+
+    lines, summary = reusable(cfg, man, runs, todo)
+    if lines:
+        writer = RecordsWriter(out / RECORDS)
+        try:
+            for line in lines:
+                writer.write(json.loads(line))
+        finally:
+            writer.close()
+        path = out / MANIFEST
+        written = json.loads(path.read_text())
+        written["reused_from"] = written.get("reused_from", []) + [s for s in summary if s["episodes"]]
+        write_json_atomic(path, written)
+    got = {EpisodeKey.of(json.loads(line)) for line in lines}
+    for s in summary:
+        print(f"reuse: {s['episodes']} episode(s) from {s['run']}", file=sys.stderr)
+    return [k for k in todo if k not in got], n_have + len(got)
+
+
 def _main(argv: Optional[List[str]], local: Any) -> int:
     session = None
     try:
         cfg, rt, opts = parse(argv)
         cfg = local.start(cfg)
         out = Path(opts.out) if opts.out else default_out(cfg)
-        man, session, done = open_run(cfg, rt, out, opts.resume)
+        man, session, done = open_run(cfg, rt, out, opts.resume, [Path(r) for r in opts.reuse])
     except PriGoError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     console.set_log_file(out / LOG, verbose=opts.verbose)
     todo, n_have = pending(cfg, done)
+    if opts.reuse:
+        todo, n_have = take_reused(cfg, man, out, [Path(r) for r in opts.reuse], todo, n_have)
     print(header(cfg, rt, man["config_hash"], len(todo), n_have, out), file=sys.stderr)
     if opts.verbose:
         print(json.dumps({"config": man["config"], "runtime": man["runtime"]}, indent=2), file=sys.stderr)

@@ -1,0 +1,75 @@
+"""`run --reuse RUN`: episodes another run recorded under what reaches their arm are taken,
+not rerun, and the run's records equal a fresh run's; nothing else is taken, and a folder
+that cannot stand in exits 2 before anything is written."""
+
+import json
+
+from conftest import measured, run_args
+
+from prigo_harness.run.records import RECORDS, read_records
+from prigo_harness.run.reuse import arm_fingerprint
+from prigo_harness.run.runner import main
+
+
+def by_arm(records):
+    out = {}
+    for r in records:
+        out.setdefault(r["arm"], []).append(r)
+    return out
+
+
+def test_added_arms_reuse_the_recorded_ones_and_equal_a_fresh_run(serial_run, checkpoints, tmp_path, capsys):
+    # serial_run: fp, arms nopg + pg, 2 tasks x init state 0. Add the oracle arm.
+    args = lambda out, *x: run_args(out, checkpoints, "--workers", "1", "--arms", "nopg,pg,oracle", *x)  # noqa: E731
+    assert main(args(tmp_path / "reused", "--reuse", str(serial_run))) == 0
+    assert "reuse: 4 episode(s) from" in capsys.readouterr().err
+    assert main(args(tmp_path / "fresh")) == 0
+    reused, fresh = read_records(tmp_path / "reused" / RECORDS), read_records(tmp_path / "fresh" / RECORDS)
+    assert len(reused) == 6 and measured(reused) == measured(fresh)
+    # The reused records are the other run's own, timings included; the manifest says so.
+    old = {json.dumps(r, sort_keys=True) for r in read_records(serial_run / RECORDS)}
+    assert sum(json.dumps(r, sort_keys=True) in old for r in reused) == 4
+    man = json.loads((tmp_path / "reused" / "manifest.json").read_text())
+    assert [(e["run"], e["episodes"]) for e in man["reused_from"]] == [(str(serial_run), 4)]
+    assert man["config_hash"] == json.loads((tmp_path / "fresh" / "manifest.json").read_text())["config_hash"]
+    # A resume with --reuse again takes nothing more and runs nothing.
+    assert main(args(tmp_path / "reused", "--reuse", str(serial_run), "--resume")) == 0
+    assert len(read_records(tmp_path / "reused" / RECORDS)) == 6
+
+
+def test_other_guidance_reuses_only_the_unguided_arm(serial_run, checkpoints, tmp_path, capsys):
+    out = tmp_path / "eta"
+    assert main(run_args(out, checkpoints, "--workers", "1", "--guidance", "eta=3.0", "--guidance", "step_rule=raw",
+                         "--reuse", str(serial_run))) == 0
+    assert "reuse: 2 episode(s)" in capsys.readouterr().err
+    mine, theirs = by_arm(read_records(out / RECORDS)), by_arm(read_records(serial_run / RECORDS))
+    assert measured(mine["nopg"]) == measured(theirs["nopg"])
+    assert measured(mine["pg"]) != measured(theirs["pg"])  # rerun under the new settings
+
+
+def test_a_folder_that_cannot_stand_in_exits_2_and_writes_nothing(serial_run, checkpoints, tmp_path, capsys):
+    for bad, message in [(tmp_path / "nothing", "no manifest.json"), (serial_run, "checkpoint folder differs")]:
+        out = tmp_path / "out"
+        extra = ["--checkpoints", str(tmp_path / "elsewhere")] if bad == serial_run else []
+        if extra:
+            import shutil
+
+            shutil.copytree(checkpoints, tmp_path / "elsewhere", dirs_exist_ok=True)
+        args = run_args(out, checkpoints, "--workers", "1", "--reuse", str(bad))
+        if extra:
+            args[args.index("--checkpoints") + 1] = extra[1]
+        assert main(args) == 2
+        assert message in capsys.readouterr().err and not out.exists()
+
+
+def test_fingerprints_ignore_coverage_and_what_an_arm_never_reads():
+    base = {"suites": ["libero_goal"], "arms": ["nopg", "pg"], "guidance": {"eta": 2.0}, "oracle_flip": 0.0, "variant": "shifted"}
+    wider = {**base, "suites": ["libero_goal", "libero_object"], "arms": ["nopg", "pg", "oracle"], "ablation": True}
+    assert all(arm_fingerprint(base, "fp", a) == arm_fingerprint(wider, "fp", a) for a in ("nopg", "pg", "oracle"))
+    other_eta = {**base, "guidance": {"eta": 1.0}}
+    assert arm_fingerprint(base, "fp", "nopg") == arm_fingerprint(other_eta, "fp", "nopg")
+    assert arm_fingerprint(base, "fp", "pg") != arm_fingerprint(other_eta, "fp", "pg")
+    # A policy's own settings are what its guided arm reads, however they were given.
+    own = {**other_eta, "policy_guidance": [{"policy": "fp", "guidance": {"eta": 2.0}}]}
+    assert arm_fingerprint(base, "fp", "pg") == arm_fingerprint(own, "fp", "pg")
+    assert arm_fingerprint(base, "fp", "nopg") != arm_fingerprint({**base, "variant": "nominal"}, "fp", "nopg")
