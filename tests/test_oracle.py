@@ -110,3 +110,27 @@ def test_mid_episode_the_oracle_takes_over_where_the_episode_is():
     env.close()
     scratch.close()
     assert agree >= 12, (labels, going_on)
+
+
+def test_the_look_ahead_step_without_observations_has_the_same_physics():
+    """step_unobserved (the oracle's look-ahead) skips the observables, not the physics:
+    states and the expert's actions stay bit-identical to ordinary steps."""
+    from prigo_harness.policies.oracle import copy_sim_state
+
+    env, a, b = (envs.make("libero_object", task=3) for _ in range(3))
+    env.reset(seed=0, options={"init_state": 2})
+    for i in range(10):
+        env.step(np.random.default_rng(i).uniform(-0.3, 0.3, 7))
+    A, B = a.unwrapped, b.unwrapped
+    copy_sim_state(env.unwrapped, A)
+    copy_sim_state(env.unwrapped, B)
+    ea, eb = Expert(A), Expert(B)
+    assert B.sim_env.stepping == "native"
+    for _ in range(20):
+        x, y = np.asarray(ea.act(None)), np.asarray(eb.act(None))
+        assert np.array_equal(x, y)
+        A.sim_env.step(x)
+        B.sim_env.step_unobserved(y)
+        assert np.array_equal(A.sim_env.sim.get_state().flatten(), B.sim_env.sim.get_state().flatten())
+    for e in (env, a, b):
+        e.close()

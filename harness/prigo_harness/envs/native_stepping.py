@@ -177,8 +177,13 @@ class NativeStepping:
         cuts = sorted(due | {n - 1})
         return [b - a for a, b in zip([-1] + cuts[:-1], cuts)]
 
-    def step(self, action: np.ndarray) -> tuple[dict[str, Any], float, bool, dict[str, Any]]:
+    def step(self, action: np.ndarray, observe: bool = True) -> tuple[Optional[dict[str, Any]], float, bool, dict[str, Any]]:
         """``MujocoEnv.step`` with the physics and control loop run natively.
+
+        ``observe=False`` (a look-ahead that reads the simulator, never an observation)
+        runs the substeps in one native run and neither updates the observables nor
+        builds the observation (None): the physics is the same, the observables' timers
+        stand still.
 
         Raises:
             SimulationError: MuJoCo failed in a substep (the env is then mid-step).
@@ -202,14 +207,17 @@ class NativeStepping:
                                   arm.mass_matrix, arm.joint_pos, arm.joint_vel)
         ]).tolist()
         stepper.set_action(action.tolist(), [float(v) for v in arm.initial_joint], fingers.tolist(), cached)
-        for k in self.segments():
-            stepper.substeps(k)
-            for _ in range(k):
-                env._update_observables()
+        if not observe:
+            stepper.substeps(self.substeps)
+        else:
+            for k in self.segments():
+                stepper.substeps(k)
+                for _ in range(k):
+                    env._update_observables()
         arm.goal_pos, arm.goal_ori = stepper.goal()
         arm.torques = stepper.torques()
         arm.new_update = True
         gripper.current_action = stepper.gripper_action()
         env.cur_time += env.control_timestep
         reward, done, info = env._post_action(action)
-        return env._get_observations(), reward, done, info
+        return (env._get_observations() if observe else None), reward, done, info

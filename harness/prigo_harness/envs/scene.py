@@ -143,10 +143,19 @@ class SceneEnv(ManipulationEnv):
 
     def step(self, action: np.ndarray) -> tuple[dict[str, Any], float, bool, dict[str, Any]]:
         """One control step; a MuJoCo error raises SimulationError and needs a :meth:`reset`."""
+        return self._step(action, observe=True)
+
+    def step_unobserved(self, action: np.ndarray) -> None:
+        """One control step whose observation nobody reads (the oracle's look-ahead reads
+        the simulator): with native stepping the same physics without the observables'
+        work (:meth:`NativeStepping.step`), else an ordinary step."""
+        self._step(action, observe=False)
+
+    def _step(self, action: np.ndarray, observe: bool) -> tuple[Any, float, bool, dict[str, Any]]:
         if self.broken is not None:
             raise SimulationError(f"the simulation needs a reset: its last step failed ({self.broken})")
         try:
-            out = self.native.step(action) if self.native is not None else super().step(action)
+            out = self.native.step(action, observe) if self.native is not None else super().step(action)
         except mujoco.FatalError as e:  # robosuite stepping: the Python binding's error
             err = mujoco_error(str(e))
             self.mark_broken(str(err))

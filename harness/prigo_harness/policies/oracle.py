@@ -112,7 +112,7 @@ class OraclePredictor:
         for _ in range(self.horizon):
             a = np.asarray(expert.act(None), dtype=np.float64)
             out.append(a)
-            self.scratch.sim_env.step(a)
+            self.scratch.sim_env.step_unobserved(a)  # the expert reads the simulator, not observations
         return np.stack(out)
 
     def predict(self, obs: Any, instruction: str) -> np.ndarray:
