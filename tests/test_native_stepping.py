@@ -184,4 +184,4 @@ def test_verify_and_bench_commands_write_their_reports(tmp_path):
     assert "| libero_goal | 3 |" in text and "| libero_goal | 2 | 2 | 2 | yes |" in text
     bench = tmp_path / "bench.md"
     assert bench_stepping.main(["--suites", "libero_goal", "--steps", "5", "--rounds", "1", "--out", str(bench)]) == 0
-    assert "| libero_goal | 5 |" in bench.read_text()
+    assert "| libero_goal | 5 |" in bench.read_text() and "look-ahead / native env step" in bench.read_text()

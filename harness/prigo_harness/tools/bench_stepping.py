@@ -6,6 +6,8 @@ run, round by round interleaved, on the same seeded random actions:
   robosuite's Python controller and with the native one;
 - the same through the suite's Gymnasium env (``SuiteEnv.step``: plus action checks,
   success predicates and the observation dict);
+- the oracle's look-ahead step (``SceneEnv.step_unobserved``: the native step without
+  observables or observation);
 - the MuJoCo-only bound: 25 x ``mj_step`` with the torques held fixed, no controller.
 """
 
@@ -33,7 +35,7 @@ def _timed(step: Any, actions: np.ndarray) -> float:
 def bench_suite(suite: str, steps: int, rounds: int) -> dict:
     make = maker(suite)
     envs = {k: make(k, 0) for k in ("robosuite", "native")}
-    totals = {k: 0.0 for k in ("scene_robosuite", "scene_native", "gym_robosuite", "gym_native", "mujoco")}
+    totals = {k: 0.0 for k in ("scene_robosuite", "scene_native", "gym_robosuite", "gym_native", "lookahead", "mujoco")}
     rng = np.random.default_rng(0)
     for r in range(rounds):
         actions = rng.uniform(-1, 1, (steps, 7))
@@ -44,6 +46,8 @@ def bench_suite(suite: str, steps: int, rounds: int) -> dict:
             totals[f"scene_{k}"] += _timed(scene(env).step, actions)
             env.reset(seed=r, options={"init_state": r})
             totals[f"gym_{k}"] += _timed(env.unwrapped.step, actions)
+        envs["native"].reset(seed=r, options={"init_state": r})
+        totals["lookahead"] += _timed(scene(envs["native"]).step_unobserved, actions)
         env = envs["robosuite"]
         env.reset(seed=r, options={"init_state": r})
         sim = scene(env)
@@ -67,16 +71,17 @@ def report(rows: List[dict], cmd: str) -> str:
              f"`{cmd}` on this machine (one process, one thread; every figure in a row measured in the same",
              "run, interleaved round by round on the same random actions). Steps are 20 Hz control steps",
              "(25 physics substeps). Goals: native >= 3x robosuite, and >= 80% of the MuJoCo-only bound.", "",
-             "| suite | steps | robosuite env step/s | native env step/s | native / robosuite | MuJoCo-only bound step/s | native / bound | gym robosuite step/s | gym native step/s | gym native / robosuite |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| suite | steps | robosuite env step/s | native env step/s | native / robosuite | MuJoCo-only bound step/s | native / bound | gym robosuite step/s | gym native step/s | gym native / robosuite | look-ahead step/s | look-ahead / native env step |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         rs, nat, mj = r["scene_robosuite_steps_s"], r["scene_native_steps_s"], r["mujoco_steps_s"]
         gr, gn = r["gym_robosuite_steps_s"], r["gym_native_steps_s"]
         lines.append(f"| {r['suite']} | {r['steps']} | {rs:.0f} | {nat:.0f} | {nat / rs:.2f}x | {mj:.0f} | {100 * nat / mj:.0f}% | "
-                     f"{gr:.0f} | {gn:.0f} | {gn / gr:.2f}x |")
+                     f"{gr:.0f} | {gn:.0f} | {gn / gr:.2f}x | {r['lookahead_steps_s']:.0f} | {r['lookahead_steps_s'] / nat:.2f}x |")
     lines += ["", "env step = robosuite's `step` (`SceneEnv.step`): control, substeps, observables, `_post_action`;",
               "gym step = the suite's `SuiteEnv.step`, which adds the action checks, the success predicates and",
-              "the observation dict (the same Python for both steppings).", ""]
+              "the observation dict (the same Python for both steppings); look-ahead step = `SceneEnv.step_unobserved`,",
+              "the oracle's: the native step's physics in one run of the substeps, without observables or observation.", ""]
     return "\n".join(lines)
 
 
