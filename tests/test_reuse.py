@@ -32,6 +32,9 @@ def test_added_arms_reuse_the_recorded_ones_and_equal_a_fresh_run(serial_run, ch
     man = json.loads((tmp_path / "reused" / "manifest.json").read_text())
     assert [(e["run"], e["episodes"]) for e in man["reused_from"]] == [(str(serial_run), 4)]
     assert man["config_hash"] == json.loads((tmp_path / "fresh" / "manifest.json").read_text())["config_hash"]
+    # The tables say which records came from elsewhere (their timings were measured there).
+    assert "## Reused records\n\n4 records were taken" in (tmp_path / "reused" / "tables" / "tables.md").read_text()
+    assert "Reused records" not in (tmp_path / "fresh" / "tables" / "tables.md").read_text()
     # A resume with --reuse again takes nothing more and runs nothing.
     assert main(args(tmp_path / "reused", "--reuse", str(serial_run), "--resume")) == 0
     assert len(read_records(tmp_path / "reused" / RECORDS)) == 6

@@ -7,6 +7,7 @@ The tables (CSV, Markdown, JSON) are built by the Rust core from ``records.jsonl
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import tempfile
 from pathlib import Path
@@ -14,7 +15,7 @@ from typing import List, Optional
 
 from .. import _core
 from ..errors import PriGoError
-from .records import RECORDS, run_records_text
+from .records import MANIFEST, RECORDS, run_records_text
 
 
 def write_tables(out: Path) -> str:
@@ -28,8 +29,28 @@ def write_tables(out: Path) -> str:
     return _write(out, records)
 
 
+def reuse_note(out: Path) -> str:
+    """A section saying which records came from other runs (``run --reuse``; the manifest's
+    ``reused_from``), whose timings were measured there; '' for a run without any."""
+    try:
+        reused = json.loads((out / MANIFEST).read_text()).get("reused_from", [])
+    except (OSError, json.JSONDecodeError):
+        return ""
+    if not reused:
+        return ""
+    runs = "; ".join(f"{e['run']} ({e['episodes']})" for e in reused)
+    return (f"\n## Reused records\n\n{sum(e['episodes'] for e in reused)} records were taken from other runs "
+            f"(`run --reuse`): {runs}. Their outcomes are these episodes' (same key, and the same config for what "
+            "reaches their arm); their `wall_s` and `sample_ms` were measured in those runs, so the overhead table "
+            "above compares timings of different runs. Time overhead from a run without `--reuse`.\n")
+
+
 def _write(out: Path, records: Path) -> str:
     md_text = _core.write_tables(str(records), str(out / "tables"))
+    note = reuse_note(out)
+    if note:  # beside the core's tables, in its tables.md too
+        md_text = md_text.rstrip("\n") + "\n" + note
+        (out / "tables" / "tables.md").write_text(md_text)
     try:
         from .plots import plot_all
     except ImportError:  # matplotlib is optional for the tables themselves
