@@ -226,3 +226,12 @@ def test_ddpm_is_its_own_kind_and_update_profile_keeps_the_others(checkpoints, t
     only_dp = tmp_path / "only_dp.toml"
     write_guidance_profile(only_dp, {"dp": {"eta": 0.3}})
     assert eta("ddpm", only_dp) == 0.3
+
+
+def test_a_bad_profile_to_update_exits_2_before_anything_runs(checkpoints, tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("eta = 1\n")
+    out = tmp_path / "never"
+    assert main(calibrate_args(out, checkpoints, "--update-profile", str(bad))) == 2
+    assert "expected only [guidance.POLICY] tables" in capsys.readouterr().err and not out.exists()
+    assert bad.read_text() == "eta = 1\n"
