@@ -103,17 +103,16 @@ def check_reusable(manifest: Dict[str, Any], runs: Sequence[Path]) -> List[Dict[
 
 
 def reusable(cfg: RunConfig, manifest: Dict[str, Any], runs: Sequence[Path], todo: Sequence[EpisodeKey]
-             ) -> Tuple[List[str], List[Dict[str, Any]]]:
-    """(record lines of other runs for keys of ``todo``, in ``todo``'s order; what each run
+             ) -> Tuple[List[Dict[str, Any]], List[Dict[str, Any]]]:
+    """(records of other runs for keys of ``todo``, in ``todo``'s order; what each run
     gave). The first run holding a key gives it; the runs are checked first
     (:func:`check_reusable`)."""
     want = {k: arm_fingerprint(manifest["config"], k.policy, k.arm) for k in todo if k.policy not in cfg.server_map}
-    found: Dict[EpisodeKey, str] = {}
+    found: Dict[EpisodeKey, Dict[str, Any]] = {}
     summary = []
     for run, theirs in zip(runs, check_reusable(manifest, runs)):
         run = Path(run)
-        served = set(without_later_defaults(theirs.get("config", {})).get("servers", []))
-        served = {e.partition("=")[0] for e in served}
+        served = {e.partition("=")[0] for e in theirs.get("config", {}).get("servers", [])}
         fingerprints: Dict[Tuple[str, str], str] = {}
         n = 0
         for line in parse_lines(run_records_text(run), run):
@@ -125,7 +124,7 @@ def reusable(cfg: RunConfig, manifest: Dict[str, Any], runs: Sequence[Path], tod
             if pa not in fingerprints:
                 fingerprints[pa] = arm_fingerprint(theirs.get("config", {}), *pa)
             if fingerprints[pa] == want[key]:
-                found[key] = line
+                found[key] = rec
                 n += 1
         summary.append({"run": str(run), "config_hash": theirs.get("config_hash"), "episodes": n})
     return [found[k] for k in todo if k in found], summary

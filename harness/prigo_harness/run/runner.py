@@ -182,19 +182,19 @@ def take_reused(cfg: RunConfig, man: Dict[str, Any], out: Path, runs: List[Path]
     ``reused_from``; returns what is left to run and how many are recorded now."""
     from .reuse import reusable
 
-    lines, summary = reusable(cfg, man, runs, todo)
-    if lines:
+    records, summary = reusable(cfg, man, runs, todo)
+    if records:
         writer = RecordsWriter(out / RECORDS)
         try:
-            for line in lines:
-                writer.write(json.loads(line))
+            for rec in records:
+                writer.write(rec)
         finally:
             writer.close()
         path = out / MANIFEST
         written = json.loads(path.read_text())
         written["reused_from"] = written.get("reused_from", []) + [s for s in summary if s["episodes"]]
         write_json_atomic(path, written)
-    got = {EpisodeKey.of(json.loads(line)) for line in lines}
+    got = {EpisodeKey.of(rec) for rec in records}
     for s in summary:
         print(f"reuse: {s['episodes']} episode(s) from {s['run']}", file=sys.stderr)
     return [k for k in todo if k not in got], n_have + len(got)
