@@ -325,6 +325,10 @@ def train_policy(
     log_every: int = 50,
     progress: Optional[Callable[[int, float], None]] = None,
     info: Optional[str] = None,
+    state: Optional[str] = None,
+    state_every: int = 0,
+    snapshot_every: int = 0,
+    snapshot_dir: Optional[str] = None,
 ) -> NativePolicy: ...
 def train_panet(
     obs: F64,
@@ -347,6 +351,8 @@ def train_panet(
     event_window: int = 0,
     progress: Optional[Callable[[int, float], None]] = None,
     info: Optional[str] = None,
+    state: Optional[str] = None,
+    state_every: int = 0,
 ) -> PANet: ...
 
 class NativeStepper:

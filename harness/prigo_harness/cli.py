@@ -22,6 +22,7 @@ COMMANDS = {
     "demos": ("prigo_harness.training.demos", "write scripted-expert demonstrations as HDF5"),
     "train-policy": ("prigo_harness.training.train:main_policy", "train a reference DP/FP policy (Rust, candle)"),
     "train-panet": ("prigo_harness.training.train:main_panet", "train a PANet primitive classifier (Rust, candle)"),
+    "learning-curves": ("prigo_harness.training.curves", "unguided success of a training run's snapshots on calibration init states; writes curves.csv/.png and the selection"),
     "build-reference": ("prigo_harness.training.build_reference:main", "rebuild every shipped checkpoint and results/reference.md"),
     "verify-stepping": ("prigo_harness.tools.verify_stepping", "native vs robosuite stepping on every suite; writes results/stepping_equality.md"),
     "bench-stepping": ("prigo_harness.tools.bench_stepping", "env steps/s native vs robosuite stepping; writes results/bench/stepping.md"),

@@ -50,7 +50,7 @@ from gymnasium.utils import RecordConstructorArgs
 from ..errors import NonFiniteError, ShapeError, SimulationError
 from ..vocabulary import DEFAULT_STEPPING
 from . import predicates as P
-from .init_states import Footprint, InitState, check_index, check_variant, sample_init_state
+from .init_states import Footprint, InitState, check_variant, sample_init_state
 from .scene import TABLE_TOP, SceneEnv
 from .spec import SuiteSpec, TaskSpec, load_suite
 
@@ -165,8 +165,9 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
     # ------------------------------------------------------------ init states
     def init_state(self, index: int) -> InitState:
         """Initial state ``index`` of this task and variant (exactly reproducible); the
-        calibration states follow the evaluation ones (``SuiteSpec.total_init_states``)."""
-        i = check_index(index, self.suite.total_init_states)
+        calibration states follow the evaluation ones (``SuiteSpec.total_init_states``),
+        the training states start at ``TRAINING_INIT_START`` (``SuiteSpec.check_init_state``)."""
+        i = self.suite.check_init_state(index)
         seed = (self.suite.seed, self.task_spec.index, self.variant_id, i)
         return sample_init_state(self.scene_specs, self.footprints, TABLE_TOP, seed, grow=self.region_grow)
 

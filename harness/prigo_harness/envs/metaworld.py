@@ -45,7 +45,7 @@ from gymnasium.utils import RecordConstructorArgs
 
 from ..errors import ConfigError, NonFiniteError, ShapeError, SimulationError
 from ..vocabulary import DEFAULT_STEPPING
-from .init_states import check_index, check_variant
+from .init_states import check_variant
 from .metaworld_tasks import metaworld_task, variation
 from .spec import SuiteSpec, TaskSpec, load_suite
 
@@ -141,7 +141,7 @@ class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray], RecordConstructorArgs):
         self._reset_to: int | None = None
 
     def _set_variation(self, index: int) -> None:
-        self.raw.set_task(metaworld_task(self.task_spec.name, variation(self.suite.name, self.task_spec.name, index)))
+        self.raw.set_task(metaworld_task(self.task_spec.name, self.init_state(index)))
         self.init_index = index
 
     # ------------------------------------------------------------ hooks shared with SuiteEnv
@@ -150,8 +150,16 @@ class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray], RecordConstructorArgs):
         return self.task_spec.instruction
 
     def init_state(self, index: int) -> np.ndarray:
-        """Variation ``index`` of this task: Meta-World's ``rand_vec`` (exactly reproducible)."""
-        return variation(self.suite.name, self.task_spec.name, check_index(index, self.suite.num_init_states))
+        """Variation ``index`` of this task: Meta-World's ``rand_vec`` (exactly reproducible).
+        Training variations (from ``TRAINING_INIT_START``: demos, DAgger) are not the
+        benchmark's: drawn uniformly from the task's own random reset space, as Meta-World
+        draws its 50, from ``default_rng([suite seed, task, index])``."""
+        index = self.suite.check_init_state(index)
+        if self.suite.role_of(index) != "training":
+            return variation(self.suite.name, self.task_spec.name, index)
+        space = self.raw.unwrapped._random_reset_space
+        rng = np.random.default_rng([self.suite.seed, self.task_spec.index, index])
+        return rng.uniform(space.low, space.high).astype(np.float64)
 
     # ------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
@@ -159,7 +167,7 @@ class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray], RecordConstructorArgs):
         super().reset(seed=seed)
         options = options or {}
         if "init_state" in options:
-            index = check_index(options["init_state"], self.suite.num_init_states)
+            index = self.suite.check_init_state(options["init_state"])
         else:
             index = int(self.np_random.integers(self.suite.num_init_states))
         if index != self.init_index:

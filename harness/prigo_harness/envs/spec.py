@@ -23,6 +23,8 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..errors import ConfigError
 from .objects import kind
 
@@ -30,6 +32,12 @@ SUITES_ENV = "PRIGO_SUITES_DIR"
 #: Calibration init states per task of a robosuite suite (its TOML may say
 #: ``calibration_init_states``): indices 50-59 beside LIBERO's 50 evaluation states.
 CALIBRATION_INIT_STATES = 10
+#: Training init states (demos, DAgger rollouts) start here, drawn by the same seeded rule
+#: as the others, far from the evaluation (0-49) and calibration (50-59) ones: nothing a
+#: table reports or calibration tunes on is a state a network learned from.
+TRAINING_INIT_START = 1000
+#: How many training init states a task has (indices TRAINING_INIT_START ..).
+TRAINING_INIT_STATES = 100_000
 
 
 def suites_dir() -> Path:
@@ -97,8 +105,25 @@ class SuiteSpec:
 
     @property
     def total_init_states(self) -> int:
-        """Every valid init-state index is below this: evaluation and calibration states."""
+        """Every evaluation and calibration init-state index is below this."""
         return self.num_init_states + self.calibration_init_states
+
+    def role_of(self, index: int) -> str:
+        """``evaluation``, ``calibration`` or ``training``: what init state ``index`` is for."""
+        if index < self.num_init_states:
+            return "evaluation"
+        return "calibration" if index < self.total_init_states else "training"
+
+    def check_init_state(self, index: Any) -> int:
+        """Validates an init-state index of any role (evaluation ``0 ..
+        num_init_states - 1``, calibration up to ``total_init_states - 1``, training from
+        :data:`TRAINING_INIT_START`); anything else raises :class:`ConfigError` naming the ranges."""
+        ok = isinstance(index, (int, np.integer)) and not isinstance(index, bool) and (
+            0 <= int(index) < self.total_init_states or TRAINING_INIT_START <= int(index) < TRAINING_INIT_START + TRAINING_INIT_STATES)
+        if not ok:
+            raise ConfigError(f"init_state must be an integer in [0, {self.total_init_states}) (evaluation and calibration) "
+                              f"or in [{TRAINING_INIT_START}, {TRAINING_INIT_START + TRAINING_INIT_STATES}) (training), got {index!r}")
+        return int(index)
 
     def task(self, key: int | str) -> TaskSpec:
         """A task by index or name; unknown keys raise :class:`ConfigError` listing the valid ones."""

@@ -63,6 +63,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--reuse", action="append", metavar="RUN", default=[],
                    help="take the episodes this run folder recorded under what reaches their arm (run/reuse.py) "
                         "instead of running them again (repeatable; the first folder holding a key gives it)")
+    p.add_argument("--allow-training-states", dest="allow_training_states", action="store_true", default=None,
+                   help="run even where a checkpoint learned from an evaluated init state (the manifest names the overlap)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--video", help="after the run, render the first N pairs of each cell as side-by-side videos (default 0)")
     p.add_argument("--warn-loss-rises", dest="warn_loss_rises",
@@ -94,7 +96,7 @@ def parse(argv: Optional[List[str]]) -> Tuple[RunConfig, Runtime, argparse.Names
         "oracle_flip": a.oracle_flip, "oracle_smoothing": a.oracle_smoothing,
     }
     cfg = load(a.profile, guidance=guidance_settings(a.guidance), guidance_profile=a.guidance_profile, **overrides)
-    rt_values = {k: getattr(a, k) for k in ("workers", "executor", "address", "connect_timeout_s", "checkpoints", "video", "warn_loss_rises")}
+    rt_values = {k: getattr(a, k) for k in ("workers", "executor", "address", "connect_timeout_s", "checkpoints", "video", "warn_loss_rises", "allow_training_states")}
     rt = build(Runtime, {k: v for k, v in rt_values.items() if v is not None}, "")
     if rt.video and ("nopg" not in cfg.arms or not cfg.taxonomies):
         raise ConfigError("--video films pairs: the arms must include nopg and a guided arm (pg or oracle)")

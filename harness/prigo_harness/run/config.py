@@ -303,6 +303,9 @@ class Runtime:
     """Paired videos per cell (suite x policy x guided arm), rendered after the run by
     replaying its first N pairs (:mod:`prigo_harness.report.replay`); 0: none, and no
     renderer is created. The records do not depend on it."""
+    allow_training_states: bool = False
+    """Run even where a checkpoint learned from an init state (or chain) the run
+    evaluates; the manifest then names every overlap (:mod:`prigo_harness.run.training_states`)."""
     warn_loss_rises: float = 0.1
     """Warn after the run when more than this fraction of a cell's guided updates raised
     the guidance loss (the step overshot; ``--guidance step_rule=backtracking`` cannot)."""

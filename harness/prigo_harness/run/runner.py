@@ -64,7 +64,7 @@ def protocol(cfg: RunConfig) -> Dict[str, Any]:
     }
 
 
-def manifest(cfg: RunConfig, rt: Runtime, checkpoints: Dict[str, Any]) -> Dict[str, Any]:
+def manifest(cfg: RunConfig, rt: Runtime, checkpoints: Dict[str, Any], training_states: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
     import dataclasses
 
     return {
@@ -75,17 +75,25 @@ def manifest(cfg: RunConfig, rt: Runtime, checkpoints: Dict[str, Any]) -> Dict[s
         "versions": versions(),
         "protocol": protocol(cfg),
         "checkpoints": checkpoints,
+        "training_states": training_states or {},
         "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
     }
 
 
-def preflight(cfg: RunConfig, root: Optional[str]) -> Dict[str, Any]:
+def preflight(cfg: RunConfig, rt: Runtime) -> Tuple[Dict[str, Any], Dict[str, Any]]:
     """Loads every needed checkpoint once before any episode (a bad one fails the run
-    up front, exit 2) and returns their shapes, thresholds and horizons."""
+    up front, exit 2, as does one that learned from a state the run evaluates:
+    :mod:`.training_states`); returns their shapes, thresholds and horizons, and apart
+    (the manifest's ``training_states``: it depends on what the run covers) what each
+    learned from against what the run evaluates."""
     from ..policies import checkpoints as ckpt
     from ..vocabulary import Thresholds
+    from .training_states import check
+
+    root = rt.checkpoints
 
     info: Dict[str, Any] = {}
+    states: Dict[str, Any] = {}
     servers = cfg.server_map
     for suite in cfg.suites:
         for name in cfg.policies:
@@ -99,12 +107,14 @@ def preflight(cfg: RunConfig, root: Optional[str]) -> Dict[str, Any]:
                 continue
             p = ckpt.load_policy(suite, name, root=root)
             info[f"{suite}/{name}"] = {"horizon": p.horizon, "action_dim": p.action_dim}
+            states[f"{suite}/{name}"] = check(cfg, suite, name, p, rt.allow_training_states)
         for t in cfg.taxonomies:
             n = ckpt.load_panet(suite, t, root=root)
             info[f"{suite}/panet_{t}"] = {"thresholds": list(n.thresholds), "horizon": n.horizon}
+            states[f"{suite}/panet_{t}"] = check(cfg, suite, f"panet_{t}", n, rt.allow_training_states)
             for name in cfg.policies:  # a checkpoint's thresholds can still be bad
                 cfg.guidance_for(name).build(t, Thresholds(*n.thresholds))
-    return info
+    return info, states
 
 
 def default_out(cfg: RunConfig) -> Path:
@@ -152,8 +162,8 @@ def open_run(cfg: RunConfig, rt: Runtime, out: Path, resume: bool, reuse: Sequen
     """(manifest, Ray session or None, records already there) of the run of ``cfg`` in
     ``out``, after every check, the ``--reuse`` folders' included (PriGoError before
     anything is written on bad input)."""
-    checkpoints = preflight(cfg, rt.checkpoints)
-    man = manifest(cfg, rt, checkpoints)
+    checkpoints, states = preflight(cfg, rt)
+    man = manifest(cfg, rt, checkpoints, states)
     if reuse:
         from .reuse import check_reusable
 

@@ -15,8 +15,13 @@
     data/demo_<k>/labels       (T,) uint8       hard primitive label of each action (core), from
                                                 the intended actions unless --labels-from executed
 
-Only successful episodes are kept (as in LIBERO); a failed attempt is retried from the
-next init state. Each demo is written in one go after its episode ends, so an
+Demos start from training init states (``--first-init-state``, default
+:data:`~prigo_harness.envs.spec.TRAINING_INIT_START` = 1000, drawn by the same seeded rule
+as the others), never from the evaluation (0-49) or calibration (50-59) ones, and each
+demo records the state it started from (``init_state``): the checkpoints trained on them
+record the states they learned from, and ``run`` refuses to evaluate on those. Only
+successful episodes are kept (as in LIBERO); a failed attempt is retried from the
+next training init state. Each demo is written in one go after its episode ends, so an
 interrupted run leaves a valid file with every finished demo; rerunning appends.
 
 Default label thresholds (``--trans 0.1 --rot 0.15 --grip 0.5``, in normalized action
@@ -50,6 +55,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..envs.spec import TRAINING_INIT_START
 from ..errors import ConfigError, PriGoError
 from ..rollout import Transition, rollout
 from ..vocabulary import CHAIN_SUITE, CLASS_NAMES, DEFAULT_THRESHOLDS, LABEL_SOURCE_KEYS, LABEL_SOURCES, METAWORLD_SUITES
@@ -120,7 +126,7 @@ def record_episode(env: Any, init_state: int, noise: float, seed: int) -> dict[s
     return out
 
 
-def chain_segments(env: Any, noise: float, seed: int) -> list[dict[str, Any]]:
+def chain_segments(env: Any, noise: float, seed: int, init_state: int) -> list[dict[str, Any]]:
     """Runs the subtask experts through the env's chain and cuts the episode at subtask
     boundaries (the steps whose reward is positive): one demo per completed subtask,
     with that subtask's instruction (as CALVIN trains on single-instruction segments)."""
@@ -146,7 +152,7 @@ def chain_segments(env: Any, noise: float, seed: int) -> list[dict[str, Any]]:
             segments.append(seg)
             cur = Recording()
 
-    rollout(env, expert, seed=seed, init_state=0, before_step=before, on_step=after)
+    rollout(env, expert, seed=seed, init_state=init_state, before_step=before, on_step=after)
     return segments
 
 
@@ -195,6 +201,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--variant", default="nominal")
     ap.add_argument("--noise", type=float, default=0.05, help="std of the expert's arm-action noise")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--first-init-state", type=int, default=TRAINING_INIT_START,
+                    help=f"first training init state of each task (default {TRAINING_INIT_START}; evaluation and calibration "
+                         "states are refused)")
     ap.add_argument("--render", action="store_true", help="also record agentview images (needs MUJOCO_GL)")
     ap.add_argument("--no-labels", action="store_true", help="skip the core's hard labels")
     ap.add_argument("--labels-from", choices=LABEL_SOURCES, default=LABEL_SOURCES[0],
@@ -221,7 +230,7 @@ def task_demos(f: Any, env: Any, suite: Any, task: Any, args: argparse.Namespace
     while done < args.episodes:
         if attempt >= 4 * args.episodes + 10:
             raise PriGoError(f"expert keeps failing on {task.name!r}: {done} of {attempt} attempts succeeded")
-        init = attempt % suite.num_init_states
+        init = args.first_init_state + attempt
         seed = args.seed * 100_003 + task.index * 1009 + attempt
         ep = record(env, init, args.noise, seed)
         attempt += 1
@@ -246,6 +255,9 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.episodes <= 0:
         raise ConfigError(f"--episodes must be positive, got {args.episodes}")
+    if args.first_init_state < TRAINING_INIT_START:
+        raise ConfigError(f"--first-init-state {args.first_init_state} is an evaluation or calibration state; demos start "
+                          f"at {TRAINING_INIT_START} or later")
     if args.suite == CHAIN_SUITE:
         return chains_main(args)
     if args.suite in METAWORLD_SUITES:
@@ -284,7 +296,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def chains_main(args: argparse.Namespace) -> int:
     """Chain demos: ``--episodes`` chains taken from the end of ``suites/chains.json``
-    (evaluation runs the first ones), cut into one demo per completed subtask."""
+    (evaluation runs the first ones), each from its own training init state of the scene
+    (evaluation starts every chain from init state 0), cut into one demo per completed subtask."""
     import h5py
     from tqdm import tqdm
 
@@ -302,13 +315,13 @@ def chains_main(args: argparse.Namespace) -> int:
         data.attrs["env_args"] = json.dumps({"env_name": envs.env_id(CHAIN_SUITE), "type": "gymnasium",
                                              "controller": "OSC_POSE", "control_freq": 20})
         for i in tqdm(range(args.episodes), desc=f"demos {CHAIN_SUITE}", disable=args.no_progress, file=sys.stderr):
-            chain = n - 1 - i
+            chain, init = n - 1 - i, args.first_init_state + i
             env = envs.make(CHAIN_SUITE, chain=chain, variant=args.variant, render=args.render)
             seed = args.seed * 100_003 + chain
-            for seg in chain_segments(env, args.noise, seed):
+            for seg in chain_segments(env, args.noise, seed, init):
                 append_demo(f, seg, _labels(args, seg, thr), {
                     "task": seg["task"], "instruction": seg["instruction"], "chain": chain,
-                    "init_state": 0, "success": True, "noise": args.noise, "seed": seed,
+                    "init_state": init, "success": True, "noise": args.noise, "seed": seed,
                 })
             env.close()
         write_total(data)

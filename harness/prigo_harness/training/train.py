@@ -33,10 +33,11 @@ Example (two demos, then two training steps of the shipped FP architecture, ~10 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
@@ -59,6 +60,8 @@ PANET_LR = 1e-3
 PANET_EVENT_WINDOW = 2
 #: Demos per task the shipped PANets learn from (the policies: build-reference --episodes).
 PANET_EPISODES = 40
+#: Optimizer steps between two saves of a run's resumable state (:func:`state_path`).
+STATE_EVERY = 250
 
 
 @dataclass
@@ -81,13 +84,44 @@ class DemoArrays:
     labels_from: str
     #: The core's action layout preset of the actions (the file's ``action_layout``).
     layout: str = "libero"
+    #: The init state each episode started from (``None``: not recorded, older files).
+    init_states: list = field(default_factory=list)
+    #: The chain each episode was cut from (chains suite; ``None`` elsewhere).
+    chains: list = field(default_factory=list)
+    #: Which actions ``actions`` holds: the ``executed`` ones (noise included) or the
+    #: expert's ``intended`` ones at the states the noisy execution reached (DART).
+    actions_from: str = "executed"
+
+    def with_actions(self, source: str) -> "DemoArrays":
+        """These demos with the policy targets taken from ``source``: ``executed`` (noise
+        included, as read) or ``intended``. Learning the intended action at the states that
+        noisy execution reached teaches the policy to correct the deviations it will make,
+        without learning the noise itself (Laskey et al.'s DART)."""
+        check_names("action source", [source], LABEL_SOURCES)
+        if source == self.actions_from:
+            return self
+        if source == "executed" or self.labels_from != "intended":
+            raise ConfigError(f"{self.source}: the {source} actions were not read (labels_from {self.labels_from!r})")
+        return dataclasses.replace(self, actions=self.label_actions, actions_from=source)
+
+    def training_states(self) -> dict[str, Any]:
+        """What a checkpoint learned from: per task, the sorted init states of its episodes,
+        and the chains (chains suite); ``recorded`` is false when an episode lacks its state."""
+        per_task: dict[str, set[int]] = {}
+        for task, init in zip(self.tasks, self.init_states):
+            if init is not None:
+                per_task.setdefault(task, set()).add(int(init))
+        return {"recorded": bool(self.init_states) and all(i is not None for i in self.init_states),
+                "init_states": {t: sorted(v) for t, v in sorted(per_task.items())},
+                "chains": sorted({int(c) for c in self.chains if c is not None})}
 
     def info(self) -> str:
         # Meta-World's demos (the only non-LIBERO layout) store the flat observation.
         keys = [FLAT_KEY] if self.layout != "libero" else [*PROPRIO_KEYS, "object_state"]
         return json.dumps({"suite": self.suite, "source": self.source, "obs_keys": keys,
                            "episodes": len(self.episode_ends), "tasks": sorted(set(self.tasks)),
-                           "labels_from": self.labels_from})
+                           "labels_from": self.labels_from, "actions_from": self.actions_from,
+                           "training_states": self.training_states()})
 
 
 def demo_file(demos: Path, suite: str) -> Path:
@@ -107,6 +141,8 @@ def read_demos(path: Path, episodes_per_task: Optional[int] = None, labels_from:
     if labels_from is not None:
         check_names("label source", [labels_from], LABEL_SOURCES)
     raw, acts, label_acts, ends, instr, tasks, noise = [], [], [], [], [], [], []
+    inits: list[Optional[int]] = []
+    chains: list[Optional[int]] = []
     per_task: dict[str, int] = {}
     try:
         with h5py.File(path, "r") as f:
@@ -134,6 +170,8 @@ def read_demos(path: Path, episodes_per_task: Optional[int] = None, labels_from:
                 instr.append(str(g.attrs["instruction"]))
                 tasks.append(task)
                 noise.append(float(g.attrs.get("noise", 0.0)))
+                inits.append(int(g.attrs["init_state"]) if "init_state" in g.attrs else None)
+                chains.append(int(g.attrs["chain"]) if "chain" in g.attrs else None)
     except (OSError, KeyError) as e:
         raise CheckpointError(f"cannot read demonstrations {path}: {e}") from e
     if not raw:
@@ -143,7 +181,7 @@ def read_demos(path: Path, episodes_per_task: Optional[int] = None, labels_from:
     obs = [state_vectors(r, object_dim) for r in raw]
     return DemoArrays(suite, np.concatenate(obs), np.concatenate(acts), ends, instr, tasks,
                       (float(thr["trans"]), float(thr["rot"]), float(thr["grip"])), str(path), noise,
-                      np.concatenate(label_acts), source, layout)
+                      np.concatenate(label_acts), source, layout, inits, chains)
 
 
 def layout_config(layout: str) -> dict:
@@ -168,15 +206,30 @@ def progress_bar(total: int, desc: str, enabled: bool = True) -> tuple[Callable[
     return update, bar.close
 
 
+def state_path(out: Path) -> Path:
+    """The resumable state of the training run writing checkpoint ``out``: a killed run
+    started again with the same arguments goes on from its last saved step, to the
+    weights an uninterrupted run gets (tested); removed when the run finishes."""
+    return Path(out).with_suffix(".state.safetensors")
+
+
+def snapshot_dir(out: Path) -> Path:
+    """Where ``--snapshot-every`` puts the EMA checkpoints ``step_<k>`` of a policy run."""
+    return Path(out).with_suffix(".snapshots")
+
+
 def train_policy(d: DemoArrays, kind: str, out: Path, *, steps: int = POLICY_STEPS, batch_size: int = 64, lr: float = 1e-3,
-                 seed: int = 0, f16: bool = True, config: Optional[dict] = None, progress: bool = True) -> Any:
+                 seed: int = 0, f16: bool = True, config: Optional[dict] = None, progress: bool = True,
+                 state_every: int = STATE_EVERY, snapshot_every: int = 0) -> Any:
     if kind not in KINDS:
         raise ConfigError(f"unknown policy kind {kind!r}; valid: {', '.join(KINDS)}")
     update, close = progress_bar(steps, f"{KINDS[kind]} {d.suite}", progress)
     try:
         return _core.train_policy(d.obs, d.actions, d.episode_ends, d.instructions, kind=kind, out=str(out), steps=steps,
                                   batch_size=batch_size, lr=lr, seed=seed, f16=f16, progress=update, info=d.info(),
-                                  config=json.dumps(config) if config else None)
+                                  config=json.dumps(config) if config else None, state=str(state_path(out)),
+                                  state_every=state_every, snapshot_every=snapshot_every,
+                                  snapshot_dir=str(snapshot_dir(out)) if snapshot_every else None)
     finally:
         close()
 
@@ -191,7 +244,7 @@ def train_panet(d: DemoArrays, taxonomy: str, out: Path, *, steps: int = PANET_S
         return _core.train_panet(d.obs, d.label_actions, d.episode_ends, d.instructions, out=str(out), thresholds=d.thresholds,
                                  taxonomy=taxonomy, steps=steps, batch_size=batch_size, lr=lr, seed=seed, f16=f16,
                                  class_weight_power=class_weight_power, event_window=event_window, progress=update, info=d.info(),
-                                 config=json.dumps(config) if config else None)
+                                 config=json.dumps(config) if config else None, state=str(state_path(out)), state_every=STATE_EVERY)
     finally:
         close()
 
@@ -220,11 +273,18 @@ def main_policy(argv: Optional[Sequence[str]] = None) -> int:
     """``train-policy``."""
     ap = argparse.ArgumentParser(prog="prigo_harness train-policy", description="Train a reference DP or FP policy in Rust.")
     ap.add_argument("--kind", required=True, choices=list(KINDS))
+    ap.add_argument("--actions-from", choices=LABEL_SOURCES, default="executed",
+                    help="learn the executed actions (default) or the expert's intended ones at the visited states (DART)")
+    ap.add_argument("--snapshot-every", type=int, default=0,
+                    help="also save the EMA weights every N steps as <out>.snapshots/step_<N> (learning curves, selection)")
     _common(ap, POLICY_STEPS, 1e-3, 64)
     a = ap.parse_args(argv)
-    d = read_demos(demo_file(a.demos, a.suite), a.episodes_per_task)
+    if a.snapshot_every < 0:
+        raise ConfigError(f"--snapshot-every must be >= 0, got {a.snapshot_every}")
+    d = read_demos(demo_file(a.demos, a.suite), a.episodes_per_task, "intended" if a.actions_from == "intended" else None)
+    d = d.with_actions(a.actions_from)
     p = train_policy(d, a.kind, a.out, steps=a.steps, batch_size=a.batch_size, lr=a.lr, seed=a.seed, f16=not a.f32,
-                     config=a.config, progress=not a.no_progress)
+                     config=a.config, progress=not a.no_progress, snapshot_every=a.snapshot_every)
     _report_losses(p)
     return 0
 

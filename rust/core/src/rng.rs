@@ -26,6 +26,16 @@ impl Rng {
         }
     }
 
+    /// The generator's whole state (a training run saves it to resume the same stream).
+    pub fn state(&self) -> ([u64; 4], Option<f64>) {
+        (self.s, self.spare)
+    }
+
+    /// A generator in a state returned by [`Rng::state`].
+    pub fn from_state(s: [u64; 4], spare: Option<f64>) -> Self {
+        Rng { s, spare }
+    }
+
     pub fn next_u64(&mut self) -> u64 {
         let s = &mut self.s;
         let out = s[0].wrapping_add(s[3]).rotate_left(23).wrapping_add(s[0]);
@@ -65,6 +75,15 @@ impl Rng {
 #[cfg(test)]
 mod tests {
     use super::Rng;
+
+    #[test]
+    fn a_saved_state_resumes_the_stream() {
+        let mut a = Rng::new(3);
+        a.normal(); // leaves a spare Gaussian in the state
+        let (s, spare) = a.state();
+        let mut b = Rng::from_state(s, spare);
+        assert_eq!(a.normals(7), b.normals(7));
+    }
 
     #[test]
     fn same_seed_same_stream() {

@@ -6,7 +6,7 @@ use prigo_core::nn::data::Demos;
 use prigo_core::nn::panet::{Panet, PanetConfig};
 use prigo_core::nn::params::WeightDtype;
 use prigo_core::nn::policy::{Policy, PolicyConfig, PolicyKind, SamplerKind};
-use prigo_core::nn::train::OptimConfig;
+use prigo_core::nn::train::{Keeping, OptimConfig};
 use prigo_core::nn::train_panet::{train_panet, PanetTrainConfig};
 use prigo_core::nn::train_policy::train_policy;
 use prigo_core::nn::unet1d::UnetConfig;
@@ -89,10 +89,10 @@ fn quiet() -> impl FnMut(usize, f64) -> prigo_core::Result<()> {
 fn policies_learn_deterministically_and_round_trip() {
     let d = demos(6, 24);
     for kind in [PolicyKind::Diffusion, PolicyKind::Flow] {
-        let a = train_policy(&d, tiny_policy(kind), &opt(60), WeightDtype::F32, &mut quiet()).unwrap();
+        let a = train_policy(&d, tiny_policy(kind), &opt(60), WeightDtype::F32, &mut quiet(), &Keeping::default(), serde_json::Value::Null).unwrap();
         let losses = &a.meta.training.losses;
         assert!(losses.last().unwrap().loss < 0.9 * losses[0].loss, "{kind:?} loss did not fall: {losses:?}");
-        let b = train_policy(&d, tiny_policy(kind), &opt(60), WeightDtype::F32, &mut quiet()).unwrap();
+        let b = train_policy(&d, tiny_policy(kind), &opt(60), WeightDtype::F32, &mut quiet(), &Keeping::default(), serde_json::Value::Null).unwrap();
         for (k, t) in &a.weights {
             let diff = (t - &b.weights[k]).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
             assert_eq!(diff, 0.0, "{kind:?} {k} differs between two runs with one seed");
@@ -121,10 +121,42 @@ fn policies_learn_deterministically_and_round_trip() {
     }
 }
 
+fn max_diff(a: &Policy, b: &Policy) -> f32 {
+    a.weights.iter().map(|(k, t)| (t - &b.weights[k]).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap()).fold(0.0, f32::max)
+}
+
+#[test]
+fn a_stopped_training_resumes_to_the_uninterrupted_weights() {
+    let d = demos(6, 24);
+    let dir = tmp("resume").parent().unwrap().to_path_buf();
+    let keep = Keeping { state: Some(dir.join("state.safetensors")), state_every: 20, snapshot_every: 20, snapshot_dir: Some(dir.join("snapshots")) };
+    for kind in [PolicyKind::Diffusion, PolicyKind::Flow] {
+        let whole = train_policy(&d, tiny_policy(kind), &opt(60), WeightDtype::F32, &mut quiet(), &Keeping::default(), serde_json::Value::Null).unwrap();
+        // Stopped by the progress callback at step 30 (as Ctrl-C stops it): the state is saved there.
+        let mut stop = |step: usize, _: f64| if step >= 30 { Err(Error::config("stopped")) } else { Ok(()) };
+        let info = serde_json::json!({"init_states": {"t": [1000]}});
+        assert!(train_policy(&d, tiny_policy(kind), &opt(60), WeightDtype::F32, &mut stop, &keep, info.clone()).is_err());
+        assert!(keep.state.as_ref().unwrap().exists());
+        // A state is another run's when anything that decides the result differs.
+        let e = train_policy(&d, tiny_policy(kind), &OptimConfig { lr: 1e-3, ..opt(60) }, WeightDtype::F32, &mut quiet(), &keep, info.clone()).err().expect("another run's state was resumed");
+        assert!(e.to_string().contains("another training run"), "{e}");
+        let resumed = train_policy(&d, tiny_policy(kind), &opt(60), WeightDtype::F32, &mut quiet(), &keep, info.clone()).unwrap();
+        assert_eq!(max_diff(&whole, &resumed), 0.0, "{kind:?}: a resumed run differs from an uninterrupted one");
+        assert_eq!(whole.meta.training.losses, resumed.meta.training.losses);
+        assert!(!keep.state.as_ref().unwrap().exists(), "a finished run leaves no state behind");
+        // Snapshots of the EMA weights at steps 20 and 40, with the provenance.
+        let snap = Policy::load(&keep.snapshot_path(40).unwrap()).unwrap();
+        assert_eq!((snap.meta.training.steps, &snap.meta.info), (40, &info));
+        assert!(max_diff(&snap, &whole) > 0.0);
+        assert!(keep.snapshot_path(20).unwrap().with_extension("json").exists());
+        assert!(!keep.snapshot_path(60).unwrap().with_extension("json").exists(), "the last step is the checkpoint itself");
+    }
+}
+
 #[test]
 fn f16_checkpoint_is_close() {
     let d = demos(4, 16);
-    let p = train_policy(&d, tiny_policy(PolicyKind::Flow), &opt(5), WeightDtype::F16, &mut quiet()).unwrap();
+    let p = train_policy(&d, tiny_policy(PolicyKind::Flow), &opt(5), WeightDtype::F16, &mut quiet(), &Keeping::default(), serde_json::Value::Null).unwrap();
     let path = tmp("f16");
     p.save(&path).unwrap();
     let back = Policy::load(&path).unwrap();
@@ -138,7 +170,7 @@ fn f16_checkpoint_is_close() {
 #[test]
 fn bad_checkpoints_are_typed_errors() {
     let d = demos(4, 16);
-    let p = train_policy(&d, tiny_policy(PolicyKind::Diffusion), &opt(2), WeightDtype::F32, &mut quiet()).unwrap();
+    let p = train_policy(&d, tiny_policy(PolicyKind::Diffusion), &opt(2), WeightDtype::F32, &mut quiet(), &Keeping::default(), serde_json::Value::Null).unwrap();
     let path = tmp("bad");
     let is_ckpt = |r: prigo_core::Result<Policy>| matches!(r, Err(Error::Checkpoint(_)));
     assert!(is_ckpt(Policy::load(&path.with_file_name("missing"))));
@@ -165,7 +197,7 @@ fn bad_checkpoints_are_typed_errors() {
 #[test]
 fn panet_learns_and_round_trips() {
     let d = demos(10, 24);
-    let (a, eval) = train_panet(&d, tiny_panet(), &PanetTrainConfig::default(), &opt(80), WeightDtype::F32, &mut quiet()).unwrap();
+    let (a, eval) = train_panet(&d, tiny_panet(), &PanetTrainConfig::default(), &opt(80), WeightDtype::F32, &mut quiet(), &Keeping::default()).unwrap();
     let losses = &a.meta.training.losses;
     assert!(losses.last().unwrap().loss < 0.7 * losses[0].loss, "PANet loss did not fall: {losses:?}");
     assert_eq!(eval.confusion.len(), 8);
@@ -198,7 +230,7 @@ fn panet_without_rotation_never_predicts_a_rotation_class() {
         let mut cfg = tiny_panet();
         cfg.taxonomy = tax;
         cfg.layout = ActionLayout::metaworld();
-        let (a, eval) = train_panet(&d, cfg, &PanetTrainConfig::default(), &opt(20), WeightDtype::F32, &mut quiet()).unwrap();
+        let (a, eval) = train_panet(&d, cfg, &PanetTrainConfig::default(), &opt(20), WeightDtype::F32, &mut quiet(), &Keeping::default()).unwrap();
         assert_eq!(eval.confusion.len(), tax.n_classes());
         let p = a.predict(&d.obs[..2 * OBS], &["pull the block back"]).unwrap();
         assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-5);

@@ -12,7 +12,7 @@ use prigo_core::nn::data::Demos;
 use prigo_core::nn::panet::{Panet, PanetConfig};
 use prigo_core::nn::params::WeightDtype;
 use prigo_core::nn::policy::{Policy, PolicyConfig, PolicyKind, SamplerKind};
-use prigo_core::nn::train::OptimConfig;
+use prigo_core::nn::train::{Keeping, OptimConfig};
 use prigo_core::shape::ChunkShape;
 use prigo_core::nn::train_panet::{train_panet as core_train_panet, PanetTrainConfig};
 use prigo_core::nn::train_policy::train_policy as core_train_policy;
@@ -317,10 +317,12 @@ impl PyPanet {
 /// Trains a reference policy on demonstrations (`obs` N x D, `actions` N x A, episodes
 /// ending at `episode_ends`, one instruction per episode) and saves it to `out`.
 /// `config` is a JSON object overriding fields of the default PolicyConfig;
-/// `progress(step, mean_loss)` is called every `log_every` steps.
+/// `progress(step, mean_loss)` is called every `log_every` steps. `state` (a file) makes
+/// the run resumable: saved every `state_every` steps and on Ctrl-C, resumed from when it
+/// exists; `snapshot_dir` receives the EMA checkpoint of every `snapshot_every`-th step.
 #[pyfunction]
 #[pyo3(signature = (obs, actions, episode_ends, instructions, *, kind, out, config=None, steps=3000, batch_size=64, lr=1e-3,
-    seed=0, f16=true, log_every=50, progress=None, info=None))]
+    seed=0, f16=true, log_every=50, progress=None, info=None, state=None, state_every=0, snapshot_every=0, snapshot_dir=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn train_policy(
     py: Python<'_>,
@@ -339,6 +341,10 @@ pub fn train_policy(
     log_every: usize,
     progress: Option<Bound<'_, PyAny>>,
     info: Option<&str>,
+    state: Option<PathBuf>,
+    state_every: usize,
+    snapshot_every: usize,
+    snapshot_dir: Option<PathBuf>,
 ) -> PyResult<PyNativePolicy> {
     guarded(py, || {
         let d = demos(py, obs, actions, episode_ends, instructions)?;
@@ -346,8 +352,8 @@ pub fn train_policy(
         let cfg: PolicyConfig = with_overrides(&PolicyConfig::new(kind, d.obs_dim, d.action_dim), config, "policy config").py_err(py)?;
         let opt = opt_config(steps, batch_size, lr, seed, log_every, 0.999);
         let info = info_value(py, info)?;
-        let mut policy = with_progress(py, progress, |cb| core_train_policy(&d, cfg, &opt, dtype(f16), cb))?;
-        policy.meta.info = info;
+        let keeping = Keeping { state, state_every, snapshot_every, snapshot_dir };
+        let policy = with_progress(py, progress, |cb| core_train_policy(&d, cfg, &opt, dtype(f16), cb, &keeping, info))?;
         policy.save(&out).py_err(py)?;
         Ok(PyNativePolicy { inner: policy })
     })
@@ -358,7 +364,8 @@ pub fn train_policy(
 /// evaluation is in `meta_json["training"]["eval"]`. AdamW betas (0.9, 0.99).
 #[pyfunction]
 #[pyo3(signature = (obs, actions, episode_ends, instructions, *, out, thresholds, taxonomy="full", config=None, steps=3000,
-    batch_size=128, lr=5e-4, seed=0, f16=true, log_every=50, holdout_every=5, class_weight_power=0.0, event_window=0, progress=None, info=None))]
+    batch_size=128, lr=5e-4, seed=0, f16=true, log_every=50, holdout_every=5, class_weight_power=0.0, event_window=0, progress=None, info=None,
+    state=None, state_every=0))]
 #[allow(clippy::too_many_arguments)]
 pub fn train_panet(
     py: Python<'_>,
@@ -381,6 +388,8 @@ pub fn train_panet(
     event_window: usize,
     progress: Option<Bound<'_, PyAny>>,
     info: Option<&str>,
+    state: Option<PathBuf>,
+    state_every: usize,
 ) -> PyResult<PyPanet> {
     guarded(py, || {
         let d = demos(py, obs, actions, episode_ends, instructions)?;
@@ -395,7 +404,8 @@ pub fn train_panet(
         };
         let opt = opt_config(steps, batch_size, lr, seed, log_every, 0.99);
         let info = info_value(py, info)?;
-        let (mut panet, _) = with_progress(py, progress, |cb| core_train_panet(&d, cfg, &tcfg, &opt, dtype(f16), cb))?;
+        let keeping = Keeping { state, state_every, ..Default::default() };
+        let (mut panet, _) = with_progress(py, progress, |cb| core_train_panet(&d, cfg, &tcfg, &opt, dtype(f16), cb, &keeping))?;
         panet.meta.info = info;
         panet.save(&out).py_err(py)?;
         Ok(PyPanet { inner: panet })

@@ -28,4 +28,5 @@ pub mod text;
 pub mod train;
 pub mod train_panet;
 pub mod train_policy;
+pub mod train_state;
 pub mod unet1d;

@@ -8,11 +8,10 @@ use crate::nn::data::{fit_minmax, normalize_into, Demos};
 use crate::nn::panet::{Panet, PanetConfig, PanetNet, FORMAT};
 use crate::nn::params::{nn_err, SeededParams, WeightDtype};
 use crate::nn::text::Vocab;
-use crate::nn::train::{draw_batch, fit, OptimConfig, Progress};
+use crate::nn::train::{draw_batch, fingerprint, fit, Keeping, OptimConfig, Progress};
 use crate::rng::Rng;
 use candle_core::{Device, Tensor, D};
 use serde::{Deserialize, Serialize};
-use std::time::Instant;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -112,12 +111,12 @@ fn ambiguous(cfg: &PanetConfig, frac: f64, t: usize, p: usize, action: &[f64]) -
 }
 
 /// Trains one PANet; the held-out evaluation goes to `training.eval` of the result.
-pub fn train_panet(demos: &Demos, cfg: PanetConfig, tcfg: &PanetTrainConfig, opt: &OptimConfig, dtype: WeightDtype, progress: Progress) -> Result<(Panet, PanetEval)> {
+/// `keeping.state` makes the run resumable (PANets take no snapshots).
+pub fn train_panet(demos: &Demos, cfg: PanetConfig, tcfg: &PanetTrainConfig, opt: &OptimConfig, dtype: WeightDtype, progress: Progress, keeping: &Keeping) -> Result<(Panet, PanetEval)> {
     if cfg.obs_dim != demos.obs_dim || cfg.layout.dim != demos.action_dim {
         return Err(Error::shape("demos", format!("obs_dim {}, action_dim {}", cfg.obs_dim, cfg.layout.dim), format!("obs_dim {}, action_dim {}", demos.obs_dim, demos.action_dim)));
     }
     cfg.validate()?;
-    let start = Instant::now();
     let labels = labels(demos, &cfg, tcfg.event_window)?;
     let (held, train): (Vec<usize>, Vec<usize>) = (0..demos.n_episodes()).partition(|e| tcfg.holdout_every > 0 && e % tcfg.holdout_every == tcfg.holdout_every - 1);
     if train.is_empty() {
@@ -171,8 +170,9 @@ pub fn train_panet(demos: &Demos, cfg: PanetConfig, tcfg: &PanetTrainConfig, opt
         };
         f().map_err(nn_err("PANet training step"))
     };
-    let (weights, losses) = fit(&params, opt, loss, progress)?;
-    let seconds = start.elapsed().as_secs_f64();
+    let print = fingerprint(&(demos.hash(), &cfg, tcfg, opt, dtype));
+    let fitted = fit(&params, opt, loss, progress, keeping.session(print, None))?;
+    let (weights, losses, seconds) = (fitted.weights, fitted.losses, fitted.seconds);
     let meta = Meta {
         format: FORMAT.to_string(),
         version: FORMAT_VERSION,

@@ -3,12 +3,12 @@
 //! target velocity a - z (FP, the paper's convention).
 
 use crate::error::{Error, Result};
-use crate::nn::checkpoint::{Meta, TrainReport, FORMAT_VERSION};
+use crate::nn::checkpoint::{LossPoint, Meta, TrainReport, FORMAT_VERSION};
 use crate::nn::data::{fit_minmax, normalize_into, Demos};
-use crate::nn::params::{nn_err, SeededParams, WeightDtype};
+use crate::nn::params::{nn_err, SeededParams, WeightDtype, Weights};
 use crate::nn::policy::{Policy, PolicyConfig, PolicyKind, PolicyNet, FORMAT};
 use crate::nn::text::Vocab;
-use crate::nn::train::{draw_batch, fit, OptimConfig, Progress};
+use crate::nn::train::{draw_batch, fingerprint, fit, Keeping, OptimConfig, Progress};
 use crate::sampling::schedule::NoiseSchedule;
 use candle_core::{Device, Tensor};
 use std::time::Instant;
@@ -19,7 +19,9 @@ const ACTION_FLOOR: f64 = 1e-2;
 
 /// Trains a policy of `cfg.kind` (its `obs_dim`, `action_dim` must match `demos`;
 /// `action_norm` is refitted from the data) and returns it with EMA weights.
-pub fn train_policy(demos: &Demos, mut cfg: PolicyConfig, opt: &OptimConfig, dtype: WeightDtype, progress: Progress) -> Result<Policy> {
+/// `keeping` names the resumable state and the snapshots; `info` is the checkpoint's
+/// provenance (suite, demo file, the init states it learned from), in every snapshot too.
+pub fn train_policy(demos: &Demos, mut cfg: PolicyConfig, opt: &OptimConfig, dtype: WeightDtype, progress: Progress, keeping: &Keeping, info: serde_json::Value) -> Result<Policy> {
     if cfg.obs_dim != demos.obs_dim || cfg.action_dim != demos.action_dim {
         return Err(Error::shape("demos", format!("obs_dim {}, action_dim {}", cfg.obs_dim, cfg.action_dim), format!("obs_dim {}, action_dim {}", demos.obs_dim, demos.action_dim)));
     }
@@ -86,29 +88,23 @@ pub fn train_policy(demos: &Demos, mut cfg: PolicyConfig, opt: &OptimConfig, dty
         };
         f().map_err(nn_err("policy training step"))
     };
-    let (weights, losses) = fit(&params, opt, loss, progress)?;
-    let training = TrainReport {
-        steps: opt.steps,
-        batch_size: b,
-        lr: opt.lr,
-        seed: opt.seed,
-        seconds: start.elapsed().as_secs_f64(),
-        n_params: params.n_params(),
-        n_episodes: demos.n_episodes(),
-        n_samples: index.len(),
-        losses,
-        eval: serde_json::Value::Null,
-    };
-    let meta = Meta {
+    let data_hash = demos.hash();
+    let meta = |steps: usize, seconds: f64, losses: Vec<LossPoint>| Meta {
         format: FORMAT.to_string(),
         version: FORMAT_VERSION,
-        config: cfg,
-        vocab,
-        obs_norm,
-        data_hash: demos.hash(),
+        config: cfg.clone(),
+        vocab: vocab.clone(),
+        obs_norm: obs_norm.clone(),
+        data_hash: data_hash.clone(),
         dtype,
-        training,
-        info: serde_json::Value::Null,
+        training: TrainReport { steps, batch_size: b, lr: opt.lr, seed: opt.seed, seconds, n_params: params.n_params(), n_episodes: demos.n_episodes(), n_samples: index.len(), losses, eval: serde_json::Value::Null },
+        info: info.clone(),
     };
-    Policy::new(meta, weights)
+    let mut snapshot = |k: usize, w: &Weights, log: &[LossPoint]| -> Result<()> {
+        let path = keeping.snapshot_path(k).expect("snapshots are taken only with a folder");
+        Policy::new(meta(k, start.elapsed().as_secs_f64(), log.to_vec()), w.clone())?.save(&path)
+    };
+    let print = fingerprint(&(&data_hash, &cfg, opt, dtype));
+    let fitted = fit(&params, opt, loss, progress, keeping.session(print, Some(&mut snapshot)))?;
+    Policy::new(meta(opt.steps, fitted.seconds, fitted.losses), fitted.weights)
 }

@@ -1,0 +1,197 @@
+"""``learning-curves``: unguided success of policy checkpoints on calibration init states,
+against training steps, and the checkpoint each run would select.
+
+A training run with ``train-policy --snapshot-every N`` leaves its EMA weights every N
+steps in ``<out>.snapshots/step_<k>``; this command rolls out every snapshot and the final
+checkpoint, unguided (the harness's wrapper, DDIM-10 / Euler-10), on a suite's
+calibration init states (50-59: never a state a table reports, never a training state),
+and appends one row per (run, step) to ``<out>/curves.csv``: success, its 95% Wilson
+interval, and what the run learned from (demos per task, the action source, its data
+hash). Rows already in the CSV are kept, so a killed evaluation resumes. ``curves.png``
+plots them and ``selection.json`` names each run's best step (ties: the earlier one), as
+Diffusion Policy reports its best checkpoint, but selected on states the tables never use.
+
+Example (a two-step policy, one task, one calibration state):
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from prigo_harness.training import demos, train
+    >>> d = Path(tempfile.mkdtemp())
+    >>> demos.main(["--suite", "libero_goal", "--tasks", "press_the_button", "--episodes", "1",
+    ...             "--out", str(d), "--no-progress"])
+    0
+    >>> train.main_policy(["--suite", "libero_goal", "--kind", "flow", "--demos", str(d), "--out", str(d / "fp"),
+    ...                    "--steps", "2", "--snapshot-every", "1", "--no-progress"])
+    0
+    >>> main(["--suite", "libero_goal", "--run", f"fp={d / 'fp'}", "--tasks", "press_the_button",
+    ...       "--init-states", "1", "--out", str(d / "curves"), "--no-plot"])
+    0
+    >>> import csv
+    >>> [(r["run"], r["step"], r["n"]) for r in csv.DictReader(open(d / "curves" / "curves.csv"))]
+    [('fp', '1', '1'), ('fp', '2', '1')]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+from ..errors import ConfigError
+from .train import snapshot_dir
+
+COLUMNS = ("run", "kind", "step", "steps_total", "demos_per_task", "actions_from", "success", "wins", "n", "lo", "hi",
+           "inits", "data_hash", "seconds")
+
+
+def checkpoints_of(final: Path) -> list[tuple[int, Path]]:
+    """(step, checkpoint) of a run: its snapshots, then the final checkpoint."""
+    from ..policies.checkpoints import load_policy, meta
+
+    final = Path(final).with_suffix(".json")
+    if not final.is_file():
+        raise ConfigError(f"no checkpoint at {final}")
+    out = [(int(p.stem.split("_")[1]), p) for p in sorted(snapshot_dir(final).glob("step_*.json"))]
+    return out + [(int(meta(load_policy(final))["training"]["steps"]), final)]
+
+
+def _rollouts(path: str, suite: str, task: str, inits: list[int], seed: int) -> int:
+    """Successes of one checkpoint on one task (one worker process, one thread)."""
+    from ..policies.checkpoints import load_policy
+    from ..policies.native import NativeChunkPolicy
+    from ..policies.wrapper import PrimitiveGuidanceWrapper
+    from ..rollout import rollout
+    from .build_reference import task_env
+
+    from ..envs.spec import load_suite
+
+    p = load_policy(path)
+    w = PrimitiveGuidanceWrapper(task_env(suite, load_suite(suite).task(task).index), NativeChunkPolicy(p), n_action_steps=p.n_action_steps)
+    try:
+        return sum(rollout(w, seed=seed + i, init_state=i).success for i in inits)
+    finally:
+        w.close()
+
+
+def _one_thread() -> None:
+    os.environ["RAYON_NUM_THREADS"] = "1"  # small nets: one thread per worker is fastest
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: list[int], out: Path, seed: int, jobs: int) -> list[dict[str, str]]:
+    """Evaluates every checkpoint of every run not yet in ``out/curves.csv``; returns all rows."""
+    from .. import _core
+    from ..policies.checkpoints import load_policy, meta
+
+    path = out / "curves.csv"
+    rows = read_rows(path)
+    done = {(r["run"], int(r["step"])) for r in rows}
+    out.mkdir(parents=True, exist_ok=True)
+    new = not path.is_file()
+    with open(path, "a", newline="") as f, ProcessPoolExecutor(jobs, initializer=_one_thread) as pool:
+        w = csv.DictWriter(f, COLUMNS)
+        if new:
+            w.writeheader()
+        for name, final in runs.items():
+            for step, ck in checkpoints_of(final):
+                if (name, step) in done:
+                    continue
+                m = meta(load_policy(ck))
+                t0 = time.perf_counter()
+                wins = sum(pool.map(_rollouts, [str(ck)] * len(tasks), [suite] * len(tasks), tasks,
+                                    [inits] * len(tasks), [seed] * len(tasks)))
+                n = len(tasks) * len(inits)
+                lo, hi = _core.wilson_interval(wins, n)
+                info = m.get("info") or {}
+                per_task = info.get("training_states", {}).get("init_states", {})
+                row = {"run": name, "kind": m["config"]["kind"], "step": step, "steps_total": m["training"]["steps"] if ck == final else "",
+                       "demos_per_task": min((len(v) for v in per_task.values()), default=""),
+                       "actions_from": info.get("actions_from", "executed"), "success": f"{wins / n:.4f}", "wins": wins, "n": n,
+                       "lo": f"{lo:.4f}", "hi": f"{hi:.4f}", "inits": f"{inits[0]}-{inits[-1]}", "data_hash": m["data_hash"],
+                       "seconds": f"{time.perf_counter() - t0:.1f}"}
+                w.writerow(row)
+                f.flush()
+                rows.append({k: str(v) for k, v in row.items()})
+                print(f"{name} step {step}: {wins}/{n}", file=sys.stderr)
+    return rows
+
+
+def selection(rows: list[dict[str, str]]) -> dict[str, Any]:
+    """Each run's best step by calibration success (ties: the earlier step)."""
+    best: dict[str, dict[str, str]] = {}
+    for r in sorted(rows, key=lambda r: (r["run"], int(r["step"]))):
+        if r["run"] not in best or float(r["success"]) > float(best[r["run"]]["success"]):
+            best[r["run"]] = r
+    return {k: {"step": int(v["step"]), "success": float(v["success"]), "n": int(v["n"])} for k, v in best.items()}
+
+
+def plot(rows: list[dict[str, str]], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for name in dict.fromkeys(r["run"] for r in rows):
+        rs = sorted((r for r in rows if r["run"] == name), key=lambda r: int(r["step"]))
+        x = [int(r["step"]) for r in rs]
+        y = [100 * float(r["success"]) for r in rs]
+        lo = [100 * float(r["lo"]) for r in rs]
+        hi = [100 * float(r["hi"]) for r in rs]
+        ax.plot(x, y, marker="o", label=name)
+        ax.fill_between(x, lo, hi, alpha=0.15)
+    ax.set_xlabel("training steps")
+    ax.set_ylabel("unguided success on calibration states (%)")
+    ax.set_ylim(0, 100)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def parse_run(text: str) -> tuple[str, Path]:
+    name, sep, path = text.partition("=")
+    if not sep or not name or not path:
+        raise ConfigError(f"--run takes NAME=CHECKPOINT, got {text!r}")
+    return name, Path(path)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    from ..envs.spec import load_suite
+
+    ap = argparse.ArgumentParser(prog="prigo_harness learning-curves", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--suite", required=True)
+    ap.add_argument("--run", action="append", required=True, metavar="NAME=CHECKPOINT",
+                    help="a training run by its final checkpoint (its snapshots are found beside it); repeatable")
+    ap.add_argument("--tasks", nargs="*", default=None, help="task names (default: all)")
+    ap.add_argument("--init-states", type=int, default=None, help="calibration init states per task (default: all of them)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--no-plot", action="store_true")
+    a = ap.parse_args(argv)
+    spec = load_suite(a.suite)
+    runs = dict(parse_run(r) for r in a.run)
+    tasks = [spec.task(t).name for t in a.tasks] if a.tasks else [t.name for t in spec.tasks]
+    n = spec.calibration_init_states if a.init_states is None else a.init_states
+    if not 1 <= n <= spec.calibration_init_states or a.jobs < 1:
+        raise ConfigError(f"--init-states must be in 1..{spec.calibration_init_states} and --jobs >= 1")
+    inits = list(range(spec.num_init_states, spec.num_init_states + n))
+    rows = evaluate(runs, a.suite, tasks, inits, a.out, a.seed, a.jobs)
+    (a.out / "selection.json").write_text(json.dumps(selection(rows), indent=1) + "\n")
+    if not a.no_plot:
+        plot(rows, a.out / "curves.png", f"{a.suite}: unguided success on calibration init states {inits[0]}-{inits[-1]}")
+    return 0
