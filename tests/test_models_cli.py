@@ -73,13 +73,18 @@ def test_missing_checkpoint_is_a_checkpoint_error(tmp_path):
         checkpoints.load_policy("libero_goal", "dp", root=tmp_path)
 
 
-def test_build_reference_reuses_matching_checkpoints(demo_dir, tmp_path):
+def test_build_reference_reuses_matching_panets_and_keeps_policies(demo_dir, tmp_path):
     from prigo_harness.training.build_reference import main as build
 
-    args = ["--suites", "libero_goal", "--skip-demos", "--demos", str(demo_dir), "--out", str(tmp_path / "ck"),
-            "--results", str(tmp_path / "res"), "--policy-steps", "2", "--panet-steps", "2", "--no-progress", "--reuse"]
+    ck = tmp_path / "ck"
+    for kind in ("diffusion", "flow"):
+        assert cli.main(["train-policy", "--suite", "libero_goal", "--kind", kind, "--demos", str(demo_dir), "--steps", "2",
+                         "--batch-size", "8", "--config", json.dumps(TINY_POLICY), "--no-progress",
+                         "--out", str(ck / "libero_goal" / ("dp" if kind == "diffusion" else "fp"))]) == 0
+    args = ["--suites", "libero_goal", "--skip-demos", "--demos", str(demo_dir), "--out", str(ck), "--keep-policies",
+            "--eval-states", "0", "--results", str(tmp_path / "res"), "--panet-steps", "2", "--no-progress", "--reuse"]
     assert build(args) == 0
-    files = sorted((tmp_path / "ck" / "libero_goal").glob("*.safetensors"))
+    files = sorted((ck / "libero_goal").glob("*.safetensors"))
     assert len(files) == 5
     stamps = {f.name: f.stat().st_mtime_ns for f in files}
     report = (tmp_path / "res" / "reference.md").read_text()

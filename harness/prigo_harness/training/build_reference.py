@@ -1,14 +1,20 @@
 """``build-reference``: rebuilds every shipped checkpoint from scratch, deterministically.
 
-For each suite: scripted demos (``demos.py``, skipped when the file already holds enough
-episodes) -> DP and FP policies -> PANet for each taxonomy, into
+For each suite (the paper's five and Meta-World MT10, ``--suites``): scripted demos from
+training init states (``demos.py``, skipped when the file already holds enough episodes)
+-> DP and FP trained side by side, each checkpoint selected by unguided rollouts on the
+calibration states, then ``--dagger-rounds`` DAgger rounds (:mod:`.policy_build`) ->
+PANet for each taxonomy on the demos and every DAgger round's states, into
 ``checkpoints/<suite>/{dp,fp,panet_full,panet_no_push_pull,panet_no_hybrid}``; then the
 held-out PANet confusion matrices (``results/panet/<suite>_confusion.{csv,md}``, rows
-true, percentages, the paper's Fig. 3 layout), optionally the unguided success of both
-policies on held-out nominal init states, and ``results/reference.md`` with times,
-losses and accuracies. Same seeds, same demos -> same weights.
+true, percentages, the paper's Fig. 3 layout), the unguided success of both policies on
+the evaluation states by ``run --arms nopg`` beside the expert's on the same states
+(report only), and ``results/reference.md`` with the recipe, times, CPU-hours, curves'
+selections and accuracies. Same seeds, same demos -> same weights; a killed build run
+again resumes every training from its last saved step (``--work``).
 
-Example (the whole pipeline on one task's demos, one training step per model, ~20 s):
+Example (the whole pipeline on one task's demos, two training steps per policy, one
+selection state, no evaluation run; ~30 s):
     >>> import contextlib, io, tempfile
     >>> from pathlib import Path
     >>> from prigo_harness.training import demos
@@ -18,19 +24,23 @@ Example (the whole pipeline on one task's demos, one training step per model, ~2
     ...             "--out", str(tmp / "demos"), "--no-progress"])
     0
     >>> with contextlib.redirect_stdout(io.StringIO()):  # the report, with this run's times
-    ...     status = main(["--suites", "libero_goal", "--skip-demos", "--demos", str(tmp / "demos"),
-    ...                    "--policy-steps", "1", "--panet-steps", "1", "--out", str(tmp / "ck"),
+    ...     status = main(["--suites", "libero_goal", "--skip-demos", "--demos", str(tmp / "demos"), "--episodes", "5",
+    ...                    "--policy-steps", "2", "--snapshot-every", "1", "--select-states", "1", "--eval-states", "0",
+    ...                    "--panet-steps", "1", "--out", str(tmp / "ck"), "--work", str(tmp / "work"),
     ...                    "--results", str(tmp / "res"), "--no-progress"])
     >>> status
     0
     >>> sorted(p.stem for p in (tmp / "ck" / "libero_goal").glob("*.safetensors"))
     ['dp', 'fp', 'panet_full', 'panet_no_hybrid', 'panet_no_push_pull']
+    >>> sel = meta(load_policy(tmp / "ck" / "libero_goal" / "fp.json"))["info"]["selection"]
+    >>> sel["step"] in (1, 2), sel["init_states"], sel["recipe"]["actions_from"]
+    (True, '50-50', 'intended')
     >>> (tmp / "res" / "reference.md").read_text().splitlines()[0]
     '# Reference checkpoints'
 
 PANets only, on more demos than the policies, the policies kept as they are:
     >>> with contextlib.redirect_stdout(io.StringIO()):
-    ...     status = main(["--suites", "libero_goal", "--skip-demos", "--demos", str(tmp / "demos"),
+    ...     status = main(["--suites", "libero_goal", "--skip-demos", "--demos", str(tmp / "demos"), "--eval-states", "0",
     ...                    "--episodes", "2", "--panet-episodes", "5", "--keep-policies", "--event-window", "2",
     ...                    "--panet-steps", "1", "--out", str(tmp / "ck"), "--results", str(tmp / "res"), "--no-progress"])
     >>> meta(load_policy(tmp / "ck" / "libero_goal" / "fp.json"))["training"]["n_episodes"]
@@ -43,8 +53,10 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
-import sys
+import resource
+import shutil
 import time
 from pathlib import Path
 from typing import Any, Optional, Sequence
@@ -52,12 +64,20 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from .. import _core
-from ..errors import PriGoError
+from ..errors import ConfigError, PriGoError
 from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
-from ..vocabulary import CHAIN_SUITE, SUITES, TAXONOMIES
+from ..vocabulary import CHAIN_SUITE, LABEL_SOURCES, LIBERO_SUITES, METAWORLD_SUITES, POLICIES, SUITES, TAXONOMIES
 from .label_noise import noise_ceiling
-from .train import (KINDS, PANET_EPISODES, PANET_EVENT_WINDOW, PANET_LR, PANET_STEPS, POLICY_STEPS, DemoArrays, read_demos, train_panet,
-                    train_policy)
+from .policy_build import Recipe, build_policies
+from .train import (KINDS, PANET_EPISODES, PANET_EVENT_WINDOW, PANET_LR, PANET_STEPS, POLICY_STEPS, DemoArrays, concat_demos,
+                    read_demos, train_panet)
+
+#: The suites build-reference rebuilds: the five of the paper's tables and Meta-World MT10.
+REFERENCE_SUITES = (*SUITES, METAWORLD_SUITES[0])
+#: Scripted demos per task of the reference policies (LIBERO ships 50).
+EPISODES = 50
+#: Steps between the EMA snapshots that select a checkpoint.
+SNAPSHOT_EVERY = 3000
 
 #: The paper's Fig. 3 labels of the full taxonomy.
 FIG3 = ["Idle", "Grasp", "Rel.", "Push", "Pull", "Rot.", "Push+Rot.", "Pull+Rot."]
@@ -137,35 +157,6 @@ def confusion_tables(suite: str, ev: dict[str, Any], out: Path, ceiling: Optiona
     (out / f"{suite}_confusion.md").write_text("\n".join(lines))
 
 
-def task_env(suite: str, task: int) -> Any:
-    """The env of one task; for the chains suite, one subtask alone on the chain scene
-    (:func:`prigo_harness.envs.make` builds whole chains only)."""
-    from .. import envs
-
-    if suite == CHAIN_SUITE:
-        from ..envs.gym_env import SuiteEnv
-
-        return SuiteEnv(suite, task)
-    return envs.make(suite, task)
-
-
-def unguided_success(policy: Any, suite: str, inits: Sequence[int], seed: int = 0) -> dict[str, float]:
-    """Success rate per task of ``policy`` (unguided, through the harness's wrapper with
-    its default sampler: DDIM-10 / Euler-10) on the given nominal init states."""
-    from ..envs.spec import load_suite
-    from ..policies.native import NativeChunkPolicy
-    from ..policies.wrapper import PrimitiveGuidanceWrapper
-    from ..rollout import rollout
-
-    out = {}
-    for task in load_suite(suite).tasks:
-        w = PrimitiveGuidanceWrapper(task_env(suite, task.index), NativeChunkPolicy(policy), n_action_steps=policy.n_action_steps)
-        wins = sum(rollout(w, seed=seed + i, init_state=i).success for i in inits)
-        w.close()
-        out[task.name] = wins / max(len(inits), 1)
-    return out
-
-
 def reusable(path: Path, load: Any, data_hash: str, steps: int, lr: Optional[float], seed: int) -> Optional[Any]:
     """The checkpoint at ``path`` if it was trained on exactly these demos with these
     settings (``--reuse``: a build interrupted or run lane by lane resumes), else None."""
@@ -179,40 +170,65 @@ def reusable(path: Path, load: Any, data_hash: str, steps: int, lr: Optional[flo
     return model if same else None
 
 
+def evaluation_run(suites: Sequence[str], a: argparse.Namespace) -> dict[str, Any]:
+    """Unguided success of the installed policies on the evaluation states (report only:
+    nothing is selected on them) by the benchmark itself: ``run --arms nopg`` on
+    ``--eval-states`` init states per task (chains: as many chains); per suite and policy,
+    the success rate (chains: the average chain length) and n."""
+    from ..run.records import read_records
+    from ..run.runner import main as run
+
+    folder = a.work / "evaluation"
+    shutil.rmtree(folder, ignore_errors=True)  # always the checkpoints as installed now
+    argv = ["--suites", ",".join(suites), "--policies", ",".join(POLICIES), "--arms", "nopg", "--init-states", str(a.eval_states),
+            "--chains", str(a.eval_states), "--checkpoints", str(a.out), "--workers", str(a.jobs), "--out", str(folder), "--no-progress"]
+    if run(argv) != 0:
+        raise PriGoError(f"the evaluation run failed: python -m prigo_harness run {' '.join(argv)}")
+    out: dict[str, Any] = {}
+    for r in read_records(folder / "records.jsonl"):
+        cell = out.setdefault(r["suite"], {}).setdefault(r["policy"], {"sum": 0.0, "n": 0})
+        cell["sum"] += float(r["completed"]) if r["suite"] == CHAIN_SUITE else float(bool(r.get("success")))
+        cell["n"] += 1
+    return {s: {p: {"value": c["sum"] / max(c["n"], 1), "n": c["n"]} for p, c in ps.items()} for s, ps in out.items()}
+
+
+def expert_success(suite: str, states: int) -> Optional[float]:
+    """The noise-free expert's success on the same evaluation states (LIBERO-style suites)."""
+    if suite not in LIBERO_SUITES:
+        return None
+    from ..envs.spec import load_suite
+    from ..tools.expert_report import run_task
+
+    rows = [run_task((suite, t.index, states, "nominal")) for t in load_suite(suite).tasks]
+    return sum(r[3] for r in rows) / (states * len(rows))
+
+
 def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     row: dict[str, Any] = {"suite": suite}
+    t_suite = time.process_time()
     chains = suite == CHAIN_SUITE
-    panet_episodes = a.panet_episodes
-    n = a.chain_demos if chains else max(a.episodes, panet_episodes)
+    n = a.chain_demos if chains else max(a.episodes, a.panet_episodes)
     path = ensure_demos(suite, a.demos, n, a.seed) if not a.skip_demos else a.demos / f"{suite}.hdf5"
-    d: DemoArrays = read_demos(path, None if chains else a.episodes)
-    # PANets may learn from more demos than the policies (a classifier needs more states).
-    dp = d if chains or panet_episodes == a.episodes else read_demos(path, panet_episodes)
-    row["demos"] = {"episodes": len(d.episode_ends), "steps": int(len(d.actions)), "tasks": len(set(d.tasks)),
-                    "panet_episodes": len(dp.episode_ends), "labels_from": dp.labels_from,
-                    "label_histogram": label_histogram(dp), "event_window": a.event_window}
+    recipe = Recipe(episodes=a.chain_demos if chains else a.episodes, steps=a.policy_steps, snapshot_every=a.snapshot_every,
+                    actions_from=a.actions_from, dagger_rounds=a.dagger_rounds if suite in LIBERO_SUITES else 0,
+                    dagger_episodes=a.dagger_episodes, seed=a.seed, jobs=a.jobs, select_states=a.select_states)
+    if a.keep_policies:
+        pol = {name: {"kept": True} for name in KINDS.values()}
+        dagger_files: list[str] = []
+    else:
+        pol = build_policies(suite, path, a.work / suite, a.out, recipe, progress=not a.no_progress)
+        dagger_files = [f for name in KINDS.values() for f in pol[name]["dagger_files"]]
+    row.update(recipe=dataclasses.asdict(recipe), **{name: {**pol[name], **meta(load_policy(a.out / suite / f"{name}.json"))["training"]}
+                                                    for name in KINDS.values()})
+    # PANets learn the demos and every DAgger round's states: the guided policies' own.
+    dp = read_demos(path, None if chains else a.panet_episodes)
+    if dagger_files:
+        dp = concat_demos([dp, *(read_demos(Path(f), None, dp.labels_from) for f in dagger_files)])
+    row["demos"] = {"episodes": recipe.episodes, "steps": int(len(read_demos(path, None if chains else a.episodes).actions)),
+                    "tasks": len(set(dp.tasks)), "panet_episodes": len(dp.episode_ends), "labels_from": dp.labels_from,
+                    "label_histogram": label_histogram(dp), "event_window": a.event_window, "dagger_files": len(dagger_files)}
     out = a.out / suite
-    data_hash = _core.demo_hash(d.obs, d.actions, d.episode_ends, d.instructions) if a.reuse else ""
-    # PANets learn labels of other actions (the intended ones, by default): their own hash.
     label_hash = _core.demo_hash(dp.obs, dp.label_actions, dp.episode_ends, dp.instructions) if a.reuse else ""
-    for kind, name in KINDS.items():
-        if a.keep_policies:
-            p = load_policy((out / name).with_suffix(".json"))
-        else:
-            p = reusable(out / name, load_policy, data_hash, a.policy_steps, None, a.seed) if a.reuse else None
-        if p is None:
-            p = train_policy(d, kind, out / name, steps=a.policy_steps, seed=a.seed, progress=not a.no_progress)
-        row[name] = meta(p)["training"]
-        if a.eval_inits > 0:
-            from ..envs.spec import load_suite
-
-            # The last init states: demos use 0, 1, ...
-            n_inits = load_suite(suite).num_init_states
-            inits = list(range(n_inits - a.eval_inits, n_inits))
-            t0 = time.perf_counter()
-            per_task = unguided_success(p, suite, inits, a.seed)
-            row[name]["success"] = {"per_task": per_task, "mean": float(np.mean(list(per_task.values()))),
-                                    "inits": inits, "seconds": time.perf_counter() - t0}
     for tax in TAXONOMIES:
         p = reusable(out / f"panet_{tax}", load_panet, label_hash, a.panet_steps, a.panet_lr, a.seed) if a.reuse else None
         if p is None:
@@ -224,26 +240,49 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
         if tax == "full":
             confusion_tables(suite, row["panet_full"]["eval"], a.results / "panet", row["panet_full"]["noise_ceiling"],
                              dp.labels_from)
+    if a.eval_states:
+        row["expert_success"] = expert_success(suite, a.eval_states)
+    row["cpu_s"] = time.process_time() - t_suite
     return row
 
 
-def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float) -> str:
-    trained = sum(r[n]["seconds"] for r in rows for n in [*KINDS.values(), *(f"panet_{t}" for t in TAXONOMIES)])
-    lines = ["# Reference checkpoints", "",
-             f"Built by `python -m prigo_harness build-reference` on this machine: {trained / 60:.0f} min of training "
-             f"as recorded in the checkpoints (this invocation {total / 60:.1f} min{', reusing them' if a.reuse else ''}"
-             f"{', the policies kept as they were' if a.keep_policies else ''}) "
-             f"(policies {a.policy_steps} steps, PANets {a.panet_steps} steps at lr {a.panet_lr}, seed {a.seed}, "
-             f"{a.episodes} demos per task). Losses are the mean of the first and last logging window.", "",
-             "## Policies", "", "| suite | policy | params | time (s) | loss first -> last | unguided success |",
-             "|---|---|---|---|---|---|"]
+def cpu_seconds() -> float:
+    """CPU time of this process and of its finished workers (trainings, rollouts)."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _pct(x: Optional[float]) -> str:
+    return "-" if x is None else f"{100 * x:.1f}%"
+
+
+def policy_lines(rows: list[dict[str, Any]]) -> list[str]:
+    lines = ["## Policies", "",
+             "| suite | policy | params | demos / task | actions | DAgger rounds | steps (selected) | training time (s) | "
+             "calibration success | evaluation success (n) | expert (same states) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         for name in KINDS.values():
             t = r[name]
-            s = t.get("success")
-            succ = f"{100 * s['mean']:.0f}% ({len(s['inits'])} inits x {len(s['per_task'])} tasks)" if s else "not evaluated"
-            lines.append(f"| {r['suite']} | {name} | {t['n_params']:,} | {t['seconds']:.0f} | "
-                         f"{t['losses'][0]['loss']:.4f} -> {t['losses'][-1]['loss']:.4f} | {succ} |")
+            sel = ((t.get("rounds") or [{}])[-1]).get("selection") or {}
+            ev = r.get("evaluation", {}).get(name)
+            chains = r["suite"] == CHAIN_SUITE
+            ev_text = "not evaluated" if ev is None else (f"avg. length {ev['value']:.2f} ({ev['n']} chains)" if chains
+                                                          else f"{100 * ev['value']:.1f}% ({ev['n']})")
+            recipe = r.get("recipe") or {}
+            lines.append(f"| {r['suite']} | {name} | {t['n_params']:,} | {recipe.get('episodes', '-')} | {recipe.get('actions_from', 'executed')} | "
+                         f"{recipe.get('dagger_rounds', 0)} | {t['steps']:,} ({sel.get('step', '-')}) | {t['seconds']:.0f} | "
+                         f"{_pct(sel.get('success'))} | {ev_text} | {_pct(r.get('expert_success'))} |")
+    return lines
+
+
+def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float, cpu: float) -> str:
+    lines = ["# Reference checkpoints", "",
+             f"Built by `python -m prigo_harness build-reference` on this machine (this invocation {total / 60:.1f} min wall, "
+             f"{cpu / 3600:.2f} CPU-hours{', reusing finished checkpoints' if a.reuse else ''}"
+             f"{', the policies kept as they were' if a.keep_policies else ''}). Demos and DAgger episodes start from training "
+             "init states (1000 on); checkpoints are selected by unguided rollouts on the calibration states (50-59); the "
+             f"evaluation column is `run --arms nopg` on init states 0-{a.eval_states - 1} (report only: nothing is selected on it). "
+             f"PANets {a.panet_steps} steps at lr {a.panet_lr}, seed {a.seed}.", "", *policy_lines(rows)]
     lines += ["", "## PANet (held-out episodes)", "",
               "| suite | taxonomy | params | time (s) | loss first -> last | held-out acc. | noise ceiling (est.) | ambiguity-forgiven acc. | train acc. |",
               "|---|---|---|---|---|---|---|---|---|"]
@@ -255,11 +294,6 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float) -> s
             lines.append(f"| {r['suite']} | {tax} | {t['n_params']:,} | {t['seconds']:.0f} | {t['losses'][0]['loss']:.4f} -> "
                          f"{t['losses'][-1]['loss']:.4f} | {100 * ev['accuracy']:.1f}% | {ceiling} | "
                          f"{100 * ev['accuracy_ambiguity_forgiven']:.1f}% | {100 * ev['train_accuracy']:.1f}% |")
-    succ = [(r["suite"], n, r[n]["success"]["per_task"]) for r in rows for n in KINDS.values() if r[n].get("success")]
-    if succ:
-        lines += ["", "## Unguided success per task", ""]
-        for suite, name, per_task in succ:
-            lines.append(f"- {suite} {name}: " + ", ".join(f"{k} {100 * v:.0f}%" for k, v in per_task.items()))
     lines += ["", "## Labels of the demos (full taxonomy, % of steps)", "",
               "| suite | PANet demos | labels from | " + " | ".join(FIG3) + " |", "|---" * (len(FIG3) + 3) + "|",
               "| paper (LIBERO) | - | executed | " + " | ".join(f"{v:.1f}" for v in PAPER_HISTOGRAM) + " |"]
@@ -268,21 +302,30 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float) -> s
         lines.append(f"| {r['suite']} | {dm['panet_episodes']} | {dm['labels_from']} | "
                      + " | ".join(f"{v:.1f}" for v in dm["label_histogram"]) + " |")
     lines += ["", f"Event window {a.event_window}: the steps around each grasp / release that the PANets label with it.",
-              "", "Demos per suite: " + ", ".join(f"{r['suite']} {r['demos']['episodes']} episodes / {r['demos']['steps']} steps"
-                                                for r in rows), ""]
+              "", "Per suite CPU time of the build: " + ", ".join(f"{r['suite']} {r['cpu_s'] / 3600:.2f} h" for r in rows if "cpu_s" in r), ""]
     return "\n".join(lines)
 
 
 def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="prigo_harness build-reference", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--suites", nargs="*", default=list(SUITES), choices=SUITES)
-    ap.add_argument("--episodes", type=int, default=12, help="demos per task")
+    ap.add_argument("--suites", nargs="*", default=list(REFERENCE_SUITES), choices=REFERENCE_SUITES)
+    ap.add_argument("--episodes", type=int, default=EPISODES, help=f"demos per task for the policies (default {EPISODES})")
     ap.add_argument("--chain-demos", type=int, default=60, help="chains cut into subtask demos (chains suite)")
     ap.add_argument("--demos", type=Path, default=Path("demos"))
     ap.add_argument("--skip-demos", action="store_true", help="use the demo files as they are")
     ap.add_argument("--out", type=Path, default=CHECKPOINTS)
+    ap.add_argument("--work", type=Path, default=Path("build/reference"),
+                    help="training states, snapshots, DAgger episodes and curves (resumable; not committed)")
     ap.add_argument("--results", type=Path, default=Path("results"))
     ap.add_argument("--policy-steps", type=int, default=POLICY_STEPS)
+    ap.add_argument("--snapshot-every", type=int, default=SNAPSHOT_EVERY, help="steps between the snapshots selection rolls out")
+    ap.add_argument("--actions-from", choices=LABEL_SOURCES, default="intended",
+                    help="policies learn the expert's intended actions at the visited states (default, DART) or the executed ones")
+    ap.add_argument("--dagger-rounds", type=int, default=0, help="DAgger rounds after the demos (LIBERO-style suites)")
+    ap.add_argument("--dagger-episodes", type=int, default=10, help="policy episodes per task and DAgger round")
+    ap.add_argument("--select-states", type=int, default=None, help="calibration states per task that select checkpoints (default 10)")
+    ap.add_argument("--eval-states", type=int, default=10, help="evaluation init states per task reported (0: none)")
+    ap.add_argument("--jobs", type=int, default=2, help="trainings and rollout workers at once (one thread each)")
     ap.add_argument("--panet-steps", type=int, default=PANET_STEPS)
     ap.add_argument("--panet-lr", type=float, default=PANET_LR)
     ap.add_argument("--panet-episodes", type=int, default=PANET_EPISODES, help="demos per task for the PANets")
@@ -290,12 +333,13 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
                     help="steps around each grasp / release labelled with it for the PANets")
     ap.add_argument("--keep-policies", action="store_true",
                     help="keep the policies already in --out (their checkpoints record their own demos) and train PANets only")
-    ap.add_argument("--eval-inits", type=int, default=0, help="held-out nominal init states per task for unguided success")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--reuse", action="store_true",
-                    help="keep checkpoints already trained on the same demos with the same settings")
+    ap.add_argument("--reuse", action="store_true", help="keep PANets already trained on the same demos with the same settings")
     ap.add_argument("--no-progress", action="store_true")
-    return ap.parse_args(argv)
+    a = ap.parse_args(argv)
+    if min(a.episodes, a.policy_steps, a.snapshot_every, a.jobs) < 1 or a.dagger_rounds < 0 or a.eval_states < 0:
+        raise ConfigError("--episodes, --policy-steps, --snapshot-every and --jobs must be >= 1, --dagger-rounds and --eval-states >= 0")
+    return a
 
 
 def merged(rows: list[dict[str, Any]], path: Path) -> list[dict[str, Any]]:
@@ -312,14 +356,18 @@ def merged(rows: list[dict[str, Any]], path: Path) -> list[dict[str, Any]]:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     a = parse_args(argv)
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), cpu_seconds()
     rows: list[dict[str, Any]] = []
     for suite in a.suites:
         rows.append(build_suite(suite, a))
-        a.results.mkdir(parents=True, exist_ok=True)
-        rows = merged(rows, a.results / "reference.json")
-        (a.results / "reference.json").write_text(json.dumps(rows, indent=1))
-    text = report(rows, a, time.perf_counter() - t0)
+    if a.eval_states:
+        ev = evaluation_run(a.suites, a)
+        for r in rows:
+            r["evaluation"] = ev.get(r["suite"], {})
+    a.results.mkdir(parents=True, exist_ok=True)
+    rows = merged(rows, a.results / "reference.json")
+    (a.results / "reference.json").write_text(json.dumps(rows, indent=1))
+    text = report(rows, a, time.perf_counter() - t0, cpu_seconds() - cpu0)
     (a.results / "reference.md").write_text(text)
     print(text)
     return 0

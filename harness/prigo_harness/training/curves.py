@@ -42,8 +42,14 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
+from ..envs.spec import TRAINING_INIT_START
 from ..errors import ConfigError
+from ..vocabulary import CHAIN_SUITE
 from .train import snapshot_dir
+
+#: First of the held-out training states that select checkpoints where a suite has no
+#: calibration states (far above any demo's or DAgger round's: training/dagger.py).
+HELD_OUT_TRAINING = TRAINING_INIT_START + 90_000
 
 COLUMNS = ("run", "kind", "step", "steps_total", "demos_per_task", "actions_from", "success", "wins", "n", "lo", "hi",
            "inits", "data_hash", "seconds")
@@ -60,15 +66,41 @@ def checkpoints_of(final: Path) -> list[tuple[int, Path]]:
     return out + [(int(meta(load_policy(final))["training"]["steps"]), final)]
 
 
-def _rollouts(path: str, suite: str, task: str, inits: list[int], seed: int) -> int:
-    """Successes of one checkpoint on one task (one worker process, one thread)."""
+def task_env(suite: str, task: int) -> Any:
+    """The env of one task; for the chains suite, one subtask alone on the chain scene
+    (:func:`prigo_harness.envs.make` builds whole chains only)."""
+    from .. import envs
+
+    if suite == CHAIN_SUITE:
+        from ..envs.gym_env import SuiteEnv
+
+        return SuiteEnv(suite, task)
+    return envs.make(suite, task)
+
+
+def selection_states(suite: str, n: Optional[int] = None) -> list[int]:
+    """The init states checkpoints are selected on: the suite's calibration states (50-59),
+    or, for a suite without them (Meta-World: its 50 variations are all evaluation), ten
+    training states that no demo or DAgger round uses (:data:`HELD_OUT_TRAINING`)."""
+    from ..envs.spec import load_suite
+
+    spec = load_suite(suite)
+    have = spec.calibration_init_states or 10
+    n = have if n is None else n
+    if not 1 <= n <= have:
+        raise ConfigError(f"{suite} has {have} selection init states, asked for {n}")
+    first = spec.num_init_states if spec.calibration_init_states else HELD_OUT_TRAINING
+    return list(range(first, first + n))
+
+
+def task_successes(path: str, suite: str, task: str, inits: list[int], seed: int) -> int:
+    """Unguided successes of one policy checkpoint on one task (the harness's wrapper with
+    the policy's default sampler, DDIM-10 / Euler-10), episode i seeded ``seed + i``."""
+    from ..envs.spec import load_suite
     from ..policies.checkpoints import load_policy
     from ..policies.native import NativeChunkPolicy
     from ..policies.wrapper import PrimitiveGuidanceWrapper
     from ..rollout import rollout
-    from .build_reference import task_env
-
-    from ..envs.spec import load_suite
 
     p = load_policy(path)
     w = PrimitiveGuidanceWrapper(task_env(suite, load_suite(suite).task(task).index), NativeChunkPolicy(p), n_action_steps=p.n_action_steps)
@@ -109,7 +141,7 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
                     continue
                 m = meta(load_policy(ck))
                 t0 = time.perf_counter()
-                wins = sum(pool.map(_rollouts, [str(ck)] * len(tasks), [suite] * len(tasks), tasks,
+                wins = sum(pool.map(task_successes, [str(ck)] * len(tasks), [suite] * len(tasks), tasks,
                                     [inits] * len(tasks), [seed] * len(tasks)))
                 n = len(tasks) * len(inits)
                 lo, hi = _core.wilson_interval(wins, n)
@@ -177,7 +209,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--run", action="append", required=True, metavar="NAME=CHECKPOINT",
                     help="a training run by its final checkpoint (its snapshots are found beside it); repeatable")
     ap.add_argument("--tasks", nargs="*", default=None, help="task names (default: all)")
-    ap.add_argument("--init-states", type=int, default=None, help="calibration init states per task (default: all of them)")
+    ap.add_argument("--init-states", type=int, default=None, help="selection (calibration) init states per task (default: all 10)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--out", type=Path, required=True)
@@ -186,10 +218,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     spec = load_suite(a.suite)
     runs = dict(parse_run(r) for r in a.run)
     tasks = [spec.task(t).name for t in a.tasks] if a.tasks else [t.name for t in spec.tasks]
-    n = spec.calibration_init_states if a.init_states is None else a.init_states
-    if not 1 <= n <= spec.calibration_init_states or a.jobs < 1:
-        raise ConfigError(f"--init-states must be in 1..{spec.calibration_init_states} and --jobs >= 1")
-    inits = list(range(spec.num_init_states, spec.num_init_states + n))
+    if a.jobs < 1:
+        raise ConfigError(f"--jobs must be >= 1, got {a.jobs}")
+    inits = selection_states(a.suite, a.init_states)
     rows = evaluate(runs, a.suite, tasks, inits, a.out, a.seed, a.jobs)
     (a.out / "selection.json").write_text(json.dumps(selection(rows), indent=1) + "\n")
     if not a.no_plot:

@@ -124,6 +124,28 @@ class DemoArrays:
                            "training_states": self.training_states()})
 
 
+def concat_demos(parts: Sequence[DemoArrays]) -> DemoArrays:
+    """Several demo files' arrays as one (scripted demos and DAgger rounds: ``--extra-demos``);
+    they must agree on suite, thresholds, layout and label source."""
+    first = parts[0]
+    for d in parts[1:]:
+        for k in ("suite", "thresholds", "layout", "labels_from", "actions_from"):
+            if getattr(d, k) != getattr(first, k):
+                raise ConfigError(f"{d.source} and {first.source} differ in {k}: {getattr(d, k)!r} vs {getattr(first, k)!r}")
+    width = max(d.obs.shape[1] for d in parts)
+    if any(d.obs.shape[1] != width for d in parts):
+        raise ConfigError(f"demo files with different observation widths: {[d.obs.shape[1] for d in parts]}")
+    ends, offset = [], 0
+    for d in parts:
+        ends += [e + offset for e in d.episode_ends]
+        offset += len(d.actions)
+    cat = lambda k: [x for d in parts for x in getattr(d, k)]  # noqa: E731
+    return dataclasses.replace(
+        first, obs=np.concatenate([d.obs for d in parts]), actions=np.concatenate([d.actions for d in parts]), episode_ends=ends,
+        instructions=cat("instructions"), tasks=cat("tasks"), noise=cat("noise"), init_states=cat("init_states"), chains=cat("chains"),
+        label_actions=np.concatenate([d.label_actions for d in parts]), source=" + ".join(d.source for d in parts))
+
+
 def demo_file(demos: Path, suite: str) -> Path:
     p = demos if demos.suffix == ".hdf5" else demos / f"{suite}.hdf5"
     if not p.is_file():
@@ -275,14 +297,18 @@ def main_policy(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--kind", required=True, choices=list(KINDS))
     ap.add_argument("--actions-from", choices=LABEL_SOURCES, default="executed",
                     help="learn the executed actions (default) or the expert's intended ones at the visited states (DART)")
+    ap.add_argument("--extra-demos", type=Path, nargs="*", default=[],
+                    help="more demo files learned in full, e.g. DAgger's rounds (python -m prigo_harness dagger)")
     ap.add_argument("--snapshot-every", type=int, default=0,
                     help="also save the EMA weights every N steps as <out>.snapshots/step_<N> (learning curves, selection)")
     _common(ap, POLICY_STEPS, 1e-3, 64)
     a = ap.parse_args(argv)
     if a.snapshot_every < 0:
         raise ConfigError(f"--snapshot-every must be >= 0, got {a.snapshot_every}")
-    d = read_demos(demo_file(a.demos, a.suite), a.episodes_per_task, "intended" if a.actions_from == "intended" else None)
-    d = d.with_actions(a.actions_from)
+    source = "intended" if a.actions_from == "intended" else None
+    d = read_demos(demo_file(a.demos, a.suite), a.episodes_per_task, source).with_actions(a.actions_from)
+    if a.extra_demos:  # DAgger's rounds: every episode of each file (their actions are the expert's labels)
+        d = concat_demos([d, *(read_demos(p, None, source).with_actions(a.actions_from) for p in a.extra_demos)])
     p = train_policy(d, a.kind, a.out, steps=a.steps, batch_size=a.batch_size, lr=a.lr, seed=a.seed, f16=not a.f32,
                      config=a.config, progress=not a.no_progress, snapshot_every=a.snapshot_every)
     _report_losses(p)

@@ -1,0 +1,145 @@
+"""The reference policies of one suite: DP and FP trained side by side (one core each),
+each checkpoint selected by rollouts on the selection states, then DAgger rounds.
+
+For round ``r = 0 .. R``: both policies train (in parallel worker processes, one thread
+each: two trainings use both cores better than one training on two threads) on the
+scripted demos plus that policy's DAgger episodes of rounds ``1 .. r``, keeping EMA
+snapshots; every snapshot is rolled out unguided on the selection states
+(:func:`~prigo_harness.training.curves.selection_states`: calibration states 50-59, never
+an evaluation state) and the best one is the round's policy; it then runs round ``r + 1``
+of DAgger (:mod:`.dagger`) from its own fresh training states. The last round's selected
+checkpoints are installed as ``<out>/<suite>/{dp,fp}``, with the selection in their
+``info.selection``. Work files (states, snapshots, DAgger episodes, curves) live under
+``<work>/<suite>/``: a killed build started again resumes each training from its last
+saved step and keeps every finished checkpoint, curve row and DAgger episode.
+
+Policies learn the expert's intended actions at the visited states by default
+(``actions_from``, DART), which is what DAgger's labels are too.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Optional
+
+from ..errors import PriGoError
+from ..vocabulary import CHAIN_SUITE, LIBERO_SUITES
+from .train import KINDS, concat_demos, read_demos, train_policy
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """What decides a suite's reference policies (recorded in results/reference.json)."""
+
+    episodes: int
+    """Scripted demos per task (chains: chains cut into subtask demos)."""
+    steps: int
+    """Optimizer steps of each training (batch 64, cosine decay over all of them)."""
+    snapshot_every: int
+    """Steps between the EMA snapshots that selection rolls out."""
+    actions_from: str = "intended"
+    dagger_rounds: int = 0
+    dagger_episodes: int = 10
+    """Policy episodes per task of each DAgger round."""
+    seed: int = 0
+    jobs: int = 2
+    """Worker processes (trainings, rollouts) at once."""
+    select_states: Optional[int] = None
+    """Selection init states per task (default: all 10)."""
+    kinds: tuple = field(default_factory=lambda: tuple(KINDS))
+
+
+def _per_task(suite: str, r: Recipe) -> Optional[int]:
+    """Demos per task read for the policies (chains: every segment of the recipe's chains)."""
+    return None if suite == CHAIN_SUITE else r.episodes
+
+
+def _one_thread() -> None:
+    os.environ["RAYON_NUM_THREADS"] = "1"
+
+
+def _train(suite: str, kind: str, demos: str, extra: list[str], out: str, r: Recipe, progress: bool) -> dict[str, Any]:
+    """One training in a worker process; an existing checkpoint of the same run is kept."""
+    from ..policies.checkpoints import load_policy, meta
+
+    out_p = Path(out)
+    source = "intended" if r.actions_from == "intended" else None
+    d = read_demos(Path(demos), _per_task(suite, r), source).with_actions(r.actions_from)
+    if extra:
+        d = concat_demos([d, *(read_demos(Path(p), None, source).with_actions(r.actions_from) for p in extra)])
+    if out_p.with_suffix(".json").is_file():
+        from .. import _core
+
+        m = meta(load_policy(out_p.with_suffix(".json")))
+        if m["data_hash"] == _core.demo_hash(d.obs, d.actions, d.episode_ends, d.instructions) and m["training"]["steps"] == r.steps:
+            return m["training"]
+    p = train_policy(d, kind, out_p, steps=r.steps, seed=r.seed, progress=progress, snapshot_every=r.snapshot_every)
+    return meta(p)["training"]
+
+
+def _dagger(suite: str, policy: str, rnd: int, episodes: int, out: str, seed: int) -> None:
+    from .dagger import main as dagger
+
+    dagger(["--suite", suite, "--policy", policy, "--round", str(rnd), "--episodes", str(episodes), "--seed", str(seed),
+            "--out", out, "--no-progress"])
+
+
+def install(selected: Path, dest: Path, selection: dict[str, Any]) -> None:
+    """Copies a selected checkpoint to ``dest`` with the selection in its ``info``."""
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(selected.with_suffix(".safetensors"), dest.with_suffix(".safetensors"))
+    m = json.loads(selected.with_suffix(".json").read_text())
+    m["info"] = {**(m.get("info") or {}), "selection": selection}
+    dest.with_suffix(".json").write_text(json.dumps(m, indent=2) + "\n")
+
+
+def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, progress: bool = True) -> dict[str, Any]:
+    """Trains, selects and installs the suite's policies (see the module docstring);
+    returns, per policy name, each round's training report, curve and selection."""
+    from .curves import checkpoints_of, evaluate, selection, selection_states
+
+    if r.dagger_rounds and suite not in LIBERO_SUITES:
+        raise PriGoError(f"DAgger runs on the LIBERO-style suites only, not {suite}: pass --dagger-rounds 0")
+    from ..envs.spec import load_suite
+
+    learned = set(read_demos(demos, _per_task(suite, r)).tasks)  # a demo file of some tasks: select on those
+    tasks = [t.name for t in load_suite(suite).tasks if t.name in learned]
+    inits = selection_states(suite, r.select_states)
+    work.mkdir(parents=True, exist_ok=True)
+    names = {KINDS[k]: k for k in r.kinds}
+    rows: dict[str, Any] = {n: {"rounds": []} for n in names}
+    extras: dict[str, list[str]] = {n: [] for n in names}
+    best: dict[str, Path] = {}
+    for rnd in range(r.dagger_rounds + 1):
+        runs = {n: work / f"{n}_r{rnd}" for n in names}
+        with ProcessPoolExecutor(r.jobs, initializer=_one_thread) as pool:
+            futures = {n: pool.submit(_train, suite, k, str(demos), list(extras[n]), str(runs[n]), r, progress) for n, k in names.items()}
+            reports = {n: f.result() for n, f in futures.items()}
+        curve = evaluate({f"{n}_r{rnd}": p for n, p in runs.items()}, suite, tasks, inits, work / "curves", r.seed, r.jobs)
+        chosen = selection(curve)
+        for n in names:
+            sel = chosen[f"{n}_r{rnd}"]
+            best[n] = dict(checkpoints_of(runs[n]))[sel["step"]]
+            rows[n]["rounds"].append({"round": rnd, "training": {k: v for k, v in reports[n].items() if k != "losses"},
+                                      "losses": [reports[n]["losses"][0], reports[n]["losses"][-1]], "selection": sel,
+                                      "curve": [c for c in curve if c["run"] == f"{n}_r{rnd}"], "dagger_files": list(extras[n])})
+        if rnd < r.dagger_rounds:
+            files = {n: work / f"dagger_{n}_r{rnd + 1}.hdf5" for n in names}
+            with ProcessPoolExecutor(r.jobs, initializer=_one_thread) as pool:
+                for f in [pool.submit(_dagger, suite, str(best[n]), rnd + 1, r.dagger_episodes, str(files[n]), r.seed) for n in names]:
+                    f.result()
+            for n in names:
+                extras[n].append(str(files[n]))
+    for n in names:
+        last = rows[n]["rounds"][-1]
+        install(best[n], out / suite / n, {"round": last["round"], "step": last["selection"]["step"],
+                                           "success": last["selection"]["success"], "n": last["selection"]["n"],
+                                           "init_states": f"{inits[0]}-{inits[-1]}", "recipe": asdict(r)})
+        rows[n]["installed"] = str(out / suite / n)
+        rows[n]["dagger_files"] = extras[n]
+    return rows
