@@ -56,3 +56,27 @@ mod tests {
         assert_eq!(super::exp(f64::NEG_INFINITY), (-708.0f64).exp().max(super::exp(-708.0)));
     }
 }
+
+const LOG2E_F32: f32 = std::f32::consts::LOG2_E;
+/// ln 2 in f32 as a high part with trailing zero bits and the remainder (Cody-Waite).
+const LN2_HI_F32: f32 = 0.693_145_751_953_125;
+const LN2_LO_F32: f32 = 1.428_606_765_330_187e-6;
+/// 1.5 * 2^23: adding it rounds to an integer held in the low mantissa bits.
+const ROUND_F32: f32 = 12_582_912.0;
+
+/// e^x in f32 for x in [-87, 88] (clamped outside), branch-free so that loops over
+/// slices vectorize: 2^k * P(r), |r| <= ln(2) / 2, P the Taylor polynomial of degree 7
+/// (truncation error < 1e-8, below f32's half ulp).
+#[inline(always)]
+pub fn exp_f32(x: f32) -> f32 {
+    let x = x.clamp(-87.0, 88.0);
+    let t = x * LOG2E_F32 + ROUND_F32;
+    let k = t - ROUND_F32;
+    let r = (x - k * LN2_HI_F32) - k * LN2_LO_F32;
+    let mut p = 1.0 / 5_040.0;
+    for c in [1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+        p = p * r + c;
+    }
+    let bits = t.to_bits().wrapping_sub(ROUND_F32.to_bits()).wrapping_add(127) << 23;
+    p * f32::from_bits(bits)
+}

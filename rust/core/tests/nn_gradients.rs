@@ -83,3 +83,35 @@ fn mish_matches_its_definition() {
         assert!((y as f64 - want).abs() < 1e-5 * want.abs().max(1.0), "mish({x}) = {y}, want {want}");
     }
 }
+
+/// Mish's gradient against its definition in f64, d/dx x tanh(sp(x)) =
+/// tanh(sp) + x (1 - tanh(sp)^2) sigmoid(x), over the whole range the networks see.
+#[test]
+fn mish_gradient_matches_its_definition() {
+    let xs: Vec<f32> = (-400..=400).map(|i| i as f32 / 10.0).collect();
+    let x = Var::from_tensor(&Tensor::new(xs.as_slice(), &Device::Cpu).unwrap()).unwrap();
+    let g = mish(x.as_tensor()).unwrap().sum_all().unwrap().backward().unwrap().get(x.as_tensor()).unwrap().to_vec1::<f32>().unwrap();
+    for (x, g) in xs.iter().zip(g) {
+        let x = *x as f64;
+        let t = x.exp().ln_1p().tanh();
+        let want = t + x * (1.0 - t * t) / (1.0 + (-x).exp());
+        assert!((g as f64 - want).abs() < 2e-6 * want.abs().max(1.0), "mish'({x}) = {g}, want {want}");
+    }
+}
+
+/// Training's Mish (one exp, `training_activations`) within 1e-6 of inference's, and
+/// inference's unchanged once the guard is dropped.
+#[test]
+fn training_mish_is_close_and_scoped() {
+    let xs: Vec<f32> = (-400..=400).map(|i| i as f32 / 10.0).collect();
+    let x = Tensor::new(xs.as_slice(), &Device::Cpu).unwrap();
+    let exact = mish(&x).unwrap().to_vec1::<f32>().unwrap();
+    let fast = {
+        let _g = prigo_core::nn::fused::training_activations();
+        mish(&x).unwrap().to_vec1::<f32>().unwrap()
+    };
+    for ((x, a), b) in xs.iter().zip(&exact).zip(&fast) {
+        assert!((a - b).abs() <= 1e-6 * a.abs().max(1.0), "mish({x}): {a} vs {b}");
+    }
+    assert_eq!(mish(&x).unwrap().to_vec1::<f32>().unwrap(), exact);
+}

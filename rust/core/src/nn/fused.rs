@@ -8,7 +8,9 @@
 //! DP training here put 27% of the time in that loop; one pass per op over contiguous
 //! memory replaces it. Checked against finite differences in `tests/nn_gradients.rs`.
 
+use crate::fastmath::exp_f32;
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
+use std::cell::Cell;
 
 /// The contiguous f32 values of a custom op's input.
 pub(crate) fn values<'a>(s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
@@ -32,12 +34,54 @@ impl CustomOp1 for Mish {
     }
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let out = values(s, l)?.iter().map(|&x| x * softplus(x).tanh()).collect();
+        let x = values(s, l)?;
+        let out = if TRAINING_MISH.with(|f| f.get()) {
+            x.iter().map(|&x| x * tanh_softplus_sigmoid(x).0).collect()
+        } else {
+            x.iter().map(|&x| x * softplus(x).tanh()).collect()
+        };
         Ok((CpuStorage::F32(out), l.shape().clone()))
     }
 
     fn bwd(&self, arg: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
         Ok(Some(arg.contiguous()?.apply_op2_no_bwd(&grad.contiguous()?, &MishGrad)?))
+    }
+}
+
+/// tanh(softplus(x)) and sigmoid(x) from one exponential, e = exp(-|x|) in (0, 1]: with
+/// n = e^x (e^x + 2), tanh(ln(1 + e^x)) = n / (n + 2), which for x >= 0 is
+/// (1 + 2e) / (1 + 2e + 2e^2) and for x < 0 is e (e + 2) / (e^2 + 2e + 2). One branch-free
+/// exp instead of libm's exp, log1p and tanh (whose expm1 alone took a quarter of a
+/// training step): both sides are computed and one is selected, so the loops vectorize.
+#[inline(always)]
+fn tanh_softplus_sigmoid(x: f32) -> (f32, f32) {
+    let e = exp_f32(-x.abs());
+    let a = 1.0 + 2.0 * e;
+    let n = e * (e + 2.0);
+    let pos = x >= 0.0;
+    let t = if pos { a / (a + 2.0 * e * e) } else { n / (n + 2.0) };
+    let sig = if pos { 1.0 } else { e } / (1.0 + e);
+    (t, sig)
+}
+
+thread_local! {
+    /// Whether Mish's forward pass takes the one-exp formula on this thread (training).
+    static TRAINING_MISH: Cell<bool> = const { Cell::new(false) };
+}
+
+/// While the returned guard lives, Mish's forward pass on this thread uses the one-exp
+/// formula of its backward pass (within ~1e-7 of the libm one). Training takes it;
+/// inference never does, so a checkpoint's samples stay bit-identical to what they were.
+pub fn training_activations() -> TrainingActivations {
+    TRAINING_MISH.with(|f| f.set(true));
+    TrainingActivations
+}
+
+pub struct TrainingActivations;
+
+impl Drop for TrainingActivations {
+    fn drop(&mut self) {
+        TRAINING_MISH.with(|f| f.set(false));
     }
 }
 
@@ -54,8 +98,7 @@ impl CustomOp2 for MishGrad {
             .iter()
             .zip(values(s2, l2)?)
             .map(|(&x, &g)| {
-                let t = softplus(x).tanh();
-                let sig = 1.0 / (1.0 + (-x).exp());
+                let (t, sig) = tanh_softplus_sigmoid(x);
                 g * (t + x * (1.0 - t * t) * sig)
             })
             .collect();
