@@ -88,7 +88,7 @@ def preflight(cfg: RunConfig, rt: Runtime) -> Tuple[Dict[str, Any], Dict[str, An
     learned from against what the run evaluates."""
     from ..policies import checkpoints as ckpt
     from ..vocabulary import Thresholds
-    from .training_states import check
+    from .training_states import check, warn_unrecorded
 
     root = rt.checkpoints
 
@@ -114,6 +114,7 @@ def preflight(cfg: RunConfig, rt: Runtime) -> Tuple[Dict[str, Any], Dict[str, An
             states[f"{suite}/panet_{t}"] = check(cfg, suite, f"panet_{t}", n, rt.allow_training_states)
             for name in cfg.policies:  # a checkpoint's thresholds can still be bad
                 cfg.guidance_for(name).build(t, Thresholds(*n.thresholds))
+    warn_unrecorded(states)
     return info, states
 
 

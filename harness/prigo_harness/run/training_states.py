@@ -7,7 +7,7 @@ chains suite: chains ``0 .. n_chains - 1``, each from init state 0). Any state i
 a result measured on training data: :func:`check` refuses the run (``ConfigError``, exit
 2, nothing written) unless ``--allow-training-states`` is given, and then the manifest
 names every overlap. A checkpoint that records nothing (built before the record existed)
-is named ``unrecorded`` in the manifest and warned about: whether it learned from the
+is named ``unrecorded`` in the manifest and in one warning line (:func:`warn_unrecorded`): whether it learned from the
 evaluated states is unknown.
 
 Example:
@@ -55,6 +55,14 @@ def overlap(learned: Dict[str, Any], per_task: Dict[str, Set[int]], chains: Set[
     return out
 
 
+def warn_unrecorded(states: Dict[str, Any]) -> None:
+    """One line naming the checkpoints that do not record their training states."""
+    names = [k for k, v in states.items() if v.get("training_states") == UNRECORDED]
+    if names:
+        print(f"run: WARNING: {len(names)} checkpoint(s) do not record the init states they learned from, so they may have "
+              f"learned from the states this run evaluates: {', '.join(names)}", file=sys.stderr)
+
+
 def learned_states(model: Any) -> Optional[Dict[str, Any]]:
     """A loaded checkpoint's record of its training states, or None if it has none."""
     from ..policies.checkpoints import meta
@@ -68,8 +76,6 @@ def check(cfg: Any, suite: str, name: str, model: Any, allow: bool) -> Dict[str,
     docstring); raises :class:`ConfigError` on an overlap unless ``allow``."""
     rec = learned_states(model)
     if rec is None:
-        print(f"run: WARNING: {suite}/{name} does not record the init states it learned from; "
-              "it may have learned from the states this run evaluates", file=sys.stderr)
         return {"training_states": UNRECORDED}
     lines = overlap(rec, *evaluated(cfg, suite))
     if lines and not allow:

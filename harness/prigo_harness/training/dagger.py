@@ -1,20 +1,26 @@
 """``dagger``: one round of DAgger with the re-entrant scripted experts.
 
 The current policy runs its own episodes (unguided, through the harness's wrapper) from
-fresh training init states of each task; at every state it visits, a fresh expert
-constructed on that state (:class:`~prigo_harness.envs.experts.Expert` with
-``takeover=True``: it decides from the state where in its plan it is) says what it would
-do, and that intended action is the state's label. The episode is recorded up to its end,
-or up to the first step after which the task is impossible (an object off the table or a
-container tipped: no label can fix it), as a demo whose ``actions`` and
-``intended_actions`` are the expert's labels and whose ``policy_actions`` are what the
-policy executed. ``train-policy --extra-demos`` then learns the aggregate.
+fresh training init states of each task; after ``k`` steps (a whole number of chunks,
+drawn per episode) a fresh expert takes over from the state the policy reached
+(:class:`~prigo_harness.envs.experts.Expert` with ``takeover=True``, as
+:mod:`~prigo_harness.envs.experts.takeover` measures it) and finishes the task; the
+expert's part is recorded as a demo (its executed actions with the demos' exploration
+noise, and its intended ones), so the policy learns how to recover from where it drifts.
+Episodes where the policy succeeded first, left the task impossible (an object off the
+table, a container tipped) or the expert failed add nothing.
+
+Why not a label per visited state: a fresh expert decides its stage from the state at
+each step, and along an expert's own trajectory it agreed with the running expert on only
+24% of the steps (libero_goal, put the bowl on the plate): per-state labels would be a
+chunk of unrelated first moves, not a trajectory a chunking policy can learn.
 
 Round ``r`` starts at training init state ``TRAINING_INIT_START + r * ROUND_STRIDE`` (the
 scripted demos use ``TRAINING_INIT_START ..``), so no round reuses another's states, and
-none is an evaluation or calibration state.
+none is an evaluation or calibration state. ``train-policy --extra-demos`` then learns the
+aggregate.
 
-Example (a two-step policy on the button, one DAgger episode of 16 steps):
+Example (a two-step policy on the button, one DAgger episode: the policy's steps, then the expert):
     >>> import tempfile, h5py
     >>> from pathlib import Path
     >>> from prigo_harness.training import demos, train
@@ -26,12 +32,12 @@ Example (a two-step policy on the button, one DAgger episode of 16 steps):
     ...                    "--steps", "2", "--no-progress"])
     0
     >>> main(["--suite", "libero_goal", "--policy", str(d / "fp"), "--round", "1", "--episodes", "1",
-    ...       "--tasks", "press_the_button", "--step-budget", "16", "--out", str(d / "dagger.hdf5"), "--no-progress"])
+    ...       "--tasks", "press_the_button", "--out", str(d / "dagger.hdf5"), "--no-progress"])
     0
     >>> with h5py.File(d / "dagger.hdf5") as f:
     ...     g = f["data/demo_0"]
-    ...     int(g.attrs["init_state"]), int(g.attrs["round"]), g["actions"].shape, g["policy_actions"].shape
-    (11000, 1, (16, 7), (16, 7))
+    ...     int(g.attrs["init_state"]), int(g.attrs["round"]), int(g.attrs["takeover_step"]) % 8, bool(g["dones"][-1])
+    (11000, 1, 0, True)
 """
 
 from __future__ import annotations
@@ -42,7 +48,6 @@ import sys
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
-import gymnasium as gym
 import numpy as np
 
 from ..envs.spec import TRAINING_INIT_START
@@ -54,61 +59,42 @@ from .demos import Recording, append_demo, label_actions, write_total
 ROUND_STRIDE = 10_000
 
 
-class ExpertLabels(gym.Wrapper):
-    """Records every step the policy takes: the observation and simulator state before it,
-    the executed action, and the label a fresh re-entrant expert gives that state."""
-
-    def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
-        self.rec = Recording()
-        self.policy_actions: list[np.ndarray] = []
-        self.obs: Any = None
-        #: Steps recorded before the task became impossible (None: it never did).
-        self.possible_until: Optional[int] = None
-
-    def reset(self, **kw: Any) -> tuple[Any, dict]:
-        self.obs, info = self.env.reset(**kw)
-        return self.obs, info
-
-    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict]:
-        from ..envs.experts import Expert
-        from ..envs.experts.takeover import impossible
-
-        raw = self.env.unwrapped
-        if self.possible_until is None and impossible(raw):
-            self.possible_until = len(self.rec.actions)
-        if self.possible_until is None:
-            expert = Expert(raw, takeover=True)
-            expert.act(self.obs)
-            label = np.asarray(expert.intended, dtype=np.float32)
-            self.rec.before(self.env, self.obs, label, label)
-            self.policy_actions.append(np.asarray(action, dtype=np.float32))
-        self.obs, reward, terminated, truncated, info = self.env.step(action)
-        if self.possible_until is None:
-            self.rec.after(float(reward), bool(terminated))
-        return self.obs, reward, terminated, truncated, info
-
-
-def dagger_episode(suite: str, task: int, policy: Any, init_state: int, seed: int, step_budget: Optional[int]) -> dict[str, Any]:
-    """One policy episode labelled by the expert (see the module docstring)."""
+def dagger_episode(suite: str, task: int, policy: Any, init_state: int, seed: int, k: int, noise: float,
+                   step_budget: Optional[int]) -> Optional[dict[str, Any]]:
+    """The policy for ``k`` env steps from ``init_state`` (unguided), then a fresh expert
+    taking over from the state it reached, recorded as a demo (the expert's noisy executed
+    and intended actions); None when there is nothing to learn (the policy succeeded
+    first, or left the task impossible) or the expert failed."""
     from .. import envs
+    from ..envs.experts import Expert
+    from ..envs.experts.takeover import Resume, impossible
     from ..policies.native import NativeChunkPolicy
     from ..policies.wrapper import PrimitiveGuidanceWrapper
     from ..rollout import rollout
 
-    env = ExpertLabels(envs.make(suite, task, step_budget=step_budget))
+    env = envs.make(suite, task, step_budget=step_budget)
+    raw = env.unwrapped
     w = PrimitiveGuidanceWrapper(env, NativeChunkPolicy(policy), n_action_steps=policy.n_action_steps)
+    last: dict[str, Any] = {}
+
+    def keep(t: Any) -> None:
+        last["obs"], last["info"] = t.next_obs, t.info
+
     try:
-        out = rollout(w, seed=seed, init_state=init_state)
-        success = out.success
-    except SimulationError:  # the policy broke the physics: keep what came before
-        success = False
+        out = rollout(w, seed=seed, init_state=init_state, max_steps=max(1, k // policy.n_action_steps), on_step=keep)
+        if out.terminated or out.truncated or impossible(raw):
+            return None
+        rec, expert = Recording(), Expert(raw, noise=noise, seed=seed, takeover=True)
+        res = rollout(Resume(env, last["obs"], last["info"]), expert, seed=None,
+                      before_step=lambda obs, action: rec.before(env, obs, action, expert.intended),
+                      on_step=lambda t: rec.after(t.reward, t.terminated))
+    except SimulationError:  # the policy's or the expert's motion broke the physics
+        return None
     finally:
         w.close()
-    ep = env.rec.arrays()
-    ep["policy_actions"] = np.asarray(env.policy_actions)
-    ep["success"] = success
-    return ep
+    if not res.success or not rec.actions:
+        return None
+    return {**rec.arrays(), "success": True, "takeover_step": int(raw.steps - len(rec.actions))}
 
 
 def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
@@ -119,6 +105,10 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap.add_argument("--episodes", type=int, required=True, help="policy episodes per task")
     ap.add_argument("--tasks", nargs="*", default=None, help="task names or indices (default: all)")
     ap.add_argument("--step-budget", type=int, default=None, help="override the suite's step budget")
+    ap.add_argument("--noise", type=float, default=0.05, help="std of the expert's arm-action noise (as the demos')")
+    ap.add_argument("--max-takeover", type=float, default=0.6,
+                    help="the policy's steps before the expert takes over: a multiple of its chunk, uniform up to this "
+                         "fraction of the step budget (default 0.6)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, required=True, help="HDF5 file the labelled episodes are appended to")
     ap.add_argument("--no-progress", action="store_true")
@@ -139,6 +129,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     tasks = [spec.task(int(k) if str(k).isdigit() else k) for k in (a.tasks or range(len(spec.tasks)))]
     policy = load_policy(a.policy)
     first = TRAINING_INIT_START + a.round * ROUND_STRIDE
+    budget = a.step_budget or spec.step_budget
     thr = DEFAULT_THRESHOLDS._asdict()
     a.out.parent.mkdir(parents=True, exist_ok=True)
     bar = tqdm(total=len(tasks) * a.episodes, desc=f"dagger {a.suite} round {a.round}", disable=a.no_progress, file=sys.stderr)
@@ -153,14 +144,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 if (task.name, init) in done:  # a rerun after a kill appends only what is missing
                     bar.update(1)
                     continue
-                ep = dagger_episode(a.suite, task.index, policy, init, seed, a.step_budget)
+                # The takeover step: drawn per episode from its own seed, so a rerun draws the same.
+                chunks = max(1, int(a.max_takeover * budget) // policy.n_action_steps)
+                steps = policy.n_action_steps * (1 + int(np.random.default_rng(seed).integers(chunks)))
+                ep = dagger_episode(a.suite, task.index, policy, init, seed, steps, a.noise, a.step_budget)
                 bar.update(1)
-                if len(ep["actions"]) == 0:
+                if ep is None:
                     continue
                 labels = label_actions(ep["intended_actions"].astype(np.float64), **thr)
                 append_demo(f, ep, labels, {"task": task.name, "task_index": task.index, "instruction": task.instruction,
-                                            "init_state": init, "success": bool(ep["success"]), "noise": 0.0, "seed": seed,
-                                            "round": a.round, "policy": str(a.policy)})
+                                            "init_state": init, "success": True, "noise": a.noise, "seed": seed,
+                                            "round": a.round, "takeover_step": ep["takeover_step"], "policy": str(a.policy)})
         write_total(data)
     bar.close()
     print(f"wrote {a.out}", file=sys.stderr)

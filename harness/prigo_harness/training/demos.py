@@ -159,9 +159,8 @@ def chain_segments(env: Any, noise: float, seed: int, init_state: int) -> list[d
 def write_demo(group: Any, ep: dict[str, Any], labels: np.ndarray | None, attrs: dict[str, Any]) -> None:
     """Writes one episode into an (empty) HDF5 group."""
     group.create_dataset("actions", data=ep["actions"].astype(np.float32))
-    for key in ("intended_actions", "policy_actions"):  # the latter: DAgger's episodes (training/dagger.py)
-        if key in ep:
-            group.create_dataset(key, data=ep[key].astype(np.float32))
+    if "intended_actions" in ep:
+        group.create_dataset("intended_actions", data=ep["intended_actions"].astype(np.float32))
     group.create_dataset("states", data=ep["states"])
     group.create_dataset("rewards", data=ep["rewards"].astype(np.float32))
     group.create_dataset("dones", data=ep["dones"].astype(np.uint8))
