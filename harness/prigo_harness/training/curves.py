@@ -56,13 +56,16 @@ COLUMNS = ("run", "kind", "step", "steps_total", "demos_per_task", "actions_from
 
 
 def checkpoints_of(final: Path) -> list[tuple[int, Path]]:
-    """(step, checkpoint) of a run: its snapshots, then the final checkpoint."""
+    """(step, checkpoint) of a run: its snapshots, then the final checkpoint (a run still
+    training has only its snapshots so far: the curve grows as it goes on)."""
     from ..policies.checkpoints import load_policy, meta
 
     final = Path(final).with_suffix(".json")
-    if not final.is_file():
-        raise ConfigError(f"no checkpoint at {final}")
     out = [(int(p.stem.split("_")[1]), p) for p in sorted(snapshot_dir(final).glob("step_*.json"))]
+    if not final.is_file():
+        if not out:
+            raise ConfigError(f"no checkpoint at {final} and no snapshots in {snapshot_dir(final)}")
+        return out
     return out + [(int(meta(load_policy(final))["training"]["steps"]), final)]
 
 
