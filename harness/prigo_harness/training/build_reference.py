@@ -14,7 +14,7 @@ selections and accuracies. Same seeds, same demos -> same weights; a killed buil
 again resumes every training from its last saved step (``--work``).
 
 Example (the whole pipeline on one task's demos, two training steps per policy, one
-selection state, no evaluation run; ~30 s):
+selection state, one DAgger round of one episode, no evaluation run; ~40 s):
     >>> import contextlib, io, tempfile
     >>> from pathlib import Path
     >>> from prigo_harness.training import demos
@@ -26,6 +26,7 @@ selection state, no evaluation run; ~30 s):
     >>> with contextlib.redirect_stdout(io.StringIO()):  # the report, with this run's times
     ...     status = main(["--suites", "libero_goal", "--skip-demos", "--demos", str(tmp / "demos"), "--episodes", "5",
     ...                    "--policy-steps", "2", "--snapshot-every", "1", "--select-states", "1", "--eval-states", "0",
+    ...                    "--dagger-rounds", "1", "--dagger-episodes", "1",
     ...                    "--panet-steps", "1", "--out", str(tmp / "ck"), "--work", str(tmp / "work"),
     ...                    "--results", str(tmp / "res"), "--no-progress"])
     >>> status
@@ -33,8 +34,8 @@ selection state, no evaluation run; ~30 s):
     >>> sorted(p.stem for p in (tmp / "ck" / "libero_goal").glob("*.safetensors"))
     ['dp', 'fp', 'panet_full', 'panet_no_hybrid', 'panet_no_push_pull']
     >>> sel = meta(load_policy(tmp / "ck" / "libero_goal" / "fp.json"))["info"]["selection"]
-    >>> sel["step"] in (1, 2), sel["init_states"], sel["recipe"]["actions_from"]
-    (True, '50-50', 'intended')
+    >>> sel["step"] in (1, 2), sel["round"], sel["init_states"], sel["recipe"]["actions_from"]
+    (True, 1, '50-50', 'intended')
     >>> (tmp / "res" / "reference.md").read_text().splitlines()[0]
     '# Reference checkpoints'
 
@@ -69,7 +70,7 @@ from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
 from ..vocabulary import CHAIN_SUITE, LABEL_SOURCES, LIBERO_SUITES, METAWORLD_SUITES, POLICIES, SUITES, TAXONOMIES
 from .label_noise import noise_ceiling
 from .policy_build import Recipe, build_policies
-from .train import (KINDS, PANET_EPISODES, PANET_EVENT_WINDOW, PANET_LR, PANET_STEPS, POLICY_STEPS, DemoArrays, concat_demos,
+from .train import (KINDS, PANET_EPISODES, PANET_EVENT_WINDOW, PANET_LR, PANET_STEPS, DemoArrays, concat_demos,
                     read_demos, train_panet)
 
 #: The suites build-reference rebuilds: the five of the paper's tables and Meta-World MT10.
@@ -78,6 +79,11 @@ REFERENCE_SUITES = (*SUITES, METAWORLD_SUITES[0])
 EPISODES = 50
 #: Steps between the EMA snapshots that select a checkpoint.
 SNAPSHOT_EVERY = 3000
+#: Optimizer steps of each reference policy: DP on libero_goal still gained from 12k to 24k
+#: (69% -> 96% on the calibration states), FP reached 98% at 12k (results/training/).
+BUILD_POLICY_STEPS = 24_000
+#: DAgger rounds after the demos: one round took libero_long's FP from 46% to 56%.
+DAGGER_ROUNDS = 1
 
 #: The paper's Fig. 3 labels of the full taxonomy.
 FIG3 = ["Idle", "Grasp", "Rel.", "Push", "Pull", "Rot.", "Push+Rot.", "Pull+Rot."]
@@ -317,11 +323,12 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap.add_argument("--work", type=Path, default=Path("build/reference"),
                     help="training states, snapshots, DAgger episodes and curves (resumable; not committed)")
     ap.add_argument("--results", type=Path, default=Path("results"))
-    ap.add_argument("--policy-steps", type=int, default=POLICY_STEPS)
+    ap.add_argument("--policy-steps", type=int, default=BUILD_POLICY_STEPS, help=f"default {BUILD_POLICY_STEPS}")
     ap.add_argument("--snapshot-every", type=int, default=SNAPSHOT_EVERY, help="steps between the snapshots selection rolls out")
     ap.add_argument("--actions-from", choices=LABEL_SOURCES, default="intended",
                     help="policies learn the expert's intended actions at the visited states (default, DART) or the executed ones")
-    ap.add_argument("--dagger-rounds", type=int, default=0, help="DAgger rounds after the demos (LIBERO-style suites)")
+    ap.add_argument("--dagger-rounds", type=int, default=DAGGER_ROUNDS,
+                    help=f"DAgger rounds after the demos (LIBERO-style suites; default {DAGGER_ROUNDS})")
     ap.add_argument("--dagger-episodes", type=int, default=10, help="policy episodes per task and DAgger round")
     ap.add_argument("--select-states", type=int, default=None, help="calibration states per task that select checkpoints (default 10)")
     ap.add_argument("--eval-states", type=int, default=10, help="evaluation init states per task reported (0: none)")

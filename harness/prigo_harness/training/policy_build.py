@@ -82,11 +82,20 @@ def _train(suite: str, kind: str, demos: str, extra: list[str], out: str, r: Rec
     return meta(p)["training"]
 
 
-def _dagger(suite: str, policy: str, rnd: int, episodes: int, out: str, seed: int) -> None:
+def _dagger(suite: str, policy: str, rnd: int, episodes: int, tasks: list[str], out: str, seed: int) -> None:
     from .dagger import main as dagger
 
     dagger(["--suite", suite, "--policy", policy, "--round", str(rnd), "--episodes", str(episodes), "--seed", str(seed),
-            "--out", out, "--no-progress"])
+            "--tasks", *tasks, "--out", out, "--no-progress"])
+
+
+def _demo_count(path: Path) -> int:
+    import h5py
+
+    if not path.is_file():
+        return 0
+    with h5py.File(path, "r") as f:
+        return sum(1 for k in f.get("data", {}) if k.startswith("demo_"))
 
 
 def install(selected: Path, dest: Path, selection: dict[str, Any]) -> None:
@@ -131,10 +140,11 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
         if rnd < r.dagger_rounds:
             files = {n: work / f"dagger_{n}_r{rnd + 1}.hdf5" for n in names}
             with ProcessPoolExecutor(r.jobs, initializer=_one_thread) as pool:
-                for f in [pool.submit(_dagger, suite, str(best[n]), rnd + 1, r.dagger_episodes, str(files[n]), r.seed) for n in names]:
+                for f in [pool.submit(_dagger, suite, str(best[n]), rnd + 1, r.dagger_episodes, tasks, str(files[n]), r.seed) for n in names]:
                     f.result()
-            for n in names:
-                extras[n].append(str(files[n]))
+            for n in names:  # a round whose episodes all added nothing leaves no demos to learn
+                if _demo_count(files[n]):
+                    extras[n].append(str(files[n]))
     for n in names:
         last = rows[n]["rounds"][-1]
         install(best[n], out / suite / n, {"round": last["round"], "step": last["selection"]["step"],
