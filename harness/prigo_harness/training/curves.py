@@ -35,7 +35,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -113,10 +112,6 @@ def task_successes(path: str, suite: str, task: str, inits: list[int], seed: int
         w.close()
 
 
-def _one_thread() -> None:
-    os.environ["RAYON_NUM_THREADS"] = "1"  # small nets: one thread per worker is fastest
-
-
 def read_rows(path: Path) -> list[dict[str, str]]:
     if not path.is_file():
         return []
@@ -128,13 +123,14 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
     """Evaluates every checkpoint of every run not yet in ``out/curves.csv``; returns all rows."""
     from .. import _core
     from ..policies.checkpoints import load_policy, meta
+    from ..run.worker import one_thread_per_worker
 
     path = out / "curves.csv"
     rows = read_rows(path)
     done = {(r["run"], int(r["step"])) for r in rows}
     out.mkdir(parents=True, exist_ok=True)
     new = not path.is_file()
-    with open(path, "a", newline="") as f, ProcessPoolExecutor(jobs, initializer=_one_thread) as pool:
+    with open(path, "a", newline="") as f, ProcessPoolExecutor(jobs, initializer=one_thread_per_worker) as pool:
         w = csv.DictWriter(f, COLUMNS)
         if new:
             w.writeheader()

@@ -53,7 +53,7 @@ import numpy as np
 from ..envs.spec import TRAINING_INIT_START
 from ..errors import ConfigError, SimulationError
 from ..vocabulary import CLASS_NAMES, DEFAULT_THRESHOLDS, LIBERO_SUITES
-from .demos import Recording, append_demo, label_actions, write_total
+from .demos import append_demo, label_actions, record_expert, write_total
 
 #: Training init states between two rounds' first states.
 ROUND_STRIDE = 10_000
@@ -84,17 +84,15 @@ def dagger_episode(suite: str, task: int, policy: Any, init_state: int, seed: in
         out = rollout(w, seed=seed, init_state=init_state, max_steps=max(1, k // policy.n_action_steps), on_step=keep)
         if out.terminated or out.truncated or impossible(raw):
             return None
-        rec, expert = Recording(), Expert(raw, noise=noise, seed=seed, takeover=True)
-        res = rollout(Resume(env, last["obs"], last["info"]), expert, seed=None,
-                      before_step=lambda obs, action: rec.before(env, obs, action, expert.intended),
-                      on_step=lambda t: rec.after(t.reward, t.terminated))
+        expert = Expert(raw, noise=noise, seed=seed, takeover=True)
+        ep = record_expert(Resume(env, last["obs"], last["info"]), expert, seed=None)
     except SimulationError:  # the policy's or the expert's motion broke the physics
         return None
     finally:
         w.close()
-    if not res.success or not rec.actions:
+    if not ep["success"] or not len(ep["actions"]):
         return None
-    return {**rec.arrays(), "success": True, "takeover_step": int(raw.steps - len(rec.actions))}
+    return {**ep, "takeover_step": int(raw.steps - len(ep["actions"]))}
 
 
 def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:

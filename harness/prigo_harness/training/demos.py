@@ -111,19 +111,23 @@ def _expert(env: Any, noise: float, seed: int) -> Any:
     return Expert(env.unwrapped, noise=noise, seed=seed)
 
 
-def record_episode(env: Any, init_state: int, noise: float, seed: int) -> dict[str, Any]:
-    """Runs the expert once on ``env`` (from :func:`prigo_harness.envs.make`); returns the
-    episode's arrays and whether it succeeded."""
+def record_expert(env: Any, expert: Any, **rollout_args: Any) -> dict[str, Any]:
+    """Runs ``expert`` on ``env`` through :func:`~prigo_harness.rollout.rollout` (with
+    ``rollout_args``: seed, init state) and records every step; returns the episode's
+    arrays and whether it succeeded."""
     rec = Recording()
-    expert = _expert(env, noise, seed)
     outcome = rollout(
-        env, expert, seed=seed, init_state=init_state,
+        env, expert, **rollout_args,
         before_step=lambda obs, action: rec.before(env, obs, action, expert.intended),
         on_step=lambda t: rec.after(t.reward, t.terminated),
     )
-    out = rec.arrays()
-    out["success"] = outcome.success
-    return out
+    return {**rec.arrays(), "success": outcome.success}
+
+
+def record_episode(env: Any, init_state: int, noise: float, seed: int) -> dict[str, Any]:
+    """Runs the expert once on ``env`` (from :func:`prigo_harness.envs.make`); returns the
+    episode's arrays and whether it succeeded."""
+    return record_expert(env, _expert(env, noise, seed), seed=seed, init_state=init_state)
 
 
 def chain_segments(env: Any, noise: float, seed: int, init_state: int) -> list[dict[str, Any]]:

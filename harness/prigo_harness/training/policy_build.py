@@ -20,7 +20,6 @@ Policies learn the expert's intended actions at the visited states by default
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
@@ -28,8 +27,9 @@ from pathlib import Path
 from typing import Any, Optional
 
 from ..errors import PriGoError
+from ..run.worker import one_thread_per_worker
 from ..vocabulary import CHAIN_SUITE, LIBERO_SUITES
-from .train import KINDS, concat_demos, read_demos, train_policy
+from .train import KINDS, policy_demos, read_demos, train_policy
 
 
 @dataclass(frozen=True)
@@ -59,19 +59,12 @@ def _per_task(suite: str, r: Recipe) -> Optional[int]:
     return None if suite == CHAIN_SUITE else r.episodes
 
 
-def _one_thread() -> None:
-    os.environ["RAYON_NUM_THREADS"] = "1"
-
-
 def _train(suite: str, kind: str, demos: str, extra: list[str], out: str, r: Recipe, progress: bool) -> dict[str, Any]:
     """One training in a worker process; an existing checkpoint of the same run is kept."""
     from ..policies.checkpoints import load_policy, meta
 
     out_p = Path(out)
-    source = "intended" if r.actions_from == "intended" else None
-    d = read_demos(Path(demos), _per_task(suite, r), source).with_actions(r.actions_from)
-    if extra:
-        d = concat_demos([d, *(read_demos(Path(p), None, source).with_actions(r.actions_from) for p in extra)])
+    d = policy_demos(Path(demos), _per_task(suite, r), r.actions_from, [Path(p) for p in extra])
     if out_p.with_suffix(".json").is_file():
         from .. import _core
 
@@ -126,7 +119,7 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
     best: dict[str, Path] = {}
     for rnd in range(r.dagger_rounds + 1):
         runs = {n: work / f"{n}_r{rnd}" for n in names}
-        with ProcessPoolExecutor(r.jobs, initializer=_one_thread) as pool:
+        with ProcessPoolExecutor(r.jobs, initializer=one_thread_per_worker) as pool:
             futures = {n: pool.submit(_train, suite, k, str(demos), list(extras[n]), str(runs[n]), r, progress) for n, k in names.items()}
             reports = {n: f.result() for n, f in futures.items()}
         curve = evaluate({f"{n}_r{rnd}": p for n, p in runs.items()}, suite, tasks, inits, work / "curves", r.seed, r.jobs)
@@ -139,7 +132,7 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
                                       "curve": [c for c in curve if c["run"] == f"{n}_r{rnd}"], "dagger_files": list(extras[n])})
         if rnd < r.dagger_rounds:
             files = {n: work / f"dagger_{n}_r{rnd + 1}.hdf5" for n in names}
-            with ProcessPoolExecutor(r.jobs, initializer=_one_thread) as pool:
+            with ProcessPoolExecutor(r.jobs, initializer=one_thread_per_worker) as pool:
                 for f in [pool.submit(_dagger, suite, str(best[n]), rnd + 1, r.dagger_episodes, tasks, str(files[n]), r.seed) for n in names]:
                     f.result()
             for n in names:  # a round whose episodes all added nothing leaves no demos to learn

@@ -146,6 +146,17 @@ def concat_demos(parts: Sequence[DemoArrays]) -> DemoArrays:
         label_actions=np.concatenate([d.label_actions for d in parts]), source=" + ".join(d.source for d in parts))
 
 
+def policy_demos(path: Path, per_task: Optional[int], actions_from: str, extra: Sequence[Path] = ()) -> DemoArrays:
+    """What a policy learns: the demos of ``path`` (at most ``per_task`` per task) and every
+    episode of each ``extra`` file (DAgger rounds: their actions are the expert's), with the
+    targets taken from ``actions_from`` (``executed`` or ``intended``)."""
+    source = "intended" if actions_from == "intended" else None
+    d = read_demos(path, per_task, source).with_actions(actions_from)
+    if not extra:
+        return d
+    return concat_demos([d, *(read_demos(Path(p), None, source).with_actions(actions_from) for p in extra)])
+
+
 def demo_file(demos: Path, suite: str) -> Path:
     p = demos if demos.suffix == ".hdf5" else demos / f"{suite}.hdf5"
     if not p.is_file():
@@ -305,10 +316,7 @@ def main_policy(argv: Optional[Sequence[str]] = None) -> int:
     a = ap.parse_args(argv)
     if a.snapshot_every < 0:
         raise ConfigError(f"--snapshot-every must be >= 0, got {a.snapshot_every}")
-    source = "intended" if a.actions_from == "intended" else None
-    d = read_demos(demo_file(a.demos, a.suite), a.episodes_per_task, source).with_actions(a.actions_from)
-    if a.extra_demos:  # DAgger's rounds: every episode of each file (their actions are the expert's labels)
-        d = concat_demos([d, *(read_demos(p, None, source).with_actions(a.actions_from) for p in a.extra_demos)])
+    d = policy_demos(demo_file(a.demos, a.suite), a.episodes_per_task, a.actions_from, a.extra_demos)
     p = train_policy(d, a.kind, a.out, steps=a.steps, batch_size=a.batch_size, lr=a.lr, seed=a.seed, f16=not a.f32,
                      config=a.config, progress=not a.no_progress, snapshot_every=a.snapshot_every)
     _report_losses(p)
