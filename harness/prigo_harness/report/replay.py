@@ -22,11 +22,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence
 
@@ -162,9 +160,9 @@ def render_run_videos(run: Path, n: int, workers: int) -> List[Dict[str, Any]]:
         return []
     render_environment()
     summaries: List[Dict[str, Any]] = []
-    ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=max(1, min(workers, len(pairs))), mp_context=ctx,
-                             initializer=_init, initargs=(str(run),)) as pool:
+    from ..run.worker import spawned_pool
+
+    with spawned_pool(min(workers, len(pairs)), initializer=_init, initargs=(str(run),)) as pool:
         futures = [(p, pool.submit(_render, [k.slug() for k in p.keys])) for p in pairs]
         for p, f in futures:
             try:

@@ -9,8 +9,10 @@ record with its traceback.
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import os
 import time
+from concurrent.futures import ProcessPoolExecutor
 import traceback
 from typing import Any, Callable, Dict, Optional, Tuple
 
@@ -273,6 +275,16 @@ def one_thread_per_worker() -> None:
     small networks run about 2x faster single-threaded here. Must run before the first
     candle op of the process, which sizes rayon's pool."""
     os.environ.setdefault("RAYON_NUM_THREADS", "1")
+
+
+def spawned_pool(jobs: int, initializer: Callable[..., None] = one_thread_per_worker,
+                 initargs: Tuple[Any, ...] = ()) -> ProcessPoolExecutor:
+    """A pool of ``jobs`` freshly spawned worker processes, never forked ones: a fork
+    inherits the parent's threads as dead copies (rayon's pool, a Ray or gRPC client, a
+    progress bar's monitor), and the child's first parallel op can wait on them forever
+    (a CI run hung so in build-reference's doctest). Each worker first runs
+    ``initializer`` (by default :func:`one_thread_per_worker`)."""
+    return ProcessPoolExecutor(max(1, jobs), mp_context=mp.get_context("spawn"), initializer=initializer, initargs=initargs)
 
 
 def init_worker(cfg: RunConfig, checkpoints: Optional[str]) -> None:

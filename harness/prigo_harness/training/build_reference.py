@@ -26,7 +26,7 @@ selection state, one DAgger round of one episode, no evaluation run; ~40 s):
     >>> with contextlib.redirect_stdout(io.StringIO()):  # the report, with this run's times
     ...     status = main(["--suites", "libero_goal", "--skip-demos", "--demos", str(tmp / "demos"), "--episodes", "5",
     ...                    "--policy-steps", "2", "--snapshot-every", "1", "--select-states", "1", "--eval-states", "0",
-    ...                    "--dagger-rounds", "1", "--dagger-episodes", "1",
+    ...                    "--dagger-rounds", "1", "--dagger-episodes", "1", "--dagger-below", "1",
     ...                    "--panet-steps", "1", "--out", str(tmp / "ck"), "--work", str(tmp / "work"),
     ...                    "--results", str(tmp / "res"), "--no-progress"])
     >>> status
@@ -217,7 +217,7 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     path = ensure_demos(suite, a.demos, n, a.seed) if not a.skip_demos else a.demos / f"{suite}.hdf5"
     recipe = Recipe(episodes=a.chain_demos if chains else a.episodes, steps=a.policy_steps, snapshot_every=a.snapshot_every,
                     actions_from=a.actions_from, dagger_rounds=a.dagger_rounds if suite in LIBERO_SUITES else 0,
-                    dagger_episodes=a.dagger_episodes, seed=a.seed, jobs=a.jobs, select_states=a.select_states)
+                    dagger_episodes=a.dagger_episodes, dagger_below=a.dagger_below, seed=a.seed, jobs=a.jobs, select_states=a.select_states)
     if a.keep_policies:
         pol = {name: {"kept": True} for name in KINDS.values()}
         dagger_files: list[str] = []
@@ -330,6 +330,9 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap.add_argument("--dagger-rounds", type=int, default=DAGGER_ROUNDS,
                     help=f"DAgger rounds after the demos (LIBERO-style suites; default {DAGGER_ROUNDS})")
     ap.add_argument("--dagger-episodes", type=int, default=10, help="policy episodes per task and DAgger round")
+    ap.add_argument("--dagger-below", type=float, default=Recipe.dagger_below,
+                    help="a policy goes on to another DAgger round only while its selected success on the selection "
+                         "states is below this fraction (default %(default)s; 1: every round, always)")
     ap.add_argument("--select-states", type=int, default=None, help="calibration states per task that select checkpoints (default 10)")
     ap.add_argument("--eval-states", type=int, default=10, help="evaluation init states per task reported (0: none)")
     ap.add_argument("--jobs", type=int, default=2, help="trainings and rollout workers at once (one thread each)")
@@ -344,6 +347,8 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap.add_argument("--reuse", action="store_true", help="keep PANets already trained on the same demos with the same settings")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
+    if not 0.0 <= a.dagger_below <= 1.0:
+        raise ConfigError(f"--dagger-below must be a fraction in [0, 1], not {a.dagger_below}")
     if min(a.episodes, a.policy_steps, a.snapshot_every, a.jobs) < 1 or a.dagger_rounds < 0 or a.eval_states < 0:
         raise ConfigError("--episodes, --policy-steps, --snapshot-every and --jobs must be >= 1, --dagger-rounds and --eval-states >= 0")
     return a

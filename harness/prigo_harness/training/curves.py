@@ -37,7 +37,6 @@ import csv
 import json
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
@@ -123,14 +122,14 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
     """Evaluates every checkpoint of every run not yet in ``out/curves.csv``; returns all rows."""
     from .. import _core
     from ..policies.checkpoints import load_policy, meta
-    from ..run.worker import one_thread_per_worker
+    from ..run.worker import spawned_pool
 
     path = out / "curves.csv"
     rows = read_rows(path)
     done = {(r["run"], int(r["step"])) for r in rows}
     out.mkdir(parents=True, exist_ok=True)
     new = not path.is_file()
-    with open(path, "a", newline="") as f, ProcessPoolExecutor(jobs, initializer=one_thread_per_worker) as pool:
+    with open(path, "a", newline="") as f, spawned_pool(jobs) as pool:
         w = csv.DictWriter(f, COLUMNS)
         if new:
             w.writeheader()

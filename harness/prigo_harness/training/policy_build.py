@@ -7,7 +7,8 @@ scripted demos plus that policy's DAgger episodes of rounds ``1 .. r``, keeping 
 snapshots; every snapshot is rolled out unguided on the selection states
 (:func:`~prigo_harness.training.curves.selection_states`: calibration states 50-59, never
 an evaluation state) and the best one is the round's policy; it then runs round ``r + 1``
-of DAgger (:mod:`.dagger`) from its own fresh training states. The last round's selected
+of DAgger (:mod:`.dagger`) from its own fresh training states, as long as its success is
+below ``dagger_below`` (a policy already good enough keeps its round). The last round's selected
 checkpoints are installed as ``<out>/<suite>/{dp,fp}``, with the selection in their
 ``info.selection``. Work files (states, snapshots, DAgger episodes, curves) live under
 ``<work>/<suite>/``: a killed build started again resumes each training from its last
@@ -21,13 +22,12 @@ from __future__ import annotations
 
 import json
 import shutil
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Optional
 
 from ..errors import PriGoError
-from ..run.worker import one_thread_per_worker
+from ..run.worker import spawned_pool
 from ..vocabulary import CHAIN_SUITE, LIBERO_SUITES
 from .train import KINDS, policy_demos, read_demos, train_policy
 
@@ -46,6 +46,10 @@ class Recipe:
     dagger_rounds: int = 0
     dagger_episodes: int = 10
     """Policy episodes per task of each DAgger round."""
+    dagger_below: float = 0.9
+    """A policy goes on to the next DAgger round only while its selected checkpoint's
+    unguided success on the selection states is below this (1.0: every round, always);
+    the others keep the round they reached (DAgger costs a retraining per round)."""
     seed: int = 0
     jobs: int = 2
     """Worker processes (trainings, rollouts) at once."""
@@ -117,25 +121,27 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
     rows: dict[str, Any] = {n: {"rounds": []} for n in names}
     extras: dict[str, list[str]] = {n: [] for n in names}
     best: dict[str, Path] = {}
+    active = dict(names)  # the policies still training: each leaves once it is good enough
     for rnd in range(r.dagger_rounds + 1):
-        runs = {n: work / f"{n}_r{rnd}" for n in names}
-        with ProcessPoolExecutor(r.jobs, initializer=one_thread_per_worker) as pool:
-            futures = {n: pool.submit(_train, suite, k, str(demos), list(extras[n]), str(runs[n]), r, progress) for n, k in names.items()}
+        runs = {n: work / f"{n}_r{rnd}" for n in active}
+        with spawned_pool(r.jobs) as pool:
+            futures = {n: pool.submit(_train, suite, k, str(demos), list(extras[n]), str(runs[n]), r, progress) for n, k in active.items()}
             reports = {n: f.result() for n, f in futures.items()}
         curve = evaluate({f"{n}_r{rnd}": p for n, p in runs.items()}, suite, tasks, inits, work / "curves", r.seed, r.jobs)
         chosen = selection(curve)
-        for n in names:
+        for n in active:
             sel = chosen[f"{n}_r{rnd}"]
             best[n] = dict(checkpoints_of(runs[n]))[sel["step"]]
             rows[n]["rounds"].append({"round": rnd, "training": {k: v for k, v in reports[n].items() if k != "losses"},
                                       "losses": [reports[n]["losses"][0], reports[n]["losses"][-1]], "selection": sel,
                                       "curve": [c for c in curve if c["run"] == f"{n}_r{rnd}"], "dagger_files": list(extras[n])})
-        if rnd < r.dagger_rounds:
-            files = {n: work / f"dagger_{n}_r{rnd + 1}.hdf5" for n in names}
-            with ProcessPoolExecutor(r.jobs, initializer=one_thread_per_worker) as pool:
-                for f in [pool.submit(_dagger, suite, str(best[n]), rnd + 1, r.dagger_episodes, tasks, str(files[n]), r.seed) for n in names]:
+        active = {n: k for n, k in active.items() if r.dagger_below >= 1.0 or chosen[f"{n}_r{rnd}"]["success"] < r.dagger_below}
+        if rnd < r.dagger_rounds and active:
+            files = {n: work / f"dagger_{n}_r{rnd + 1}.hdf5" for n in active}
+            with spawned_pool(r.jobs) as pool:
+                for f in [pool.submit(_dagger, suite, str(best[n]), rnd + 1, r.dagger_episodes, tasks, str(files[n]), r.seed) for n in active]:
                     f.result()
-            for n in names:  # a round whose episodes all added nothing leaves no demos to learn
+            for n in active:  # a round whose episodes all added nothing leaves no demos to learn
                 if _demo_count(files[n]):
                     extras[n].append(str(files[n]))
     for n in names:

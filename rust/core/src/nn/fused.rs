@@ -35,7 +35,7 @@ impl CustomOp1 for Mish {
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let x = values(s, l)?;
-        let out = if TRAINING_MISH.with(|f| f.get()) {
+        let out = if training() {
             x.iter().map(|&x| x * tanh_softplus_sigmoid(x).0).collect()
         } else {
             x.iter().map(|&x| x * softplus(x).tanh()).collect()
@@ -65,15 +65,23 @@ fn tanh_softplus_sigmoid(x: f32) -> (f32, f32) {
 }
 
 thread_local! {
-    /// Whether Mish's forward pass takes the one-exp formula on this thread (training).
-    static TRAINING_MISH: Cell<bool> = const { Cell::new(false) };
+    /// Whether this thread is training: Mish's forward pass takes the one-exp formula,
+    /// and Conv1d and FiLM run as the single ops of [`crate::nn::fused_conv`].
+    static TRAINING: Cell<bool> = const { Cell::new(false) };
 }
 
-/// While the returned guard lives, Mish's forward pass on this thread uses the one-exp
-/// formula of its backward pass (within ~1e-7 of the libm one). Training takes it;
-/// inference never does, so a checkpoint's samples stay bit-identical to what they were.
+/// Whether a [`training_activations`] guard lives on this thread.
+pub(crate) fn training() -> bool {
+    TRAINING.with(|f| f.get())
+}
+
+/// While the returned guard lives, this thread runs the training kernels: Mish's forward
+/// pass uses the one-exp formula of its backward pass (within ~1e-7 of the libm one), and
+/// Conv1d / FiLM are single ops whose GEMMs sum in their own order (within ~1e-6).
+/// Training takes it; inference never does, so a checkpoint's samples stay bit-identical
+/// to what they were.
 pub fn training_activations() -> TrainingActivations {
-    TRAINING_MISH.with(|f| f.set(true));
+    TRAINING.with(|f| f.set(true));
     TrainingActivations
 }
 
@@ -81,7 +89,7 @@ pub struct TrainingActivations;
 
 impl Drop for TrainingActivations {
     fn drop(&mut self) {
-        TRAINING_MISH.with(|f| f.set(false));
+        TRAINING.with(|f| f.set(false));
     }
 }
 
@@ -168,10 +176,11 @@ impl CustomOp3 for GroupNorm {
         let mut out = Vec::with_capacity(x.len());
         for (gi, g) in x.chunks(gs.per()).enumerate() {
             let (mean, inv) = moments(g);
-            out.extend(g.iter().enumerate().map(|(k, v)| {
-                let ch = gs.channel(gi, k);
-                (v - mean) * inv * w[ch] + b[ch]
-            }));
+            for (ci, row) in g.chunks(gs.len).enumerate() {
+                let ch = gs.channel(gi, ci * gs.len);
+                // The same arithmetic per value as ever (inference stays bit-identical).
+                out.extend(row.iter().map(|v| (v - mean) * inv * w[ch] + b[ch]));
+            }
         }
         Ok((CpuStorage::F32(out), lx.shape().clone()))
     }
@@ -223,20 +232,26 @@ impl CustomOp3 for GroupNormGrad {
         for (gi, (g, gy)) in x.chunks(per).zip(gr.chunks(per)).enumerate() {
             let (mean, inv) = moments(g);
             let (mut m1, mut m2) = (0f32, 0f32);
-            for (k, (&v, &gv)) in g.iter().zip(gy).enumerate() {
-                let ch = gs.channel(gi, k);
-                let xh = (v - mean) * inv;
-                let gxh = gv * w[ch];
-                m1 += gxh;
-                m2 += gxh * xh;
-                dw[ch] += gv * xh;
-                db[ch] += gv;
+            for (ci, (row, grow)) in g.chunks(gs.len).zip(gy.chunks(gs.len)).enumerate() {
+                let ch = gs.channel(gi, ci * gs.len);
+                let (mut sg, mut sgx) = (0f32, 0f32);
+                for (&v, &gv) in row.iter().zip(grow) {
+                    sg += gv;
+                    sgx += gv * (v - mean) * inv;
+                }
+                m1 += sg * w[ch];
+                m2 += sgx * w[ch];
+                dw[ch] += sgx;
+                db[ch] += sg;
             }
             let (m1, m2) = (m1 / per as f32, m2 / per as f32);
             let off = gi * per;
-            for (k, (&v, &gv)) in g.iter().zip(gy).enumerate() {
-                let xh = (v - mean) * inv;
-                dx[off + k] = inv * (gv * w[gs.channel(gi, k)] - m1 - xh * m2);
+            for (ci, (row, grow)) in g.chunks(gs.len).zip(gy.chunks(gs.len)).enumerate() {
+                let wc = w[gs.channel(gi, ci * gs.len)];
+                let dst = &mut dx[off + ci * gs.len..][..gs.len];
+                for ((d, &v), &gv) in dst.iter_mut().zip(row).zip(grow) {
+                    *d = inv * (gv * wc - m1 - (v - mean) * inv * m2);
+                }
             }
         }
         Ok((CpuStorage::F32(out), Shape::from(n + 2 * c)))

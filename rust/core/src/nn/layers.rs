@@ -4,7 +4,7 @@
 //! gradients ([`fused`]): few ops matter both when sampling (a forward pass per
 //! denoising step on tiny tensors) and when training.
 
-use crate::nn::fused;
+use crate::nn::{fused, fused_conv};
 use candle_core::{DType, Result, Tensor, D};
 use candle_nn::{Module, VarBuilder};
 
@@ -213,8 +213,30 @@ impl Conv1d {
     }
 }
 
-impl Module for Conv1d {
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+impl Conv1d {
+    /// The conv of `x` upsampled by `factor` (nearest: each position repeated).
+    pub fn forward_upsampled(&self, x: &Tensor, factor: usize) -> Result<Tensor> {
+        if let Some(y) = self.training_op(x, factor)? {
+            return Ok(y);
+        }
+        let (b, c, l) = x.dims3()?;
+        let up = x.unsqueeze(3)?.broadcast_as((b, c, l, factor))?.reshape((b, c, factor * l))?;
+        self.graph_forward(&up)
+    }
+
+    /// While training (see [`fused::training_activations`]) an f32 conv with a bias is one
+    /// op ([`fused_conv::Conv`]); `None` otherwise.
+    fn training_op(&self, x: &Tensor, upsample: usize) -> Result<Option<Tensor>> {
+        match &self.bias {
+            Some(bias) if fused::training() && x.dtype() == DType::F32 && x.device().is_cpu() => {
+                let op = fused_conv::Conv { kernel: self.kernel, padding: self.padding, stride: self.stride, upsample };
+                Ok(Some(x.contiguous()?.apply_op3(&self.weight, bias, op)?))
+            }
+            _ => Ok(None),
+        }
+    }
+
+    fn graph_forward(&self, x: &Tensor) -> Result<Tensor> {
         let (b, c_in, l) = x.dims3()?;
         let xp = if self.padding > 0 { x.pad_with_zeros(2, self.padding, self.padding)? } else { x.clone() };
         if l + 2 * self.padding < self.kernel {
@@ -245,4 +267,23 @@ impl Module for Conv1d {
         };
         y.reshape((b, l_out, c_out))?.transpose(1, 2)?.contiguous()
     }
+}
+
+impl Module for Conv1d {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        match self.training_op(x, 1)? {
+            Some(y) => Ok(y),
+            None => self.graph_forward(x),
+        }
+    }
+}
+
+/// FiLM of (B, C, L) features by a (B, 2C) condition, scale then bias per channel.
+pub fn film(x: &Tensor, cond: &Tensor) -> Result<Tensor> {
+    if fused::training() && x.dtype() == DType::F32 && x.device().is_cpu() {
+        return x.contiguous()?.apply_op2(&cond.contiguous()?, fused_conv::Film);
+    }
+    let c = x.dim(1)?;
+    let cond = cond.unsqueeze(2)?;
+    x.broadcast_mul(&cond.narrow(1, 0, c)?)?.broadcast_add(&cond.narrow(1, c, c)?)
 }

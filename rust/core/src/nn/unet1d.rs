@@ -3,7 +3,7 @@
 //! concatenated with a global (observation) condition. Input and output are action
 //! chunks (B, H, A); H must be divisible by 2^(levels - 1).
 
-use crate::nn::layers::{mish, sinusoidal, Conv1d, GroupNorm, Linear};
+use crate::nn::layers::{film, mish, sinusoidal, Conv1d, GroupNorm, Linear};
 use candle_core::{Result, Tensor};
 use candle_nn::{Module, VarBuilder};
 use serde::{Deserialize, Serialize};
@@ -63,7 +63,6 @@ struct ResBlock {
     second: ConvBlock,
     film: Linear,
     residual: Option<Conv1d>,
-    c_out: usize,
 }
 
 impl ResBlock {
@@ -78,17 +77,13 @@ impl ResBlock {
             second: ConvBlock::new(c_out, c_out, cfg, vb.pp("second"))?,
             film: Linear::new(cond_dim, 2 * c_out, vb.pp("film"))?,
             residual,
-            c_out,
         })
     }
 
     /// `cond` is the already Mish-activated condition (shared by every block).
     fn forward(&self, x: &Tensor, cond: &Tensor) -> Result<Tensor> {
         let h = self.first.forward(x)?;
-        let film = self.film.forward(cond)?.unsqueeze(2)?;
-        let scale = film.narrow(1, 0, self.c_out)?;
-        let bias = film.narrow(1, self.c_out, self.c_out)?;
-        let h = self.second.forward(&h.broadcast_mul(&scale)?.broadcast_add(&bias)?)?;
+        let h = self.second.forward(&film(&h, &self.film.forward(cond)?)?)?;
         match &self.residual {
             Some(r) => h + r.forward(x)?,
             None => h + x,
@@ -190,17 +185,10 @@ impl ConditionalUnet1d {
             x = level.blocks[0].forward(&x, &cond)?;
             x = level.blocks[1].forward(&x, &cond)?;
             if let Some(r) = &level.resample {
-                x = r.forward(&upsample2(&x)?)?;
+                x = r.forward_upsampled(&x, 2)?;
             }
         }
         let y = self.head.1.forward(&self.head.0.forward(&x)?)?;
         y.transpose(1, 2)?.contiguous()
     }
-}
-
-/// Nearest-neighbour upsampling by 2 along the last axis (candle's transposed conv has
-/// no backward pass).
-fn upsample2(x: &Tensor) -> Result<Tensor> {
-    let (b, c, l) = x.dims3()?;
-    x.unsqueeze(3)?.broadcast_as((b, c, l, 2))?.reshape((b, c, 2 * l))
 }
