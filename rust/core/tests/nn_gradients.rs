@@ -99,29 +99,32 @@ fn mish_gradient_matches_its_definition() {
     }
 }
 
-/// Training's Mish (one exp, `training_activations`) within 1e-6 of inference's, and
-/// inference's unchanged once the guard is dropped.
+/// The fused kernels' Mish (one exp) within 1e-6 of libm's (`Kernels::Graph`), and libm's
+/// again, exactly, whenever the graph is asked for.
 #[test]
-fn training_mish_is_close_and_scoped() {
+fn fused_mish_is_close_and_scoped() {
+    use prigo_core::nn::fused::{with_kernels, Kernels};
     let xs: Vec<f32> = (-400..=400).map(|i| i as f32 / 10.0).collect();
     let x = Tensor::new(xs.as_slice(), &Device::Cpu).unwrap();
-    let exact = mish(&x).unwrap().to_vec1::<f32>().unwrap();
-    let fast = {
-        let _g = prigo_core::nn::fused::training_activations();
+    let graph = || {
+        let _g = with_kernels(Kernels::Graph);
         mish(&x).unwrap().to_vec1::<f32>().unwrap()
     };
+    let exact = graph();
+    let fast = mish(&x).unwrap().to_vec1::<f32>().unwrap();
     for ((x, a), b) in xs.iter().zip(&exact).zip(&fast) {
         assert!((a - b).abs() <= 1e-6 * a.abs().max(1.0), "mish({x}): {a} vs {b}");
     }
-    assert_eq!(mish(&x).unwrap().to_vec1::<f32>().unwrap(), exact);
+    assert_eq!(graph(), exact);
 }
 
-/// Training's single-op Conv1d (any kernel, padding, stride, nearest upsampling) and FiLM
-/// (`nn::fused_conv`, taken while `training_activations` lives): the same values and the
-/// same gradients as the op graph that inference runs, within float rounding, and the
-/// graph again once the guard is dropped.
+/// The single-op Conv1d (any kernel, padding, stride, nearest upsampling), FiLM and dense
+/// layers (`nn::fused_gemm`, the default kernels): the same values and
+/// the same gradients as the op graph they replace (`Kernels::Graph`), within float
+/// rounding; the graph again, exactly, whenever it is asked for.
 #[test]
-fn training_convs_and_film_match_the_graph() {
+fn fused_layers_match_the_graph() {
+    use prigo_core::nn::fused::{with_kernels, Kernels};
     use prigo_core::nn::layers::film;
     let dev = Device::Cpu;
     let close = |name: &str, a: &Tensor, b: &Tensor| {
@@ -131,51 +134,57 @@ fn training_convs_and_film_match_the_graph() {
             assert!((u - v).abs() <= 1e-5 * u.abs().max(1.0), "{name}[{i}]: {u} vs {v}");
         }
     };
+    // Values and gradients of sum(w * f(x)) for x and every parameter, under `k`.
+    let run = |k: Kernels, x: &Var, params: &[(String, Var)], f: &dyn Fn(&Tensor) -> Tensor| {
+        let _g = with_kernels(k);
+        let y = f(x.as_tensor());
+        let w = (0..y.elem_count()).map(|i| ((i * 13 % 7) as f32 - 3.0) / 2.0).collect::<Vec<_>>();
+        let grads = (&y * Tensor::from_vec(w, y.shape(), &dev).unwrap()).unwrap().sum_all().unwrap().backward().unwrap();
+        let mut out = vec![y, grads.get(x.as_tensor()).unwrap().clone()];
+        out.extend(params.iter().map(|(_, v)| grads.get(v.as_tensor()).unwrap().clone()));
+        out
+    };
+    let compare = |name: &str, x: &Var, params: &[(String, Var)], f: &dyn Fn(&Tensor) -> Tensor| {
+        let graph = run(Kernels::Graph, x, params, f);
+        let fused = run(Kernels::Fused, x, params, f);
+        assert_eq!(graph[0].dims(), fused[0].dims(), "{name}");
+        for (i, (a, b)) in graph.iter().zip(&fused).enumerate() {
+            close(&format!("{name} output/gradient {i}"), a, b);
+        }
+        let again = run(Kernels::Graph, x, params, f);
+        assert_eq!(again[0].flatten_all().unwrap().to_vec1::<f32>().unwrap(), graph[0].flatten_all().unwrap().to_vec1::<f32>().unwrap(), "{name}");
+    };
     // (c_in, c_out, kernel, padding, stride, upsample, length)
     for &(ci, co, k, p, s, up, len) in &[(5, 3, 5, 2, 1, 1, 9), (4, 6, 3, 1, 2, 1, 8), (6, 2, 1, 0, 1, 1, 4), (3, 4, 3, 1, 1, 2, 5), (2, 3, 5, 0, 2, 1, 11)] {
         let params = SeededParams::new(3);
         let conv = Conv1d::new(ci, co, k, p, s, params.builder().pp("c")).unwrap();
         let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (3, ci, len), &dev).unwrap()).unwrap();
-        let run = |training: bool| {
-            let _g = training.then(prigo_core::nn::fused::training_activations);
-            let y = conv.forward_upsampled(x.as_tensor(), up).unwrap();
-            let w = (0..y.elem_count()).map(|i| ((i * 13 % 7) as f32 - 3.0) / 2.0).collect::<Vec<_>>();
-            let w = Tensor::from_vec(w, y.shape(), &dev).unwrap();
-            let grads = (&y * &w).unwrap().sum_all().unwrap().backward().unwrap();
-            let mut out = vec![y, grads.get(x.as_tensor()).unwrap().clone()];
-            out.extend(params.vars().iter().map(|(_, v)| grads.get(v.as_tensor()).unwrap().clone()));
-            out
-        };
-        let name = format!("conv {ci}->{co} k{k} p{p} s{s} up{up}");
-        let (graph, fused) = (run(false), run(true));
-        assert_eq!(graph[0].dims(), fused[0].dims(), "{name}");
-        for (i, (a, b)) in graph.iter().zip(&fused).enumerate() {
-            close(&format!("{name} output/gradient {i}"), a, b);
-        }
-        assert_eq!(run(false)[0].to_vec3::<f32>().unwrap(), graph[0].to_vec3::<f32>().unwrap(), "{name}: the graph once the guard is gone");
+        compare(&format!("conv {ci}->{co} k{k} p{p} s{s} up{up}"), &x, &params.vars(), &|x| conv.forward_upsampled(x, up).unwrap());
     }
+    let params = SeededParams::new(4);
+    let lin = Linear::new(6, 5, params.builder().pp("lin")).unwrap();
+    let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (2, 3, 6), &dev).unwrap()).unwrap();
+    compare("dense", &x, &params.vars(), &|x| lin.forward(x).unwrap());
     let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (2, 3, 4), &dev).unwrap()).unwrap();
     let cond = Var::from_tensor(&Tensor::randn(0f32, 1.0, (2, 6), &dev).unwrap()).unwrap();
-    let run = |training: bool| {
-        let _g = training.then(prigo_core::nn::fused::training_activations);
-        let y = film(x.as_tensor(), cond.as_tensor()).unwrap();
-        let w = Tensor::arange(0f32, 24.0, &dev).unwrap().reshape((2, 3, 4)).unwrap();
-        let grads = (&y * &w).unwrap().sum_all().unwrap().backward().unwrap();
-        [y, grads.get(x.as_tensor()).unwrap().clone(), grads.get(cond.as_tensor()).unwrap().clone()]
-    };
-    for (i, (a, b)) in run(false).iter().zip(&run(true)).enumerate() {
-        close(&format!("film {i}"), a, b);
-    }
+    compare("film", &x, &[("cond".into(), cond.clone())], &|x| film(x, cond.as_tensor()).unwrap());
 }
 
-/// The training ops against finite differences too (not only against the graph).
+/// The fused ops against finite differences too (not only against the graph), and the
+/// graph's conv likewise.
 #[test]
-fn training_conv_gradients_match_finite_differences() {
-    let _g = prigo_core::nn::fused::training_activations();
-    let p = SeededParams::new(1);
-    let conv = Conv1d::new(4, 3, 5, 2, 1, p.builder().pp("conv")).unwrap();
-    check("training conv k5", &p.vars(), &[2, 4, 8], &|x| conv.forward(x).unwrap());
-    let q = SeededParams::new(2);
-    let up = Conv1d::new(4, 4, 3, 1, 1, q.builder().pp("up")).unwrap();
-    check("training upsampling conv", &q.vars(), &[2, 4, 4], &|x| up.forward_upsampled(x, 2).unwrap());
+fn fused_and_graph_conv_gradients_match_finite_differences() {
+    use prigo_core::nn::fused::{with_kernels, Kernels};
+    for k in [Kernels::Fused, Kernels::Graph] {
+        let _g = with_kernels(k);
+        let p = SeededParams::new(1);
+        let conv = Conv1d::new(4, 3, 5, 2, 1, p.builder().pp("conv")).unwrap();
+        check(&format!("conv k5 ({k:?})"), &p.vars(), &[2, 4, 8], &|x| conv.forward(x).unwrap());
+        let q = SeededParams::new(2);
+        let up = Conv1d::new(4, 4, 3, 1, 1, q.builder().pp("up")).unwrap();
+        check(&format!("upsampling conv ({k:?})"), &q.vars(), &[2, 4, 4], &|x| up.forward_upsampled(x, 2).unwrap());
+        let r = SeededParams::new(3);
+        let lin = Linear::new(8, 5, r.builder().pp("lin")).unwrap();
+        check(&format!("dense ({k:?})"), &r.vars(), &[3, 8], &|x| lin.forward(x).unwrap());
+    }
 }

@@ -244,3 +244,38 @@ fn panet_without_rotation_never_predicts_a_rotation_class() {
         assert_eq!(Panet::load(&path).unwrap().config().layout, layout);
     }
 }
+
+/// The shipped reference policies sample the same chunks on the fused kernels (the
+/// default) as on the op graph they replaced, within 1e-5 (DDIM-10 / Euler-10, B = 1
+/// and B = 3, guided chunks aside: guidance only adds the same gradient steps).
+#[test]
+fn shipped_policies_sample_the_same_chunks_on_fused_kernels() {
+    use prigo_core::nn::fused::{with_kernels, Kernels};
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../checkpoints");
+    let mut seen = 0;
+    for suite in ["libero_goal", "libero_long", "chains", "metaworld_mt10"] {
+        for (name, sampler) in [("dp", SamplerKind::Ddim(10)), ("fp", SamplerKind::Euler(10))] {
+            let path = root.join(suite).join(format!("{name}.json"));
+            if !path.is_file() {
+                continue;
+            }
+            let p = Policy::load(&path).unwrap();
+            let cfg = p.config().clone();
+            let task = p.meta.vocab.words.join(" ");
+            for batch in [1usize, 3] {
+                let mut rng = Rng::new(7);
+                let obs: Vec<f64> = (0..batch * cfg.n_obs_steps * cfg.obs_dim).map(|_| 0.3 * rng.normal()).collect();
+                let texts = vec![task.as_str(); batch];
+                let graph = {
+                    let _g = with_kernels(Kernels::Graph);
+                    p.sample_chunk(&obs, &texts, sampler, None, 5, None).unwrap().sample
+                };
+                let fused = p.sample_chunk(&obs, &texts, sampler, None, 5, None).unwrap().sample;
+                let worst = graph.iter().zip(&fused).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                assert!(worst <= 1e-5, "{suite}/{name} B={batch}: fused and graph chunks differ by {worst}");
+            }
+            seen += 1;
+        }
+    }
+    assert!(seen >= 4, "shipped checkpoints not found under {}", root.display());
+}

@@ -35,7 +35,7 @@ impl CustomOp1 for Mish {
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let x = values(s, l)?;
-        let out = if training() {
+        let out = if kernels() == Kernels::Fused {
             x.iter().map(|&x| x * tanh_softplus_sigmoid(x).0).collect()
         } else {
             x.iter().map(|&x| x * softplus(x).tanh()).collect()
@@ -64,32 +64,45 @@ fn tanh_softplus_sigmoid(x: f32) -> (f32, f32) {
     (t, sig)
 }
 
+/// Which kernels the layers run on this thread.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernels {
+    /// The candle op graphs the layers are spelled in, with libm's Mish: the reference
+    /// that the fused kernels are tested against (`tests/nn_gradients.rs`,
+    /// `tests/nn_models.rs`), and what sampled every record before 2026-12-20.
+    Graph,
+    /// Conv1d, FiLM and dense layers as single ops ([`crate::nn::fused_gemm`]) on the
+    /// calling thread alone, Mish from one branch-free exp: the default, for sampling and
+    /// training alike. Within ~1e-6 of [`Kernels::Graph`] per chunk.
+    Fused,
+}
+
 thread_local! {
-    /// Whether this thread is training: Mish's forward pass takes the one-exp formula,
-    /// and Conv1d and FiLM run as the single ops of [`crate::nn::fused_conv`].
-    static TRAINING: Cell<bool> = const { Cell::new(false) };
+    static KERNELS: Cell<Kernels> = const { Cell::new(Kernels::Fused) };
 }
 
-/// Whether a [`training_activations`] guard lives on this thread.
-pub(crate) fn training() -> bool {
-    TRAINING.with(|f| f.get())
+/// The kernels of this thread (see [`Kernels`]; [`Kernels::Fused`] unless a guard says
+/// otherwise).
+pub fn kernels() -> Kernels {
+    KERNELS.with(|k| k.get())
 }
 
-/// While the returned guard lives, this thread runs the training kernels: Mish's forward
-/// pass uses the one-exp formula of its backward pass (within ~1e-7 of the libm one), and
-/// Conv1d / FiLM are single ops whose GEMMs sum in their own order (within ~1e-6).
-/// Training takes it; inference never does, so a checkpoint's samples stay bit-identical
-/// to what they were.
-pub fn training_activations() -> TrainingActivations {
-    TRAINING.with(|f| f.set(true));
-    TrainingActivations
+/// Whether the layers take the fused ops for `x` (f32 on the CPU, [`Kernels::Fused`]).
+pub(crate) fn fused_for(x: &Tensor) -> bool {
+    kernels() == Kernels::Fused && x.dtype() == candle_core::DType::F32 && x.device().is_cpu()
 }
 
-pub struct TrainingActivations;
+/// While the returned guard lives, this thread runs `k`; dropping it restores the
+/// kernels before.
+pub fn with_kernels(k: Kernels) -> KernelsGuard {
+    KernelsGuard(KERNELS.with(|c| c.replace(k)))
+}
 
-impl Drop for TrainingActivations {
+pub struct KernelsGuard(Kernels);
+
+impl Drop for KernelsGuard {
     fn drop(&mut self) {
-        TRAINING.with(|f| f.set(false));
+        KERNELS.with(|c| c.set(self.0));
     }
 }
 

@@ -4,7 +4,7 @@
 //! gradients ([`fused`]): few ops matter both when sampling (a forward pass per
 //! denoising step on tiny tensors) and when training.
 
-use crate::nn::{fused, fused_conv};
+use crate::nn::{fused, fused_gemm};
 use candle_core::{DType, Result, Tensor, D};
 use candle_nn::{Module, VarBuilder};
 
@@ -64,10 +64,13 @@ impl Module for Linear {
             None => candle_core::bail!("linear layer on a scalar"),
         };
         let rows: usize = lead.iter().product();
-        let y = x.contiguous()?.reshape((rows, k))?.matmul(&self.weight.t()?)?;
         let mut shape = lead.to_vec();
         shape.push(self.weight.dim(0)?);
-        add_bias(&y, &self.bias)?.reshape(shape)
+        let x2 = x.contiguous()?.reshape((rows, k))?;
+        if fused::fused_for(x) {
+            return x2.apply_op3(&self.weight, &self.bias, fused_gemm::Dense)?.reshape(shape);
+        }
+        add_bias(&x2.matmul(&self.weight.t()?)?, &self.bias)?.reshape(shape)
     }
 }
 
@@ -216,7 +219,7 @@ impl Conv1d {
 impl Conv1d {
     /// The conv of `x` upsampled by `factor` (nearest: each position repeated).
     pub fn forward_upsampled(&self, x: &Tensor, factor: usize) -> Result<Tensor> {
-        if let Some(y) = self.training_op(x, factor)? {
+        if let Some(y) = self.fused_op(x, factor)? {
             return Ok(y);
         }
         let (b, c, l) = x.dims3()?;
@@ -224,12 +227,12 @@ impl Conv1d {
         self.graph_forward(&up)
     }
 
-    /// While training (see [`fused::training_activations`]) an f32 conv with a bias is one
-    /// op ([`fused_conv::Conv`]); `None` otherwise.
-    fn training_op(&self, x: &Tensor, upsample: usize) -> Result<Option<Tensor>> {
+    /// An f32 conv with a bias is one op ([`fused_gemm::Conv`]) unless this thread runs
+    /// the op graph ([`fused::Kernels::Graph`]); `None` then.
+    fn fused_op(&self, x: &Tensor, upsample: usize) -> Result<Option<Tensor>> {
         match &self.bias {
-            Some(bias) if fused::training() && x.dtype() == DType::F32 && x.device().is_cpu() => {
-                let op = fused_conv::Conv { kernel: self.kernel, padding: self.padding, stride: self.stride, upsample };
+            Some(bias) if fused::fused_for(x) => {
+                let op = fused_gemm::Conv { kernel: self.kernel, padding: self.padding, stride: self.stride, upsample };
                 Ok(Some(x.contiguous()?.apply_op3(&self.weight, bias, op)?))
             }
             _ => Ok(None),
@@ -271,7 +274,7 @@ impl Conv1d {
 
 impl Module for Conv1d {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        match self.training_op(x, 1)? {
+        match self.fused_op(x, 1)? {
             Some(y) => Ok(y),
             None => self.graph_forward(x),
         }
@@ -280,8 +283,8 @@ impl Module for Conv1d {
 
 /// FiLM of (B, C, L) features by a (B, 2C) condition, scale then bias per channel.
 pub fn film(x: &Tensor, cond: &Tensor) -> Result<Tensor> {
-    if fused::training() && x.dtype() == DType::F32 && x.device().is_cpu() {
-        return x.contiguous()?.apply_op2(&cond.contiguous()?, fused_conv::Film);
+    if fused::fused_for(x) {
+        return x.contiguous()?.apply_op2(&cond.contiguous()?, fused_gemm::Film);
     }
     let c = x.dim(1)?;
     let cond = cond.unsqueeze(2)?;

@@ -16,7 +16,7 @@ pub mod checkpoint;
 pub mod data;
 pub mod denoiser;
 pub mod fused;
-pub mod fused_conv;
+pub mod fused_gemm;
 pub mod layers;
 pub mod lerobot_config;
 pub mod lerobot_ops;

@@ -159,7 +159,6 @@ fn ema_weights(params: &[ParamState]) -> Result<Weights> {
 pub fn fit(params: &SeededParams, cfg: &OptimConfig, mut loss: impl FnMut(usize, &mut Rng) -> Result<Tensor>, progress: Progress, mut session: Session) -> Result<Fitted> {
     cfg.validate()?;
     let start = Instant::now();
-    let _fast_mish = crate::nn::fused::training_activations();
     let vars = params.vars();
     let names: Vec<(String, Vec<usize>)> = vars.iter().map(|(k, v)| (k.clone(), v.dims().to_vec())).collect();
     let resumed = match &session.state {

@@ -1,16 +1,24 @@
-//! Conv1d (with an optional nearest upsampling in front) and FiLM as single custom ops
-//! with hand-written backward passes, for training.
+//! The layers around one GEMM as single custom ops with hand-written backward passes:
+//! Conv1d (with an optional nearest upsampling in front), dense layers, and FiLM, which
+//! the U-Net applies between them.
 //!
 //! Why: spelled in candle ops, one Conv1d is a pad, k narrows, a cat, a matmul, a bias
 //! add and a transposed copy, and its backward walks each of them back (narrow's
 //! gradient is a zero-padded copy per tap). Profiling training here put most of a step
-//! outside the GEMMs, in those strided copies and broadcasts. Here a conv is one im2col
-//! pass, one GEMM and one scatter forward, and two GEMMs plus one col2im pass backward.
+//! outside the GEMMs, in those strided copies and broadcasts, and a sampled chunk is
+//! ~1,500 such ops on tiny tensors. Here a conv is one im2col pass, one GEMM and one
+//! scatter forward, and two GEMMs plus one col2im pass backward.
 //!
-//! Only training takes these ops (while [`crate::nn::fused::training_activations`]
-//! lives): their GEMMs sum in another order than the op graph's, so inference keeps the
-//! graph and a checkpoint's samples stay bit-identical. Checked against the graph and
-//! against finite differences in `tests/nn_gradients.rs`.
+//! Every GEMM here runs on the calling thread ([`gemm::Parallelism::None`]): the
+//! networks are small (a chunk at B = 1 is ~10 MFLOP), a thread pool's hand-off costs
+//! more than it saves (2.6x slower on two threads, measured), and parallelism comes from
+//! one worker process per core. So sampling is single-threaded in every path (serial,
+//! pool, server, a user's script) without an environment variable.
+//!
+//! The sums run in another order than the op graph's: outputs agree with
+//! [`crate::nn::fused::Kernels::Graph`] within float rounding (~1e-6), checked in
+//! `tests/nn_gradients.rs` (per layer, values and gradients, and against finite
+//! differences) and `tests/nn_models.rs` (whole policies).
 
 use crate::nn::fused::values;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
@@ -129,7 +137,7 @@ impl Conv {
 
 /// dst (m, n) = lhs (m, k) · rhs (k, n), each given by (row, column) strides.
 #[allow(clippy::too_many_arguments)]
-fn matmul(m: usize, n: usize, k: usize, dst: &mut [f32], lhs: &[f32], lhs_s: (usize, usize), rhs: &[f32], rhs_s: (usize, usize)) {
+pub(crate) fn matmul(m: usize, n: usize, k: usize, dst: &mut [f32], lhs: &[f32], lhs_s: (usize, usize), rhs: &[f32], rhs_s: (usize, usize)) {
     assert!(dst.len() >= m * n);
     assert!(m == 0 || k == 0 || lhs.len() > (m - 1) * lhs_s.0 + (k - 1) * lhs_s.1);
     assert!(n == 0 || k == 0 || rhs.len() > (k - 1) * rhs_s.0 + (n - 1) * rhs_s.1);
@@ -283,5 +291,71 @@ impl CustomOp3 for FilmGrad {
             }
         }
         Ok((CpuStorage::F32(out), Shape::from(x.len() + f.len())))
+    }
+}
+
+/// y = x wᵀ + b over (rows, K) inputs, (N, K) weights (torch's layout) and (N) biases.
+pub(crate) struct Dense;
+
+fn dense_dims(lx: &Layout, lw: &Layout) -> Result<(usize, usize, usize)> {
+    match (lx.dims(), lw.dims()) {
+        (&[rows, k], &[n, wk]) if wk == k => Ok((rows, k, n)),
+        (x, w) => candle_core::bail!("dense layer of {x:?} by a weight of {w:?}"),
+    }
+}
+
+impl CustomOp3 for Dense {
+    fn name(&self) -> &'static str {
+        "fused-dense"
+    }
+
+    fn cpu_fwd(&self, sx: &CpuStorage, lx: &Layout, sw: &CpuStorage, lw: &Layout, sb: &CpuStorage, lb: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (rows, k, n) = dense_dims(lx, lw)?;
+        let (x, w, b) = (values(sx, lx)?, values(sw, lw)?, values(sb, lb)?);
+        if b.len() != n {
+            candle_core::bail!("dense bias of {} values for {n} outputs", b.len());
+        }
+        let mut y = vec![0f32; rows * n];
+        matmul(rows, n, k, &mut y, x, (k, 1), w, (1, k));
+        for row in y.chunks_mut(n.max(1)) {
+            row.iter_mut().zip(b).for_each(|(v, bv)| *v += bv);
+        }
+        Ok((CpuStorage::F32(y), Shape::from((rows, n))))
+    }
+
+    fn bwd(&self, x: &Tensor, w: &Tensor, b: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let packed = x.contiguous()?.apply_op3_no_bwd(&w.contiguous()?, &grad.contiguous()?, &DenseGrad)?;
+        let (nx, nw) = (x.elem_count(), w.elem_count());
+        Ok((
+            Some(packed.narrow(0, 0, nx)?.reshape(x.shape())?),
+            Some(packed.narrow(0, nx, nw)?.reshape(w.shape())?),
+            Some(packed.narrow(0, nx + nw, b.elem_count())?),
+        ))
+    }
+}
+
+/// [dx, dw, db] of [`Dense`]: dx = g w, dw = gᵀ x, db = g's column sums.
+struct DenseGrad;
+
+impl CustomOp3 for DenseGrad {
+    fn name(&self) -> &'static str {
+        "fused-dense-grad"
+    }
+
+    fn cpu_fwd(&self, sx: &CpuStorage, lx: &Layout, sw: &CpuStorage, lw: &Layout, sg: &CpuStorage, lg: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (rows, k, n) = dense_dims(lx, lw)?;
+        let (x, w, g) = (values(sx, lx)?, values(sw, lw)?, values(sg, lg)?);
+        if g.len() != rows * n {
+            candle_core::bail!("dense gradient of {} values for an output of {}", g.len(), rows * n);
+        }
+        let mut out = vec![0f32; rows * k + n * k + n];
+        let (dx, rest) = out.split_at_mut(rows * k);
+        let (dw, db) = rest.split_at_mut(n * k);
+        matmul(rows, k, n, dx, g, (n, 1), w, (k, 1));
+        matmul(n, k, rows, dw, g, (1, n), x, (k, 1));
+        for row in g.chunks(n.max(1)) {
+            db.iter_mut().zip(row).for_each(|(d, v)| *d += v);
+        }
+        Ok((CpuStorage::F32(out), Shape::from(rows * k + n * k + n)))
     }
 }
