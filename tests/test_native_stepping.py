@@ -185,3 +185,29 @@ def test_verify_and_bench_commands_write_their_reports(tmp_path):
     bench = tmp_path / "bench.md"
     assert bench_stepping.main(["--suites", "libero_goal", "--steps", "5", "--rounds", "1", "--out", str(bench)]) == 0
     assert "| libero_goal | 5 |" in bench.read_text() and "look-ahead / native env step" in bench.read_text()
+
+
+def test_observables_update_once_per_run_with_the_same_observations(monkeypatch):
+    """advance_timers (the observables' timers alone, between the substeps where a sensor
+    is read) gives every observation and every timer that robosuite's update at each
+    substep gives."""
+    def run():
+        env = SuiteEnv("libero_goal", 1, stepping="native")
+        obs, _ = env.reset(seed=0, options={"init_state": 3})
+        rng = np.random.default_rng(0)
+        seen = [obs]
+        for _ in range(30):
+            seen.append(env.step(rng.uniform(-1, 1, 7))[0])
+        raw = env.unwrapped.sim_env
+        timers = [(o._time_since_last_sample, o._sampled) for o in raw._observables.values()]
+        env.close()
+        return seen, timers
+
+    fast = run()
+    monkeypatch.setattr(NativeStepping, "advance_timers", lambda self, k: [self.env._update_observables() for _ in range(k)])
+    every = run()
+    assert fast[1] == every[1]
+    for a, b in zip(fast[0], every[0]):
+        assert a.keys() == b.keys()
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)

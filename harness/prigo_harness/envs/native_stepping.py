@@ -7,8 +7,10 @@ robosuite 1.5.2's ``MujocoEnv.step`` (``lite_physics=True``) runs, per substep,
 ``_update_observables``. The native step runs the first three in Rust
 (:class:`prigo_harness._core.NativeStepper`). Observables sample the simulator only on
 the substep where their sampling period comes due, so the substeps are cut into at most
-a few native runs ending exactly there, and ``_update_observables`` is still called once
-per substep: every observation equals the one robosuite stepping would give.
+a few native runs ending exactly there; ``_update_observables`` runs once at the end of
+each run (where the sensors are read) and the substeps before it only advance the
+observables' timers (:meth:`NativeStepping.advance_timers`): every observation equals the
+one robosuite stepping would give.
 
 After each step the controller objects get what robosuite would have left in them (the
 OSC goal, the last torques, the gripper's ``current_action``), so ``reset`` and any
@@ -177,6 +179,25 @@ class NativeStepping:
         cuts = sorted(due | {n - 1})
         return [b - a for a, b in zip([-1] + cuts[:-1], cuts)]
 
+    def advance_timers(self, k: int) -> None:
+        """The observables' part of ``k`` substeps on which none of them samples (the
+        substeps inside a segment): ``Observable.update``'s timer arithmetic alone, the
+        same float operations, without reading a sensor. Robosuite would call every
+        observable at each of them (25 calls per env step for one observation)."""
+        if k <= 0:
+            return
+        dt = self.env.model_timestep
+        for o in self.env._observables.values():
+            if not o._enabled:
+                continue
+            t, sampled, period = o._time_since_last_sample, o._sampled, o._sampling_timestep
+            for _ in range(k):
+                t += dt
+                if t >= period:  # sampled already: segments() ends a run where it would sample
+                    t %= period
+                    sampled = False
+            o._time_since_last_sample, o._sampled = t, sampled
+
     def step(self, action: np.ndarray, observe: bool = True) -> tuple[Optional[dict[str, Any]], float, bool, dict[str, Any]]:
         """``MujocoEnv.step`` with the physics and control loop run natively.
 
@@ -212,8 +233,8 @@ class NativeStepping:
         else:
             for k in self.segments():
                 stepper.substeps(k)
-                for _ in range(k):
-                    env._update_observables()
+                self.advance_timers(k - 1)
+                env._update_observables()
         arm.goal_pos, arm.goal_ori = stepper.goal()
         arm.torques = stepper.torques()
         arm.new_update = True
