@@ -264,7 +264,7 @@ def _pct(x: Optional[float]) -> str:
 
 def policy_lines(rows: list[dict[str, Any]]) -> list[str]:
     lines = ["## Policies", "",
-             "| suite | policy | params | demos / task | actions | DAgger rounds | steps (selected) | training time (s) | "
+             "| suite | policy | params | demos / task | actions | DAgger rounds run (of) | steps (selected) | training time (s) | "
              "calibration success | evaluation success (n) | expert (same states) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         for name in KINDS.values():
@@ -275,8 +275,10 @@ def policy_lines(rows: list[dict[str, Any]]) -> list[str]:
             ev_text = "not evaluated" if ev is None else (f"avg. length {ev['value']:.2f} ({ev['n']} chains)" if chains
                                                           else f"{100 * ev['value']:.1f}% ({ev['n']})")
             recipe = r.get("recipe") or {}
+            rounds = len(t.get("rounds") or [None]) - 1  # round 0 is the demos alone
+            steps = recipe.get("steps", t["steps"])  # a selected snapshot records its own step as its steps
             lines.append(f"| {r['suite']} | {name} | {t['n_params']:,} | {recipe.get('episodes', '-')} | {recipe.get('actions_from', 'executed')} | "
-                         f"{recipe.get('dagger_rounds', 0)} | {t['steps']:,} ({sel.get('step', '-')}) | {t['seconds']:.0f} | "
+                         f"{rounds} ({recipe.get('dagger_rounds', 0)}) | {steps:,} ({sel.get('step', '-')}) | {t['seconds']:.0f} | "
                          f"{_pct(sel.get('success'))} | {ev_text} | {_pct(r.get('expert_success'))} |")
     return lines
 
