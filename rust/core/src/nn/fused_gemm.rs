@@ -22,6 +22,7 @@
 
 use crate::nn::fused::values;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// y = conv1d(upsample(x)) + bias over (B, C_in, L) inputs and (C_out, C_in, k) weights:
 /// `upsample` repeats each input position (nearest), then `padding` zeros each side,
@@ -135,10 +136,20 @@ impl Conv {
     }
 }
 
+/// Floating-point operations of every [`matmul`] so far (2 m n k each), process-wide:
+/// what `benches/kernels.rs` counts per chunk.
+static FLOPS: AtomicU64 = AtomicU64::new(0);
+
+/// The GEMM FLOPs counted since the process started (see [`FLOPS`]).
+pub fn gemm_flops() -> u64 {
+    FLOPS.load(Ordering::Relaxed)
+}
+
 /// dst (m, n) = lhs (m, k) · rhs (k, n), each given by (row, column) strides.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn matmul(m: usize, n: usize, k: usize, dst: &mut [f32], lhs: &[f32], lhs_s: (usize, usize), rhs: &[f32], rhs_s: (usize, usize)) {
+pub fn matmul(m: usize, n: usize, k: usize, dst: &mut [f32], lhs: &[f32], lhs_s: (usize, usize), rhs: &[f32], rhs_s: (usize, usize)) {
     assert!(dst.len() >= m * n);
+    FLOPS.fetch_add(2 * (m * n * k) as u64, Ordering::Relaxed);
     assert!(m == 0 || k == 0 || lhs.len() > (m - 1) * lhs_s.0 + (k - 1) * lhs_s.1);
     assert!(n == 0 || k == 0 || rhs.len() > (k - 1) * rhs_s.0 + (n - 1) * rhs_s.1);
     // SAFETY: the asserts above keep every index the strides reach inside the slices;

@@ -1,0 +1,72 @@
+//! The reference policies' chunk sampling on the fused kernels against the op graph they
+//! replaced, interleaved in one run, with the GEMM FLOPs per chunk and the share of this
+//! core's GEMM peak they reach.
+//! `cargo bench -p prigo-core --bench kernels` prints one section of
+//! results/bench/kernels.md (run from the repository root or this crate; the file holds
+//! one section without RAYON_NUM_THREADS and one with it set to 1).
+
+use prigo_core::nn::fused::{with_kernels, Kernels};
+use prigo_core::nn::fused_gemm::{gemm_flops, matmul};
+use prigo_core::nn::policy::{Policy, SamplerKind};
+use std::hint::black_box;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Best over `rounds` of the mean time per call of `f` over `iters` calls, in ms.
+fn best_ms(rounds: usize, iters: usize, mut f: impl FnMut()) -> f64 {
+    (0..rounds)
+        .map(|_| {
+            let t = Instant::now();
+            for _ in 0..iters {
+                f();
+            }
+            t.elapsed().as_secs_f64() * 1e3 / iters as f64
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// GFLOP/s of one 256 x 256 x 256 GEMM on this thread: the peak the chunks are held to.
+fn gemm_peak() -> f64 {
+    let n = 256;
+    let (a, b) = (vec![0.5f32; n * n], vec![0.25f32; n * n]);
+    let mut c = vec![0f32; n * n];
+    let ms = best_ms(5, 20, || matmul(n, n, n, black_box(&mut c), &a, (n, 1), &b, (n, 1)));
+    2.0 * (n * n * n) as f64 / (ms * 1e6)
+}
+
+fn main() {
+    let root = [PathBuf::from("checkpoints"), PathBuf::from("../../checkpoints")].into_iter().find(|p| p.is_dir()).expect("run from the repository root or rust/core");
+    let peak = gemm_peak();
+    let threads = std::env::var("RAYON_NUM_THREADS").map_or("unset (candle's default: one thread per core)".to_string(), |v| v);
+    println!("## RAYON_NUM_THREADS {threads}\n");
+    println!("Best of 5 interleaved rounds of 10 chunks. GEMM peak of this core: {peak:.1} GFLOP/s (one 256^3 GEMM).\n");
+    println!("| suite | policy-sampler | B | graph (ms) | fused (ms) | graph / fused | GEMM MFLOP per chunk | share of peak (fused) |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for suite in ["libero_goal", "libero_long", "chains", "metaworld_mt10"] {
+        for (name, sampler, label) in [("dp", SamplerKind::Ddim(10), "DP-DDIM10"), ("fp", SamplerKind::Euler(10), "FP-EULER10")] {
+            let Ok(p) = Policy::load(&root.join(suite).join(format!("{name}.json"))) else { continue };
+            let cfg = p.config().clone();
+            let text = p.meta.vocab.words.join(" ");
+            for batch in [1usize, 8] {
+                let obs = vec![0.1f64; batch * cfg.n_obs_steps * cfg.obs_dim];
+                let texts = vec![text.as_str(); batch];
+                let mut chunk = || {
+                    black_box(p.sample_chunk(&obs, &texts, sampler, None, 1, None).unwrap());
+                };
+                let before = gemm_flops();
+                chunk();
+                let flops = (gemm_flops() - before) as f64;
+                let (mut graph, mut fused) = (f64::INFINITY, f64::INFINITY);
+                for _ in 0..5 {
+                    graph = graph.min({
+                        let _g = with_kernels(Kernels::Graph);
+                        best_ms(1, 10, &mut chunk)
+                    });
+                    fused = fused.min(best_ms(1, 10, &mut chunk));
+                }
+                let share = flops / (fused * 1e6) / peak;
+                println!("| {suite} | {label} | {batch} | {graph:.2} | {fused:.2} | {:.2} | {:.1} | {:.0}% |", graph / fused, flops / 1e6, 100.0 * share);
+            }
+        }
+    }
+}
