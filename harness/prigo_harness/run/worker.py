@@ -270,10 +270,11 @@ _WORKER: Optional[Worker] = None
 
 
 def one_thread_per_worker() -> None:
-    """Worker processes run the native networks on one thread each (unless the user set
-    RAYON_NUM_THREADS): N workers on N cores would otherwise oversubscribe them, and the
-    small networks run about 2x faster single-threaded here. Must run before the first
-    candle op of the process, which sizes rayon's pool."""
+    """Worker processes keep candle's own thread pool to one thread (unless the user set
+    RAYON_NUM_THREADS): N workers on N cores would otherwise oversubscribe them. The
+    networks' fused kernels run on the calling thread whatever it says; this covers the
+    candle ops left outside them. Must run before the first candle op of the process,
+    which sizes candle's pool."""
     os.environ.setdefault("RAYON_NUM_THREADS", "1")
 
 

@@ -120,7 +120,7 @@ def demo_count(path: Path, suite: str) -> int:
     return min(counts.values()) if len(counts) == len(load_suite(suite).tasks) else 0
 
 
-def ensure_demos(suite: str, demos: Path, episodes: int, seed: int) -> Path:
+def ensure_demos(suite: str, demos: Path, episodes: int, seed: int, progress: bool = True) -> Path:
     """``demos/<suite>.hdf5`` with at least ``episodes`` demos per task (for the chains:
     ``episodes`` chains, cut into subtask segments), written if not."""
     path = demos / f"{suite}.hdf5"
@@ -130,7 +130,8 @@ def ensure_demos(suite: str, demos: Path, episodes: int, seed: int) -> Path:
         path.unlink()
     from .demos import main as write_demos
 
-    write_demos(["--suite", suite, "--episodes", str(episodes), "--out", str(demos), "--seed", str(seed)])
+    write_demos(["--suite", suite, "--episodes", str(episodes), "--out", str(demos), "--seed", str(seed),
+                 *([] if progress else ["--no-progress"])])
     return path
 
 
@@ -214,7 +215,7 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     t_suite = time.process_time()
     chains = suite == CHAIN_SUITE
     n = a.chain_demos if chains else max(a.episodes, a.panet_episodes)
-    path = ensure_demos(suite, a.demos, n, a.seed) if not a.skip_demos else a.demos / f"{suite}.hdf5"
+    path = ensure_demos(suite, a.demos, n, a.seed, progress=not a.no_progress) if not a.skip_demos else a.demos / f"{suite}.hdf5"
     recipe = Recipe(episodes=a.chain_demos if chains else a.episodes, steps=a.policy_steps, snapshot_every=a.snapshot_every,
                     actions_from=a.actions_from, dagger_rounds=a.dagger_rounds if suite in LIBERO_SUITES else 0,
                     dagger_episodes=a.dagger_episodes, dagger_below=a.dagger_below, seed=a.seed, jobs=a.jobs, select_states=a.select_states)
