@@ -104,3 +104,12 @@ def test_train_does_not_import_build_reference():
     code = "import sys, prigo_harness.training.train; print('prigo_harness.training.build_reference' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_build_reference_refuses_a_dagger_threshold_outside_0_1():
+    from prigo_harness.errors import ConfigError
+    from prigo_harness.training.build_reference import main as build
+
+    for bad in ("1.5", "-0.1"):
+        with pytest.raises(ConfigError, match="--dagger-below"):
+            build(["--suites", "libero_goal", "--dagger-below", bad])

@@ -58,6 +58,16 @@ class Recipe:
     kinds: tuple = field(default_factory=lambda: tuple(KINDS))
 
 
+def needs_dagger(success: float, below: float) -> bool:
+    """Whether a policy whose selected checkpoint reached ``success`` on the selection
+    states goes on to another DAgger round (``below`` >= 1: always).
+
+    >>> needs_dagger(0.85, 0.9), needs_dagger(0.9, 0.9), needs_dagger(1.0, 1.0)
+    (True, False, True)
+    """
+    return below >= 1.0 or success < below
+
+
 def _per_task(suite: str, r: Recipe) -> Optional[int]:
     """Demos per task read for the policies (chains: every segment of the recipe's chains)."""
     return None if suite == CHAIN_SUITE else r.episodes
@@ -135,7 +145,7 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
             rows[n]["rounds"].append({"round": rnd, "training": {k: v for k, v in reports[n].items() if k != "losses"},
                                       "losses": [reports[n]["losses"][0], reports[n]["losses"][-1]], "selection": sel,
                                       "curve": [c for c in curve if c["run"] == f"{n}_r{rnd}"], "dagger_files": list(extras[n])})
-        active = {n: k for n, k in active.items() if r.dagger_below >= 1.0 or chosen[f"{n}_r{rnd}"]["success"] < r.dagger_below}
+        active = {n: k for n, k in active.items() if needs_dagger(chosen[f"{n}_r{rnd}"]["success"], r.dagger_below)}
         if rnd < r.dagger_rounds and active:
             files = {n: work / f"dagger_{n}_r{rnd + 1}.hdf5" for n in active}
             with spawned_pool(r.jobs) as pool:
