@@ -119,6 +119,21 @@ def stepper_kwargs(env: Any) -> dict[str, Any]:
     )
 
 
+def _tick(t: float, sampled: bool, period: float, dt: float) -> tuple[float, bool, bool]:
+    """One substep of ``Observable.update``'s timer arithmetic without a delay model (the
+    same float operations): the new (time since the last sample, sampled) and whether the
+    observable reads its sensor on this substep."""
+    t += dt
+    reads = False
+    if not sampled and period >= t:
+        reads = sampled = True
+    if t >= period:
+        reads = reads or not sampled
+        t %= period
+        sampled = False
+    return t, sampled, reads
+
+
 class NativeStepping:
     """The native control step of one robosuite env (see the module docstring).
 
@@ -167,15 +182,9 @@ class NativeStepping:
         due: set[int] = set()
         for t, sampled, period in {(o._time_since_last_sample, o._sampled, o._sampling_timestep) for o in obs}:
             for i in range(n):
-                t += dt
-                if not sampled and period >= t:
+                t, sampled, reads = _tick(t, sampled, period, dt)
+                if reads:
                     due.add(i)
-                    sampled = True
-                if t >= period:
-                    if not sampled:
-                        due.add(i)
-                    t %= period
-                    sampled = False
         cuts = sorted(due | {n - 1})
         return [b - a for a, b in zip([-1] + cuts[:-1], cuts)]
 
@@ -191,11 +200,8 @@ class NativeStepping:
             if not o._enabled:
                 continue
             t, sampled, period = o._time_since_last_sample, o._sampled, o._sampling_timestep
-            for _ in range(k):
-                t += dt
-                if t >= period:  # sampled already: segments() ends a run where it would sample
-                    t %= period
-                    sampled = False
+            for _ in range(k):  # never a substep that reads: segments() ends a run there
+                t, sampled, _ = _tick(t, sampled, period, dt)
             o._time_since_last_sample, o._sampled = t, sampled
 
     def step(self, action: np.ndarray, observe: bool = True) -> tuple[Optional[dict[str, Any]], float, bool, dict[str, Any]]:

@@ -12,8 +12,8 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 import traceback
+from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Callable, Dict, Optional, Tuple
 
 import gymnasium as gym

@@ -20,6 +20,19 @@ pub(crate) fn values<'a>(s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
     }
 }
 
+/// The gradients a backward op packed into one flat tensor, split back into consecutive
+/// parts of the shapes of `like` (the op's inputs, in its packing order).
+pub(crate) fn unpack<const N: usize>(packed: &Tensor, like: [&Tensor; N]) -> Result<[Option<Tensor>; N]> {
+    let mut at = 0;
+    let mut parts = Vec::with_capacity(N);
+    for t in like {
+        let n = t.elem_count();
+        parts.push(Some(packed.narrow(0, at, n)?.reshape(t.shape())?));
+        at += n;
+    }
+    Ok(parts.try_into().expect("one part per input"))
+}
+
 fn softplus(x: f32) -> f32 {
     x.max(0.0) + (-x.abs()).exp().ln_1p()
 }
@@ -207,12 +220,8 @@ impl CustomOp3 for GroupNorm {
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let packed = x.contiguous()?.apply_op3_no_bwd(&w.contiguous()?, &grad.contiguous()?, &GroupNormGrad { groups: self.groups })?;
-        let (n, c) = (x.elem_count(), w.elem_count());
-        Ok((
-            Some(packed.narrow(0, 0, n)?.reshape(x.shape())?),
-            Some(packed.narrow(0, n, c)?),
-            Some(packed.narrow(0, n + c, c)?),
-        ))
+        let [dx, dw, db] = unpack(&packed, [x, w, w])?; // dw and db: one value per channel each
+        Ok((dx, dw, db))
     }
 }
 

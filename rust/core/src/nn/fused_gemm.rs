@@ -20,7 +20,7 @@
 //! `tests/nn_gradients.rs` (per layer, values and gradients, and against finite
 //! differences) and `tests/nn_models.rs` (whole policies).
 
-use crate::nn::fused::values;
+use crate::nn::fused::{unpack, values};
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -193,12 +193,8 @@ impl CustomOp3 for Conv {
 
     fn bwd(&self, x: &Tensor, w: &Tensor, b: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let packed = x.contiguous()?.apply_op3_no_bwd(&w.contiguous()?, &grad.contiguous()?, &ConvGrad(*self))?;
-        let (nx, nw) = (x.elem_count(), w.elem_count());
-        Ok((
-            Some(packed.narrow(0, 0, nx)?.reshape(x.shape())?),
-            Some(packed.narrow(0, nx, nw)?.reshape(w.shape())?),
-            Some(packed.narrow(0, nx + nw, b.elem_count())?),
-        ))
+        let [dx, dw, db] = unpack(&packed, [x, w, b])?;
+        Ok((dx, dw, db))
     }
 }
 
@@ -271,8 +267,8 @@ impl CustomOp2 for Film {
 
     fn bwd(&self, x: &Tensor, film: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let packed = x.contiguous()?.apply_op3_no_bwd(&film.contiguous()?, &grad.contiguous()?, &FilmGrad)?;
-        let n = x.elem_count();
-        Ok((Some(packed.narrow(0, 0, n)?.reshape(x.shape())?), Some(packed.narrow(0, n, film.elem_count())?.reshape(film.shape())?)))
+        let [dx, dfilm] = unpack(&packed, [x, film])?;
+        Ok((dx, dfilm))
     }
 }
 
@@ -336,12 +332,8 @@ impl CustomOp3 for Dense {
 
     fn bwd(&self, x: &Tensor, w: &Tensor, b: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let packed = x.contiguous()?.apply_op3_no_bwd(&w.contiguous()?, &grad.contiguous()?, &DenseGrad)?;
-        let (nx, nw) = (x.elem_count(), w.elem_count());
-        Ok((
-            Some(packed.narrow(0, 0, nx)?.reshape(x.shape())?),
-            Some(packed.narrow(0, nx, nw)?.reshape(w.shape())?),
-            Some(packed.narrow(0, nx + nw, b.elem_count())?),
-        ))
+        let [dx, dw, db] = unpack(&packed, [x, w, b])?;
+        Ok((dx, dw, db))
     }
 }
 

@@ -214,9 +214,7 @@ impl Conv1d {
         let (c_out, c_in, k) = w.dims3()?;
         w.permute((2, 1, 0))?.contiguous()?.reshape((k * c_in, c_out))
     }
-}
 
-impl Conv1d {
     /// The conv of `x` upsampled by `factor` (nearest: each position repeated).
     pub fn forward_upsampled(&self, x: &Tensor, factor: usize) -> Result<Tensor> {
         if let Some(y) = self.fused_op(x, factor)? {
