@@ -84,7 +84,7 @@ def test_an_oracle_arm_at_eta_0_runs_exactly_the_unguided_episodes(checkpoints, 
         # The record holds the oracle's class and PANet's on every executed step.
         assert len(oracle["timeline"]["oracle"]) == len(oracle["timeline"]["panet"]) == oracle["steps"]
     md = (out / "tables" / "tables.md").read_text()
-    assert "| fp | w/ oracle |" in md and "McNemar p oracle vs nopg (pairs: won / lost)" in md and "online accuracy" in md
+    assert "| fp | w/ oracle |" in md and "McNemar p oracle vs nopg [Holm] (pairs: won / lost)" in md and "online accuracy" in md
 
 
 def test_mid_episode_the_oracle_takes_over_where_the_episode_is():

@@ -99,7 +99,7 @@ def test_report_page_is_static_and_its_links_resolve(runs):
     assert not re.search(r"(src|href)=\"(https?:)?//", text) and "<script" not in text
     for target in re.findall(r'(?:src|href)="([^"#]+)"', text):
         assert (page.parent / target).exists(), target
-    assert "Success rate, % [95% Wilson interval]" in text and "McNemar p (pairs: won / lost)" in text
+    assert "Success rate, % [95% Wilson interval]" in text and "McNemar p pg vs nopg [Holm] (pairs: won / lost)" in text
     assert 'class="won">0</td><td class="lost">0</td><td class="tied">1</td>' in text
     assert "config_hash" not in text or "Config" in text
     assert json.loads((runs[1] / "manifest.json").read_text())["versions"]["mujoco"] in text

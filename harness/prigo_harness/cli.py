@@ -15,6 +15,7 @@ COMMANDS = {
     "run": ("prigo_harness.run.runner", "the paired PG / no-PG benchmark (default: --profile quick)"),
     "tables": ("prigo_harness.run.tables", "re-render tables and plots of a run folder; --trend DIR: the nightly trend"),
     "report": ("prigo_harness.report.html", "rebuild a run folder's HTML report (report/index.html); --trend DIR: the trend's index.html"),
+    "plan": ("prigo_harness.report.plan", "how many init states per task a wanted effect needs at 80% power, from a pilot run's discordance"),
     "replay": ("prigo_harness.report.replay", "re-render one recorded episode (--episode KEY) beside its twin as a video"),
     "bench-runner": ("prigo_harness.tools.bench_runner", "benchmark the full loop and the workers; writes results/bench/runner.md"),
     "bench-scale": ("prigo_harness.tools.bench_scale", "process pool vs Ray, and the full profile projected; writes results/bench/scale.md"),

@@ -7,8 +7,8 @@ from the core, so the two languages cannot disagree.
 
 Example:
     >>> from prigo_harness import vocabulary as V
-    >>> V.SUITES[-1], V.CHAIN_LENGTH, V.arm_label("pg", "no_hybrid")
-    ('chains', 5, 'pg/no_hybrid')
+    >>> V.SUITES[-1], V.CHAIN_LENGTH, V.arm_label("pg", "no_hybrid"), V.ARMS
+    ('chains', 5, 'pg/no_hybrid', ('nopg', 'pg', 'oracle', 'placebo'))
     >>> V.CLASS_NAMES[3], V.DEFAULT_THRESHOLDS
     ('push', Thresholds(trans=0.1, rot=0.15, grip=0.5))
 """
@@ -39,12 +39,21 @@ DEFAULT_VARIANT = "nominal"
 
 #: The reference policies: a diffusion policy (DDIM-10 by default) and a flow policy.
 POLICIES = ("dp", "fp")
-#: Arms of a paired run: without guidance, guided by PANet, and guided by the oracle
-#: target (the scripted expert's intended primitive, looked ahead in the simulator).
-ARMS = ("nopg", "pg", "oracle")
-GUIDED_ARMS = ("pg", "oracle")
+#: Arms of a paired run (owned by the core's record schema): without guidance, guided by
+#: PANet, guided by the oracle target (the scripted expert's intended primitive, looked
+#: ahead in the simulator), and guided toward a primitive drawn at random per chunk (the
+#: placebo: the same nudge, no primitive; ``policies/placebo.py``).
+ARMS: tuple[str, ...] = tuple(_core.ARMS)
+GUIDED_ARMS = ARMS[1:]
+#: The guided arms whose target is not PANet's: PANet still predicts on their states, so
+#: their records carry its argmax beside the target's class.
+FIXED_TARGET_ARMS = ("oracle", "placebo")
 #: The arms a profile runs unless told otherwise (the paper's pair).
 DEFAULT_ARMS = ("nopg", "pg")
+#: The tables' primary comparisons unless a run names its own (owned by the core's
+#: ``report/family.rs``): FP guided by PANet against unguided FP on the LIBERO average
+#: (Table 1) and on the chains (Table 3). Every other comparison of a table is one family.
+DEFAULT_PRIMARY: tuple[str, ...] = tuple(_core.default_primary())
 #: Primitive taxonomies: the paper's eight classes and the two ablations (Table 6).
 TAXONOMIES = ("full", "no_push_pull", "no_hybrid")
 ABLATION_TAXONOMIES = TAXONOMIES[1:]

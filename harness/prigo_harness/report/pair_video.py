@@ -24,7 +24,7 @@ import numpy as np
 
 from .. import _core
 from ..errors import ConfigError
-from ..vocabulary import CHAIN_LENGTH, CLASS_NAMES, TAXONOMIES, arm_label
+from ..vocabulary import CHAIN_LENGTH, CLASS_NAMES, FIXED_TARGET_ARMS, TAXONOMIES, arm_label
 from .frames import FRAME_SIZE
 
 FPS = 20  # the envs' control frequency: the video runs in real time
@@ -80,8 +80,9 @@ class Arm:
         t = self.record.get("timeline") or {}
         targets = _core.class_names(self.record.get("taxonomy", "full"))
         out = [("executed", list(t.get("labels", [])), CLASS_NAMES)]
-        if self.record["arm"] == "oracle":
-            out.append(("oracle", list(t.get("oracle") or []), targets))
+        if self.record["arm"] in FIXED_TARGET_ARMS:  # the class it was guided toward
+            arm = self.record["arm"]
+            out.append((arm, list(t.get(arm) or []), targets))
         if self.record["arm"] != "nopg":
             out.append(("PANet", list(t.get("panet", [])), targets))
         return out

@@ -18,12 +18,12 @@ import argparse
 from typing import Any, Dict, List, Optional, Tuple
 
 from ..errors import ConfigError
-from ..vocabulary import EXECUTORS
+from ..vocabulary import ARMS, DEFAULT_ARMS, EXECUTORS
 from .config import RunConfig, Runtime, build, load
 
 USAGE = """python -m prigo_harness run [--profile quick|full|nightly] [--suites ...] [--policies dp,fp]
-    [--arms nopg,pg,oracle] [--ablation] [--episodes N | --init-states N --chains N] [--workers N]
-    [--out DIR] [--resume] [--reuse RUN ...] [--seed S] [--guidance KEY=VALUE ...] [--guidance-profile FILE]
+    [--arms nopg,pg,oracle,placebo] [--ablation] [--episodes N | --init-states N --chains N] [--workers N]
+    [--out DIR] [--resume] [--reuse RUN ...] [--seed S] [--guidance KEY=VALUE ...] [--guidance-profile FILE] [--primary COMPARISON ...]
     [--executor serial|process|ray] [--video N]"""
 
 
@@ -33,7 +33,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", default="quick", help="profile in suites/profiles.toml (quick, full, nightly)")
     p.add_argument("--suites", help="comma-separated suites (default: the profile's)")
     p.add_argument("--policies", help="comma-separated: dp, fp")
-    p.add_argument("--arms", help="comma-separated: nopg, pg, oracle (default nopg,pg)")
+    p.add_argument("--arms", help=f"comma-separated: {', '.join(ARMS)} (default {','.join(DEFAULT_ARMS)})")
     p.add_argument("--ablation", action="store_true", default=None, help="add PG with the no_push_pull and no_hybrid taxonomies")
     p.add_argument("--episodes", help="shorthand: init states per task and chains per arm")
     p.add_argument("--init-states", dest="n_init_states", help="init states per task (indices 0..N-1)")
@@ -51,7 +51,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--guidance-profile", dest="guidance_profile", metavar="FILE",
                    help="per-policy guidance ([guidance.POLICY] tables, e.g. written by calibrate); --guidance still wins")
     p.add_argument("--oracle-flip", dest="oracle_flip", help="oracle arm: probability per position of a wrong target class (default 0)")
-    p.add_argument("--oracle-smoothing", dest="oracle_smoothing", help="oracle arm: epsilon of the one-hot target (default 0.05)")
+    p.add_argument("--oracle-smoothing", dest="oracle_smoothing", help="oracle and placebo arms: epsilon of the one-hot target (default 0.05)")
+    p.add_argument("--primary", action="append", metavar="COMPARISON",
+                   help="a table's primary comparison, named before the run, e.g. 'fp pg vs nopg on average' "
+                        "(repeatable; default: that and 'fp pg vs nopg on chains'); the other tests are Holm-adjusted")
     p.add_argument("--seed", help="run seed (replaces the profile's seeds)")
     p.add_argument("--workers", help="worker processes (default 2)")
     p.add_argument("--executor", choices=EXECUTORS, help="where episodes run (default process)")
@@ -93,11 +96,11 @@ def parse(argv: Optional[List[str]]) -> Tuple[RunConfig, Runtime, argparse.Names
         "first_init_state": a.first_init_state, "dp_sampler": a.dp_sampler, "variant": a.variant,
         "step_budget": a.step_budget, "stepping": a.stepping, "n_action_steps": a.n_action_steps,
         "seeds": None if a.seed is None else [a.seed],
-        "oracle_flip": a.oracle_flip, "oracle_smoothing": a.oracle_smoothing,
+        "oracle_flip": a.oracle_flip, "oracle_smoothing": a.oracle_smoothing, "primary": a.primary,
     }
     cfg = load(a.profile, guidance=guidance_settings(a.guidance), guidance_profile=a.guidance_profile, **overrides)
     rt_values = {k: getattr(a, k) for k in ("workers", "executor", "address", "connect_timeout_s", "checkpoints", "video", "warn_loss_rises", "allow_training_states")}
     rt = build(Runtime, {k: v for k, v in rt_values.items() if v is not None}, "")
     if rt.video and ("nopg" not in cfg.arms or not cfg.taxonomies):
-        raise ConfigError("--video films pairs: the arms must include nopg and a guided arm (pg or oracle)")
+        raise ConfigError("--video films pairs: the arms must include nopg and a guided arm (pg, oracle or placebo)")
     return cfg, rt, a

@@ -39,7 +39,7 @@ from ..errors import ConfigError, PriGoError
 from .guidance_profile import read_guidance_profile
 from ..vocabulary import (
     ABLATION_TAXONOMIES, ARMS, CHAIN_SUITE, DEFAULT_DP_SAMPLER, DEFAULT_VARIANT, VARIANTS, METAWORLD_SUITES, DP_SAMPLERS, DEFAULT_ARMS, DEFAULT_STEPPING, GUIDED_ARMS, DEFAULT_THRESHOLDS, EXECUTORS, POLICIES, STEPPINGS,
-    ALL_SUITES, GUIDANCE_KINDS, SUITES, Thresholds, check_names, guidance_kind,
+    ALL_SUITES, DEFAULT_PRIMARY, GUIDANCE_KINDS, SUITES, Thresholds, check_names, guidance_kind,
 )
 
 #: The core's guidance defaults, the only ones (the binding's signature equals them).
@@ -52,6 +52,7 @@ LATER_FIELDS: Tuple[Tuple[Tuple[str, ...], Any], ...] = (
     (("policy_guidance",), []),
     (("dp_sampler",), DEFAULT_DP_SAMPLER),
     (("variant",), DEFAULT_VARIANT),
+    (("primary",), list(DEFAULT_PRIMARY)),
     *((("guidance", k), _G[k]) for k in ("step_rule", "max_step", "max_halvings")),
 )
 
@@ -157,8 +158,10 @@ class RunConfig:
     policies: Tuple[str, ...] = POLICIES
     """Reference policies to run."""
     arms: Tuple[str, ...] = DEFAULT_ARMS
-    """``nopg`` (unguided), ``pg`` (guided by PANet) and ``oracle`` (guided by the
-    expert's intended primitive: the bound a perfect PANet would give)."""
+    """``nopg`` (unguided), ``pg`` (guided by PANet), ``oracle`` (guided by the
+    expert's intended primitive: the bound a perfect PANet would give) and ``placebo``
+    (guided toward a primitive drawn at random per chunk, with pg's settings: the
+    control that says whether the primitive or the nudge moved the outcome)."""
     ablation: bool = False
     """Add the guided arms with each ablated taxonomy (w/o push/pull, w/o hybrid)."""
     seeds: Tuple[int, ...] = (0,)
@@ -175,10 +178,18 @@ class RunConfig:
     """Per-policy settings (``run --guidance-profile FILE``) replacing ``guidance`` for
     those policies; hashed, and left out of the manifest's config when empty."""
     oracle_smoothing: float = 0.05
-    """The oracle target: one-hot on the expert's primitive, smoothed by this epsilon."""
+    """The oracle target: one-hot on the expert's primitive, smoothed by this epsilon
+    (the placebo's one-hot on its drawn class too, so the two targets differ only in
+    their class)."""
     oracle_flip: float = 0.0
     """Probability per chunk position that the oracle's class is replaced by another,
     uniformly: the oracle's accuracy as a knob (1 - flip)."""
+    primary: Tuple[str, ...] = DEFAULT_PRIMARY
+    """The tables' primary comparisons, named before the run (``POLICY ARM vs BASE on
+    SCOPE``, e.g. ``fp pg vs nopg on average``; ``run --primary``): each table tests its
+    own at level 0.05, and every other comparison of the table is one family with
+    Holm-adjusted p-values. Written in the manifest (``primary``); hashed, and left out
+    of the manifest's config at the paper's default."""
     servers: Tuple[str, ...] = ()
     """``NAME=ADDRESS`` of each policy outside the reference checkpoints (``--policies
     NAME=ADDRESS`` adds one; :mod:`prigo_harness.policies.external`): ``lerobot:DIR`` a
@@ -215,6 +226,10 @@ class RunConfig:
             raise ConfigError(f"oracle_flip must be in [0, 1], got {self.oracle_flip}")
         if self.step_budget is not None:
             _at_least("step_budget", self.step_budget, 1)
+        try:  # canonical, so one comparison written two ways hashes once
+            object.__setattr__(self, "primary", tuple(_core.parse_comparison(c) for c in self.primary))
+        except PriGoError as e:
+            raise ConfigError(f"primary: {e}") from None
         if not self.seeds or any(s < 0 for s in self.seeds):
             raise ConfigError(f"seeds must be non-negative integers, got {list(self.seeds)!r}")
         if isinstance(self.tasks, str) and self.tasks != "all":
@@ -261,7 +276,7 @@ class RunConfig:
     @property
     def taxonomies(self) -> Tuple[str, ...]:
         """Taxonomies of the guided arms (empty without one); each needs its PANet (the
-        oracle arm's records carry PANet's prediction beside the oracle's)."""
+        oracle and placebo arms' records carry PANet's prediction beside their target's)."""
         if not any(a in GUIDED_ARMS for a in self.arms):
             return ()
         return ("full", *ABLATION_TAXONOMIES) if self.ablation else ("full",)

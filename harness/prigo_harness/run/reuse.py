@@ -3,6 +3,7 @@
 A paired episode's record is a function of its key (suite, task, init state, seed, policy,
 arm, taxonomy, chain) and of the part of the config that reaches that arm: the unguided arm
 never reads the guidance settings or the oracle's, PANet's arm never reads the oracle's,
+the placebo reads the oracle's smoothing but not its flips,
 and no arm reads which other arms, policies, suites or init states the run also covers
 (arms are stepped apart; their twins share the env seed and noise through the key alone).
 So a run that adds arms to an experiment (the taxonomy ablation beside Table 1, an oracle
@@ -47,13 +48,14 @@ from .records import parse_lines, run_records_text
 
 #: What a run covers, which no episode reads.
 UNREAD_BY_EPISODES = ("profile", "suites", "tasks", "n_init_states", "first_init_state", "n_chains", "policies", "arms",
-                   "ablation", "seeds", "servers")
+                   "ablation", "seeds", "servers", "primary")
 #: Config fields an arm never reads (beside the coverage); the guided arms read their
 #: policy's guidance only (:func:`arm_fingerprint`).
 UNREAD_BY_ARM = {
     "nopg": ("guidance", "policy_guidance", "oracle_smoothing", "oracle_flip"),
     "pg": ("oracle_smoothing", "oracle_flip"),
     "oracle": (),
+    "placebo": ("oracle_flip",),
 }
 
 

@@ -74,6 +74,8 @@ def manifest(cfg: RunConfig, rt: Runtime, checkpoints: Dict[str, Any], training_
         "record_schema": int(_core.RECORD_SCHEMA_VERSION),
         "versions": versions(),
         "protocol": protocol(cfg),
+        # Named before any episode runs: the tables test these at their own level.
+        "primary": list(cfg.primary),
         "checkpoints": checkpoints,
         "training_states": training_states or {},
         "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),

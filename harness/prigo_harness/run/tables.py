@@ -45,8 +45,19 @@ def reuse_note(out: Path) -> str:
             "above compares timings of different runs. Time overhead from a run without `--reuse`.\n")
 
 
+def primary_of(out: Path) -> Optional[List[str]]:
+    """The primary comparisons a run named before it ran (its manifest's ``primary``, else
+    its config's), or None (the paper's, :data:`~prigo_harness.vocabulary.DEFAULT_PRIMARY`)."""
+    try:
+        man = json.loads((out / MANIFEST).read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    named = man.get("primary", man.get("config", {}).get("primary"))
+    return list(named) if named else None
+
+
 def _write(out: Path, records: Path) -> str:
-    md_text = _core.write_tables(str(records), str(out / "tables"))
+    md_text = _core.write_tables(str(records), str(out / "tables"), primary_of(out))
     note = reuse_note(out)
     if note:  # beside the core's tables, in its tables.md too
         md_text = md_text.rstrip("\n") + "\n" + note

@@ -23,6 +23,7 @@ from .. import core, envs
 from ..policies.native import NativeChunkPolicy, NativePredictor, check_compatible
 from ..policies.metaworld_oracle import MetaWorldOraclePredictor
 from ..policies.oracle import OraclePredictor
+from ..policies.placebo import PlaceboTarget
 from ..policies.wrapper import PrimitiveGuidanceWrapper
 from ..rollout import Transition, rollout
 from ..vocabulary import CHAIN_SUITE, DEFAULT_THRESHOLDS, GUIDED_ARMS, METAWORLD_SUITES, Thresholds
@@ -83,8 +84,7 @@ class Worker:
         guidance profile), and the calibrated scores use that PANet's thresholds."""
         if (policy, suite, taxonomy) not in self._guidance:
             thresholds = Thresholds(*self.panet(suite, taxonomy).model.thresholds)
-            layout = "metaworld" if suite in METAWORLD_SUITES else "libero"
-            self._guidance[(policy, suite, taxonomy)] = self.cfg.guidance_for(policy).build(taxonomy, thresholds, layout)
+            self._guidance[(policy, suite, taxonomy)] = self.cfg.guidance_for(policy).build(taxonomy, thresholds, layout_of(suite))
         return self._guidance[(policy, suite, taxonomy)]
 
     def env(self, key: EpisodeKey, cache: Optional[Dict[Tuple[str, int], gym.Env]] = None) -> Tuple[gym.Env, bool]:
@@ -124,16 +124,18 @@ class Worker:
         scratch, scratch_owned = self.env(key, self._scratch) if key.arm == "oracle" else (None, False)
         try:
             target: Any = panet
-            oracle = None
+            fixed: Any = None  # a target other than PANet's, which PANet predicts beside
             if scratch is not None:
                 # Meta-World: its scripted policy looked ahead in a copy of its env.
                 cls = MetaWorldOraclePredictor if key.suite in METAWORLD_SUITES else OraclePredictor
-                oracle = OracleTarget(cls(env, scratch, policy.horizon, key.taxonomy, thresholds,
-                                          self.cfg.oracle_smoothing, self.cfg.oracle_flip, seed=key.env_seed), panet)
-                target = oracle
+                fixed = OracleTarget(cls(env, scratch, policy.horizon, key.taxonomy, thresholds,
+                                         self.cfg.oracle_smoothing, self.cfg.oracle_flip, seed=key.env_seed), panet)
+            elif key.arm == "placebo":
+                fixed = PlaceboTarget(panet, policy.horizon, layout_of(key.suite), self.cfg.oracle_smoothing, seed=key.env_seed)
+            target = fixed or panet
             stepped = env if tap is None else tap(env)
             w = PrimitiveGuidanceWrapper(stepped, policy, target, guidance, self.cfg.n_action_steps, thresholds=thresholds)
-            stats = ChunkStats(confusion=key.arm == "pg" and key.taxonomy == "full", oracle=oracle)
+            stats = ChunkStats(confusion=key.arm == "pg" and key.taxonomy == "full", fixed=fixed, fixed_name=key.arm)
             out = rollout(w, seed=key.env_seed, init_state=key.init_state, on_step=stats.add)
             rec = stats.record()
             warnings = out.info.get("mujoco_warnings")  # MuJoCo's warnings of the episode, name -> count
@@ -153,6 +155,11 @@ class Worker:
     def close(self) -> None:
         for e in [*self._envs.values(), *self._scratch.values()]:
             e.close()
+
+
+def layout_of(suite: str) -> str:
+    """The core's action-layout preset of ``suite``'s actions."""
+    return "metaworld" if suite in METAWORLD_SUITES else "libero"
 
 
 class OracleTarget:
@@ -181,15 +188,17 @@ class ChunkStats:
     timeline, PANet's argmax (and its confusion against the executed labels, full
     taxonomy only), sampling time, the guidance loss before and after each update, what
     the step rule did (shrunk / rejected steps, step length), the soft distribution's
-    entropy and the first chunk's executed actions."""
+    entropy and the first chunk's executed actions. With a ``fixed`` target (the oracle's
+    or the placebo's) the timeline holds its class under ``fixed_name`` and PANet's
+    argmax on the same states."""
 
-    def __init__(self, confusion: bool, oracle: Optional[OracleTarget] = None) -> None:
+    def __init__(self, confusion: bool, fixed: Any = None, fixed_name: str = "oracle") -> None:
         self.confusion = np.zeros((8, 8), dtype=np.int64) if confusion else None
-        self.oracle = oracle
+        self.fixed, self.fixed_name = fixed, fixed_name
         self.hist = np.zeros(8, dtype=np.int64)
         self.timeline: Dict[str, list] = {"labels": [], "panet": []}
-        if oracle is not None:
-            self.timeline["oracle"] = []
+        if fixed is not None:
+            self.timeline[fixed_name] = []
         self.ms: list = []
         self.before: list = []
         self.after: list = []
@@ -214,10 +223,10 @@ class ChunkStats:
             pred = np.argmax(p, axis=-1) if p.ndim == 2 else np.full(len(labels), np.argmax(p))
             np.add.at(self.confusion, (labels, pred[: len(labels)]), 1)
             self.timeline["panet"] += pred[: len(labels)].tolist()
-        if self.oracle is not None:
-            # The oracle's class per executed position, and PANet's on the same states.
-            self.timeline["oracle"] += np.argmax(info["panet"], axis=-1)[: len(labels)].tolist()
-            p = self.oracle.last_panet
+        if self.fixed is not None:
+            # The target's class per executed position, and PANet's on the same states.
+            self.timeline[self.fixed_name] += np.argmax(info["panet"], axis=-1)[: len(labels)].tolist()
+            p = self.fixed.last_panet
             pred = np.argmax(p, axis=-1) if p.ndim == 2 else np.full(len(labels), np.argmax(p))
             self.timeline["panet"] += pred[: len(labels)].tolist()
         if self.first_chunk is None:

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..report.paired import paired_cells
 from ..run.records import RECORDS, read_records
-from ..vocabulary import CHAIN_SUITE, GUIDED_ARMS
+from ..vocabulary import CHAIN_SUITE, FIXED_TARGET_ARMS, GUIDED_ARMS
 
 
 @dataclass(frozen=True)
@@ -66,9 +66,9 @@ def divergence(run: str | Path) -> list[Divergence]:
                 first.append(differ[0] if differ else n)
                 share.append(len(differ) / max(n, 1))
             on_target = None
-            if arm == "oracle":
-                hits = sum(sum(x == y for x, y in zip(p.guided["timeline"]["labels"], p.guided["timeline"]["oracle"])) for p in pairs)
-                steps = sum(len(p.guided["timeline"]["oracle"]) for p in pairs)
+            if arm in FIXED_TARGET_ARMS:  # how often the executed primitive is the target's
+                hits = sum(sum(x == y for x, y in zip(p.guided["timeline"]["labels"], p.guided["timeline"][arm])) for p in pairs)
+                steps = sum(len(p.guided["timeline"][arm]) for p in pairs)
                 on_target = hits / max(steps, 1)
             rows.append(Divergence(policy, arm, len(pairs), sum(p.verdict == "won" for p in pairs),
                                    sum(p.verdict == "lost" for p in pairs), float(np.median(first)),
@@ -77,7 +77,7 @@ def divergence(run: str | Path) -> list[Divergence]:
 
 
 def markdown(runs: Sequence[str | Path]) -> str:
-    lines = ["| run | policy | arm | pairs | won | lost | first differing step (median) | steps with another primitive | executed = oracle's target |",
+    lines = ["| run | policy | arm | pairs | won | lost | first differing step (median) | steps with another primitive | executed = target's class (oracle, placebo) |",
              "|---|---|---|---|---|---|---|---|---|"]
     for run in runs:
         for r in divergence(run):

@@ -1,6 +1,8 @@
 //! Tables from synthetic records: counts, intervals, pairing, files.
 
 use prigo_core::report::records::{check_record, parse_records, EpisodeRecord, RecordError};
+use prigo_core::report::family::p_value;
+use prigo_core::report::power::holm;
 use prigo_core::report::stats::{mcnemar_exact, wilson, Z95};
 use prigo_core::report::tables::{build_tables, guided_cells, loss_rise_warnings, write_tables};
 use serde_json::json;
@@ -50,8 +52,11 @@ fn success_table_counts_intervals_and_pairs() {
     let (lo, hi) = wilson(16, 20, Z95);
     assert_eq!(row("w/ PG"), format!("80.0 [{:.1}, {:.1}] n=20 (1 err)", 100.0 * lo, 100.0 * hi));
     assert!(row("w/o PG").starts_with("50.0 ["));
-    // Discordant pairs: 6 where only PG succeeded, 0 the other way.
-    assert_eq!(row("McNemar p (pairs: won / lost)"), format!("{:.3} (20: 6 / 0)", mcnemar_exact(0, 6)));
+    // Discordant pairs: 6 where only PG succeeded, 0 the other way. No primary comparison
+    // (the default names fp's): Goal and the average are a family of two, Holm-adjusted.
+    let p = mcnemar_exact(0, 6);
+    assert_eq!(row("McNemar p pg vs nopg [Holm] (pairs: won / lost)"), format!("{} [Holm {}] (20: 6 / 0)", p_value(p), p_value(2.0 * p)));
+    assert!(s.title.ends_with("; no primary comparison; the other 2 tests are one family, Holm-adjusted"), "{}", s.title);
     assert_eq!(s.rows.iter().find(|r| r[1] == "w/o PG").unwrap()[1 + 1], "-");
 }
 
@@ -59,7 +64,7 @@ fn success_table_counts_intervals_and_pairs() {
 fn chains_ablation_primitives_overhead() {
     let t = build_tables(&records());
     let names: Vec<&str> = t.iter().map(|t| t.name.as_str()).collect();
-    assert_eq!(names, ["success", "chains", "ablation", "primitive_histogram", "confusion_libero_goal", "overhead"]);
+    assert_eq!(names, ["success", "chains", "ablation", "primitive_histogram", "confusion_libero_goal", "overhead", "tests"]);
     let c = &t[1];
     let pg = c.rows.iter().find(|r| r[1] == "w/ PG").unwrap();
     // completed = (i + 1) % 6 over 40 chains: 34 of 40 complete >= 1; mean 2.5 - small shift.
@@ -68,7 +73,8 @@ fn chains_ablation_primitives_overhead() {
     assert!(pg[7].starts_with(&format!("{mean:.2} [")), "{}", pg[7]);
     // Paired with the nopg twins (completed i % 6): +1 on 34 chains, -5 on 6 (i % 6 == 5).
     assert!(pg[9].starts_with("0.10 [") && pg[9].ends_with("(n=40)"), "{}", pg[9]);
-    assert_eq!(pg[10], format!("34 / 6, {:.2e}", mcnemar_exact(6, 34)));
+    // The chains' family holds this one test: Holm leaves it as it is.
+    assert_eq!(pg[10], format!("34 / 6, {:.2e} [Holm {:.2e}]", mcnemar_exact(6, 34), mcnemar_exact(6, 34)));
     let nopg = c.rows.iter().find(|r| r[1] == "w/o PG").unwrap();
     assert_eq!(nopg[9..], ["-", "-"]);
     // A chains-only run has no Table 1 rows.
@@ -82,7 +88,8 @@ fn chains_ablation_primitives_overhead() {
     assert!(ab.rows[0][3].starts_with("50.0") && ab.rows[0][4] == "-", "{:?}", ab.rows[0]);
     assert!(ab.rows[0][5].starts_with("60.0") && ab.rows[0][6].starts_with("80.0"), "{:?}", ab.rows[0]);
     assert_eq!(ab.rows[1][2], "Average");
-    assert_eq!(ab.rows[2][2..], ["Average: McNemar p vs w/o PG (pairs: won / lost)", "", "-", "0.500 (20: 2 / 0)", "0.031 (20: 6 / 0)"]);
+    assert_eq!(ab.rows[2][2..], ["Average: McNemar p vs w/o PG [Holm] (pairs: won / lost)", "", "-", "0.500 [Holm 0.500] (20: 2 / 0)",
+                                 &format!("0.031 [Holm {}] (20: 6 / 0)", p_value(2.0 * mcnemar_exact(0, 6)))]);
     let conf = &t[4];
     assert_eq!(conf.rows[0][1], "100.0"); // idle row: 3 + 1 on the diagonal, all in column 0
     assert_eq!(conf.rows[1][1], "25.0");
@@ -155,8 +162,11 @@ fn an_oracle_arm_gets_its_rows_its_mcnemar_and_panets_online_accuracy() {
     let success = tables.iter().find(|t| t.name == "success").unwrap();
     let row = success.rows.iter().find(|r| r[1] == "w/ oracle").expect("an oracle row");
     assert!(row[4].starts_with("95.0 "), "{row:?}");
-    let p = success.rows.iter().find(|r| r[1] == "McNemar p oracle vs nopg (pairs: won / lost)").expect("its McNemar row");
-    assert_eq!(p[4], format!("{:.3} (20: 9 / 0)", mcnemar_exact(0, 9)));  // 9 pairs won, none lost: 0.0039
+    let p = success.rows.iter().find(|r| r[1] == "McNemar p oracle vs nopg [Holm] (pairs: won / lost)").expect("its McNemar row");
+    // 9 pairs won, none lost: 0.0039; one family with pg's two tests (Goal, average).
+    let (po, pp) = (mcnemar_exact(0, 9), mcnemar_exact(0, 6));
+    let adjusted = holm(&[po, po, pp, pp]).unwrap();
+    assert_eq!(p[4], format!("{} [Holm {}] (20: 9 / 0)", p_value(po), p_value(adjusted[0])));
     let online = tables.iter().find(|t| t.name == "panet_online").unwrap();
     assert_eq!(online.rows, vec![vec!["libero_goal".to_string(), "dp".into(), {
         let (lo, hi) = wilson(60, 80, Z95);

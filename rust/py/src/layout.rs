@@ -2,6 +2,7 @@
 
 use crate::errors::IntoPyResult;
 use prigo_core::labels::layout::{ActionLayout, GripperConvention};
+use prigo_core::labels::primitive::Taxonomy;
 use pyo3::prelude::*;
 
 /// Where translation, rotation and gripper sit in an action vector.
@@ -91,6 +92,15 @@ impl PyActionLayout {
             GripperConvention::ClosePositive => "close_positive",
             GripperConvention::Width => "width",
         }
+    }
+
+    /// The class ids of `taxonomy` that can occur under this layout (all of them where
+    /// the layout has rotation; Meta-World's has none, so no rotation class).
+    ///
+    ///     >>> ActionLayout.preset("metaworld").possible_classes("full")
+    ///     [0, 1, 2, 3, 4]
+    fn possible_classes(&self, py: Python<'_>, taxonomy: &str) -> PyResult<Vec<usize>> {
+        Ok(self.inner.possible_classes(Taxonomy::parse(taxonomy).py_err(py)?))
     }
 
     /// Gripper width of a gripper entry under this layout's convention.

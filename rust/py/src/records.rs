@@ -23,5 +23,6 @@ pub fn parse_records(py: Python<'_>, text: &str) -> PyResult<Vec<String>> {
 /// Adds the schema's constants to the module.
 pub fn add_constants(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("RECORD_SCHEMA_VERSION", records::RECORD_SCHEMA_VERSION)?;
-    m.add("CHAIN_LENGTH", records::CHAIN_LENGTH)
+    m.add("CHAIN_LENGTH", records::CHAIN_LENGTH)?;
+    m.add("ARMS", records::ARMS.to_vec())
 }

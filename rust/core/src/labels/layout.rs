@@ -124,6 +124,12 @@ impl ActionLayout {
         self.has_rotation() || !taxonomy.class_names()[class].contains("rotation")
     }
 
+    /// The ids of `taxonomy`'s classes that can occur under this layout (what a placebo
+    /// target draws from: a class no action can carry would be no primitive at all).
+    pub fn possible_classes(&self, taxonomy: Taxonomy) -> Vec<usize> {
+        (0..taxonomy.n_classes()).filter(|c| self.class_possible(taxonomy, *c)).collect()
+    }
+
     /// The default layout with another gripper convention.
     pub fn with_gripper(gripper_convention: GripperConvention) -> Self {
         ActionLayout {
@@ -199,12 +205,13 @@ mod tests {
         assert_eq!(l.r(&[0.3, 0.2, 0.1, 1.0]), [0.0; 3]);
         assert_eq!(l.x(&[0.3, 0.2, 0.1, 1.0]), [0.3, 0.2, 0.1]);
         assert!(matches!(ActionLayout::preset("franka"), Err(Error::Config(m)) if m.contains("metaworld")));
-        let possible = |tax: Taxonomy| (0..tax.n_classes()).filter(|&c| l.class_possible(tax, c)).count();
+        let possible = |tax: Taxonomy| l.possible_classes(tax).len();
         // full: idle grasp release push pull; no_push_pull: idle grasp release translate;
         // no_hybrid: idle grasp release push pull.
         assert_eq!([possible(Taxonomy::Full), possible(Taxonomy::NoPushPull), possible(Taxonomy::NoHybrid)], [5, 4, 5]);
         let d = ActionLayout::default();
-        assert!((0..8).all(|c| d.class_possible(Taxonomy::Full, c)));
+        assert_eq!(d.possible_classes(Taxonomy::Full), (0..8).collect::<Vec<_>>());
+        assert_eq!(l.possible_classes(Taxonomy::NoPushPull), vec![0, 1, 2, 3]);
     }
 
     #[test]

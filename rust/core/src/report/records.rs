@@ -22,10 +22,11 @@ pub const RECORD_SCHEMA_VERSION: u32 = 1;
 /// Subtasks per chain: `completed` counts at most this many in a row.
 pub const CHAIN_LENGTH: u32 = 5;
 
-/// The arms of a paired comparison: without primitive guidance, guided by PANet, and
-/// guided by the oracle target (the expert's intended primitive). `oracle` is new in
-/// schema version 1 without a bump: older records never carry it.
-pub const ARMS: [&str; 3] = ["nopg", "pg", "oracle"];
+/// The arms of a paired comparison: without primitive guidance, guided by PANet, guided
+/// by the oracle target (the expert's intended primitive), and guided toward a primitive
+/// drawn at random per chunk (the placebo: the same nudge without the primitive). `oracle`
+/// and `placebo` are new in schema version 1 without a bump: older records never carry them.
+pub const ARMS: [&str; 4] = ["nopg", "pg", "oracle", "placebo"];
 
 /// Entries of `label_hist`, and rows and columns of `confusion`: the full taxonomy.
 const N_LABELS: usize = Primitive::ALL.len();
@@ -42,7 +43,8 @@ pub struct RecordError {
 
 /// Per executed action: its hard label and, for guided full-taxonomy episodes, PANet's
 /// argmax (empty otherwise); for the oracle arm also the oracle's class (its guidance
-/// target), so PANet's accuracy on visited states is read from the same record.
+/// target), so PANet's accuracy on visited states is read from the same record, and for
+/// the placebo arm the class it was guided toward.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Timeline {
@@ -51,6 +53,9 @@ pub struct Timeline {
     /// Optional, so records written before the oracle arm still parse (schema v1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub oracle: Option<Vec<u8>>,
+    /// The placebo arm's drawn class per executed action (optional like `oracle`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub placebo: Option<Vec<u8>>,
 }
 
 /// Declares [`EpisodeRecord`] and, from the same field list, `field_type_error`, which
@@ -206,7 +211,8 @@ impl EpisodeRecord {
         }
         if let Some(t) = &self.timeline {
             let empty = Vec::new();
-            for (what, ids) in [("labels", &t.labels), ("panet", &t.panet), ("oracle", t.oracle.as_ref().unwrap_or(&empty))] {
+            for (what, ids) in [("labels", &t.labels), ("panet", &t.panet), ("oracle", t.oracle.as_ref().unwrap_or(&empty)),
+                                ("placebo", t.placebo.as_ref().unwrap_or(&empty))] {
                 if let Some(bad) = ids.iter().find(|i| usize::from(**i) >= N_LABELS) {
                     return Err(format!("field `timeline.{what}`: label {bad} is not a primitive id 0..{N_LABELS}"));
                 }

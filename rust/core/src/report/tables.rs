@@ -4,9 +4,10 @@
 
 use crate::error::{Error, Result};
 use crate::labels::primitive::Taxonomy;
+use crate::report::family::{adjust, arm_comparisons, p_value, ArmRef, Comparison, PairedTest, DEFAULT_PRIMARY};
 use crate::report::records::EpisodeRecord;
-use crate::report::records::CHAIN_LENGTH;
-use crate::report::stats::{bootstrap_mean_ci, mcnemar_exact, wilson, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, Z95};
+use crate::report::records::{ARMS, CHAIN_LENGTH};
+use crate::report::stats::{bootstrap_mean_ci, wilson, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, Z95};
 use serde::Serialize;
 use serde_json::json;
 use std::collections::{BTreeMap, BTreeSet};
@@ -84,14 +85,16 @@ fn arm_name(arm: &str) -> &str {
         "nopg" => "w/o PG",
         "pg" => "w/ PG",
         "oracle" => "w/ oracle",
+        "placebo" => "w/ placebo",
         other => other,
     }
 }
 
-/// The arms with records, in the paper's order: no-PG, PG, then the oracle bound (its
-/// rows appear only in runs that have it, so a PG / no-PG run renders as it always did).
+/// The arms with records, in the paper's order: no-PG, PG, then the oracle bound and the
+/// placebo (their rows appear only in runs that have them, so a PG / no-PG run renders
+/// as it always did).
 fn arms(records: &[EpisodeRecord]) -> Vec<&'static str> {
-    ["nopg", "pg", "oracle"].into_iter().filter(|a| *a != "oracle" || records.iter().any(|r| r.arm == *a)).collect()
+    ARMS.into_iter().filter(|a| matches!(*a, "nopg" | "pg") || records.iter().any(|r| r.arm == *a)).collect()
 }
 
 fn policies(records: &[EpisodeRecord]) -> Vec<String> {
@@ -113,66 +116,60 @@ fn rate(records: &[EpisodeRecord], suite: Option<&str>, policy: &str, arm: &str,
     r
 }
 
-/// A guided arm against its no-PG twins: the exact McNemar p, the matched pairs, and the
-/// discordant ones (won: only the guided twin succeeded; lost: only the unguided one).
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Paired {
-    p: f64,
-    pairs: u64,
-    won: u64,
-    lost: u64,
+/// The tests of each table's family, computed once per build: Table 1 (success on the
+/// four suites and their average), Table 3 (chains) and Table 6 (the taxonomy ablation's
+/// averages); the primary comparisons are marked, every other test is Holm-adjusted
+/// within its family.
+#[derive(Debug, Clone, Default)]
+struct Families {
+    success: Vec<PairedTest>,
+    chains: Vec<PairedTest>,
+    ablation: Vec<PairedTest>,
 }
 
-impl Paired {
-    /// `p (pairs: won / lost)`, or `-` without pairs.
-    fn cell(&self) -> String {
-        if self.pairs == 0 {
-            return "-".into();
-        }
-        format!("{} ({}: {} / {})", p_value(self.p), self.pairs, self.won, self.lost)
-    }
-}
-
-/// A guided arm of a taxonomy vs no-PG over matched episodes of a suite (or the four)
-/// and policy.
-fn paired_p(records: &[EpisodeRecord], suite: Option<&str>, policy: &str, guided: &str, taxonomy: &str) -> Paired {
-    let mut nopg = BTreeMap::new();
-    let mut pg = BTreeMap::new();
-    for e in records.iter().filter(|e| !e.is_error() && e.policy == policy && e.success.is_some()) {
-        let ok = suite.map_or(SUITES.iter().any(|(s, _)| e.suite == *s), |s| e.suite == s);
-        if !ok {
-            continue;
-        }
-        match (e.arm.as_str(), e.taxonomy.as_str()) {
-            ("nopg", _) => nopg.insert(e.pair_key(), e.success == Some(true)),
-            (a, t) if a == guided && t == taxonomy => pg.insert(e.pair_key(), e.success == Some(true)),
-            _ => None,
+impl Families {
+    fn new(records: &[EpisodeRecord], primary: &[Comparison]) -> Result<Self> {
+        let present = |scope: &dyn Fn(&EpisodeRecord) -> bool, policy: &str| -> Vec<ArmRef> {
+            let set: BTreeSet<(usize, String)> = records
+                .iter()
+                .filter(|e| e.policy == policy && scope(e))
+                .map(|e| (ARMS.iter().position(|a| *a == e.arm).unwrap_or(ARMS.len()), if e.arm == "nopg" { "full".into() } else { e.taxonomy.clone() }))
+                .collect();
+            set.into_iter().map(|(i, t)| ArmRef::new(ARMS.get(i).copied().unwrap_or("?"), &t)).collect()
         };
-    }
-    let (mut lost, mut won, mut pairs) = (0, 0, 0);
-    for (k, a) in &nopg {
-        if let Some(g) = pg.get(k) {
-            pairs += 1;
-            match (a, g) {
-                (true, false) => lost += 1,
-                (false, true) => won += 1,
-                _ => {}
+        let libero = |e: &EpisodeRecord| SUITES.iter().any(|(s, _)| e.suite == *s);
+        let chains = |e: &EpisodeRecord| e.suite == CHAINS;
+        let scopes: Vec<&str> = SUITES.iter().map(|(s, _)| *s).chain(["average"]).collect();
+        let mut f = Families::default();
+        for p in policies(records) {
+            let full: Vec<ArmRef> = present(&libero, &p).into_iter().filter(|a| a.taxonomy == "full").collect();
+            for (a, b) in arm_comparisons(&full) {
+                f.success.extend(scopes.iter().map(|s| Comparison::new(&p, a.clone(), b.clone(), s).test(records)));
+            }
+            let full: Vec<ArmRef> = present(&chains, &p).into_iter().filter(|a| a.taxonomy == "full").collect();
+            for (a, b) in arm_comparisons(&full) {
+                f.chains.push(Comparison::new(&p, a, b, CHAINS).test(records));
+            }
+            let guided = present(&libero, &p);
+            for target in guided.iter().filter(|a| a.arm != "nopg") {
+                if guided.iter().filter(|a| a.arm == target.arm).count() > 1 {
+                    f.ablation.push(Comparison::new(&p, target.clone(), ArmRef::new("nopg", "full"), "average").test(records));
+                }
             }
         }
+        for family in [&mut f.success, &mut f.chains, &mut f.ablation] {
+            adjust(family, primary)?;
+        }
+        Ok(f)
     }
-    Paired { p: mcnemar_exact(lost, won), pairs, won, lost }
+
+    /// The test of `comparison` in `family`, or one without pairs.
+    fn get<'a>(family: &'a [PairedTest], c: &Comparison) -> Option<&'a PairedTest> {
+        family.iter().find(|t| t.comparison == *c)
+    }
 }
 
-/// A p-value with three significant digits.
-fn p_value(p: f64) -> String {
-    if p >= 0.001 {
-        format!("{p:.3}")
-    } else {
-        format!("{p:.2e}")
-    }
-}
-
-fn success_table(records: &[EpisodeRecord]) -> Table {
+fn success_table(records: &[EpisodeRecord], f: &Families) -> Table {
     let mut header = vec!["policy".to_string(), "arm".to_string()];
     header.extend(SUITES.iter().map(|(_, n)| n.to_string()));
     header.push("Average".into());
@@ -181,25 +178,52 @@ fn success_table(records: &[EpisodeRecord]) -> Table {
     // A chains-only or Meta-World-only run has no Table 1: no rows of dashes.
     let in_suites = |p: &str| records.iter().any(|e| e.policy == p && SUITES.iter().any(|(s, _)| e.suite == *s));
     for p in policies(records).into_iter().filter(|p| in_suites(p)) {
-        let arms = arms(records);
-        for arm in &arms {
+        for arm in &arms(records) {
             let mut row = vec![p.clone(), arm_name(arm).to_string()];
             row.extend(suites.iter().map(|s| rate(records, *s, &p, arm, "full").cell()));
             rows.push(row);
         }
-        for guided in arms.iter().filter(|a| **a != "nopg") {
-            let label = if *guided == "pg" { "McNemar p (pairs: won / lost)".to_string() } else { format!("McNemar p {guided} vs nopg (pairs: won / lost)") };
+        let mut shown: Vec<(ArmRef, ArmRef)> = Vec::new();
+        for t in f.success.iter().filter(|t| t.comparison.policy == p) {
+            let (a, b) = (t.comparison.arm.clone(), t.comparison.base.clone());
+            if shown.contains(&(a.clone(), b.clone())) {
+                continue;
+            }
+            let label = format!("McNemar p {a} vs {b} [Holm] (pairs: won / lost)");
             let mut row = vec![p.clone(), label];
-            row.extend(suites.iter().map(|s| paired_p(records, *s, &p, guided, "full").cell()));
+            for s in SUITES.iter().map(|(s, _)| *s).chain(["average"]) {
+                let c = Comparison::new(&p, a.clone(), b.clone(), s);
+                row.push(Families::get(&f.success, &c).map_or("-".into(), PairedTest::cell));
+            }
             rows.push(row);
+            shown.push((a, b));
         }
     }
     Table {
         name: "success".into(),
-        title: "Success rate, % [95% Wilson interval] (Average pools the four suites)".into(),
+        title: format!("Success rate, % [95% Wilson interval] (Average pools the four suites){}", primary_note(&f.success)),
         header,
         rows,
     }
+}
+
+/// What a table's title says of its family: its primary comparison, with the effect its
+/// pairs detect at 80% power, and that every other p is Holm-adjusted in the family.
+fn primary_note(family: &[PairedTest]) -> String {
+    if family.is_empty() {
+        return String::new();
+    }
+    let primary: Vec<String> = family
+        .iter()
+        .filter(|t| t.primary)
+        .map(|t| {
+            let mde = t.mde().map_or("none detectable".into(), |m| format!("{:.1} points", 100.0 * m));
+            format!("{} (n = {}, discordance {:.1}%, detectable at 80% power: {mde})", t.comparison, t.pairs, 100.0 * t.discordance())
+        })
+        .collect();
+    let others = family.iter().filter(|t| !t.primary && t.pairs > 0).count();
+    let named = if primary.is_empty() { "no primary comparison".to_string() } else { format!("primary: {}", primary.join("; ")) };
+    format!("; {named}; the other {others} tests are one family, Holm-adjusted")
 }
 
 /// The chain records of (policy, arm, taxonomy); nopg has one taxonomy-free arm.
@@ -237,11 +261,11 @@ fn chain_pairs(records: &[EpisodeRecord], policy: &str, arm: &str, taxonomy: &st
     lengths(arm, taxonomy).into_iter().filter_map(|(k, g)| base.get(&k).map(|b| g - b)).collect()
 }
 
-fn chains_table(records: &[EpisodeRecord]) -> Table {
+fn chains_table(records: &[EpisodeRecord], f: &Families) -> Table {
     let mut header = vec!["policy".to_string(), "arm".to_string()];
     header.extend((1..=CHAIN_LENGTH).map(|k| format!("{k}/{CHAIN_LENGTH} (%)")));
     header.extend(["Avg. Len.".to_string(), "n".to_string(), "vs w/o PG: len. diff. [95% paired bootstrap]".to_string(),
-                   "longer / shorter, sign test p".to_string()]);
+                   "longer / shorter, sign test p [Holm]".to_string()]);
     let mut rows = Vec::new();
     for p in policies(records) {
         for arm in arms(records) {
@@ -262,21 +286,22 @@ fn chains_table(records: &[EpisodeRecord]) -> Table {
             // Paired: the mean length difference to the unguided twin, and the exact sign
             // test on the pairs whose lengths differ (ties carry no sign).
             let diffs = if arm == "nopg" { Vec::new() } else { chain_pairs(records, &p, arm, "full") };
-            if diffs.is_empty() {
-                row.extend(["-".to_string(), "-".to_string()]);
-            } else {
-                let m = diffs.iter().sum::<f64>() / diffs.len() as f64;
-                row.push(format!("{} (n={})", ci_cell(m, bootstrap_mean_ci(&diffs, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED), 1.0, 2), diffs.len()));
-                let longer = diffs.iter().filter(|d| **d > 0.0).count() as u64;
-                let shorter = diffs.iter().filter(|d| **d < 0.0).count() as u64;
-                row.push(format!("{longer} / {shorter}, {}", p_value(mcnemar_exact(shorter, longer))));
+            let test = Families::get(&f.chains, &Comparison::new(&p, ArmRef::new(arm, "full"), ArmRef::new("nopg", "full"), CHAINS));
+            match (diffs.is_empty(), test) {
+                (false, Some(t)) => {
+                    let m = diffs.iter().sum::<f64>() / diffs.len() as f64;
+                    row.push(format!("{} (n={})", ci_cell(m, bootstrap_mean_ci(&diffs, BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED), 1.0, 2), diffs.len()));
+                    let adj = if t.primary { " primary".into() } else { t.holm.map_or(String::new(), |h| format!(" [Holm {}]", p_value(h))) };
+                    row.push(format!("{} / {}, {}{adj}", t.won, t.lost, p_value(t.p)));
+                }
+                _ => row.extend(["-".to_string(), "-".to_string()]),
             }
             rows.push(row);
         }
     }
     Table {
         name: "chains".into(),
-        title: "Chains: tasks completed in a row, % [95% bootstrap interval], average length, and the paired comparison with the unguided twins".into(),
+        title: format!("Chains: tasks completed in a row, % [95% bootstrap interval], average length, and the paired comparison with the unguided twins{}", primary_note(&f.chains)),
         header,
         rows,
     }
@@ -285,7 +310,7 @@ fn chains_table(records: &[EpisodeRecord]) -> Table {
 /// Paper Table 6: success per taxonomy variant of each guided target (PANet `pg`, and
 /// the `oracle` bound where the run has it), per suite and on the average, beside the
 /// unguided arm; then the average's paired McNemar p of each variant against no-PG.
-fn ablation_table(records: &[EpisodeRecord]) -> Table {
+fn ablation_table(records: &[EpisodeRecord], f: &Families) -> Table {
     let variants = [("no_push_pull", "w/o PP"), ("no_hybrid", "w/o HP"), ("full", "FULL")];
     let header: Vec<String> = ["policy", "target", "suite", "w/o PG"]
         .iter()
@@ -306,8 +331,11 @@ fn ablation_table(records: &[EpisodeRecord]) -> Table {
                 }
             }
             if shown {
-                let ps = variants.iter().map(|(t, _)| paired_p(records, None, &p, target, t).cell());
-                rows.push([p.clone(), target.to_string(), "Average: McNemar p vs w/o PG (pairs: won / lost)".to_string(), String::new()].into_iter().chain(ps).collect());
+                let ps = variants.iter().map(|(t, _)| {
+                    let c = Comparison::new(&p, ArmRef::new(target, t), ArmRef::new("nopg", "full"), "average");
+                    Families::get(&f.ablation, &c).map_or("-".into(), PairedTest::cell)
+                });
+                rows.push([p.clone(), target.to_string(), "Average: McNemar p vs w/o PG [Holm] (pairs: won / lost)".to_string(), String::new()].into_iter().chain(ps).collect());
             }
             // The average chain length of an arm, or "-" without chains.
             let avg_len = |arm: &str, t: &str| {
@@ -322,7 +350,7 @@ fn ablation_table(records: &[EpisodeRecord]) -> Table {
     }
     Table {
         name: "ablation".into(),
-        title: "Ablation of the primitive taxonomy (Table 6): success % [95% Wilson] per guided target; Average pools the four suites".into(),
+        title: format!("Ablation of the primitive taxonomy (Table 6): success % [95% Wilson] per guided target; Average pools the four suites{}", primary_note(&f.ablation)),
         header,
         rows,
     }
@@ -497,15 +525,51 @@ fn guided_steps_table(records: &[EpisodeRecord]) -> Table {
     }
 }
 
-/// Every table the records support (empty ones are dropped).
+/// Every test of the three families: its comparison, pairs, discordance, raw and
+/// Holm-adjusted p, and the effect its pairs detect at 80% power (the minimum detectable
+/// effect at the observed discordance; on chains a difference of the shares of longer
+/// and shorter chains).
+fn tests_table(f: &Families) -> Table {
+    let mut rows = Vec::new();
+    for (name, family) in [("Table 1 (success)", &f.success), ("Table 3 (chains)", &f.chains), ("Table 6 (ablation)", &f.ablation)] {
+        for t in family.iter().filter(|t| t.pairs > 0) {
+            let holm = if t.primary { "primary".into() } else { t.holm.map_or("-".into(), p_value) };
+            let mde = t.mde().map_or("-".into(), |m| format!("{:.1}", 100.0 * m));
+            rows.push(vec![name.to_string(), t.comparison.to_string(), t.pairs.to_string(), format!("{} / {}", t.won, t.lost),
+                           format!("{:.1}", 100.0 * t.discordance()), p_value(t.p), holm, mde]);
+        }
+    }
+    Table {
+        name: "tests".into(),
+        title: "The paired tests of each table: one family per table, its primary comparison at its own level, every other \
+                Holm-adjusted; the effect each detects at 80% power (points) from its own discordance".into(),
+        header: ["family", "comparison", "pairs", "won / lost", "discordant (%)", "p", "Holm p", "MDE 80% (points)"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+        rows,
+    }
+}
+
+/// Every table the records support (empty ones are dropped), with the paper's primary
+/// comparisons ([`DEFAULT_PRIMARY`]).
 pub fn build_tables(records: &[EpisodeRecord]) -> Vec<Table> {
-    let mut t = vec![success_table(records), chains_table(records), ablation_table(records)];
+    let primary: Vec<Comparison> = DEFAULT_PRIMARY.iter().map(|c| Comparison::parse(c).expect("the default comparisons parse")).collect();
+    build_tables_with(records, &primary).expect("the default family adjusts")
+}
+
+/// Every table the records support, each family's primary comparison among `primary`
+/// (a comparison the records lack marks nothing: its table's tests are all one family).
+pub fn build_tables_with(records: &[EpisodeRecord], primary: &[Comparison]) -> Result<Vec<Table>> {
+    let f = Families::new(records, primary)?;
+    let mut t = vec![success_table(records, &f), chains_table(records, &f), ablation_table(records, &f)];
     t.extend(primitive_tables(records));
     t.push(online_accuracy_table(records));
     t.push(guided_steps_table(records));
     t.push(overhead_table(records));
+    t.push(tests_table(&f));
     t.retain(|t| !t.rows.is_empty());
-    t
+    Ok(t)
 }
 
 /// Writes `<name>.csv` for each table, `tables.md` and `tables.json` into `dir`
