@@ -110,5 +110,5 @@ def test_variant_reaches_the_workers_env_and_keeps_default_hashes():
         env.close()
     with pytest.raises(ConfigError, match="unknown variant 'tilted'"):
         load("quick", variant="tilted")
-    with pytest.raises(ConfigError, match="Meta-World suites have only the nominal variant"):
+    with pytest.raises(ConfigError, match="variant .shifted.: metaworld_mt10 has only nominal"):
         load("quick", suites=("metaworld_mt10",), variant="shifted")

@@ -19,16 +19,18 @@ from typing import NamedTuple, Sequence
 
 from . import _core
 from .errors import ConfigError
+from .suite_kinds import CHAINS, LIBERO, METAWORLD
 
-#: The four LIBERO-style suites (``suites/<name>.toml``).
-LIBERO_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_long")
+#: The four LIBERO-style suites (``suites/<name>.toml``). What each kind of suite is
+#: (its env, oracle, layout, outcome) is :mod:`prigo_harness.suite_kinds`'s.
+LIBERO_SUITES = LIBERO.suites
 #: The CALVIN-like five-step chains (``suites/chains.toml`` and ``suites/chains.json``).
-CHAIN_SUITE = "chains"
+CHAIN_SUITE = CHAINS.suites[0]
 SUITES = (*LIBERO_SUITES, CHAIN_SUITE)
 #: Meta-World's MT10 and MT50 (``suites/metaworld_*.toml``): Meta-World's own scenes,
 #: scripted policies and success signal, 4-D actions without rotation. Not in the
 #: default run (``SUITES``); ``run --suites metaworld_mt10`` names them.
-METAWORLD_SUITES = ("metaworld_mt10", "metaworld_mt50")
+METAWORLD_SUITES = METAWORLD.suites
 #: Every suite an env can be made of.
 ALL_SUITES = (*SUITES, *METAWORLD_SUITES)
 #: Subtasks per chain (owned by the core's record schema).

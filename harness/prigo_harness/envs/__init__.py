@@ -34,6 +34,7 @@ import gymnasium as gym
 
 from .. import console
 from ..errors import ConfigError
+from ..suite_kinds import KINDS, kind_of
 from ..vocabulary import ALL_SUITES, CHAIN_SUITE, DEFAULT_STEPPING, LIBERO_SUITES, METAWORLD_SUITES, SUITES
 
 VERSION = "v0"
@@ -48,15 +49,12 @@ def env_id(suite: str) -> str:
 
 
 def register_all() -> None:
-    """Registers every suite's id (idempotent)."""
-    for suite in LIBERO_SUITES:
-        if env_id(suite) not in gym.registry:
-            gym.register(id=env_id(suite), entry_point="prigo_harness.envs.gym_env:SuiteEnv", kwargs={"suite": suite})
-    if env_id(CHAIN_SUITE) not in gym.registry:
-        gym.register(id=env_id(CHAIN_SUITE), entry_point="prigo_harness.envs.chains:ChainEnv")
-    for suite in METAWORLD_SUITES:
-        if env_id(suite) not in gym.registry:
-            gym.register(id=env_id(suite), entry_point="prigo_harness.envs.metaworld:MetaWorldEnv", kwargs={"suite": suite})
+    """Registers every suite's id (idempotent), with its kind's env class."""
+    for kind in KINDS:
+        for suite in kind.suites:
+            if env_id(suite) not in gym.registry:
+                # A chain env is bound to its chain, the others to their suite and task.
+                gym.register(id=env_id(suite), entry_point=kind.env, kwargs={} if kind.chained else {"suite": suite})
 
 
 def make(
@@ -84,10 +82,9 @@ def make(
     Returns the env made by :func:`gymnasium.make` (with Gymnasium's order and passive
     checks); ``env.unwrapped`` is the :class:`~prigo_harness.envs.gym_env.SuiteEnv`.
     """
-    if suite not in ALL_SUITES:
-        raise ConfigError(f"unknown suite {suite!r}; valid: {', '.join(ALL_SUITES)}")
+    kind = kind_of(suite)
     kwargs = {"variant": variant, "stepping": stepping, "step_budget": step_budget, "render": render}
-    if suite == CHAIN_SUITE:
+    if kind.chained:
         if task is not None:
             raise ConfigError("a chain env takes chain=, not task=")
         return gym.make(env_id(suite), chain=0 if chain is None else chain, **kwargs)

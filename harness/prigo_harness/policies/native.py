@@ -46,6 +46,8 @@ class NativeChunkPolicy:
         self.steps = steps
         self.horizon = int(model.horizon)
         self.action_dim = int(model.action_dim)
+        #: Actions of a chunk executed before the next is sampled, as trained.
+        self.n_action_steps = int(model.n_action_steps)
         self.scale = np.asarray(model.action_scale, dtype=np.float64)
         self.offset = np.asarray(model.action_offset, dtype=np.float64)
         self.history = ObsHistory(model.n_obs_steps, model.obs_dim - PROPRIO_DIM)

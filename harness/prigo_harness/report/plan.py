@@ -28,7 +28,8 @@ from typing import List, Optional, Sequence
 
 from .. import _core
 from ..errors import ConfigError, PriGoError, RecordsError
-from ..vocabulary import CHAIN_SUITE, DEFAULT_PRIMARY
+from ..suite_kinds import kind_of
+from ..vocabulary import DEFAULT_PRIMARY
 from ..run.records import MANIFEST, RECORDS, run_records_text
 
 #: No plan asks for more pairs than this (a run of 100,000 episode pairs per arm).
@@ -68,8 +69,14 @@ class Plan:
             return None
         return _core.pairs_needed(self.effect, self.discordance, self.alpha, self.power, MAX_PAIRS)
 
+    @property
+    def chained(self) -> bool:
+        """Whether the comparison's scope is a suite of chains (a pair per chain)."""
+        scope = self.comparison.rsplit(" on ", 1)[-1]
+        return scope != "average" and kind_of(scope).chained
+
     def line(self) -> str:
-        unit = "chains per arm" if self.comparison.endswith(f"on {CHAIN_SUITE}") else "init states per task"
+        unit = "chains per arm" if self.chained else "init states per task"
         if not self.pairs:
             return f"- {self.comparison}: no pairs in this run"
         now = self.detectable
@@ -114,9 +121,10 @@ def plan(runs: Sequence[Path], comparisons: Sequence[str], effect: float, alpha:
         records.write_text("".join(t if t.endswith("\n") or not t else t + "\n" for t in texts))
         for c in comparisons:
             t = _core.paired_test(str(records), c)
+            pl = Plan(t["comparison"], t["pairs"], t["won"], t["lost"], 1.0, effect, alpha, power)
             # Pairs one init state per task adds (one chain adds one pair on the chains).
-            per_state = 1.0 if t["comparison"].endswith(f"on {CHAIN_SUITE}") else max(t["pairs"] / max(len(states), 1), 1.0)
-            out.append(Plan(t["comparison"], t["pairs"], t["won"], t["lost"], per_state, effect, alpha, power))
+            pl.per_state = 1.0 if pl.chained else max(t["pairs"] / max(len(states), 1), 1.0)
+            out.append(pl)
     return out
 
 

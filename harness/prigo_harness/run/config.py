@@ -35,10 +35,11 @@ from typing import Any, Dict, Mapping, Optional, Tuple, Union, get_args, get_ori
 
 from .. import _core, core
 from ..envs.spec import load_suite, suites_dir
+from ..suite_kinds import kind_of
 from ..errors import ConfigError, PriGoError
 from .guidance_profile import read_guidance_profile
 from ..vocabulary import (
-    ABLATION_TAXONOMIES, ARMS, CHAIN_SUITE, DEFAULT_DP_SAMPLER, DEFAULT_VARIANT, VARIANTS, METAWORLD_SUITES, DP_SAMPLERS, DEFAULT_ARMS, DEFAULT_STEPPING, GUIDED_ARMS, DEFAULT_THRESHOLDS, EXECUTORS, POLICIES, STEPPINGS,
+    ABLATION_TAXONOMIES, ARMS, DEFAULT_DP_SAMPLER, DEFAULT_VARIANT, VARIANTS, DP_SAMPLERS, DEFAULT_ARMS, DEFAULT_STEPPING, GUIDED_ARMS, DEFAULT_THRESHOLDS, EXECUTORS, POLICIES, STEPPINGS,
     ALL_SUITES, DEFAULT_PRIMARY, GUIDANCE_KINDS, SUITES, Thresholds, check_names, guidance_kind,
 )
 
@@ -216,8 +217,9 @@ class RunConfig:
             raise ConfigError(f"unknown dp_sampler {self.dp_sampler!r}; valid: {', '.join(DP_SAMPLERS)}")
         if self.variant not in VARIANTS:
             raise ConfigError(f"unknown variant {self.variant!r}; valid: {', '.join(VARIANTS)}")
-        if self.variant != DEFAULT_VARIANT and set(self.suites) & set(METAWORLD_SUITES):
-            raise ConfigError(f"variant {self.variant!r}: Meta-World suites have only the nominal variant")
+        for suite in self.suites:
+            if self.variant not in kind_of(suite).variants:
+                raise ConfigError(f"variant {self.variant!r}: {suite} has only {', '.join(kind_of(suite).variants)}")
         _at_least("n_chains", self.n_chains, 0)
         _at_least("n_action_steps", self.n_action_steps, 1)
         if not 0.0 <= self.oracle_smoothing < 1.0:
@@ -235,7 +237,7 @@ class RunConfig:
         if isinstance(self.tasks, str) and self.tasks != "all":
             raise ConfigError(f"tasks must be 'all' or a list of task indices, got {self.tasks!r}")
         for suite in self.suites:
-            if suite != CHAIN_SUITE:
+            if not kind_of(suite).chained:
                 _check_suite(suite, self)
         named = [pg.policy for pg in self.policy_guidance]
         if len(set(named)) != len(named) or not set(named) <= set(self.policies):

@@ -23,7 +23,7 @@ from typing import Any, Dict, List, Optional
 
 from ..envs.spec import load_suite
 from ..errors import ConfigError
-from ..vocabulary import CHAIN_SUITE
+from ..suite_kinds import kind_of
 from .config import RunConfig
 
 #: How :attr:`EpisodeKey.env_seed` is derived (written into the manifest's protocol).
@@ -84,7 +84,7 @@ def episode_keys(cfg: RunConfig) -> List[EpisodeKey]:
     """Every episode of the run, in a fixed order (paired arms adjacent)."""
     keys = []
     for suite in cfg.suites:
-        if suite == CHAIN_SUITE:
+        if kind_of(suite).chained:
             units = [(0, 0, c) for c in range(cfg.n_chains)]
         else:
             n = len(load_suite(suite).tasks)

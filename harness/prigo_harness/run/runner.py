@@ -28,7 +28,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 from .. import _core, console
 from ..envs.spec import load_suite
 from ..errors import PriGoError, RecordsError
-from ..vocabulary import CHAIN_SUITE
+from ..suite_kinds import kind_of
 from .arguments import parse
 from .config import RunConfig, Runtime
 from .episodes import ENV_SEED_RULE, EpisodeKey, episode_keys
@@ -57,7 +57,7 @@ def protocol(cfg: RunConfig) -> Dict[str, Any]:
     budgets = {s: cfg.step_budget or load_suite(s).step_budget for s in cfg.suites}
     return {
         "step_budgets": budgets,
-        "step_budget_unit": {s: ("per subtask" if s == CHAIN_SUITE else "per episode") for s in cfg.suites},
+        "step_budget_unit": {s: kind_of(s).step_budget_unit for s in cfg.suites},
         "n_action_steps": cfg.n_action_steps,
         "seeds": list(cfg.seeds),
         "env_seed": ENV_SEED_RULE,
@@ -89,6 +89,7 @@ def preflight(cfg: RunConfig, rt: Runtime) -> Tuple[Dict[str, Any], Dict[str, An
     (the manifest's ``training_states``: it depends on what the run covers) what each
     learned from against what the run evaluates."""
     from ..policies import checkpoints as ckpt
+    from ..policies.factory import make_policy
     from ..vocabulary import Thresholds
     from .training_states import check, warn_unrecorded
 
@@ -99,17 +100,14 @@ def preflight(cfg: RunConfig, rt: Runtime) -> Tuple[Dict[str, Any], Dict[str, An
     servers = cfg.server_map
     for suite in cfg.suites:
         for name in cfg.policies:
+            p = make_policy(suite, name, servers=servers, root=root, dp_sampler=cfg.dp_sampler)
             if name in servers:  # loadable or reachable now, and who it is: the manifest records it
-                from ..policies.external import open_policy
-
-                r = open_policy(servers[name])
-                where = {"server": r.url} if hasattr(r, "url") else {"checkpoint": r.checkpoint}
-                info[f"{suite}/{name}"] = {"horizon": r.horizon, "action_dim": r.action_dim, **where, "identity": r.identity}
-                r.close()
+                where = {"server": p.url} if hasattr(p, "url") else {"checkpoint": p.checkpoint}
+                info[f"{suite}/{name}"] = {"horizon": p.horizon, "action_dim": p.action_dim, **where, "identity": p.identity}
+                p.close()
                 continue
-            p = ckpt.load_policy(suite, name, root=root)
             info[f"{suite}/{name}"] = {"horizon": p.horizon, "action_dim": p.action_dim}
-            states[f"{suite}/{name}"] = check(cfg, suite, name, p, rt.allow_training_states)
+            states[f"{suite}/{name}"] = check(cfg, suite, name, p.model, rt.allow_training_states)
         for t in cfg.taxonomies:
             n = ckpt.load_panet(suite, t, root=root)
             info[f"{suite}/panet_{t}"] = {"thresholds": list(n.thresholds), "horizon": n.horizon}

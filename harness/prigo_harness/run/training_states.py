@@ -24,7 +24,7 @@ import sys
 from typing import Any, Dict, List, Optional, Set
 
 from ..errors import ConfigError
-from ..vocabulary import CHAIN_SUITE
+from ..suite_kinds import kind_of
 
 UNRECORDED = "unrecorded"
 
@@ -34,7 +34,7 @@ def evaluated(cfg: Any, suite: str) -> tuple[Dict[str, Set[int]], Set[int]]:
     from ..envs.spec import load_suite
 
     spec = load_suite(suite)
-    if suite == CHAIN_SUITE:
+    if kind_of(suite).chained:
         return {"*": {0}}, set(range(cfg.n_chains))
     tasks = range(len(spec.tasks)) if cfg.tasks == "all" else cfg.tasks
     inits = set(range(cfg.first_init_state, cfg.first_init_state + cfg.n_init_states))

@@ -35,7 +35,8 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple
 
 from .._core import fisher_exact, mcnemar_exact, welch_z_p, wilson_interval
-from ..vocabulary import CHAIN_LENGTH, CHAIN_SUITE, arm_label
+from ..suite_kinds import kind_of
+from ..vocabulary import CHAIN_LENGTH, arm_label
 from ..errors import RecordsError
 from .records import MANIFEST, RECORDS, read_records
 
@@ -137,7 +138,7 @@ class Row:
 
     @property
     def metric(self) -> str:
-        return "avg_len" if self.suite == CHAIN_SUITE else "success_pct"
+        return "avg_len" if kind_of(self.suite).chained else "success_pct"
 
 
 def build(nights: List[Night], alpha: float = 0.05) -> List[Row]:
@@ -145,7 +146,7 @@ def build(nights: List[Night], alpha: float = 0.05) -> List[Row]:
     rows: List[Row] = []
     for g in groups:
         suite, policy, arm = g
-        chains = suite == CHAIN_SUITE
+        chains = kind_of(suite).chained
         prev: Optional[Cell] = None
         for night in nights:
             cell = night.cells.get(g)
@@ -186,7 +187,7 @@ def markdown(nights: List[Night], rows: List[Row], alpha: float) -> str:
         errs = sum(c.errors for c in n.cells.values())
         out.append(f"| {n.label} | `{n.config_hash}`{changed} | {eps} | {errs} |")
     for suite in sorted({r.suite for r in rows}):
-        chains = suite == CHAIN_SUITE
+        chains = kind_of(suite).chained
         what = "average chain length (completed subtasks), 95% normal interval" if chains else "success rate, % [95% Wilson interval]"
         out += ["", f"## {suite}: {what}", "", "| policy | arm | " + " | ".join(labels) + " |", "|---|---|" + "---|" * len(labels)]
         series = sorted({(r.policy, r.arm) for r in rows if r.suite == suite})
@@ -243,7 +244,7 @@ def plot(nights: List[Night], rows: List[Row], path: Path) -> None:
     suites = sorted({r.suite for r in rows})
     fig, axes = plt.subplots(1, len(suites), figsize=(max(4.5, 1.0 + 0.6 * len(labels)) * len(suites), 3.8), squeeze=False)
     for ax, suite in zip(axes[0], suites):
-        chains = suite == CHAIN_SUITE
+        chains = kind_of(suite).chained
         series = sorted({(r.policy, r.arm) for r in rows if r.suite == suite})
         width = 0.6 / max(1, len(series))
         for j, (policy, arm) in enumerate(series):

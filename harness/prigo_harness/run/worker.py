@@ -20,13 +20,14 @@ import gymnasium as gym
 import numpy as np
 
 from .. import core, envs
+from ..policies.factory import make_policy
 from ..policies.native import NativeChunkPolicy, NativePredictor, check_compatible
-from ..policies.metaworld_oracle import MetaWorldOraclePredictor
 from ..policies.oracle import OraclePredictor
 from ..policies.placebo import PlaceboTarget
 from ..policies.wrapper import PrimitiveGuidanceWrapper
 from ..rollout import Transition, rollout
-from ..vocabulary import CHAIN_SUITE, DEFAULT_THRESHOLDS, GUIDED_ARMS, METAWORLD_SUITES, Thresholds
+from ..suite_kinds import kind_of
+from ..vocabulary import DEFAULT_THRESHOLDS, GUIDED_ARMS, Thresholds
 from .config import RunConfig
 from .episodes import EpisodeKey
 
@@ -64,14 +65,9 @@ class Worker:
 
     def policy(self, suite: str, name: str) -> NativeChunkPolicy:
         if (suite, name) not in self._policies:
-            url = self.cfg.server_map.get(name)
-            if url is not None:  # lerobot:DIR in-process, or a server (one connection, one session per worker)
-                from ..policies.external import open_policy
-
-                self._policies[(suite, name)] = open_policy(url)
-            else:
-                sampler = self.cfg.dp_sampler if name == "dp" else None
-                self._policies[(suite, name)] = NativeChunkPolicy(self._ckpt.load_policy(suite, name, root=self.root), sampler)
+            # A served one keeps one connection (one session) per worker.
+            self._policies[(suite, name)] = make_policy(suite, name, servers=self.cfg.server_map, root=self.root,
+                                                        dp_sampler=self.cfg.dp_sampler)
         return self._policies[(suite, name)]
 
     def panet(self, suite: str, taxonomy: str) -> NativePredictor:
@@ -84,7 +80,7 @@ class Worker:
         guidance profile), and the calibrated scores use that PANet's thresholds."""
         if (policy, suite, taxonomy) not in self._guidance:
             thresholds = Thresholds(*self.panet(suite, taxonomy).model.thresholds)
-            self._guidance[(policy, suite, taxonomy)] = self.cfg.guidance_for(policy).build(taxonomy, thresholds, layout_of(suite))
+            self._guidance[(policy, suite, taxonomy)] = self.cfg.guidance_for(policy).build(taxonomy, thresholds, kind_of(suite).layout)
         return self._guidance[(policy, suite, taxonomy)]
 
     def env(self, key: EpisodeKey, cache: Optional[Dict[Tuple[str, int], gym.Env]] = None) -> Tuple[gym.Env, bool]:
@@ -92,9 +88,9 @@ class Worker:
         it), and whether the caller owns (and closes) it."""
         cache = self._envs if cache is None else cache
         kwargs: Dict[str, Any] = {"stepping": self.cfg.stepping, "step_budget": self.cfg.step_budget, "variant": self.cfg.variant}
-        if key.suite == CHAIN_SUITE:
+        if kind_of(key.suite).chained:
             # A chain env is bound to its chain; chains are not revisited, so no cache.
-            return envs.make(CHAIN_SUITE, chain=key.chain, **kwargs), True
+            return envs.make(key.suite, chain=key.chain, **kwargs), True
         if (key.suite, key.task) not in cache:
             cache[(key.suite, key.task)] = envs.make(key.suite, task=key.task, **kwargs)
         return cache[(key.suite, key.task)], False
@@ -125,13 +121,14 @@ class Worker:
         try:
             target: Any = panet
             fixed: Any = None  # a target other than PANet's, which PANet predicts beside
+            kind = kind_of(key.suite)
             if scratch is not None:
-                # Meta-World: its scripted policy looked ahead in a copy of its env.
-                cls = MetaWorldOraclePredictor if key.suite in METAWORLD_SUITES else OraclePredictor
+                # The kind's expert looked ahead in a copy of the env (Meta-World: its scripted policy).
+                cls = kind.load(kind.oracle)
                 fixed = OracleTarget(cls(env, scratch, policy.horizon, key.taxonomy, thresholds,
                                          self.cfg.oracle_smoothing, self.cfg.oracle_flip, seed=key.env_seed), panet)
             elif key.arm == "placebo":
-                fixed = PlaceboTarget(panet, policy.horizon, layout_of(key.suite), self.cfg.oracle_smoothing, seed=key.env_seed)
+                fixed = PlaceboTarget(panet, policy.horizon, kind.layout, self.cfg.oracle_smoothing, seed=key.env_seed)
             target = fixed or panet
             stepped = env if tap is None else tap(env)
             w = PrimitiveGuidanceWrapper(stepped, policy, target, guidance, self.cfg.n_action_steps, thresholds=thresholds)
@@ -141,10 +138,7 @@ class Worker:
             warnings = out.info.get("mujoco_warnings")  # MuJoCo's warnings of the episode, name -> count
             if warnings:
                 rec["mujoco_warnings"] = {str(k): int(v) for k, v in warnings.items()}
-            if key.suite == CHAIN_SUITE:
-                rec["completed"] = int(out.info["subtasks_done"])
-            else:
-                rec["success"] = out.success
+            rec[kind.outcome] = int(out.info["subtasks_done"]) if kind.chained else out.success
             return rec
         finally:
             if owned:
@@ -155,11 +149,6 @@ class Worker:
     def close(self) -> None:
         for e in [*self._envs.values(), *self._scratch.values()]:
             e.close()
-
-
-def layout_of(suite: str) -> str:
-    """The core's action-layout preset of ``suite``'s actions."""
-    return "metaworld" if suite in METAWORLD_SUITES else "libero"
 
 
 class OracleTarget:

@@ -24,7 +24,8 @@ from typing import Any, Callable, List, Optional
 
 import numpy as np
 
-from ..vocabulary import CHAIN_SUITE, METAWORLD_SUITES, SUITES
+from ..suite_kinds import kind_of
+from ..vocabulary import METAWORLD_SUITES, SUITES
 
 
 def make_lift() -> Any:
@@ -45,7 +46,7 @@ def make_suite(suite: str) -> Any:
     measured. Suites never truncate here; the chain keeps its per-subtask budget."""
     from .. import envs
 
-    if suite == CHAIN_SUITE:
+    if kind_of(suite).chained:
         return envs.make(suite, chain=0).unwrapped
     return envs.make(suite, 0, step_budget=10**9).unwrapped
 

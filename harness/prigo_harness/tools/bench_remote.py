@@ -27,8 +27,8 @@ from typing import Callable, Dict, List, Optional, Sequence
 import numpy as np
 
 from .. import core
-from ..policies.checkpoints import load_panet, load_policy
-from ..policies.native import NativeChunkPolicy
+from ..policies.checkpoints import load_panet
+from ..policies.factory import make_policy
 from ..policies.protocols import SamplingPolicyAdapter
 from ..serving.client import RemotePolicy
 from ..serving.observation import ENV_STATE, STATE
@@ -73,7 +73,7 @@ def measure(lerobot: str, rounds: int, iters: int, threads: int) -> Dict[str, Li
     target = target[0] if target.shape[0] == 1 else target  # the paper's single prediction: C values
     g = core.Guidance(eta=0.05, temperature=0.5)
     noise = rng.standard_normal((16, 7)).astype(np.float32)
-    native = NativeChunkPolicy(load_policy(SUITE, "dp"), sampler="ddim", steps=10)
+    native = make_policy(SUITE, "dp", dp_sampler="ddim")  # DDIM-10, the served DP's schedule
     native.history.reset(env_obs)
     proc, url = _server(lerobot, threads)
     try:

@@ -22,7 +22,8 @@ import numpy as np
 
 from .. import envs
 from ..policies import checkpoints
-from ..policies.native import NativeChunkPolicy, NativePredictor
+from ..policies.factory import make_policy
+from ..policies.native import NativePredictor
 from ..policies.wrapper import PrimitiveGuidanceWrapper
 from ..rollout import Transition, rollout
 from ..run.config import Runtime, load
@@ -56,7 +57,7 @@ class StepTimer:
 
 def loop_vs_raw(suite: str, policy: str, steps: int, rounds: int, root: Optional[str], stepping: str) -> dict:
     cfg = load("quick", suites=(suite,))
-    pol = NativeChunkPolicy(checkpoints.load_policy(suite, policy, root=root))
+    pol = make_policy(suite, policy, root=root)
     pan = NativePredictor(checkpoints.load_panet(suite, "full", root=root))
     thresholds = Thresholds(*pan.model.thresholds)
     w = PrimitiveGuidanceWrapper(envs.make(suite, 0, step_budget=steps, stepping=stepping), pol, pan,

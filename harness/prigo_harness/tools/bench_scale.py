@@ -27,7 +27,8 @@ from ..envs.spec import load_suite
 from ..run.config import RunConfig, Runtime, load
 from ..run.episodes import EpisodeKey, episode_keys
 from ..run.executors import execute
-from ..vocabulary import CHAIN_LENGTH, CHAIN_SUITE
+from ..suite_kinds import kind_of
+from ..vocabulary import CHAIN_LENGTH
 
 CORES = (1, 8, 64)
 
@@ -91,7 +92,7 @@ def full_profile() -> Dict[str, Any]:
     episode runs its whole budget; a chain all of its subtasks, each with its own budget)."""
     keys = episode_keys(load("full"))
     per_suite = Counter(k.suite for k in keys)
-    steps = {s: n * load_suite(s).step_budget * (CHAIN_LENGTH if s == CHAIN_SUITE else 1) for s, n in per_suite.items()}
+    steps = {s: n * load_suite(s).step_budget * (CHAIN_LENGTH if kind_of(s).chained else 1) for s, n in per_suite.items()}
     return {"episodes": len(keys), "per_suite": dict(per_suite), "steps": sum(steps.values()), "steps_per_suite": steps}
 
 

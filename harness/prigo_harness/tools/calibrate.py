@@ -56,7 +56,8 @@ from ..run.guidance_profile import read_guidance_profile
 from ..run.executors.pool import WorkerPool
 from ..run.records import RECORDS, read_records, write_json_atomic
 from ..run.runner import LOG, open_run, pending, record_episodes
-from ..vocabulary import CHAIN_SUITE, GUIDED_ARMS
+from ..suite_kinds import kind_of
+from ..vocabulary import GUIDED_ARMS
 from .calibration_report import summarize
 
 #: The issue's grid; a key enters only where GuidanceSettings has the field.
@@ -392,7 +393,7 @@ def setup(argv: Optional[List[str]]) -> Tuple[Calibration, str]:
         raise ConfigError(f"{out} already holds a calibration; pass --resume to continue it or choose another --out")
     base = load(a.profile, guidance=guidance_settings(a.guidance), suites=a.suites, tasks=a.tasks, policies=a.policies,
                 step_budget=a.step_budget, seeds=[a.seed], arms="nopg", dp_sampler=a.dp_sampler)
-    if CHAIN_SUITE in base.suites:
+    if any(kind_of(s).chained for s in base.suites):
         raise ConfigError("calibrate runs task suites; chains have no init states to hold out")
     arms = coerce(Tuple[str, ...], a.arms, "arms")
     if not arms or any(x not in GUIDED_ARMS for x in arms):

@@ -31,6 +31,7 @@ from multiprocessing import Pool
 from pathlib import Path
 from typing import List, Optional
 
+from ..suite_kinds import kind_of
 from ..vocabulary import CHAIN_LENGTH, CHAIN_SUITE, CLASS_NAMES, LIBERO_SUITES, POLICIES
 
 N_CLASSES = len(CLASS_NAMES)
@@ -74,10 +75,9 @@ _POLICIES: dict[str, object] = {}
 def _policy(suite: str, name: str) -> object:
     """The shipped policy of a suite, loaded once per worker process."""
     if (suite, name) not in _POLICIES:
-        from ..policies import checkpoints
-        from ..policies.native import NativeChunkPolicy
+        from ..policies.factory import make_policy
 
-        _POLICIES[(suite, name)] = NativeChunkPolicy(checkpoints.load_policy(suite, name))
+        _POLICIES[(suite, name)] = make_policy(suite, name)
     return _POLICIES[(suite, name)]
 
 
@@ -96,7 +96,7 @@ def run_takeover(job: tuple[str, int, int, tuple[int, ...], str, str]) -> list[t
     from .. import envs
     from ..envs.experts.takeover import takeover
 
-    chain = suite == CHAIN_SUITE
+    chain = kind_of(suite).chained
     env = envs.make(suite, chain=task, variant=variant) if chain else envs.make(suite, task, variant=variant)
     rows = []
     # The benchmark runs chains from init state 0 (EpisodeKey).
@@ -135,7 +135,7 @@ def takeover_section(rows: list[tuple], args: argparse.Namespace, wall: float) -
             over = c["success"] + c["failure"]
             rate = f"{c['success'] / over:.0%}" if over else "-"
             lines.append(f"| {suite} | {k} | {len(sel)} | {c['policy']} | {c['impossible']} | {over} | {c['success']} | {rate} |")
-            if suite == CHAIN_SUITE:
+            if kind_of(suite).chained:
                 notes.append(f"chains, k={k}: the policy had completed {sum(r[6] for r in sel) / max(len(sel), 1):.2f} subtasks on average")
         why = Counter(r[5] for r in rows if r[0] == suite and r[4] == "impossible")
         if why:

@@ -26,7 +26,8 @@ import numpy as np
 
 from ..report.paired import paired_cells
 from ..run.records import RECORDS, read_records
-from ..vocabulary import CHAIN_SUITE, FIXED_TARGET_ARMS, GUIDED_ARMS
+from ..suite_kinds import kind_of
+from ..vocabulary import FIXED_TARGET_ARMS, GUIDED_ARMS
 
 
 @dataclass(frozen=True)
@@ -54,7 +55,7 @@ def divergence(run: str | Path) -> list[Divergence]:
     rows = []
     for policy in sorted({c.policy for c in cells}):
         for arm in GUIDED_ARMS:
-            pairs = [p for c in cells if (c.policy, c.arm, c.taxonomy) == (policy, arm, "full") and c.suite != CHAIN_SUITE
+            pairs = [p for c in cells if (c.policy, c.arm, c.taxonomy) == (policy, arm, "full") and not kind_of(c.suite).chained
                      for p in c.pairs if p.verdict != "error"]
             if not pairs:
                 continue

@@ -28,12 +28,13 @@ from .. import envs
 from ..envs.experts import Expert
 from ..envs.spec import load_suite
 from ..rollout import rollout
-from ..vocabulary import CHAIN_SUITE, SUITES
+from ..suite_kinds import kind_of
+from ..vocabulary import SUITES
 
 
 def maker(suite: str) -> Callable[[str, int], Any]:
     """(stepping, task or chain) -> env of ``suite`` (from :func:`prigo_harness.envs.make`)."""
-    if suite == CHAIN_SUITE:
+    if kind_of(suite).chained:
         return lambda stepping, i: envs.make(suite, chain=i, stepping=stepping)
     return lambda stepping, i: envs.make(suite, i, stepping=stepping)
 
@@ -138,21 +139,21 @@ def paths(make: Callable[[str, int], Any], steps: int) -> dict:
 
 def expert_outcomes(suite: str, make: Callable[[str, int], Any], n: int) -> dict:
     """Expert success and length on ``n`` init states (chains: chains 0..n-1) per stepping."""
-    ntasks = 1 if suite == CHAIN_SUITE else len(load_suite(suite).tasks)
+    ntasks = 1 if kind_of(suite).chained else len(load_suite(suite).tasks)
     res: dict[str, list] = {"robosuite": [], "native": []}
     secs = {"robosuite": 0.0, "native": 0.0}
     for stepping in res:
         open_envs: dict[int, Any] = {}
         for i in range(n):
-            key = i if suite == CHAIN_SUITE else i % ntasks
+            key = i if kind_of(suite).chained else i % ntasks
             if key not in open_envs:
                 open_envs[key] = make(stepping, key)
             env = open_envs[key]
             t0 = time.perf_counter()
-            out = rollout(env, Expert(env.unwrapped), seed=0, init_state=0 if suite == CHAIN_SUITE else i)
+            out = rollout(env, Expert(env.unwrapped), seed=0, init_state=0 if kind_of(suite).chained else i)
             secs[stepping] += time.perf_counter() - t0
             res[stepping].append((out.success, out.steps))
-            if suite == CHAIN_SUITE:
+            if kind_of(suite).chained:
                 open_envs.pop(key).close()
         for e in open_envs.values():
             e.close()

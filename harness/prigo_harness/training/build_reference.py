@@ -67,7 +67,8 @@ import numpy as np
 from .. import _core
 from ..errors import ConfigError, PriGoError
 from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
-from ..vocabulary import CHAIN_SUITE, LABEL_SOURCES, LIBERO_SUITES, METAWORLD_SUITES, POLICIES, SUITES, TAXONOMIES
+from ..suite_kinds import LIBERO, kind_of
+from ..vocabulary import LABEL_SOURCES, METAWORLD_SUITES, POLICIES, SUITES, TAXONOMIES
 from .label_noise import noise_ceiling
 from .policy_build import Recipe, build_policies
 from .train import (KINDS, PANET_EPISODES, PANET_EVENT_WINDOW, PANET_LR, PANET_STEPS, DemoArrays, concat_demos,
@@ -110,7 +111,7 @@ def demo_count(path: Path, suite: str) -> int:
 
     with h5py.File(path, "r") as f:
         groups = [f["data"][k] for k in f["data"] if k.startswith("demo_")]
-        if suite == CHAIN_SUITE:
+        if kind_of(suite).chained:
             return len({int(g.attrs["chain"]) for g in groups})
         counts: dict[str, int] = {}
         for g in groups:
@@ -194,14 +195,14 @@ def evaluation_run(suites: Sequence[str], a: argparse.Namespace) -> dict[str, An
     out: dict[str, Any] = {}
     for r in read_records(folder / "records.jsonl"):
         cell = out.setdefault(r["suite"], {}).setdefault(r["policy"], {"sum": 0.0, "n": 0})
-        cell["sum"] += float(r["completed"]) if r["suite"] == CHAIN_SUITE else float(bool(r.get("success")))
+        cell["sum"] += float(r.get(kind_of(r["suite"]).outcome) or 0)  # success (bool) or subtasks completed
         cell["n"] += 1
     return {s: {p: {"value": c["sum"] / max(c["n"], 1), "n": c["n"]} for p, c in ps.items()} for s, ps in out.items()}
 
 
 def expert_success(suite: str, states: int) -> Optional[float]:
     """The noise-free expert's success on the same evaluation states (LIBERO-style suites)."""
-    if suite not in LIBERO_SUITES:
+    if kind_of(suite) is not LIBERO:  # the report's experts are the LIBERO-style ones
         return None
     from ..envs.spec import load_suite
     from ..tools.expert_report import run_task
@@ -213,11 +214,11 @@ def expert_success(suite: str, states: int) -> Optional[float]:
 def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     row: dict[str, Any] = {"suite": suite}
     t_suite = time.process_time()
-    chains = suite == CHAIN_SUITE
+    chains = kind_of(suite).chained
     n = a.chain_demos if chains else max(a.episodes, a.panet_episodes)
     path = ensure_demos(suite, a.demos, n, a.seed, progress=not a.no_progress) if not a.skip_demos else a.demos / f"{suite}.hdf5"
     recipe = Recipe(episodes=a.chain_demos if chains else a.episodes, steps=a.policy_steps, snapshot_every=a.snapshot_every,
-                    actions_from=a.actions_from, dagger_rounds=a.dagger_rounds if suite in LIBERO_SUITES else 0,
+                    actions_from=a.actions_from, dagger_rounds=a.dagger_rounds if kind_of(suite).dagger else 0,
                     dagger_episodes=a.dagger_episodes, dagger_below=a.dagger_below, seed=a.seed, jobs=a.jobs, select_states=a.select_states)
     if a.keep_policies:
         pol = {name: {"kept": True} for name in KINDS.values()}
@@ -272,7 +273,7 @@ def policy_lines(rows: list[dict[str, Any]]) -> list[str]:
             t = r[name]
             sel = ((t.get("rounds") or [{}])[-1]).get("selection") or {}
             ev = r.get("evaluation", {}).get(name)
-            chains = r["suite"] == CHAIN_SUITE
+            chains = kind_of(r["suite"]).chained
             ev_text = "not evaluated" if ev is None else (f"avg. length {ev['value']:.2f} ({ev['n']} chains)" if chains
                                                           else f"{100 * ev['value']:.1f}% ({ev['n']})")
             recipe = r.get("recipe") or {}

@@ -42,7 +42,7 @@ from typing import Any, Optional, Sequence
 
 from ..envs.spec import TRAINING_INIT_START
 from ..errors import ConfigError
-from ..vocabulary import CHAIN_SUITE
+from ..suite_kinds import kind_of
 from .train import snapshot_dir
 
 #: First of the held-out training states that select checkpoints where a suite has no
@@ -72,7 +72,7 @@ def task_env(suite: str, task: int) -> Any:
     (:func:`prigo_harness.envs.make` builds whole chains only)."""
     from .. import envs
 
-    if suite == CHAIN_SUITE:
+    if kind_of(suite).chained:
         from ..envs.gym_env import SuiteEnv
 
         return SuiteEnv(suite, task)
@@ -98,13 +98,12 @@ def task_successes(path: str, suite: str, task: str, inits: list[int], seed: int
     """Unguided successes of one policy checkpoint on one task (the harness's wrapper with
     the policy's default sampler, DDIM-10 / Euler-10), episode i seeded ``seed + i``."""
     from ..envs.spec import load_suite
-    from ..policies.checkpoints import load_policy
-    from ..policies.native import NativeChunkPolicy
+    from ..policies.factory import policy_from_checkpoint
     from ..policies.wrapper import PrimitiveGuidanceWrapper
     from ..rollout import rollout
 
-    p = load_policy(path)
-    w = PrimitiveGuidanceWrapper(task_env(suite, load_suite(suite).task(task).index), NativeChunkPolicy(p), n_action_steps=p.n_action_steps)
+    p = policy_from_checkpoint(path)
+    w = PrimitiveGuidanceWrapper(task_env(suite, load_suite(suite).task(task).index), p, n_action_steps=p.n_action_steps)
     try:
         return sum(rollout(w, seed=seed + i, init_state=i).success for i in inits)
     finally:

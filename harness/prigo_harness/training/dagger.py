@@ -68,13 +68,12 @@ def dagger_episode(suite: str, task: int, policy: Any, init_state: int, seed: in
     from .. import envs
     from ..envs.experts import Expert
     from ..envs.experts.takeover import Resume, impossible
-    from ..policies.native import NativeChunkPolicy
     from ..policies.wrapper import PrimitiveGuidanceWrapper
     from ..rollout import rollout
 
     env = envs.make(suite, task, step_budget=step_budget)
     raw = env.unwrapped
-    w = PrimitiveGuidanceWrapper(env, NativeChunkPolicy(policy), n_action_steps=policy.n_action_steps)
+    w = PrimitiveGuidanceWrapper(env, policy, n_action_steps=policy.n_action_steps)
     last: dict[str, Any] = {}
 
     def keep(t: Any) -> None:
@@ -118,14 +117,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     from tqdm import tqdm
 
     from ..envs.spec import load_suite
-    from ..policies.checkpoints import load_policy
+    from ..policies.factory import policy_from_checkpoint
 
     a = parse_args(argv)
     if a.round < 1 or a.episodes < 1:
         raise ConfigError(f"--round and --episodes must be >= 1, got {a.round} and {a.episodes}")
     spec = load_suite(a.suite)
     tasks = [spec.task(int(k) if str(k).isdigit() else k) for k in (a.tasks or range(len(spec.tasks)))]
-    policy = load_policy(a.policy)
+    policy = policy_from_checkpoint(a.policy)
     first = TRAINING_INIT_START + a.round * ROUND_STRIDE
     budget = a.step_budget or spec.step_budget
     thr = DEFAULT_THRESHOLDS._asdict()

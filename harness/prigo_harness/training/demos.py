@@ -58,7 +58,8 @@ import numpy as np
 from ..envs.spec import TRAINING_INIT_START
 from ..errors import ConfigError, PriGoError
 from ..rollout import Transition, rollout
-from ..vocabulary import CHAIN_SUITE, CLASS_NAMES, DEFAULT_THRESHOLDS, LABEL_SOURCE_KEYS, LABEL_SOURCES, METAWORLD_SUITES
+from ..suite_kinds import kind_of
+from ..vocabulary import CHAIN_SUITE, CLASS_NAMES, DEFAULT_THRESHOLDS, LABEL_SOURCE_KEYS, LABEL_SOURCES
 
 # Thresholds as --trans/--rot/--grip flags and as the file's label_thresholds attribute.
 THRESHOLD_FLAGS = DEFAULT_THRESHOLDS._asdict()
@@ -251,23 +252,23 @@ def task_demos(f: Any, env: Any, suite: Any, task: Any, args: argparse.Namespace
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m prigo_harness demos``; returns the exit status."""
     args = parse_args(argv)
+    if args.episodes <= 0:
+        raise ConfigError(f"--episodes must be positive, got {args.episodes}")
+    if args.first_init_state < TRAINING_INIT_START:
+        raise ConfigError(f"--first-init-state {args.first_init_state} is an evaluation or calibration state; demos start "
+                          f"at {TRAINING_INIT_START} or later")
+    kind = kind_of(args.suite)
+    return int(kind.load(kind.demos)(args))
+
+
+def suite_main(args: argparse.Namespace) -> int:
+    """LIBERO-style demos: ``--episodes`` per task, each from its own training init state."""
     import h5py
     from tqdm import tqdm
 
     from .. import envs
     from ..envs.spec import load_suite
 
-    if args.episodes <= 0:
-        raise ConfigError(f"--episodes must be positive, got {args.episodes}")
-    if args.first_init_state < TRAINING_INIT_START:
-        raise ConfigError(f"--first-init-state {args.first_init_state} is an evaluation or calibration state; demos start "
-                          f"at {TRAINING_INIT_START} or later")
-    if args.suite == CHAIN_SUITE:
-        return chains_main(args)
-    if args.suite in METAWORLD_SUITES:
-        from .metaworld_demos import metaworld_main
-
-        return metaworld_main(args)
     suite = load_suite(args.suite)
     keys = args.tasks if args.tasks else [t.name for t in suite.tasks]
     tasks = [suite.task(int(k) if str(k).isdigit() else k) for k in keys]

@@ -28,7 +28,7 @@ from typing import Any, Optional
 
 from ..errors import PriGoError
 from ..run.worker import spawned_pool
-from ..vocabulary import CHAIN_SUITE, LIBERO_SUITES
+from ..suite_kinds import kind_of
 from .train import KINDS, policy_demos, read_demos, train_policy
 
 
@@ -70,7 +70,7 @@ def needs_dagger(success: float, below: float) -> bool:
 
 def _per_task(suite: str, r: Recipe) -> Optional[int]:
     """Demos per task read for the policies (chains: every segment of the recipe's chains)."""
-    return None if suite == CHAIN_SUITE else r.episodes
+    return None if kind_of(suite).chained else r.episodes
 
 
 def _train(suite: str, kind: str, demos: str, extra: list[str], out: str, r: Recipe, progress: bool) -> dict[str, Any]:
@@ -119,7 +119,7 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
     returns, per policy name, each round's training report, curve and selection."""
     from .curves import checkpoints_of, evaluate, selection, selection_states
 
-    if r.dagger_rounds and suite not in LIBERO_SUITES:
+    if r.dagger_rounds and not kind_of(suite).dagger:
         raise PriGoError(f"DAgger runs on the LIBERO-style suites only, not {suite}: pass --dagger-rounds 0")
     from ..envs.spec import load_suite
 
