@@ -2,6 +2,7 @@
 
 import dataclasses
 import pickle
+from pathlib import Path
 
 import pytest
 
@@ -112,3 +113,22 @@ def test_variant_reaches_the_workers_env_and_keeps_default_hashes():
         load("quick", variant="tilted")
     with pytest.raises(ConfigError, match="variant .shifted.: metaworld_mt10 has only nominal"):
         load("quick", suites=("metaworld_mt10",), variant="shifted")
+
+
+def test_what_runs_is_what_the_manifest_and_header_show():
+    """The shipped profile's guided arms run the calibrated per-policy settings, not the
+    config's `guidance` (the core's defaults): guidance_in_effect, the manifest and the
+    run's header say so."""
+    from prigo_harness.run.config import Runtime
+    from prigo_harness.run.progress import header
+    from prigo_harness.run.runner import manifest
+
+    cfg = load("quick", suites=("libero_goal",))
+    eff = cfg.guidance_in_effect()
+    assert set(eff) == {"dp", "fp"} and all(s is cfg.guidance_for(p) for p, s in eff.items())
+    assert cfg.guidance.eta == 0.05 and {s.eta for s in eff.values()} == {2.0}  # the profile's, not the default
+    man = manifest(cfg, Runtime(), {})
+    assert man["guidance_in_effect"]["fp"]["step_rule"] == "backtracking" and man["guidance_in_effect"]["fp"]["max_step"] == 0.02
+    text = header(cfg, Runtime(), "h", 1, 0, Path("out"))
+    assert "guidance  fp: backtracking steps of at most 0.02, eta 2" in text and "eta 0.05" not in text
+    assert load("quick", arms=("nopg",)).guidance_in_effect() == {}

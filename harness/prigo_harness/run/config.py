@@ -256,6 +256,12 @@ class RunConfig:
                 return pg.guidance
         return self.guidance
 
+    def guidance_in_effect(self) -> Dict[str, GuidanceSettings]:
+        """What each policy's guided arms run (its guidance profile's table, else
+        ``guidance``); empty without a guided arm. ``guidance`` itself reaches no arm
+        when every policy has its own: the manifest and the run's header show these."""
+        return {p: self.guidance_for(p) for p in self.policies} if self.taxonomies else {}
+
     @property
     def init_states(self) -> range:
         """The init-state indices of every task."""

@@ -25,8 +25,8 @@ def header(cfg: RunConfig, rt: Runtime, config_hash: str, todo: int, done: int, 
         f"prigo run: profile {cfg.profile}, config {config_hash}",
         f"  suites    {', '.join(cfg.suites)} ({tasks}, {span} of each{scene}, {cfg.n_chains} chain(s) per arm)",
         f"  policies  {', '.join(cfg.policies)}   arms {arms}   seeds {', '.join(map(str, cfg.seeds))}",
-        f"  guidance  {_settings(g)}",
-        *(f"  guidance  {pg.policy}: {_settings(pg.guidance)} (guidance profile)" for pg in cfg.policy_guidance),
+        # What runs, per policy: a profile's table or the config's ``guidance``.
+        *(f"  guidance  {p}: {_settings(s)}{' (guidance profile)' if s is not g else ''}" for p, s in cfg.guidance_in_effect().items()),
         f"  episodes  {todo} to run, {done} already recorded; {rt.workers} worker(s), {rt.executor} executor, {cfg.stepping} stepping",
         f"  records   {out}  (config and versions in manifest.json, robosuite's log in run.log)",
     ]
@@ -34,8 +34,9 @@ def header(cfg: RunConfig, rt: Runtime, config_hash: str, todo: int, done: int, 
 
 
 def _settings(g: Any) -> str:
-    rule = "" if g.step_rule == "raw" else f", {g.step_rule} steps (max {g.max_step:g})"
-    return f"eta {g.eta:g} ({g.eta_schedule}), temperature {g.temperature:g}, {g.scores} scores, window {tuple(g.window)}{rule}"
+    # A bounded or backtracking step is at most max_step long whatever eta: say it first.
+    rule = "raw steps" if g.step_rule == "raw" else f"{g.step_rule} steps of at most {g.max_step:g}"
+    return f"{rule}, eta {g.eta:g} ({g.eta_schedule}), temperature {g.temperature:g}, {g.scores} scores, window {tuple(g.window)}"
 
 
 class Progress:

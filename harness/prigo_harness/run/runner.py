@@ -76,6 +76,8 @@ def manifest(cfg: RunConfig, rt: Runtime, checkpoints: Dict[str, Any], training_
         "protocol": protocol(cfg),
         # Named before any episode runs: the tables test these at their own level.
         "primary": list(cfg.primary),
+        # What each policy's guided arms run (derived from the config, so not hashed twice).
+        "guidance_in_effect": {p: dataclasses.asdict(g) for p, g in cfg.guidance_in_effect().items()},
         "checkpoints": checkpoints,
         "training_states": training_states or {},
         "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),

@@ -69,8 +69,10 @@ pub struct GuidanceConfig {
 }
 
 impl Default for GuidanceConfig {
-    /// The project's defaults (suites/profiles.toml's `[guidance]` table): the Python
-    /// constructor and the run config both read them from here.
+    /// The core's defaults (the paper's raw step): the Python constructor and the run
+    /// config's `guidance` both read them from here. The shipped runs' guided arms use
+    /// the calibrated per-policy settings of `suites/guidance_calibrated.toml` instead
+    /// (the manifest's `guidance_in_effect`).
     fn default() -> Self {
         GuidanceConfig {
             eta: 0.05,
