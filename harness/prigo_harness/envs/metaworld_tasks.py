@@ -35,35 +35,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from .spec import ShiftSpec, SuiteSpec, TaskSpec, suites_dir
-
-#: The Meta-World benchmarks a suite file may name.
-BENCHMARKS = ("MT10", "MT50")
-#: Variations Meta-World draws per task.
-N_VARIATIONS = 50
-
-
-def parse_benchmark_suite(raw: dict[str, Any]) -> SuiteSpec:
-    """A :class:`SuiteSpec` from a Meta-World suite file (tasks without scenes or plans:
-    Meta-World owns the scene, the success signal and the scripted policy)."""
-    try:
-        bench = raw["benchmark"]
-        if bench not in BENCHMARKS:
-            raise ConfigError(f"unknown Meta-World benchmark {bench!r}; valid: {', '.join(BENCHMARKS)}")
-        n = int(raw["num_init_states"])
-        if not 1 <= n <= N_VARIATIONS:
-            raise ConfigError(f"num_init_states must be in 1..{N_VARIATIONS} (Meta-World's variations), got {n}")
-        tasks = tuple(
-            TaskSpec(index=i, name=t["name"], instruction=t["instruction"], objects=(), success=(), plan=())
-            for i, t in enumerate(raw["tasks"])
-        )
-        return SuiteSpec(
-            name=raw["name"], step_budget=int(raw["step_budget"]), seed=int(raw["seed"]), num_init_states=n,
-            tasks=tasks, shifted=ShiftSpec(region_grow=0.0, distractors=(), obs_noise=0.0), benchmark=bench,
-        )
-    except KeyError as e:
-        raise ConfigError(f"Meta-World suite definition lacks the key {e}") from None
-
+from .spec import BENCHMARKS, N_VARIATIONS, load_suite, parse_benchmark_suite, suites_dir  # noqa: F401 (re-exported)
 
 def benchmark_variations(benchmark: str, seed: int) -> dict[str, list[np.ndarray]]:
     """The 50 variations (``rand_vec``) per task that Meta-World's benchmark draws (slow)."""
@@ -79,8 +51,6 @@ def benchmark_variations(benchmark: str, seed: int) -> dict[str, list[np.ndarray
 
 def write_variations(suite: str) -> None:
     """Writes ``suites/<suite>.json`` from a fresh build of the suite's benchmark."""
-    from .spec import load_suite
-
     spec = load_suite(suite)
     found = benchmark_variations(spec.benchmark, spec.seed)
     doc = {

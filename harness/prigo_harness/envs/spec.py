@@ -208,6 +208,36 @@ def suite_names() -> list[str]:
     return sorted(p.stem for p in suites_dir().glob("*.toml"))
 
 
+#: The Meta-World benchmarks a suite file may name.
+BENCHMARKS = ("MT10", "MT50")
+#: Variations Meta-World draws per task.
+N_VARIATIONS = 50
+
+
+def parse_benchmark_suite(raw: dict[str, Any]) -> SuiteSpec:
+    """A :class:`SuiteSpec` from a Meta-World suite file (tasks without scenes or plans:
+    Meta-World owns the scene, the success signal and the scripted policy; its task
+    variations are :mod:`.metaworld_tasks`'s)."""
+    try:
+        bench = raw["benchmark"]
+        if bench not in BENCHMARKS:
+            raise ConfigError(f"unknown Meta-World benchmark {bench!r}; valid: {', '.join(BENCHMARKS)}")
+        n = int(raw["num_init_states"])
+        if not 1 <= n <= N_VARIATIONS:
+            raise ConfigError(f"num_init_states must be in 1..{N_VARIATIONS} (Meta-World's variations), got {n}")
+        tasks = tuple(
+            TaskSpec(index=i, name=t["name"], instruction=t["instruction"], objects=(), success=(), plan=())
+            for i, t in enumerate(raw["tasks"])
+        )
+        return SuiteSpec(
+            name=raw["name"], step_budget=int(raw["step_budget"]), seed=int(raw["seed"]), num_init_states=n,
+            tasks=tasks, shifted=ShiftSpec(region_grow=0.0, distractors=(), obs_noise=0.0), benchmark=bench,
+        )
+    except KeyError as e:
+        raise ConfigError(f"Meta-World suite definition lacks the key {e}") from None
+
+
+
 @cache
 def load_suite(name: str) -> SuiteSpec:
     """Loads ``suites/<name>.toml``; an unknown name raises :class:`ConfigError` listing the suites."""
@@ -217,7 +247,5 @@ def load_suite(name: str) -> SuiteSpec:
     with open(suites_dir() / f"{name}.toml", "rb") as f:
         raw = tomllib.load(f)
     if "benchmark" in raw:
-        from .metaworld_tasks import parse_benchmark_suite
-
         return parse_benchmark_suite(raw)
     return parse_suite(raw)

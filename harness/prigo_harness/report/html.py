@@ -13,7 +13,6 @@ images and videos it names by relative path: no server, no external URL, no scri
 from __future__ import annotations
 
 import argparse
-import html
 import json
 import sys
 from pathlib import Path
@@ -23,42 +22,17 @@ from ..errors import PriGoError, RecordsError
 from ..run.records import MANIFEST, RECORDS, read_records
 from .markdown import to_html
 from .paired import Cell, outcome, paired_cells
-from .replay import REPORT_DIR, read_index
+from .page import INDEX, escape, page
+from .trend_page import write_trend_page
+from .video_index import REPORT_DIR, read_index
 
-INDEX = "index.html"
 PLOTS = (("success.png", "Success rate per suite, policy and arm, 95% Wilson intervals"),
          ("timeline.png", "Primitive timelines: executed hard labels against PANet's argmax"))
-
-_CSS = """
-body { font: 14px/1.45 system-ui, sans-serif; margin: 0 auto; max-width: 1180px; padding: 0 16px 48px; color: #1d1d1f; }
-h1 { font-size: 22px; margin: 18px 0 4px; } h2 { font-size: 17px; margin-top: 28px; border-bottom: 1px solid #ddd; }
-h3 { font-size: 15px; margin: 18px 0 6px; }
-nav a { margin-right: 14px; } table { border-collapse: collapse; margin: 8px 0 14px; font-size: 13px; }
-th, td { border: 1px solid #d4d4d8; padding: 3px 8px; text-align: left; } th { background: #f4f4f5; }
-tr:nth-child(even) td { background: #fafafa; } code, pre { font: 12px ui-monospace, monospace; }
-pre { background: #f4f4f5; padding: 8px; overflow: auto; max-height: 420px; }
-.won { color: #15803d; font-weight: 600; } .lost { color: #b91c1c; font-weight: 600; } .tied { color: #52525b; }
-.error, .warn { color: #b45309; font-weight: 600; } figure { margin: 10px 0 22px; } figcaption { font-size: 12px; color: #52525b; }
-video, img.plot { max-width: 100%; border: 1px solid #d4d4d8; } .meta { color: #52525b; }
-"""
-
-
-def _page(title: str, body: List[str]) -> str:
-    return "\n".join([
-        "<!DOCTYPE html>", '<html lang="en">', "<head>", '<meta charset="utf-8">',
-        '<meta name="viewport" content="width=device-width, initial-scale=1">',
-        f"<title>{html.escape(title)}</title>", f"<style>{_CSS}</style>", "</head>", "<body>", *body, "</body>", "</html>", "",
-    ])
-
-
-def _e(x: Any) -> str:
-    return html.escape(str(x))
-
 
 def _outcome_text(r: Dict[str, Any]) -> str:
     v = outcome(r)
     if v is None:
-        return f'<span class="error">error: {_e(r["error"].get("type", "?"))}</span>'
+        return f'<span class="error">error: {escape(r["error"].get("type", "?"))}</span>'
     return f"{int(v)} subtasks" if "completed" in r else ("success" if v else "failure")
 
 
@@ -73,7 +47,7 @@ def _cells_section(cells: List[Cell], videos: Dict[str, Dict[str, Any]]) -> List
            "<th>with an error</th><th>videos</th></tr></thead>", "<tbody>"]
     for c in cells:
         n_videos = sum(1 for p in c.pairs if tuple(k.slug() for k in p.keys) in videos)
-        out.append(f'<tr><td><a href="#c-{_e(c.label.replace(" ", "-"))}">{_e(c.label)}</a></td><td>{len(c.pairs)}</td>'
+        out.append(f'<tr><td><a href="#c-{escape(c.label.replace(" ", "-"))}">{escape(c.label)}</a></td><td>{len(c.pairs)}</td>'
                    f'<td class="won">{c.won}</td><td class="lost">{c.lost}</td><td class="tied">{c.tied}</td>'
                    f"<td>{c.count('error')}</td><td>{n_videos}</td></tr>")
     out += ["</tbody>", "</table>",
@@ -81,20 +55,20 @@ def _cells_section(cells: List[Cell], videos: Dict[str, Dict[str, Any]]) -> List
             "did not (chains: it completed more subtasks); lost: the other way round. These are the discordant pairs "
             "of the tables' McNemar test.</p>"]
     for c in cells:
-        out += [f'<details id="c-{_e(c.label.replace(" ", "-"))}"><summary>{_e(c.label)}: '
+        out += [f'<details id="c-{escape(c.label.replace(" ", "-"))}"><summary>{escape(c.label)}: '
                 f'<span class="won">{c.won} won</span>, <span class="lost">{c.lost} lost</span>, '
                 f'<span class="tied">{c.tied} tied</span></summary>',
                 "<table>", "<thead><tr><th>task</th><th>init state</th><th>chain</th><th>seed</th><th>nopg</th>"
-                f"<th>{_e(c.arm)}/{_e(c.taxonomy)}</th><th>pair</th><th>video</th><th>episode key (replay)</th></tr></thead>", "<tbody>"]
+                f"<th>{escape(c.arm)}/{escape(c.taxonomy)}</th><th>pair</th><th>video</th><th>episode key (replay)</th></tr></thead>", "<tbody>"]
         for p in c.pairs:
             g = p.guided
             slugs = tuple(k.slug() for k in p.keys)
             v = videos.get(slugs)
             link = f'<a href="#{_video_anchor(v["video"])}">watch</a>' if v else ""
             chain = "" if g.get("chain") is None else g["chain"]
-            out.append(f"<tr><td>{_e(g['task'])}</td><td>{_e(g['init_state'])}</td><td>{_e(chain)}</td><td>{_e(g['seed'])}</td>"
+            out.append(f"<tr><td>{escape(g['task'])}</td><td>{escape(g['init_state'])}</td><td>{escape(chain)}</td><td>{escape(g['seed'])}</td>"
                        f"<td>{_outcome_text(p.nopg)}</td><td>{_outcome_text(g)}</td>"
-                       f'<td class="{p.verdict}">{p.verdict}</td><td>{link}</td><td><code>{_e(slugs[1])}</code></td></tr>')
+                       f'<td class="{p.verdict}">{p.verdict}</td><td>{link}</td><td><code>{escape(slugs[1])}</code></td></tr>')
         out += ["</tbody>", "</table>", "</details>"]
     return out
 
@@ -105,12 +79,12 @@ def _videos_section(entries: List[Dict[str, Any]]) -> List[str]:
                 "<code>python -m prigo_harness replay RUN --episode KEY</code>.</p>"]
     out = []
     for e in entries:
-        caption = " vs ".join(f"<code>{_e(k)}</code>" for k in e["keys"])
+        caption = " vs ".join(f"<code>{escape(k)}</code>" for k in e["keys"])
         if e.get("mismatch"):
             caption += (f' <span class="warn">the replay differs from the record in '
-                        f'{_e(json.dumps(e["mismatch"]))}: this video is not the recorded episode</span>')
+                        f'{escape(json.dumps(e["mismatch"]))}: this video is not the recorded episode</span>')
         out += [f'<figure id="{_video_anchor(e["video"])}">',
-                f'<video controls muted preload="metadata" width="{e["size"][0]}" src="{_e(e["video"])}"></video>',
+                f'<video controls muted preload="metadata" width="{e["size"][0]}" src="{escape(e["video"])}"></video>',
                 f'<figcaption>{caption}; {e["frames"]} frames at 20 fps; left: unguided, right: guided; strips: '
                 "executed primitive per step and the guidance target's argmax; border: green success, red failure "
                 "(chains: amber for a partial chain)</figcaption>", "</figure>"]
@@ -119,11 +93,11 @@ def _videos_section(entries: List[Dict[str, Any]]) -> List[str]:
 
 def _manifest_section(man: Dict[str, Any]) -> List[str]:
     out = ["<h3>Versions</h3>", "<table><tbody>"]
-    out += [f"<tr><th>{_e(k)}</th><td>{_e(v)}</td></tr>" for k, v in sorted(man.get("versions", {}).items())]
+    out += [f"<tr><th>{escape(k)}</th><td>{escape(v)}</td></tr>" for k, v in sorted(man.get("versions", {}).items())]
     out += ["</tbody></table>"]
     for key, title in (("config", "Config"), ("runtime", "Runtime"), ("protocol", "Protocol"), ("checkpoints", "Checkpoints")):
         if key in man:
-            out += [f"<h3>{title}</h3>", f"<pre>{_e(json.dumps(man[key], indent=2, sort_keys=True))}</pre>"]
+            out += [f"<h3>{title}</h3>", f"<pre>{escape(json.dumps(man[key], indent=2, sort_keys=True))}</pre>"]
     return out
 
 
@@ -139,10 +113,10 @@ def report_html(run: Path) -> str:
     videos = {tuple(e["keys"]): e for e in entries}
     errors = sum(1 for r in records if r.get("error"))
     body = [
-        f"<h1>Run {_e(run.resolve().name)}</h1>",
-        f'<p class="meta">profile <code>{_e(man.get("config", {}).get("profile"))}</code> · config hash '
-        f'<code>{_e(man.get("config_hash"))}</code> · created {_e(man.get("created"))} · {len(records)} records, '
-        f"{errors} errors · record schema v{_e(man.get('record_schema'))}</p>",
+        f"<h1>Run {escape(run.resolve().name)}</h1>",
+        f'<p class="meta">profile <code>{escape(man.get("config", {}).get("profile"))}</code> · config hash '
+        f'<code>{escape(man.get("config_hash"))}</code> · created {escape(man.get("created"))} · {len(records)} records, '
+        f"{errors} errors · record schema v{escape(man.get('record_schema'))}</p>",
         '<nav><a href="#tables">Tables</a><a href="#plots">Plots</a><a href="#pairs">Paired outcomes</a>'
         '<a href="#videos">Videos</a><a href="#manifest">Manifest</a></nav>',
         '<h2 id="tables">Tables</h2>',
@@ -152,11 +126,11 @@ def report_html(run: Path) -> str:
     ]
     for name, caption in PLOTS:
         if (run / "tables" / name).exists():
-            body += [f'<figure><img class="plot" src="../tables/{name}" alt="{_e(caption)}"><figcaption>{_e(caption)}</figcaption></figure>']
+            body += [f'<figure><img class="plot" src="../tables/{name}" alt="{escape(caption)}"><figcaption>{escape(caption)}</figcaption></figure>']
     body += ['<h2 id="pairs">Paired outcomes</h2>', *_cells_section(paired_cells(records), videos),
              '<h2 id="videos">Videos</h2>', *_videos_section(entries),
              '<h2 id="manifest">Manifest</h2>', *_manifest_section(man)]
-    return _page(f"prigo-harness run {run.resolve().name}", body)
+    return page(f"prigo-harness run {run.resolve().name}", body)
 
 
 def write_report(run: Path) -> Path:
@@ -166,28 +140,6 @@ def write_report(run: Path) -> Path:
     tmp = path.with_name(f".{INDEX}.tmp")
     tmp.write_text(report_html(run))
     tmp.replace(path)
-    return path
-
-
-def write_trend_page(root: Path) -> Path:
-    """Writes ``<root>/index.html`` of a nightly trend folder: trend.md's tables, trend.png
-    and a link to each night's report."""
-    trend = root / "trend.md"
-    if not trend.exists():
-        raise RecordsError(f"{root} has no trend.md (python -m prigo_harness tables --trend {root})")
-    body = [to_html(trend.read_text())]
-    if (root / "trend.png").exists():
-        body.append('<figure><img class="plot" src="trend.png" alt="Nightly trend, 95% intervals"></figure>')
-    nights = sorted(d for d in root.iterdir() if (d / MANIFEST).exists())
-    if nights:
-        body += ["<h2>Nights</h2>", "<ul>"]
-        for d in nights:
-            page = d / REPORT_DIR / INDEX
-            link = f'<a href="{_e(d.name)}/{REPORT_DIR}/{INDEX}">{_e(d.name)}</a>' if page.exists() else f"{_e(d.name)} (no report)"
-            body.append(f"<li>{link}</li>")
-        body.append("</ul>")
-    path = root / INDEX
-    path.write_text(_page(f"prigo-harness nightly trend {root.resolve().name}", body))
     return path
 
 

@@ -35,10 +35,8 @@ from ..run.records import MANIFEST, RECORDS, read_records, write_json_atomic
 from .frames import FrameTap
 from .paired import first_pairs, paired_cells
 from .pair_video import Arm, video_name, write_pair_video
+from .video_index import REPORT_DIR, VIDEO_DIR, update_index
 
-REPORT_DIR = "report"
-VIDEO_DIR = "videos"
-VIDEO_INDEX = "videos.json"
 #: Record fields that are wall-clock measurements, not outcomes of the episode.
 TIMING_FIELDS = ("wall_s", "sample_ms")
 
@@ -111,20 +109,6 @@ class Replayer:
 
     def close(self) -> None:
         self.worker.close()
-
-
-def update_index(run: Path, summaries: List[Dict[str, Any]]) -> None:
-    """Merges ``summaries`` into ``report/videos.json`` (one entry per video file)."""
-    path = run / REPORT_DIR / VIDEO_INDEX
-    entries = {e["video"]: e for e in (json.loads(path.read_text()) if path.exists() else [])}
-    entries.update({s["video"]: s for s in summaries if "video" in s})
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(path, sorted(entries.values(), key=lambda e: e["video"]))
-
-
-def read_index(run: Path) -> List[Dict[str, Any]]:
-    path = run / REPORT_DIR / VIDEO_INDEX
-    return json.loads(path.read_text()) if path.exists() else []
 
 
 # ------------------------------------------------------------ spawned renderers

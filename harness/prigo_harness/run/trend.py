@@ -281,7 +281,7 @@ def write_trend(root: Path, alpha: float = 0.05) -> str:
         plot(nights, rows, root / "trend.png")
     except ImportError:  # matplotlib is optional for the tables themselves
         pass
-    from ..report.html import write_trend_page
+    from ..report.trend_page import write_trend_page
 
     write_trend_page(root)  # index.html: trend.md's tables, trend.png, each night's report
     return text
