@@ -129,14 +129,14 @@ fn without_rotation_the_rotation_classes_are_out() {
             for row in p.chunks(c) {
                 assert!((row.iter().sum::<f64>() - 1.0).abs() < 1e-12);
                 for (k, v) in row.iter().enumerate() {
-                    assert_eq!(*v == 0.0, !layout.class_possible(tax, k), "{tax:?} {} class {k}: {v}", scores.name());
+                    assert_eq!(*v == 0.0, !tax.class_possible(&layout, k), "{tax:?} {} class {k}: {v}", scores.name());
                 }
             }
             // A target with and without mass on the impossible classes: same gradient.
             let base = common::random_target(&mut rng, shape.batch * shape.horizon, c);
             let mut extra = base.clone();
             for (i, v) in extra.iter_mut().enumerate() {
-                if !layout.class_possible(tax, i % c) {
+                if !tax.class_possible(&layout, i % c) {
                     *v += 0.5;
                 }
             }

@@ -236,7 +236,7 @@ fn panet_without_rotation_never_predicts_a_rotation_class() {
         assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-5);
         let layout = ActionLayout::metaworld();
         for (k, v) in p.iter().enumerate() {
-            assert_eq!(*v == 0.0, !layout.class_possible(tax, k), "{tax:?} class {k}: {v}");
+            assert_eq!(*v == 0.0, !tax.class_possible(&layout, k), "{tax:?} class {k}: {v}");
         }
         // The layout survives the checkpoint.
         let path = tmp(&format!("panet4d-{}", tax.name()));

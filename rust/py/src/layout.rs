@@ -100,7 +100,7 @@ impl PyActionLayout {
     ///     >>> ActionLayout.preset("metaworld").possible_classes("full")
     ///     [0, 1, 2, 3, 4]
     fn possible_classes(&self, py: Python<'_>, taxonomy: &str) -> PyResult<Vec<usize>> {
-        Ok(self.inner.possible_classes(Taxonomy::parse(taxonomy).py_err(py)?))
+        Ok(Taxonomy::parse(taxonomy).py_err(py)?.possible_classes(&self.inner))
     }
 
     /// Gripper width of a gripper entry under this layout's convention.

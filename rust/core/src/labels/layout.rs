@@ -3,7 +3,6 @@
 //! guidance and the checkpoints read a layout without needing Eq. 2.
 
 use crate::error::{Error, Result};
-use crate::labels::primitive::Taxonomy;
 use serde::{Deserialize, Serialize};
 
 /// How the gripper entry of an action maps to a gripper width w.
@@ -52,7 +51,7 @@ impl GripperConvention {
 /// gripper effort) reads every action's rotation as zero: the rotation classes
 /// (rotation, push+rotation, pull+rotation and their merged forms) can then never be a
 /// hard label, and the soft distribution and PANet give them probability exactly 0
-/// (see [`ActionLayout::class_possible`]).
+/// (see [`Taxonomy::class_possible`](crate::labels::primitive::Taxonomy::class_possible)).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ActionLayout {
     /// Action dimension A (4 or more without rotation, 7 or more with it).
@@ -116,18 +115,6 @@ impl ActionLayout {
     #[inline]
     pub fn has_rotation(&self) -> bool {
         self.rotation.is_some()
-    }
-
-    /// Whether class `class` of `taxonomy` can occur under this layout: every class
-    /// with rotation, and only those, where the layout has none.
-    pub fn class_possible(&self, taxonomy: Taxonomy, class: usize) -> bool {
-        self.has_rotation() || !taxonomy.class_names()[class].contains("rotation")
-    }
-
-    /// The ids of `taxonomy`'s classes that can occur under this layout (what a placebo
-    /// target draws from: a class no action can carry would be no primitive at all).
-    pub fn possible_classes(&self, taxonomy: Taxonomy) -> Vec<usize> {
-        (0..taxonomy.n_classes()).filter(|c| self.class_possible(taxonomy, *c)).collect()
     }
 
     /// The default layout with another gripper convention.
@@ -205,13 +192,6 @@ mod tests {
         assert_eq!(l.r(&[0.3, 0.2, 0.1, 1.0]), [0.0; 3]);
         assert_eq!(l.x(&[0.3, 0.2, 0.1, 1.0]), [0.3, 0.2, 0.1]);
         assert!(matches!(ActionLayout::preset("franka"), Err(Error::Config(m)) if m.contains("metaworld")));
-        let possible = |tax: Taxonomy| l.possible_classes(tax).len();
-        // full: idle grasp release push pull; no_push_pull: idle grasp release translate;
-        // no_hybrid: idle grasp release push pull.
-        assert_eq!([possible(Taxonomy::Full), possible(Taxonomy::NoPushPull), possible(Taxonomy::NoHybrid)], [5, 4, 5]);
-        let d = ActionLayout::default();
-        assert_eq!(d.possible_classes(Taxonomy::Full), (0..8).collect::<Vec<_>>());
-        assert_eq!(l.possible_classes(Taxonomy::NoPushPull), vec![0, 1, 2, 3]);
     }
 
     #[test]

@@ -47,6 +47,18 @@ pub enum Taxonomy {
 impl Taxonomy {
     pub const NAMES: [&'static str; 3] = ["full", "no_push_pull", "no_hybrid"];
 
+    /// Whether class `class` can occur under `layout`: every class where the layout has
+    /// rotation, and no rotation class where it has none.
+    pub fn class_possible(self, layout: &ActionLayout, class: usize) -> bool {
+        layout.has_rotation() || !self.class_names()[class].contains("rotation")
+    }
+
+    /// The ids of the classes that can occur under `layout` (what a placebo target draws
+    /// from: a class no action can carry would be no primitive at all).
+    pub fn possible_classes(self, layout: &ActionLayout) -> Vec<usize> {
+        (0..self.n_classes()).filter(|c| self.class_possible(layout, *c)).collect()
+    }
+
     /// Parses a taxonomy name; the error lists the valid names.
     pub fn parse(name: &str) -> Result<Self> {
         match name {
@@ -345,8 +357,14 @@ mod tests {
         let acts: Vec<f64> = (0..4000).map(|_| 2.0 * rng.uniform() - 1.0).collect();
         for tax in [Taxonomy::Full, Taxonomy::NoPushPull, Taxonomy::NoHybrid] {
             let labels = hard_labels(&l, &t, tax, &acts, 10, 100, None).unwrap();
-            assert!(labels.iter().all(|&c| l.class_possible(tax, c as usize)), "{tax:?}");
+            assert!(labels.iter().all(|&c| tax.class_possible(&l, c as usize)), "{tax:?}");
         }
+        // full: idle grasp release push pull; no_push_pull: idle grasp release translate;
+        // no_hybrid: idle grasp release push pull.
+        let possible = |tax: Taxonomy| tax.possible_classes(&l).len();
+        assert_eq!([possible(Taxonomy::Full), possible(Taxonomy::NoPushPull), possible(Taxonomy::NoHybrid)], [5, 4, 5]);
+        assert_eq!(Taxonomy::Full.possible_classes(&ActionLayout::default()), (0..8).collect::<Vec<_>>());
+        assert_eq!(Taxonomy::NoPushPull.possible_classes(&l), vec![0, 1, 2, 3]);
         // no_hybrid equals full when no hybrid can occur.
         let full = hard_labels(&l, &t, Taxonomy::Full, &acts, 10, 100, None).unwrap();
         assert_eq!(full, hard_labels(&l, &t, Taxonomy::NoHybrid, &acts, 10, 100, None).unwrap());

@@ -78,7 +78,7 @@ impl SoftConfig {
                 Taxonomy::Full | Taxonomy::NoPushPull => Taxonomy::Full,
             };
             for (c, o) in out.iter_mut().enumerate().take(lanes.n_classes()) {
-                *o = !self.layout.class_possible(lanes, c);
+                *o = !lanes.class_possible(&self.layout, c);
             }
         }
         out
@@ -174,7 +174,7 @@ impl SoftConfig {
         let mass: f64 = if self.layout.has_rotation() {
             y.iter().sum()
         } else {
-            y.iter().enumerate().filter(|&(j, _)| self.layout.class_possible(self.taxonomy, j)).map(|(_, v)| v).sum()
+            y.iter().enumerate().filter(|&(j, _)| self.taxonomy.class_possible(&self.layout, j)).map(|(_, v)| v).sum()
         };
         let mut dz = [0.0; N_SCORES];
         let mut ce = 0.0;
@@ -191,7 +191,7 @@ impl SoftConfig {
                     };
                 }
                 for (j, &yj) in y.iter().enumerate() {
-                    if self.layout.class_possible(self.taxonomy, j) {
+                    if self.taxonomy.class_possible(&self.layout, j) {
                         ce += yj * (lse - lse_j[j]);
                     }
                 }

@@ -1,7 +1,6 @@
 //! A policy network as a core [`Denoiser`], so the samplers call it without leaving
 //! Rust: the condition is computed once per chunk, each step runs one forward pass.
 
-use crate::nn::policy::PolicyNet;
 use crate::sampling::sampler::{Denoiser, DenoiserFailure};
 use crate::shape::ChunkShape;
 use candle_core::{Device, Tensor};
@@ -11,13 +10,9 @@ pub trait ChunkNet {
     fn forward(&self, sample: &Tensor, t: &Tensor, cond: &Tensor) -> candle_core::Result<Tensor>;
 }
 
-impl ChunkNet for PolicyNet {
-    fn forward(&self, sample: &Tensor, t: &Tensor, cond: &Tensor) -> candle_core::Result<Tensor> {
-        PolicyNet::forward(self, sample, t, cond)
-    }
-}
-
-pub struct NativeDenoiser<'a, N: ChunkNet + ?Sized = PolicyNet> {
+/// A [`ChunkNet`] and its batch's condition: what the samplers step (the reference
+/// policies' U-Net, `nn/policy.rs`, and the LeRobot port, `nn/lerobot_policy.rs`).
+pub struct NativeDenoiser<'a, N: ChunkNet + ?Sized> {
     pub net: &'a N,
     /// (B, G) global condition of the batch.
     pub cond: Tensor,

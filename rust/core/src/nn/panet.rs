@@ -196,7 +196,7 @@ impl PanetNet {
             return Ok(logits);
         }
         let c = tax.n_classes();
-        let bias: Vec<f32> = (0..c).map(|k| if layout.class_possible(tax, k) { 0.0 } else { -1e9 }).collect();
+        let bias: Vec<f32> = (0..c).map(|k| if tax.class_possible(&layout, k) { 0.0 } else { -1e9 }).collect();
         let bias = Tensor::from_vec(bias, (1, 1, c), logits.device())?.to_dtype(logits.dtype())?;
         logits.broadcast_add(&bias)
     }

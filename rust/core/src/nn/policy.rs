@@ -7,7 +7,7 @@
 use crate::error::{Error, Result};
 use crate::nn::checkpoint::{self, Meta};
 use crate::nn::data::normalize_into;
-use crate::nn::denoiser::NativeDenoiser;
+use crate::nn::denoiser::{ChunkNet, NativeDenoiser};
 use crate::nn::params::{check_names, frozen_builder, nn_err, SeededParams, Weights};
 use crate::nn::text::{TokenEmbedding, Vocab};
 use crate::nn::unet1d::{ConditionalUnet1d, UnetConfig};
@@ -102,6 +102,12 @@ impl PolicyConfig {
 pub struct PolicyNet {
     text: TokenEmbedding,
     unet: ConditionalUnet1d,
+}
+
+impl ChunkNet for PolicyNet {
+    fn forward(&self, sample: &Tensor, t: &Tensor, cond: &Tensor) -> candle_core::Result<Tensor> {
+        PolicyNet::forward(self, sample, t, cond)
+    }
 }
 
 impl PolicyNet {
