@@ -60,6 +60,8 @@ class SuiteKind:
     """Whether DAgger rounds run on it (episodes per task from fresh training states)."""
     step_budget_unit: str
     """What a step budget bounds: ``per episode`` or ``per subtask``."""
+    cameras: Tuple[str, ...]
+    """The cameras its envs can render into observations (``envs/cameras.py``)."""
 
     @property
     def chained(self) -> bool:
@@ -84,6 +86,7 @@ LIBERO = SuiteKind(
     demos="prigo_harness.training.demos:suite_main",
     dagger=True,
     step_budget_unit="per episode",
+    cameras=("agentview", "wrist"),
 )
 CHAINS = SuiteKind(
     name="chains",
@@ -97,6 +100,7 @@ CHAINS = SuiteKind(
     demos="prigo_harness.training.demos:chains_main",
     dagger=False,
     step_budget_unit="per subtask",
+    cameras=("agentview", "wrist"),
 )
 METAWORLD = SuiteKind(
     name="metaworld",
@@ -110,6 +114,7 @@ METAWORLD = SuiteKind(
     demos="prigo_harness.training.metaworld_demos:metaworld_main",
     dagger=False,
     step_budget_unit="per episode",
+    cameras=(),
 )
 #: Every kind, in the order their suites are listed.
 KINDS: Tuple[SuiteKind, ...] = (LIBERO, CHAINS, METAWORLD)

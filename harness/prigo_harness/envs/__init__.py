@@ -28,13 +28,14 @@ Example:
 
 from __future__ import annotations
 
-from typing import Optional, Union
+from typing import Optional, Sequence, Union
 
 import gymnasium as gym
 
 from .. import console
 from ..errors import ConfigError
 from ..suite_kinds import KINDS, kind_of
+from .cameras import DEFAULT_IMAGE_SIZE, CameraObservations, check_cameras
 from ..vocabulary import ALL_SUITES, CHAIN_SUITE, DEFAULT_STEPPING, LIBERO_SUITES, METAWORLD_SUITES, SUITES
 
 VERSION = "v0"
@@ -66,6 +67,8 @@ def make(
     stepping: str = DEFAULT_STEPPING,
     step_budget: Optional[int] = None,
     render: bool = False,
+    cameras: Sequence[str] = (),
+    image_size: int = DEFAULT_IMAGE_SIZE,
 ) -> gym.Env:
     """The env of one task of a suite, or of one chain (``suite="chains"``).
 
@@ -78,19 +81,30 @@ def make(
             or ``"auto"`` (native where supported).
         step_budget: override the suite's budget (per subtask for chains).
         render: add ``agentview_image`` observations (needs ``MUJOCO_GL``).
+        cameras: cameras rendered into every observation (``agentview``, ``wrist``;
+            :mod:`~prigo_harness.envs.cameras`: LeRobot's LIBERO image convention).
+        image_size: their height and width.
 
     Returns the env made by :func:`gymnasium.make` (with Gymnasium's order and passive
     checks); ``env.unwrapped`` is the :class:`~prigo_harness.envs.gym_env.SuiteEnv`.
     """
     kind = kind_of(suite)
     kwargs = {"variant": variant, "stepping": stepping, "step_budget": step_budget, "render": render}
+    cameras = tuple(cameras)
+    if cameras:
+        check_cameras(cameras, image_size)
+        if not set(cameras) <= set(kind.cameras):
+            raise ConfigError(f"{suite} renders no camera {sorted(set(cameras) - set(kind.cameras))} "
+                              f"(its cameras: {', '.join(kind.cameras) or 'none'})")
     if kind.chained:
         if task is not None:
             raise ConfigError("a chain env takes chain=, not task=")
-        return gym.make(env_id(suite), chain=0 if chain is None else chain, **kwargs)
-    if chain is not None:
-        raise ConfigError(f"{suite} takes task=, not chain= (only {CHAIN_SUITE!r} has chains)")
-    return gym.make(env_id(suite), task=0 if task is None else task, **kwargs)
+        env = gym.make(env_id(suite), chain=0 if chain is None else chain, **kwargs)
+    else:
+        if chain is not None:
+            raise ConfigError(f"{suite} takes task=, not chain= (only {CHAIN_SUITE!r} has chains)")
+        env = gym.make(env_id(suite), task=0 if task is None else task, **kwargs)
+    return CameraObservations(env, cameras, image_size) if cameras else env
 
 
 register_all()

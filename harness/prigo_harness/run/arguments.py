@@ -24,6 +24,7 @@ from .config import RunConfig, Runtime, build, load
 USAGE = """python -m prigo_harness run [--profile quick|full|nightly] [--suites ...] [--policies dp,fp]
     [--arms nopg,pg,oracle,placebo] [--ablation] [--episodes N | --init-states N --chains N] [--workers N]
     [--out DIR] [--resume] [--reuse RUN ...] [--seed S] [--guidance KEY=VALUE ...] [--guidance-profile FILE] [--primary COMPARISON ...]
+    [--cameras agentview,wrist] [--image-size N]
     [--executor serial|process|ray] [--video N]"""
 
 
@@ -52,6 +53,9 @@ def parser() -> argparse.ArgumentParser:
                    help="per-policy guidance ([guidance.POLICY] tables, e.g. written by calibrate); --guidance still wins")
     p.add_argument("--oracle-flip", dest="oracle_flip", help="oracle arm: probability per position of a wrong target class (default 0)")
     p.add_argument("--oracle-smoothing", dest="oracle_smoothing", help="oracle and placebo arms: epsilon of the one-hot target (default 0.05)")
+    p.add_argument("--cameras", help="comma-separated cameras rendered into the observations: agentview, wrist "
+                                     "(LeRobot's LIBERO image convention; default none: state only)")
+    p.add_argument("--image-size", dest="image_size", help="camera image height and width, pixels (default 128)")
     p.add_argument("--primary", action="append", metavar="COMPARISON",
                    help="a table's primary comparison, named before the run, e.g. 'fp pg vs nopg on average' "
                         "(repeatable; default: that and 'fp pg vs nopg on chains'); the other tests are Holm-adjusted")
@@ -97,6 +101,7 @@ def parse(argv: Optional[List[str]]) -> Tuple[RunConfig, Runtime, argparse.Names
         "step_budget": a.step_budget, "stepping": a.stepping, "n_action_steps": a.n_action_steps,
         "seeds": None if a.seed is None else [a.seed],
         "oracle_flip": a.oracle_flip, "oracle_smoothing": a.oracle_smoothing, "primary": a.primary,
+        "cameras": a.cameras, "image_size": a.image_size,
     }
     cfg = load(a.profile, guidance=guidance_settings(a.guidance), guidance_profile=a.guidance_profile, **overrides)
     rt_values = {k: getattr(a, k) for k in ("workers", "executor", "address", "connect_timeout_s", "checkpoints", "video", "warn_loss_rises", "allow_training_states")}

@@ -35,6 +35,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple, Union, get_args, get_ori
 
 from .. import _core, core
 from ..envs.spec import load_suite, suites_dir
+from ..envs.cameras import DEFAULT_IMAGE_SIZE, check_cameras
 from ..suite_kinds import kind_of
 from ..errors import ConfigError, PriGoError
 from .guidance_profile import read_guidance_profile
@@ -54,6 +55,8 @@ LATER_FIELDS: Tuple[Tuple[Tuple[str, ...], Any], ...] = (
     (("dp_sampler",), DEFAULT_DP_SAMPLER),
     (("variant",), DEFAULT_VARIANT),
     (("primary",), list(DEFAULT_PRIMARY)),
+    (("cameras",), []),
+    (("image_size",), DEFAULT_IMAGE_SIZE),
     *((("guidance", k), _G[k]) for k in ("step_rule", "max_step", "max_halvings")),
 )
 
@@ -185,6 +188,13 @@ class RunConfig:
     oracle_flip: float = 0.0
     """Probability per chunk position that the oracle's class is replaced by another,
     uniformly: the oracle's accuracy as a knob (1 - flip)."""
+    cameras: Tuple[str, ...] = ()
+    """Cameras rendered into every observation (``agentview``, ``wrist``; ``run --cameras``):
+    robosuite's ``agentview_image`` and ``robot0_eye_in_hand_image`` in LeRobot's LIBERO
+    convention (``envs/cameras.py``), for policies that see. Empty: state only, nothing
+    rendered. Hashed; left out of the manifest's config when empty."""
+    image_size: int = DEFAULT_IMAGE_SIZE
+    """Height and width of the camera images, pixels (``run --image-size``)."""
     primary: Tuple[str, ...] = DEFAULT_PRIMARY
     """The tables' primary comparisons, named before the run (``POLICY ARM vs BASE on
     SCOPE``, e.g. ``fp pg vs nopg on average``; ``run --primary``): each table tests its
@@ -228,6 +238,10 @@ class RunConfig:
             raise ConfigError(f"oracle_flip must be in [0, 1], got {self.oracle_flip}")
         if self.step_budget is not None:
             _at_least("step_budget", self.step_budget, 1)
+        check_cameras(self.cameras, self.image_size)
+        for suite in self.suites if self.cameras else ():
+            if not set(self.cameras) <= set(kind_of(suite).cameras):
+                raise ConfigError(f"cameras: {suite} renders none of {sorted(set(self.cameras) - set(kind_of(suite).cameras))}")
         try:  # canonical, so one comparison written two ways hashes once
             object.__setattr__(self, "primary", tuple(_core.parse_comparison(c) for c in self.primary))
         except PriGoError as e:

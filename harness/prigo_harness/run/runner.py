@@ -28,6 +28,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 from .. import _core, console
 from ..envs.spec import load_suite
 from ..errors import PriGoError, RecordsError
+from ..envs.cameras import CONVENTION, observation_key
 from ..suite_kinds import kind_of
 from .arguments import parse
 from .config import RunConfig, Runtime
@@ -61,6 +62,9 @@ def protocol(cfg: RunConfig) -> Dict[str, Any]:
         "n_action_steps": cfg.n_action_steps,
         "seeds": list(cfg.seeds),
         "env_seed": ENV_SEED_RULE,
+        # What the policies observe besides the state (nothing rendered without cameras).
+        **({"observation": {"cameras": {c: observation_key(c) for c in cfg.cameras}, "image_size": cfg.image_size,
+                            "image_convention": CONVENTION}} if cfg.cameras else {}),
     }
 
 

@@ -85,9 +85,12 @@ class Worker:
 
     def env(self, key: EpisodeKey, cache: Optional[Dict[Tuple[str, int], gym.Env]] = None) -> Tuple[gym.Env, bool]:
         """The episode's env (or, with the scratch cache, the oracle's look-ahead copy of
-        it), and whether the caller owns (and closes) it."""
+        it, which nobody observes: no cameras), and whether the caller owns (and closes) it."""
+        scratch = cache is not None
         cache = self._envs if cache is None else cache
         kwargs: Dict[str, Any] = {"stepping": self.cfg.stepping, "step_budget": self.cfg.step_budget, "variant": self.cfg.variant}
+        if self.cfg.cameras and not scratch:
+            kwargs.update(cameras=self.cfg.cameras, image_size=self.cfg.image_size)
         if kind_of(key.suite).chained:
             # A chain env is bound to its chain; chains are not revisited, so no cache.
             return envs.make(key.suite, chain=key.chain, **kwargs), True
