@@ -93,6 +93,96 @@ def tiny_policy(scheduler: str = "DDIM", steps: int = 10, env_dim: int = ENV_DIM
     return policy, pre, post
 
 
+#: The image size of the tiny vision policy (both cameras).
+VISION_SIZE = 32
+
+
+def tiny_vision_policy(seed: int = 0, size: int = VISION_SIZE):
+    """A random-init vision DiffusionPolicy: LeRobot's ResNet-18 encoder (no pretrained
+    weights), both LIBERO cameras at ``size`` px, a center crop, MEAN_STD image stats."""
+    import numpy as np
+    import torch
+    from lerobot.configs.types import FeatureType, PolicyFeature
+    from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
+    from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy
+    from lerobot.policies.factory import make_pre_post_processors
+
+    torch.manual_seed(seed)
+    image = PolicyFeature(FeatureType.VISUAL, (3, size, size))
+    cfg = DiffusionConfig(
+        input_features={"observation.state": PolicyFeature(FeatureType.STATE, (9,)),
+                        "observation.images.image": image, "observation.images.image2": image},
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (7,))},
+        down_dims=(16, 32), horizon=16, n_obs_steps=2, n_action_steps=8, device="cpu", diffusion_step_embed_dim=16,
+        kernel_size=3, n_groups=4, noise_scheduler_type="DDIM", num_inference_steps=10, crop_shape=(size - 4, size - 4),
+        vision_backbone="resnet18", pretrained_backbone_weights=None, use_group_norm=True, spatial_softmax_num_keypoints=8)
+    rng = np.random.default_rng(seed)
+
+    def stats(d):
+        lo = rng.uniform(-1, 0, d)
+        return {"min": torch.tensor(lo, dtype=torch.float32), "max": torch.tensor(lo + rng.uniform(0.5, 2, d), dtype=torch.float32)}
+
+    img = {"mean": torch.tensor(rng.uniform(0.3, 0.6, (3, 1, 1)), dtype=torch.float32),
+           "std": torch.tensor(rng.uniform(0.1, 0.3, (3, 1, 1)), dtype=torch.float32)}
+    policy = DiffusionPolicy(cfg)
+    pre, post = make_pre_post_processors(cfg, dataset_stats={"observation.state": stats(9), "observation.images.image": img,
+                                                             "observation.images.image2": img, "action": stats(7)})
+    return policy, pre, post
+
+
+def cmd_tiny_vision(out: str) -> None:
+    policy, pre, post = tiny_vision_policy()
+    policy.save_pretrained(out)
+    pre.save_pretrained(out)
+    post.save_pretrained(out)
+    print(out)
+
+
+def vision_fidelity() -> float:
+    """Max |adapter chunk - LeRobot's generate_actions| of the tiny vision DP (DDIM-10),
+    loaded back from LeRobot's own save_pretrained folder: images sent as the cameras
+    render them (H x W x 3 uint8), LeRobot's side built by select_action's own steps
+    (preprocess_observation, LiberoProcessorStep, the preprocessor, the camera stack,
+    populate_queues)."""
+    import tempfile
+
+    import numpy as np
+    import torch
+    from lerobot.envs.utils import preprocess_observation
+    from lerobot.policies.utils import populate_queues
+    from lerobot.processor.env_processor import LiberoProcessorStep
+    from lerobot.utils.constants import OBS_IMAGES
+
+    from prigo_harness.policies.protocols import SamplingPolicyAdapter
+    from prigo_harness.serving.lerobot_policy import LeRobotDiffusion
+
+    with tempfile.TemporaryDirectory() as d, contextlib.redirect_stdout(sys.stderr):  # stdout is the checks' JSON
+        cmd_tiny_vision(d)
+        served = LeRobotDiffusion.load(d)
+    policy, pre = served.model, served.preprocessor
+    adapter = SamplingPolicyAdapter(served)
+    rng = np.random.default_rng(3)
+    keys = ("observation.images.image", "observation.images.image2")
+    obs = [{"observation.state": rng.normal(size=9).astype(np.float32),
+            **{k: rng.integers(0, 256, (VISION_SIZE, VISION_SIZE, 3), dtype=np.uint8) for k in keys}} for _ in range(3)]
+    noise = rng.standard_normal((16, 7)).astype(np.float32)
+    adapter.reset(obs[0])
+    adapter.observe(obs[1])
+    adapter.observe(obs[2])
+    ours, _ = adapter.sample_chunk(obs[2], "", noise, 5)
+    policy.reset()
+    for o in obs:
+        pixels = {k.removeprefix("observation.images."): o[k] for k in keys}
+        batch = pre({"observation.state": torch.from_numpy(o["observation.state"]),
+                     **LiberoProcessorStep().observation(preprocess_observation({"pixels": pixels}))})
+        batch[OBS_IMAGES] = torch.stack([batch[k] for k in policy.config.image_features], dim=-4)
+        policy._queues = populate_queues(policy._queues, batch)
+    stacked = {k: torch.stack(list(policy._queues[k]), dim=1) for k in ("observation.state", OBS_IMAGES)}
+    with torch.no_grad():
+        theirs = served.postprocessor(policy.diffusion.generate_actions(stacked, noise=torch.from_numpy(noise)[None]))[0].numpy()
+    return float(np.abs(ours[: len(theirs)] - theirs).max())
+
+
 def cmd_tiny(out: str, scheduler: str = "DDIM", steps: str = "10") -> None:
     policy, pre, post = tiny_policy(scheduler, int(steps))
     policy.save_pretrained(out)
@@ -173,7 +263,7 @@ def mapping() -> dict:
 
 
 def cmd_checks() -> None:
-    print(json.dumps({"fidelity": fidelity(), "mapping": mapping()}))
+    print(json.dumps({"fidelity": fidelity(), "mapping": mapping(), "vision": vision_fidelity()}))
 
 
 def cmd_torch_example(noise_file: str) -> None:
@@ -204,7 +294,7 @@ def cmd_dataset(root: str, repo_id: str) -> None:
 
 # ------------------------------------------------------------------ fixtures
 if __name__ == "__main__":
-    commands = {"tiny": cmd_tiny, "checks": cmd_checks, "torch-example": cmd_torch_example, "dataset": cmd_dataset}
+    commands = {"tiny": cmd_tiny, "tiny-vision": cmd_tiny_vision, "checks": cmd_checks, "torch-example": cmd_torch_example, "dataset": cmd_dataset}
     commands[sys.argv[1]](*sys.argv[2:])
 else:  # under pytest, in the harness environment (the policy environment has no pytest)
     import pytest
@@ -216,4 +306,13 @@ else:  # under pytest, in the harness environment (the policy environment has no
             pytest.skip(SKIP_REASON)
         out = tmp_path_factory.mktemp("tiny_lerobot")
         run("tiny", str(out), "DDIM", "10")
+        return out
+
+    @pytest.fixture(scope="session")
+    def tiny_vision(tmp_path_factory):
+        """A random-init vision LeRobot DP (ResNet-18, both cameras at VISION_SIZE px)."""
+        if not available():
+            pytest.skip(SKIP_REASON)
+        out = tmp_path_factory.mktemp("tiny_vision")
+        run("tiny-vision", str(out))
         return out

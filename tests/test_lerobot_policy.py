@@ -28,6 +28,13 @@ def test_unguided_chunks_equal_lerobots_generate_actions(checks):
     assert worst["DDPM"] > 0  # float32 torch against the core's float64: not the same code path
 
 
+def test_a_vision_dp_chunk_equals_lerobots_generate_actions(checks):
+    # Its ResNet encoder, crop and image normalisation, loaded back from save_pretrained;
+    # the images sent as the cameras render them and turned into its input by LeRobot's
+    # own preprocess_observation and LiberoProcessorStep.
+    assert 0 < checks["vision"] < 1e-5, checks["vision"]
+
+
 def test_scheduler_mapping_matches_diffusers_and_refuses_what_the_core_lacks(checks):
     out = checks["mapping"]
     for name in ("DDPMScheduler-100", "DDPMScheduler-20", "DDIMScheduler-10"):

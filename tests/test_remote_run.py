@@ -8,7 +8,7 @@ import json
 import pytest
 import policy_env
 from conftest import SUITE
-from policy_env import tiny_lerobot  # noqa: F401  (a fixture)
+from policy_env import VISION_SIZE, tiny_lerobot, tiny_vision  # noqa: F401  (fixtures)
 
 from prigo_harness.run.records import RECORDS, read_records
 from prigo_harness.run.runner import main
@@ -74,3 +74,22 @@ def test_run_starts_and_stops_a_local_server_itself(tiny_lerobot, checkpoints, t
     assert url.startswith("ws://127.0.0.1:") and man["checkpoints"][f"{SUITE}/lerobot"]["identity"]["checkpoint"] == str(tiny_lerobot)
     with pytest.raises(ServerError, match="cannot be reached"):  # stopped with the run
         RemotePolicy(url)
+
+
+def test_a_served_vision_policy_sees_the_cameras_and_mismatches_are_error_records(tiny_vision, tiny_lerobot, checkpoints, tmp_path):  # noqa: F811
+    size = str(VISION_SIZE)
+    out = tmp_path / "vision"
+    assert main(args(out, checkpoints, f"lerobot-server:{tiny_vision}", "--arms", "nopg,pg", "--cameras", "agentview,wrist",
+                     "--image-size", size)) == 0
+    recs = read_records(out / RECORDS)
+    assert len(recs) == 2 and not any("error" in r for r in recs) and all(r["steps"] == 24 for r in recs)
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["protocol"]["observation"]["image_size"] == VISION_SIZE
+    # A vision policy without the cameras, or at another size; images for a state policy.
+    for i, (server, extra, says) in enumerate([(tiny_vision, [], "run with --cameras agentview,wrist"),
+                                (tiny_vision, ["--cameras", "agentview,wrist", "--image-size", "48"], f"--image-size {size}"),
+                                (tiny_lerobot, ["--cameras", "agentview"], "takes no images")]):
+        bad = tmp_path / f"bad{i}"
+        main(args(bad, checkpoints, f"lerobot-server:{server}", "--arms", "nopg", *extra))
+        (rec,) = read_records(bad / RECORDS)
+        assert rec["error"]["type"] == "ConfigError" and says in rec["error"]["message"], rec["error"]

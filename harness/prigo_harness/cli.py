@@ -19,6 +19,7 @@ COMMANDS = {
     "replay": ("prigo_harness.report.replay", "re-render one recorded episode (--episode KEY) beside its twin as a video"),
     "bench-runner": ("prigo_harness.tools.bench_runner", "benchmark the full loop and the workers; writes results/bench/runner.md"),
     "bench-scale": ("prigo_harness.tools.bench_scale", "process pool vs Ray, and the full profile projected; writes results/bench/scale.md"),
+    "bench-render": ("prigo_harness.tools.bench_render", "env steps/s state-only vs with 1 / 2 cameras at 84, 128, 224 px; writes results/bench/render.md"),
     "bench-core": ("prigo_harness.tools.bench_core", "benchmark the Rust core; writes results/bench/core.md"),
     "demos": ("prigo_harness.training.demos", "write scripted-expert demonstrations as HDF5"),
     "train-policy": ("prigo_harness.training.train:main_policy", "train a reference DP/FP policy (Rust, candle)"),

@@ -82,6 +82,16 @@ GUIDANCE_KINDS = ("dp", "dp_ddpm", "fp")
 ENV_STEPPINGS = ("auto", *STEPPINGS)
 DEFAULT_STEPPING = "native"
 
+#: The cameras a run may render into the observations -> robosuite's names (LIBERO's
+#: two views); each image's observation key is robosuite's ``<name>_image``.
+CAMERAS = {"agentview": "agentview", "wrist": "robot0_eye_in_hand"}
+
+
+def camera_key(camera: str) -> str:
+    """The observation key of a camera's image (``agentview`` -> ``agentview_image``)."""
+    return f"{CAMERAS[camera]}_image"
+
+
 #: Where episodes run.
 EXECUTORS = ("serial", "process", "ray")
 

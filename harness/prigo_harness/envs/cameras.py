@@ -34,19 +34,13 @@ import numpy as np
 from gymnasium import spaces
 
 from ..errors import ConfigError, SimulationError
+from ..vocabulary import CAMERAS, camera_key as observation_key
 
-#: The harness's camera names -> robosuite's (LIBERO's two views).
-CAMERAS: Dict[str, str] = {"agentview": "agentview", "wrist": "robot0_eye_in_hand"}
 #: Image sizes a run may ask for (square, pixels).
 IMAGE_SIZES = (16, 512)
 DEFAULT_IMAGE_SIZE = 128
 #: The image convention, written into the manifest beside the cameras.
 CONVENTION = "HWC uint8 RGB, rows in OpenGL order (bottom first), as robosuite's camera observations and LeRobot's LiberoEnv"
-
-
-def observation_key(camera: str) -> str:
-    """The observation key of a camera: robosuite's ``<camera>_image``."""
-    return f"{CAMERAS[camera]}_image"
 
 
 def check_cameras(cameras: Sequence[str], image_size: int) -> Tuple[str, ...]:

@@ -18,8 +18,16 @@ What is LeRobot's and what is the core's:
   observations, filled with copies of the first one of an episode; the chunk starts at
   the action of the current observation (``n_obs_steps - 1``), as ``select_action``'s.
 
+* images (a vision DP: its ResNet encoder, crop and normalisation are the policy's own)
+  arrive as the run's cameras render them (H x W x 3 uint8, robosuite's row order) and
+  become the policy's input through LeRobot's ``preprocess_observation`` and its
+  ``LiberoProcessorStep``, as in ``lerobot-eval`` on LIBERO, then the preprocessor; the
+  cameras are stacked and queued as ``select_action`` stacks and queues them. The
+  guidance target still comes from the harness's state-based PANet.
+
 Unguided, from the same initial and per-step noise, a chunk equals LeRobot's own
-``generate_actions(batch, noise=...)`` within 1e-5 (``tests/test_lerobot_policy.py``).
+``generate_actions(batch, noise=...)`` within 1e-5, state-only and vision policies alike
+(``tests/test_lerobot_policy.py``).
 """
 
 from __future__ import annotations
@@ -34,6 +42,10 @@ import numpy as np
 
 from .. import _core, core
 from ..errors import CheckpointError, ConfigError
+from .observation import IMAGES
+
+#: LeRobot's key of the stacked camera images (``lerobot.utils.constants.OBS_IMAGES``).
+OBS_IMAGES = "observation.images"
 
 #: diffusers scheduler settings the core's samplers implement (others are refused).
 _SUPPORTED = {
@@ -114,8 +126,11 @@ class LeRobotDiffusion:
         self._sampler_args = (sampler, steps)
         self.schedule = sampler_from(policy.diffusion.noise_scheduler, steps or policy.diffusion.num_inference_steps, sampler)
         self.normalizer = affine_unnormalizer(postprocessor, self.action_dim)
-        if cfg.image_features:
-            raise ConfigError("a DiffusionPolicy with image features cannot be fed by the harness's state-only suites")
+        self.image_keys = tuple(cfg.image_features)
+        unknown = sorted(set(self.image_keys) - set(IMAGES))
+        if unknown:
+            raise ConfigError(f"the policy's image features {unknown} are no camera the harness renders; it renders "
+                              + ", ".join(f"{k} ({c})" for k, c in IMAGES.items()))
         self.observation_spec = {k: tuple(ft.shape) for k, ft in cfg.input_features.items()}
         self._shared = _shared if _shared is not None else {}
         self._queues: Dict[str, Deque[Any]] = {}
@@ -166,10 +181,27 @@ class LeRobotDiffusion:
     def reset(self) -> None:
         self._queues = {}
 
+    def _images(self, obs: Dict[str, np.ndarray]) -> Dict[str, Any]:
+        """The observation's images as LeRobot's LIBERO eval hands them to a policy: its
+        ``preprocess_observation`` (uint8 H x W x 3 -> float (1, 3, H, W) in [0, 1]) and
+        then its ``LiberoProcessorStep`` (a 180 degree turn: the LIBERO datasets' orientation)."""
+        from lerobot.envs.utils import preprocess_observation
+        from lerobot.processor.env_processor import LiberoProcessorStep
+
+        pixels = {k.removeprefix("observation.images."): np.ascontiguousarray(obs[k], dtype=np.uint8) for k in self.image_keys}
+        return LiberoProcessorStep().observation(preprocess_observation({"pixels": pixels}))
+
     def _push(self, obs: Dict[str, np.ndarray]) -> None:
         torch = self._torch
-        batch = self.preprocessor({k: torch.from_numpy(np.asarray(obs[k], dtype=np.float32)) for k in self.observation_spec})
-        for k in self.observation_spec:
+        raw = {k: torch.from_numpy(np.asarray(obs[k], dtype=np.float32)) for k in self.observation_spec if k not in self.image_keys}
+        if self.image_keys:
+            raw.update(self._images(obs))
+        batch = self.preprocessor(raw)
+        keys = [k for k in self.observation_spec if k not in self.image_keys]
+        if self.image_keys:  # select_action's stacking: one (B, cameras, C, H, W) entry, queued like the rest
+            batch[OBS_IMAGES] = torch.stack([batch[k] for k in self.image_keys], dim=-4)
+            keys.append(OBS_IMAGES)
+        for k in keys:
             q = self._queues.setdefault(k, deque(maxlen=self.n_obs_steps))
             # LeRobot's populate_queues: the first observation of an episode fills the queue.
             q.extend([batch[k]] * (self.n_obs_steps - len(q)) if len(q) < self.n_obs_steps else [batch[k]])

@@ -132,6 +132,15 @@ def array(msg: Mapping[str, Any], name: str, shapes: Sequence[Tuple[int, ...]], 
     return checked_array(v, name, shapes)
 
 
+def checked_image(v: Any, name: str, chw: Tuple[int, ...]) -> np.ndarray:
+    """``v`` as an H x W x 3 uint8 image of the policy's (3, H, W) feature (ProtocolError otherwise)."""
+    want = (chw[1], chw[2], chw[0])
+    if not isinstance(v, np.ndarray) or v.dtype != np.uint8 or tuple(v.shape) != want:
+        got = f"{v.dtype} {tuple(v.shape)}" if isinstance(v, np.ndarray) else type(v).__name__
+        raise ProtocolError(f"{name!r} must be a uint8 image of shape {want}, got {got}")
+    return v
+
+
 def checked_array(v: Any, name: str, shapes: Sequence[Tuple[int, ...]]) -> np.ndarray:
     """``v`` as a finite float64 array of one of ``shapes`` (ProtocolError otherwise)."""
     if not isinstance(v, np.ndarray) or v.dtype.kind != "f":

@@ -31,7 +31,8 @@ from .. import _core
 from ..errors import ConfigError, PriGoError, ProtocolError
 from ..policies.protocols import SamplingPolicy, SamplingPolicyAdapter
 from . import protocol
-from .protocol import array, checked_array, field
+from .observation import IMAGES
+from .protocol import array, checked_array, checked_image, field
 
 TOKEN_ENV = "PRIGO_SERVER_TOKEN"
 #: A chunk request may carry at most this many observations (the client sends only the
@@ -86,7 +87,8 @@ class Session:
         if not isinstance(v, dict) or set(v) != set(self.spec):
             got = sorted(v) if isinstance(v, dict) else type(v).__name__
             raise ProtocolError(f"{name} must map exactly {sorted(self.spec)} to arrays, got {got}")
-        return {k: checked_array(v[k], f"{name}[{k}]", [self.spec[k]]).astype(np.float32) for k in self.spec}
+        return {k: checked_image(v[k], f"{name}[{k}]", self.spec[k]) if k in IMAGES
+                else checked_array(v[k], f"{name}[{k}]", [self.spec[k]]).astype(np.float32) for k in self.spec}
 
     def handle(self, msg: Dict[str, Any]) -> Dict[str, Any]:
         kind = msg["type"]
