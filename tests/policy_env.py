@@ -281,13 +281,19 @@ def cmd_torch_example(noise_file: str) -> None:
 
 
 def cmd_dataset(root: str, repo_id: str) -> None:
-    """An exported dataset as LeRobotDataset reads it: every frame's features, as JSON."""
+    """An exported dataset as LeRobotDataset reads it: every frame's features, as JSON
+    (images, decoded from their videos, as uint8 H x W x 3)."""
     import torch
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    ds = LeRobotDataset(repo_id, root=root)
+    # PyAV decodes (torchcodec needs the system's FFmpeg libraries, which this image lacks).
+    ds = LeRobotDataset(repo_id, root=root, video_backend="pyav")
     frames = [ds[i] for i in range(ds.num_frames)]
-    keys = ("observation.state", "observation.environment_state", "action", "primitive", "episode_index")
+    keys = ("observation.state", "observation.environment_state", "action", "primitive", "episode_index",
+            *(k for k in ("observation.images.image", "observation.images.image2") if k in ds.meta.features))
+    for f in frames:  # decoded video frames are float C x H x W in [0, 1]
+        for k in keys[5:]:
+            f[k] = (f[k].permute(1, 2, 0) * 255).round().to(torch.uint8)
     print(json.dumps({"episodes": ds.num_episodes, "fps": ds.fps, "tasks": [f["task"] for f in frames],
                       **{k: torch.stack([f[k] for f in frames]).tolist() for k in keys}}))
 

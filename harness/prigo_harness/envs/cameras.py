@@ -97,9 +97,11 @@ class CameraObservations(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
             except Exception as e:  # no EGL or OSMesa: a clear error, not a crash later
                 raise SimulationError(f"cannot create an offscreen renderer (MUJOCO_GL=egl or osmesa): {type(e).__name__}: {e}") from e
 
+    def images(self) -> Dict[str, np.ndarray]:
+        """Each camera's image of the simulator's current state, by observation key."""
+        # robosuite's camera observable with its default "opengl" convention: unflipped.
+        return {observation_key(c): self.sim.render(camera_name=CAMERAS[c], width=self.image_size, height=self.image_size)
+                for c in self.cameras}
+
     def observation(self, observation: Dict[str, Any]) -> Dict[str, Any]:
-        out = dict(observation)
-        for c in self.cameras:
-            # robosuite's camera observable with its default "opengl" convention: unflipped.
-            out[observation_key(c)] = self.sim.render(camera_name=CAMERAS[c], width=self.image_size, height=self.image_size)
-        return out
+        return {**observation, **self.images()}
