@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from .spec import BENCHMARKS, N_VARIATIONS, load_suite, parse_benchmark_suite, suites_dir  # noqa: F401 (re-exported)
+from .spec import load_suite, suites_dir
 
 def benchmark_variations(benchmark: str, seed: int) -> dict[str, list[np.ndarray]]:
     """The 50 variations (``rand_vec``) per task that Meta-World's benchmark draws (slow)."""

@@ -31,7 +31,7 @@ from typing import Any, Dict, List, Optional, Sequence
 from ..errors import ConfigError, PriGoError, RecordsError
 from ..run.config import RunConfig, build
 from ..run.episodes import EpisodeKey
-from ..run.records import MANIFEST, RECORDS, read_records, write_json_atomic
+from ..run.records import MANIFEST, RECORDS, read_records
 from .frames import FrameTap
 from .paired import first_pairs, paired_cells
 from .pair_video import Arm, video_name, write_pair_video

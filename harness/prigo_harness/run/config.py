@@ -31,14 +31,16 @@ import json
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional, Tuple, Union, get_args, get_origin, get_type_hints
+from typing import Any, Dict, Mapping, Optional, Tuple, Union
 
 from .. import _core, core
 from ..envs.spec import load_suite, suites_dir
 from ..envs.cameras import DEFAULT_IMAGE_SIZE, check_cameras
 from ..suite_kinds import kind_of
 from ..errors import ConfigError, PriGoError
+from .coerce import _check_types, build, coerce
 from .guidance_profile import read_guidance_profile
+from .later_fields import without_later_defaults
 from ..vocabulary import (
     ABLATION_TAXONOMIES, ARMS, DEFAULT_DP_SAMPLER, DEFAULT_VARIANT, VARIANTS, DP_SAMPLERS, DEFAULT_ARMS, DEFAULT_STEPPING, GUIDED_ARMS, DEFAULT_THRESHOLDS, EXECUTORS, POLICIES, STEPPINGS,
     ALL_SUITES, DEFAULT_PRIMARY, GUIDANCE_KINDS, SUITES, Thresholds, check_names, guidance_kind,
@@ -46,39 +48,6 @@ from ..vocabulary import (
 
 #: The core's guidance defaults, the only ones (the binding's signature equals them).
 _G = _core.Guidance.defaults()
-#: Config fields added after runs were published (a path of keys, its default): at that
-#: default they are left out of the manifest's config, and so of the hash, so the runs
-#: made before them keep their hash, their --resume and their merges (run/merge.py).
-LATER_FIELDS: Tuple[Tuple[Tuple[str, ...], Any], ...] = (
-    (("first_init_state",), 0),
-    (("policy_guidance",), []),
-    (("dp_sampler",), DEFAULT_DP_SAMPLER),
-    (("variant",), DEFAULT_VARIANT),
-    (("primary",), list(DEFAULT_PRIMARY)),
-    (("cameras",), []),
-    (("image_size",), DEFAULT_IMAGE_SIZE),
-    *((("guidance", k), _G[k]) for k in ("step_rule", "max_step", "max_halvings")),
-)
-
-
-def without_later_defaults(config: Mapping[str, Any]) -> Dict[str, Any]:
-    """A copy of a JSON config with every :data:`LATER_FIELDS` entry at its default removed:
-    the one rule that keeps published runs comparable.
-
-    Example:
-        >>> without_later_defaults({"dp_sampler": "ddim", "guidance": {"eta": 2.0, "step_rule": "raw"}, "variant": "shifted"})
-        {'guidance': {'eta': 2.0}, 'variant': 'shifted'}
-    """
-    out = json.loads(json.dumps(config))
-    for path, default in LATER_FIELDS:
-        parent = out
-        for key in path[:-1]:
-            parent = parent.get(key, {}) if isinstance(parent, dict) else {}
-        if isinstance(parent, dict) and path[-1] in parent and parent[path[-1]] == default:
-            del parent[path[-1]]
-    return out
-
-
 @dataclass(frozen=True)
 class GuidanceSettings:
     """PriGo's guided update (paper Eq. primdf / primfp): the ``[guidance]`` table of a
@@ -415,90 +384,6 @@ def load(profile: str = "quick", guidance: Optional[Mapping[str, Any]] = None, g
         for p, t in tables.items() if t is not None
     )
     return build(RunConfig, values, "")
-
-
-def build(cls: type, values: Mapping[str, Any], prefix: str) -> Any:
-    """``cls(**values)`` with each value coerced to its field's type (strings from the
-    command line parsed), unknown keys refused."""
-    hints = get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(values) - set(names))
-    if unknown:
-        raise ConfigError(f"unknown {prefix.rstrip('.') or 'config'} keys {unknown}; valid: {', '.join(names)}")
-    return cls(**{k: coerce(hints[k], v, prefix + k) for k, v in values.items()})
-
-
-def coerce(tp: Any, value: Any, name: str) -> Any:
-    """``value`` as type ``tp`` (int, float, str, bool, Optional, Union, Tuple), else a
-    ConfigError naming the field. Strings are parsed (``"0.5"``, ``"true"``, ``"none"``,
-    ``"0,3"`` or ``"[0, 3]"`` for tuples)."""
-    origin, args = get_origin(tp), get_args(tp)
-    if dataclasses.is_dataclass(tp):
-        return value if isinstance(value, tp) else build(tp, value, name + ".")
-    if origin is Union:
-        if value is None or (isinstance(value, str) and value.lower() in ("none", "null")):
-            if type(None) in args:
-                return None
-        errors = []
-        for a in args:
-            if a is type(None):
-                continue
-            try:
-                return coerce(a, value, name)
-            except ConfigError as e:
-                errors.append(str(e))
-        raise ConfigError(errors[-1] if errors else f"{name} must not be None")
-    if origin is tuple:
-        if isinstance(value, str):
-            s = value.strip()
-            value = json.loads(s) if s.startswith("[") else [v for v in s.replace(",", " ").split() if v]
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{name} must be a list, got {value!r}")
-        elem = args[:1] * len(value) if len(args) == 2 and args[1] is Ellipsis else args
-        if len(elem) != len(value):
-            raise ConfigError(f"{name} must have {len(args)} values, got {list(value)!r}")
-        return tuple(coerce(t, v, f"{name}[{i}]") for i, (t, v) in enumerate(zip(elem, value)))
-    if tp is bool:
-        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0"):
-            return value.lower() in ("true", "1")
-        if isinstance(value, bool):
-            return value
-        raise ConfigError(f"{name} must be true or false, got {value!r}")
-    if tp is int:
-        if isinstance(value, str):
-            try:
-                return int(value)
-            except ValueError:
-                pass
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
-        raise ConfigError(f"{name} must be an integer, got {value!r}")
-    if tp is float:
-        if isinstance(value, str):
-            try:
-                value = float(value)
-            except ValueError:
-                raise ConfigError(f"{name} must be a number, got {value!r}") from None
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            if value != value or value in (float("inf"), float("-inf")):
-                raise ConfigError(f"{name} must be finite, got {value!r}")
-            return float(value)
-        raise ConfigError(f"{name} must be a number, got {value!r}")
-    if tp is str:
-        if isinstance(value, str):
-            return value
-        raise ConfigError(f"{name} must be a string, got {value!r}")
-    raise ConfigError(f"{name}: unsupported field type {tp!r}")  # a programming error, named
-
-
-def _check_types(obj: Any, prefix: str) -> None:
-    """Direct constructions (not through :func:`build`) are type-checked too."""
-    hints = get_type_hints(type(obj))
-    for f in dataclasses.fields(obj):
-        v = getattr(obj, f.name)
-        c = coerce(hints[f.name], v, prefix + f.name)
-        if c != v or type(c) is not type(v):
-            object.__setattr__(obj, f.name, c)
 
 
 def _at_least(name: str, value: int, low: int) -> None:
