@@ -6,7 +6,7 @@ import re
 import pytest
 
 import policy_env
-from prigo_harness.tools import bench_training
+from prigo_harness.bench import training as bench_training
 
 
 def test_the_benchmark_reports_both_sides_and_their_ratio(tmp_path):

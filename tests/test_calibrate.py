@@ -12,7 +12,7 @@ from prigo_harness.run.config import load
 from prigo_harness.run.guidance_profile import read_guidance_profile, write_guidance_profile
 from prigo_harness.run.records import RECORDS, read_records
 from prigo_harness.run.runner import main as run_main
-from prigo_harness.tools.calibrate import main, parse_grid
+from prigo_harness.calibration.calibrate import main, parse_grid
 
 
 def calibrate_args(out, ckpt, *extra):
@@ -115,7 +115,7 @@ def test_bad_guidance_profiles_are_config_errors(tmp_path):
 
 
 def test_budget_sizes_a_seeded_subset_that_fits(checkpoints, tmp_path):
-    from prigo_harness.tools.calibrate import setup
+    from prigo_harness.calibration.calibrate import setup
 
     def sized(out):
         cal, _ = setup(["--suites", SUITE, "--tasks", "0", "--policies", "fp", "--arms", "pg", "--grid", "temperature=0.1,0.5",

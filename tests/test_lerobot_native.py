@@ -259,7 +259,7 @@ def test_the_benchmark_compares_both_sides_on_the_same_chunks(tmp_path):
 
     if not policy_env.available():
         pytest.skip(policy_env.SKIP_REASON)
-    from prigo_harness.tools import bench_lerobot_native
+    from prigo_harness.bench import lerobot_native as bench_lerobot_native
 
     out = tmp_path / "bench.md"
     assert bench_lerobot_native.main(["--rounds", "1", "--iters", "1", "--out", str(out)]) == 0

@@ -175,7 +175,8 @@ def test_env_rejects_non_finite_actions_before_the_native_step(scene):
 
 
 def test_verify_and_bench_commands_write_their_reports(tmp_path):
-    from prigo_harness.tools import bench_stepping, verify_stepping
+    from prigo_harness.bench import stepping as bench_stepping
+    from prigo_harness.tools import verify_stepping
 
     eq = tmp_path / "eq.md"
     assert verify_stepping.main(["--suites", "libero_goal", "--init-states", "2", "--one-step-states", "3",

@@ -1,7 +1,8 @@
 """The report tools, each a ``python -m prigo_harness <command>`` with ``main(argv)``, on
 tiny sizes: expert-report (the sweep and the label histograms) and bench-envs."""
 
-from prigo_harness.tools import bench_envs, expert_report
+from prigo_harness.bench import envs as bench_envs
+from prigo_harness.tools import expert_report
 from prigo_harness.training import demos
 from prigo_harness.envs.spec import load_suite
 from prigo_harness.vocabulary import CLASS_NAMES, METAWORLD_SUITES, SUITES
@@ -33,7 +34,7 @@ def test_expert_report_histograms(tmp_path):
 def test_bench_envs_writes_a_row_per_env(tmp_path):
     out = tmp_path / "envs.md"
     assert bench_envs.main(["--steps", "5", "--rounds", "1", "--resets", "1", "--out", str(out)]) == 0
-    from prigo_harness.tools.bench_metaworld import SECTION
+    from prigo_harness.bench.metaworld import SECTION
 
     robosuite, metaworld = out.read_text().split(SECTION)
     first = lambda text: [line.split(" | ")[0].lstrip("| ") for line in text.splitlines() if line.startswith("| ")][1:]  # noqa: E731
@@ -48,7 +49,7 @@ def test_tool_commands_resolve_to_their_main():
     from prigo_harness import cli
 
     want = {
-        "bench-envs": "prigo_harness.tools.bench_envs:main",
+        "bench-envs": "prigo_harness.bench.envs:main",
         "expert-report": "prigo_harness.tools.expert_report:main",
         "build-reference": "prigo_harness.training.build_reference:main",
     }

@@ -1,3 +1,3 @@
-"""Commands that measure the harness itself (``python -m prigo_harness <command>``):
-benchmarks of the core, the models, the runner, scale-out, stepping and envs; the
-native-vs-robosuite stepping verification; the experts' report."""
+"""Reports and checks that are not the benchmark itself (``python -m prigo_harness
+<command>``): the experts' report, Meta-World's experts and tables, pair divergence, the
+native-vs-robosuite stepping verification, the vision row's report."""

@@ -97,7 +97,7 @@ class _Torch:
             raise SystemExit(f"error: the torch side needs the policy environment at {POLICY_PYTHON} (bash scripts/setup.sh)")
         env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1",
                "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
-        self.proc = subprocess.Popen([str(POLICY_PYTHON), "-m", "prigo_harness.tools.bench_lerobot_native", "--torch-worker", checkpoint],
+        self.proc = subprocess.Popen([str(POLICY_PYTHON), "-m", "prigo_harness.bench.lerobot_native", "--torch-worker", checkpoint],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
 
     def ask(self, **msg: Any) -> Dict[str, Any]:

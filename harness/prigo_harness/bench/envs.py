@@ -9,7 +9,7 @@ All environments run in one process, interleaved round by round (Lift, then each
 so machine load affects them alike; each round steps ``--steps`` random actions from a
 fixed seed. The reported rate is the median over rounds; reset time is the mean of
 ``--resets`` resets to init state 0. State observations only (no rendering). Then the
-Meta-World rows (:mod:`~prigo_harness.tools.bench_metaworld`): our Gymnasium env
+Meta-World rows (:mod:`~prigo_harness.bench.metaworld`): our Gymnasium env
 against Meta-World's own env; ``--only-metaworld`` measures and replaces only those.
 """
 
@@ -74,8 +74,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("results") / "bench" / "envs.md")
     ap.add_argument("--only-metaworld", action="store_true", help="measure and replace only the Meta-World section")
     args = ap.parse_args(argv)
-    from .bench_metaworld import section
-    from .expert_report import write_section
+    from .metaworld import section
+    from ..tools.expert_report import write_section
 
     if args.only_metaworld:
         write_section(args.out, section(METAWORLD_SUITES[0], args.steps, args.rounds))

@@ -191,7 +191,7 @@ def plot_gain_vs_eta(rows: List[Dict[str, Any]], policy: str, path: Path) -> boo
 
 # ------------------------------------------------------------------ the whole report
 def write_calibration(cal: Any, command: str, wall_s: float) -> Path:
-    """Writes a finished :class:`~prigo_harness.tools.calibrate.Calibration`'s
+    """Writes a finished :class:`~prigo_harness.calibration.calibrate.Calibration`'s
     ``calibration.md`` / ``.json``, gain-vs-eta plots and ``profile.toml`` (its path)."""
     rows, lines = [], []
     for p in cal.base.policies:

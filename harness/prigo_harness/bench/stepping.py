@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 
 from ..vocabulary import SUITES
-from .verify_stepping import maker, scene
+from ..tools.verify_stepping import maker, scene
 
 
 def _timed(step: Any, actions: np.ndarray) -> float:

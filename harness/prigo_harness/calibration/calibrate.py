@@ -58,7 +58,7 @@ from ..run.records import RECORDS, read_records, write_json_atomic
 from ..run.runner import LOG, open_run, pending, record_episodes
 from ..suite_kinds import kind_of
 from ..vocabulary import GUIDED_ARMS
-from .calibration_report import summarize
+from .report import summarize
 
 #: The issue's grid; a key enters only where GuidanceSettings has the field.
 DEFAULT_GRID: Tuple[Tuple[str, Tuple[Any, ...]], ...] = (
@@ -329,7 +329,7 @@ class Calibration:
 
     def write(self, command: str, wall_s: float) -> Path:
         """calibration.md / .json, the plots and profile.toml; the profile's path."""
-        from .calibration_report import write_calibration
+        from .report import write_calibration
 
         return write_calibration(self, command, wall_s)
 

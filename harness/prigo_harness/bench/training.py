@@ -100,7 +100,7 @@ def _native_worker(kind: str, steps: int, warmup: int) -> None:
 def native_run(kind: str, threads: int, steps: int, warmup: int) -> Dict[str, Any]:
     env = {**os.environ, "RAYON_NUM_THREADS": str(threads),
            "PYTHONPATH": os.pathsep.join([str(ROOT / "harness"), os.environ.get("PYTHONPATH", "")])}
-    cmd = [sys.executable, "-m", "prigo_harness.tools.bench_training", "--native-worker", kind,
+    cmd = [sys.executable, "-m", "prigo_harness.bench.training", "--native-worker", kind,
            "--steps", str(steps), "--warmup", str(warmup)]
     out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1800)
     lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
@@ -181,7 +181,7 @@ class _Torch:
         if not POLICY_PYTHON.is_file():
             raise ConfigError(f"the torch side needs the policy environment at {POLICY_PYTHON} (bash scripts/setup.sh)")
         env = {**os.environ, "HF_HUB_OFFLINE": "1", "PYTHONPATH": str(ROOT / "harness")}
-        self.proc = subprocess.Popen([str(POLICY_PYTHON), "-m", "prigo_harness.tools.bench_training", "--torch-worker"],
+        self.proc = subprocess.Popen([str(POLICY_PYTHON), "-m", "prigo_harness.bench.training", "--torch-worker"],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
 
     def ask(self, **msg: Any) -> Dict[str, Any]:
