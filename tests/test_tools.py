@@ -57,3 +57,19 @@ def test_tool_commands_resolve_to_their_main():
         module, _, func = cli.COMMANDS[name][0].partition(":")
         assert f"{module}:{func or 'main'}" == target, name
         assert callable(getattr(importlib.import_module(module), func or "main"))
+
+
+def test_every_command_resolves_and_the_usage_puts_the_users_first(capsys):
+    """Every command of the table imports its main; the usage lists the user's commands
+    first and the benchmarks last, and `bench NAME` is `bench-NAME`."""
+    import importlib
+
+    from prigo_harness import cli
+
+    for name, (target, _) in cli.COMMANDS.items():
+        module, _, func = target.partition(":")
+        assert callable(getattr(importlib.import_module(module), func or "main")), name
+    text = cli.usage()
+    assert text.index("  run ") < text.index("  build-reference ") < text.index("  runner ")
+    assert cli.main(["bench", "nope"]) == 2 and "unknown command 'bench-nope'" in capsys.readouterr().err
+    assert cli.main(["bench"]) == 2

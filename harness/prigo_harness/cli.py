@@ -10,43 +10,57 @@ import importlib
 import sys
 from typing import List, Optional
 
-# command -> (module or "module:function", one-line help); the function defaults to main
-COMMANDS = {
-    "run": ("prigo_harness.run.runner", "the paired PG / no-PG benchmark (default: --profile quick)"),
-    "tables": ("prigo_harness.run.tables", "re-render tables and plots of a run folder; --trend DIR: the nightly trend"),
-    "report": ("prigo_harness.report.html", "rebuild a run folder's HTML report (report/index.html); --trend DIR: the trend's index.html"),
-    "plan": ("prigo_harness.report.plan", "how many init states per task a wanted effect needs at 80% power, from a pilot run's discordance"),
-    "replay": ("prigo_harness.report.replay", "re-render one recorded episode (--episode KEY) beside its twin as a video"),
-    "bench-runner": ("prigo_harness.bench.runner", "benchmark the full loop and the workers; writes results/bench/runner.md"),
-    "bench-scale": ("prigo_harness.bench.scale", "process pool vs Ray, and the full profile projected; writes results/bench/scale.md"),
-    "bench-render": ("prigo_harness.bench.render", "env steps/s state-only vs with 1 / 2 cameras at 84, 128, 224 px; writes results/bench/render.md"),
-    "bench-core": ("prigo_harness.bench.core", "benchmark the Rust core; writes results/bench/core.md"),
-    "demos": ("prigo_harness.training.demos", "write scripted-expert demonstrations as HDF5"),
-    "train-policy": ("prigo_harness.training.train:main_policy", "train a reference DP/FP policy (Rust, candle)"),
-    "train-panet": ("prigo_harness.training.train:main_panet", "train a PANet primitive classifier (Rust, candle)"),
-    "dagger": ("prigo_harness.training.dagger", "one DAgger round: the policy's own episodes from fresh training states, labelled by the re-entrant experts"),
-    "learning-curves": ("prigo_harness.training.curves", "unguided success of a training run's snapshots on calibration init states; writes curves.csv/.png and the selection"),
-    "build-reference": ("prigo_harness.training.build_reference:main", "rebuild every shipped checkpoint and results/reference.md"),
-    "verify-stepping": ("prigo_harness.tools.verify_stepping", "native vs robosuite stepping on every suite; writes results/stepping_equality.md"),
-    "bench-stepping": ("prigo_harness.bench.stepping", "env steps/s native vs robosuite stepping; writes results/bench/stepping.md"),
-    "bench-models": ("prigo_harness.bench.models", "benchmark the native networks; writes results/bench/models.md"),
-    "bench-envs": ("prigo_harness.bench.envs:main", "env steps/s of every suite against robosuite's Lift; writes results/bench/envs.md"),
-    "serve": ("prigo_harness.serving.serve", "serve a policy over WebSocket (LeRobot DP, any SamplingPolicy); run it in .venv-policy"),
-    "bench-lerobot-native": ("prigo_harness.bench.lerobot_native", "a LeRobot DP checkpoint per chunk: native vs torch, B 1 / 8, DDIM-10 / DDPM-100, guided; writes results/bench/lerobot_native.md"),
-    "bench-remote": ("prigo_harness.bench.remote", "a served LeRobot DP per chunk: server vs in-process, guided vs not, native DP; writes results/bench/remote.md"),
-    "bench-training": ("prigo_harness.bench.training", "training samples/s: native DP/FP vs LeRobot's torch DP, 1 / 2 threads; writes results/bench/training.md"),
-    "export-lerobot": ("prigo_harness.serving.export:main", "a suite's HDF5 demos as a LeRobotDataset v3.0 (written by .venv-policy)"),
-    "calibrate": ("prigo_harness.calibration.calibrate:main", "choose guidance settings per policy on calibration init states (50-59); writes a guidance profile"),
-    "pair-divergence": ("prigo_harness.tools.pair_divergence:main", "how far guided arms moved from their unguided twins (won/lost pairs, primitives, oracle target)"),
-    "expert-report": ("prigo_harness.tools.expert_report:main", "the scripted experts on every init state (or --histograms DIR); writes results/experts.md"),
-    "metaworld-experts": ("prigo_harness.tools.metaworld_experts:main", "Meta-World's scripted policies on a Meta-World suite; writes results/metaworld.md"),
-    "metaworld-tables": ("prigo_harness.tools.metaworld_tables:main", "per-task success of a Meta-World run (Wilson, McNemar); writes results/metaworld.md"),
-}
+# command -> (module or "module:function", one-line help); the function defaults to main.
+# Grouped as the usage lists them: the user's commands first, the maintainers' after.
+GROUPS = (
+    ('the benchmark and its results', {
+        "run": ("prigo_harness.run.runner", "the paired PG / no-PG benchmark (default: --profile quick)"),
+        "tables": ("prigo_harness.run.tables", "re-render tables and plots of a run folder; --trend DIR: the nightly trend"),
+        "report": ("prigo_harness.report.html", "rebuild a run folder's HTML report (report/index.html); --trend DIR: the trend's index.html"),
+        "plan": ("prigo_harness.report.plan", "how many init states per task a wanted effect needs at 80% power, from a pilot run's discordance"),
+        "replay": ("prigo_harness.report.replay", "re-render one recorded episode (--episode KEY) beside its twin as a video"),
+        "calibrate": ("prigo_harness.calibration.calibrate:main", "choose guidance settings per policy on calibration init states (50-59); writes a guidance profile"),
+    }),
+    ('policies from outside', {
+        "serve": ("prigo_harness.serving.serve", "serve a policy over WebSocket (LeRobot DP, any SamplingPolicy); run it in .venv-policy"),
+        "export-lerobot": ("prigo_harness.serving.export:main", "a suite's HDF5 demos as a LeRobotDataset v3.0 (written by .venv-policy)"),
+    }),
+    ('training the reference policies', {
+        "demos": ("prigo_harness.training.demos", "write scripted-expert demonstrations as HDF5"),
+        "train-policy": ("prigo_harness.training.train:main_policy", "train a reference DP/FP policy (Rust, candle)"),
+        "train-panet": ("prigo_harness.training.train:main_panet", "train a PANet primitive classifier (Rust, candle)"),
+        "dagger": ("prigo_harness.training.dagger", "one DAgger round: the policy's own episodes from fresh training states, labelled by the re-entrant experts"),
+        "learning-curves": ("prigo_harness.training.curves", "unguided success of a training run's snapshots on calibration init states; writes curves.csv/.png and the selection"),
+        "build-reference": ("prigo_harness.training.build_reference:main", "rebuild every shipped checkpoint and results/reference.md"),
+    }),
+    ('reports and checks', {
+        "pair-divergence": ("prigo_harness.tools.pair_divergence:main", "how far guided arms moved from their unguided twins (won/lost pairs, primitives, oracle target)"),
+        "expert-report": ("prigo_harness.tools.expert_report:main", "the scripted experts on every init state (or --histograms DIR); writes results/experts.md"),
+        "metaworld-experts": ("prigo_harness.tools.metaworld_experts:main", "Meta-World's scripted policies on a Meta-World suite; writes results/metaworld.md"),
+        "metaworld-tables": ("prigo_harness.tools.metaworld_tables:main", "per-task success of a Meta-World run (Wilson, McNemar); writes results/metaworld.md"),
+        "verify-stepping": ("prigo_harness.tools.verify_stepping", "native vs robosuite stepping on every suite; writes results/stepping_equality.md"),
+    }),
+    ('benchmarks (python -m prigo_harness bench NAME, or bench-NAME)', {
+        "bench-runner": ("prigo_harness.bench.runner", "benchmark the full loop and the workers; writes results/bench/runner.md"),
+        "bench-scale": ("prigo_harness.bench.scale", "process pool vs Ray, and the full profile projected; writes results/bench/scale.md"),
+        "bench-render": ("prigo_harness.bench.render", "env steps/s state-only vs with 1 / 2 cameras at 84, 128, 224 px; writes results/bench/render.md"),
+        "bench-core": ("prigo_harness.bench.core", "benchmark the Rust core; writes results/bench/core.md"),
+        "bench-stepping": ("prigo_harness.bench.stepping", "env steps/s native vs robosuite stepping; writes results/bench/stepping.md"),
+        "bench-models": ("prigo_harness.bench.models", "benchmark the native networks; writes results/bench/models.md"),
+        "bench-envs": ("prigo_harness.bench.envs:main", "env steps/s of every suite against robosuite's Lift; writes results/bench/envs.md"),
+        "bench-lerobot-native": ("prigo_harness.bench.lerobot_native", "a LeRobot DP checkpoint per chunk: native vs torch, B 1 / 8, DDIM-10 / DDPM-100, guided; writes results/bench/lerobot_native.md"),
+        "bench-remote": ("prigo_harness.bench.remote", "a served LeRobot DP per chunk: server vs in-process, guided vs not, native DP; writes results/bench/remote.md"),
+        "bench-training": ("prigo_harness.bench.training", "training samples/s: native DP/FP vs LeRobot's torch DP, 1 / 2 threads; writes results/bench/training.md"),
+    }),
+)
+COMMANDS = {name: entry for _, group in GROUPS for name, entry in group.items()}
 
 
 def usage() -> str:
-    lines = ["usage: python -m prigo_harness <command> [options]", "", "commands:"]
-    lines += [f"  {name:<16} {help_}" for name, (_, help_) in COMMANDS.items()]
+    lines = ["usage: python -m prigo_harness <command> [options]   (python -m prigo_harness <command> --help)"]
+    for title, group in GROUPS:
+        lines += ["", f"{title}:"]
+        lines += [f"  {name.removeprefix('bench-') if name.startswith('bench-') else name:<18} {help_}" for name, (_, help_) in group.items()]
     return "\n".join(lines)
 
 
@@ -56,6 +70,11 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(usage())
         return 0
     name, rest = args[0], args[1:]
+    if name == "bench":  # bench NAME ...: the benchmark bench-NAME
+        if not rest or rest[0] in ("-h", "--help"):
+            print(usage())
+            return 0 if rest else 2
+        name, rest = f"bench-{rest[0]}", rest[1:]
     if name not in COMMANDS:
         print(f"unknown command {name!r}; valid: {', '.join(COMMANDS)}\n\n{usage()}", file=sys.stderr)
         return 2
