@@ -21,14 +21,15 @@ def test_profiles_list_only_what_differs_from_the_field_defaults():
     assert nightly.taxonomies == vocabulary.TAXONOMIES and quick.taxonomies == ("full",)
 
 
-def test_guidance_defaults_are_the_cores():
-    defaults = _core.Guidance.defaults()
-    g = GuidanceSettings()
-    for f in dataclasses.fields(GuidanceSettings):
-        want = defaults[f.name]
-        assert getattr(g, f.name) == (tuple(want) if isinstance(want, (list, tuple)) else want), f.name
-    built = g.build("full")
-    assert built.eta == defaults["eta"] == 0.05
+def test_guidance_defaults_are_the_cores_and_the_papers():
+    # The core's defaults, as the docs state them: the paper's raw step at eta 0.05,
+    # temperature 0.5, paper scores, the whole denoising window.
+    want = {"eta": 0.05, "eta_schedule": "constant", "temperature": 0.5, "scores": "paper", "window": (0.0, 1.0),
+            "repeats": 1, "clip_grad_norm": None, "normalize_grad": False, "step_rule": "raw", "max_step": 0.05,
+            "max_halvings": 8}
+    assert dataclasses.asdict(GuidanceSettings()) | {"window": tuple(GuidanceSettings().window)} == want
+    built = GuidanceSettings().build("full")
+    assert (built.eta, built.temperature, built.scores) == (0.05, 0.5, "paper")
 
 
 def test_the_manifest_form_rebuilds_the_same_config_and_hash():
@@ -97,14 +98,13 @@ def test_dp_sampler_reaches_the_workers_policy_and_keeps_default_hashes():
 
 
 def test_variant_reaches_the_workers_env_and_keeps_default_hashes():
-    from prigo_harness.run.episodes import EpisodeKey
     from prigo_harness.run.worker import Worker
 
     base, shifted = load("quick", suites=("libero_goal",)), load("quick", suites=("libero_goal",), variant="shifted")
     assert "variant" not in base.to_dict() and shifted.to_dict()["variant"] == "shifted"
     assert base.hash() != shifted.hash()
     key = episode_keys(shifted)[0]
-    assert isinstance(key, EpisodeKey)
+    assert (key.suite, key.task, key.init_state, key.arm) == ("libero_goal", 0, 0, "nopg")
     for cfg in (base, shifted):
         env, owned = Worker(cfg, None).env(key)
         assert env.unwrapped.variant == cfg.variant and not owned

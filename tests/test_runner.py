@@ -21,7 +21,8 @@ def test_records_manifest_and_tables(serial_run):
     assert {(r["task"], r["arm"]) for r in recs} == {(0, "nopg"), (0, "pg"), (3, "nopg"), (3, "pg")}
     for r in recs:
         assert r["steps"] == 24 and r["chunks"] == 3 and sum(r["label_hist"]) == 24
-        assert isinstance(r["success"], bool) and "error" not in r
+        # 3 training steps on noise cannot finish a task in 24 steps: a success would be a bug.
+        assert r["success"] is False and "error" not in r
     pg = [r for r in recs if r["arm"] == "pg"]
     assert all(np.sum(r["confusion"]) == 24 and "loss_before" in r for r in pg)
     man = json.loads((serial_run / "manifest.json").read_text())

@@ -56,8 +56,12 @@ def test_a_backtracking_run_records_its_steps_and_a_raw_overshoot_warns(checkpoi
     recs = {r["arm"]: r for r in read_records(out / RECORDS)}
     pg = recs["pg"]
     assert pg["loss_rises"] == 0 and pg["guided_steps"] == 30
-    assert 0 <= pg["steps_shrunk"] + pg["steps_rejected"] <= 30 and 0 <= pg["step_len"] <= 0.05 + 1e-9
-    assert 0 < pg["soft_entropy"] <= np.log(8) + 1e-9
+    # At eta 5 the step is its bound on every update (no halving was needed: the loss fell
+    # at the full bounded length), so eta does not matter here; the loss at the clean
+    # estimate falls, and temperature 0.1 makes the soft distribution peaked.
+    assert pg["steps_shrunk"] == pg["steps_rejected"] == 0 and abs(pg["step_len"] - 0.05) < 1e-9
+    assert pg["loss_after"] < pg["loss_before"]
+    assert 0 < pg["soft_entropy"] < 0.5 * np.log(8)
     # Both arms' first chunks start from one state and one noise: they differ by guidance only.
     assert np.shape(pg["first_chunk"]) == np.shape(recs["nopg"]["first_chunk"]) == (8, 7)
     assert "steps_shrunk" not in recs["nopg"] and "warning:" not in capfd.readouterr().err
