@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from prigo_harness import _core, vocabulary
+from prigo_harness import vocabulary
 from prigo_harness.errors import ConfigError
 from prigo_harness.run.config import GuidanceSettings, RunConfig, Runtime, build, load
 from prigo_harness.run.episodes import episode_keys
