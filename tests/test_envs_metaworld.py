@@ -8,8 +8,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from prigo_harness import core, envs, errors
-from prigo_harness.envs.metaworld_expert import MetaWorldExpert
-from prigo_harness.envs.metaworld_tasks import variation
+from prigo_harness.kinds.metaworld.expert import MetaWorldExpert
+from prigo_harness.kinds.metaworld.tasks import variation
 from prigo_harness.rollout import rollout
 from prigo_harness.vocabulary import METAWORLD_SUITES
 
@@ -148,7 +148,7 @@ def test_layout_presets():
 
 
 def test_oracle_look_ahead_is_what_the_env_would_do():
-    from prigo_harness.policies.metaworld_oracle import MetaWorldOraclePredictor
+    from prigo_harness.kinds.metaworld.oracle import MetaWorldOraclePredictor
 
     env, scratch = envs.make("metaworld_mt10", task="pick-place-v3"), envs.make("metaworld_mt10", task="pick-place-v3")
     oracle = MetaWorldOraclePredictor(env, scratch, horizon=16, taxonomy="no_push_pull", smoothing=0.0)

@@ -35,7 +35,7 @@ def measure(suite: str, tasks: Sequence[str], steps: int, rounds: int) -> List[T
     from metaworld.env_dict import ALL_V3_ENVIRONMENTS
 
     from .. import envs
-    from ..envs.metaworld_tasks import metaworld_task, variation
+    from ..kinds.metaworld.tasks import metaworld_task, variation
 
     # Small random actions from a fixed seed; Meta-World's episodes are 500 steps at most.
     actions = np.random.default_rng(0).uniform(-0.3, 0.3, size=(min(steps, 500), 4))

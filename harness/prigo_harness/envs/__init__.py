@@ -11,7 +11,7 @@ this package also registers one versioned Gymnasium id per suite, with lazy entr
 - ``prigo/chains-v0``: keyword ``chain`` (index into ``suites/chains.json``), ``variant``,
   ``render``, ``step_budget`` (per subtask), ``stepping``;
 - ``prigo/metaworld_mt10-v0``, ``prigo/metaworld_mt50-v0``: Meta-World's own envs
-  (:mod:`~prigo_harness.envs.metaworld`), keyword ``task`` (index or Meta-World name,
+  (:mod:`~prigo_harness.kinds.metaworld.env`), keyword ``task`` (index or Meta-World name,
   e.g. ``"pick-place-v3"``), ``step_budget``.
 
 Example:

@@ -97,7 +97,7 @@ class SuiteSpec:
     num_init_states: int
     tasks: tuple[TaskSpec, ...]
     shifted: ShiftSpec
-    benchmark: str | None = None  # Meta-World suites: MT10 / MT50 (envs/metaworld_tasks.py)
+    benchmark: str | None = None  # Meta-World suites: MT10 / MT50 (kinds/metaworld/tasks.py)
     calibration_init_states: int = 0
     """Init states after the evaluation ones (indices num_init_states ..
     num_init_states + this - 1), drawn by the same seeded rule, that no evaluation uses:
@@ -217,7 +217,7 @@ N_VARIATIONS = 50
 def parse_benchmark_suite(raw: dict[str, Any]) -> SuiteSpec:
     """A :class:`SuiteSpec` from a Meta-World suite file (tasks without scenes or plans:
     Meta-World owns the scene, the success signal and the scripted policy; its task
-    variations are :mod:`.metaworld_tasks`'s)."""
+    variations are :mod:`prigo_harness.kinds.metaworld.tasks`'s)."""
     try:
         bench = raw["benchmark"]
         if bench not in BENCHMARKS:

@@ -5,7 +5,7 @@ Usage:
     python -m prigo_harness metaworld-experts [--suite metaworld_mt10] [--states 10]
         [--noise 0 0.05] [--out results/metaworld.md]
 
-Each task's expert (:class:`~prigo_harness.envs.metaworld_expert.MetaWorldExpert`) runs
+Each task's expert (:class:`~prigo_harness.kinds.metaworld.expert.MetaWorldExpert`) runs
 from init states 0..states-1 (the benchmark's fixed variations) within the suite's step
 budget, once per ``--noise`` level (0: Meta-World's policy as shipped; 0.05: as the
 demos are recorded, noise seeded per episode); success is Meta-World's ``info["success"]``.
@@ -35,7 +35,7 @@ def episode_seed(task_index: int, init_state: int) -> int:
 def run_task(job: tuple[str, str, int, float]) -> tuple[str, float, int, int]:
     """One task's expert from init states 0..states-1; returns (task, noise, successes, states)."""
     from .. import envs
-    from ..envs.metaworld_expert import MetaWorldExpert
+    from ..kinds.metaworld.expert import MetaWorldExpert
     from ..rollout import rollout
 
     suite, task, states, noise = job

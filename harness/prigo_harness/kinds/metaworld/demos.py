@@ -37,10 +37,10 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError
-from ..rollout import rollout
-from ..vocabulary import CLASS_NAMES
-from .demos import THRESHOLD_FLAGS, Recording, task_demos, write_total
+from ...errors import ConfigError
+from ...rollout import rollout
+from ...vocabulary import CLASS_NAMES
+from ...training.demos import THRESHOLD_FLAGS, Recording, task_demos, write_total
 
 #: The core's action layout preset of Meta-World's actions.
 LAYOUT = "metaworld"
@@ -59,7 +59,7 @@ class MetaWorldRecording(Recording):
 
 def record_episode(env: Any, init_state: int, noise: float, seed: int) -> dict[str, Any]:
     """Meta-World's scripted policy once on ``env``; the episode's arrays and its success."""
-    from ..envs.metaworld_expert import MetaWorldExpert
+    from .expert import MetaWorldExpert
 
     rec = MetaWorldRecording()
     expert = MetaWorldExpert(env, noise=noise, seed=seed)
@@ -78,8 +78,8 @@ def metaworld_main(args: argparse.Namespace) -> int:
     import h5py
     from tqdm import tqdm
 
-    from .. import envs
-    from ..envs.spec import load_suite
+    from ... import envs
+    from ...envs.spec import load_suite
 
     if args.variant != "nominal" or args.render:
         raise ConfigError("Meta-World demos are nominal and state-only (no --variant, no --render)")

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from .oracle import OraclePredictor
+from ...policies.oracle import OraclePredictor
 
 
 class MetaWorldOraclePredictor(OraclePredictor):
@@ -45,7 +45,7 @@ class MetaWorldOraclePredictor(OraclePredictor):
 
     def intended_actions(self) -> np.ndarray:
         """H x 4: what the scripted policy does from the current state, in the scratch env."""
-        from ..envs.metaworld_expert import MetaWorldExpert
+        from .expert import MetaWorldExpert
 
         self.scratch.copy_state_from(self.env)
         raw = self.scratch.raw

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError
+from ...errors import ConfigError
 
 #: Arm dims of Meta-World's action (the mocap's xyz delta); index 3 is the gripper effort.
 ARM_DIMS = 3

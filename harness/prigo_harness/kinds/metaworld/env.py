@@ -14,7 +14,7 @@ Action: 4-D, ``(dx, dy, dz, effort)`` in [-1, 1]: the mocap moves by 1/100 m per
 before anything reaches MuJoCo.
 
 Episodes: ``reset(options={"init_state": i})`` freezes variation ``i`` of the task (see
-:mod:`~prigo_harness.envs.metaworld_tasks`; Meta-World ignores the reset seed, which
+:mod:`~prigo_harness.kinds.metaworld.tasks`; Meta-World ignores the reset seed, which
 only draws ``i`` when no init state is given). Success is Meta-World's own
 ``info["success"]``; it terminates the episode (reward 1, as in the other suites;
 Meta-World's shaped reward is ``info["metaworld_reward"]``). Episodes truncate at the
@@ -43,11 +43,11 @@ import mujoco
 import numpy as np
 from gymnasium.utils import RecordConstructorArgs
 
-from ..errors import ConfigError, NonFiniteError, ShapeError, SimulationError
-from ..vocabulary import DEFAULT_STEPPING
-from .init_states import check_variant
-from .metaworld_tasks import metaworld_task, variation
-from .spec import SuiteSpec, TaskSpec, load_suite
+from ...errors import ConfigError, NonFiniteError, ShapeError, SimulationError
+from ...vocabulary import DEFAULT_STEPPING
+from ...envs.init_states import check_variant
+from .tasks import metaworld_task, variation
+from ...envs.spec import SuiteSpec, TaskSpec, load_suite
 
 ACTION_DIM = 4
 #: Meta-World's env classes step their own MuJoCo (mocap welds, no controller to port).

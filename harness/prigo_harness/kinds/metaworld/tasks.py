@@ -10,7 +10,7 @@ Building a benchmark takes 9 s (MT10) to 42 s (MT50) here, since it resets every
 50 times, so the variations are stored exactly (float64 as hex) in
 ``suites/<suite>.json`` and regenerated with::
 
-    python -m prigo_harness.envs.metaworld_tasks --write metaworld_mt10
+    python -m prigo_harness.kinds.metaworld.tasks --write metaworld_mt10
 
 Meta-World ignores ``reset(seed=...)``: what an episode starts from is fixed by the
 benchmark seed and the variation alone.
@@ -34,8 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError
-from .spec import load_suite, suites_dir
+from ...errors import ConfigError
+from ...envs.spec import load_suite, suites_dir
 
 def benchmark_variations(benchmark: str, seed: int) -> dict[str, list[np.ndarray]]:
     """The 50 variations (``rand_vec``) per task that Meta-World's benchmark draws (slow)."""
@@ -72,7 +72,7 @@ def _metaworld_version() -> str:
 def _stored(suite: str) -> dict[str, Any]:
     path = suites_dir() / f"{suite}.json"
     if not path.is_file():
-        raise ConfigError(f"{path} is missing; write it with `python -m prigo_harness.envs.metaworld_tasks --write {suite}`")
+        raise ConfigError(f"{path} is missing; write it with `python -m prigo_harness.kinds.metaworld.tasks --write {suite}`")
     return json.loads(path.read_text())
 
 
@@ -95,7 +95,7 @@ def metaworld_task(task: str, rand_vec: np.ndarray) -> Any:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m prigo_harness.envs.metaworld_tasks", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m prigo_harness.kinds.metaworld.tasks", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--write", nargs="+", required=True, metavar="SUITE", help="suites whose variations to (re)write")
     for suite in ap.parse_args(argv).write:
