@@ -4,11 +4,12 @@
 //! or architecture) is an [`Error::Checkpoint`].
 
 use crate::error::{Error, Result};
-use crate::nn::params::{load_weights, save_weights, WeightDtype, Weights};
+use crate::nn::params::{check_names, frozen_builder, load_weights, nn_err, save_weights, SeededParams, WeightDtype, Weights};
 use crate::nn::text::Vocab;
 use crate::shape::Normalizer;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
+use candle_nn::VarBuilder;
 use std::path::{Path, PathBuf};
 
 pub const FORMAT_VERSION: u32 = 1;
@@ -53,6 +54,51 @@ pub struct Meta<C> {
     /// Free-form provenance (suite, tasks, demo files).
     #[serde(default)]
     pub info: serde_json::Value,
+}
+
+/// A network whose checkpoint is a [`Meta`] of its config plus named weights: the
+/// reference policies and PANet, loaded, checked and saved the same way.
+pub trait Architecture: Sized {
+    type Config: Serialize + DeserializeOwned;
+    /// The checkpoint's format tag ([`Meta::format`]).
+    const FORMAT: &'static str;
+    /// What error messages call it.
+    const NAME: &'static str;
+    fn validate(config: &Self::Config) -> Result<()>;
+    fn build(config: &Self::Config, vocab: &Vocab, vb: VarBuilder) -> candle_core::Result<Self>;
+}
+
+/// A loaded (or freshly trained) network with frozen weights and its metadata.
+pub struct Checkpointed<A: Architecture> {
+    pub meta: Meta<A::Config>,
+    pub weights: Weights,
+    pub(crate) net: A,
+}
+
+impl<A: Architecture> Checkpointed<A> {
+    /// The network of `weights`, after checking that they are exactly the parameters the
+    /// config's architecture has (names and shapes, from a fresh seeded build).
+    pub fn new(meta: Meta<A::Config>, weights: Weights) -> Result<Self> {
+        A::validate(&meta.config)?;
+        let fresh = SeededParams::new(0);
+        A::build(&meta.config, &meta.vocab, fresh.builder()).map_err(nn_err(&format!("{} architecture", A::NAME)))?;
+        check_names(&weights, &fresh, A::NAME)?;
+        let net = A::build(&meta.config, &meta.vocab, frozen_builder(&weights)).map_err(nn_err(&format!("{} weights", A::NAME)))?;
+        Ok(Checkpointed { meta, weights, net })
+    }
+
+    pub fn load(path: &Path) -> Result<Self> {
+        let (meta, weights) = load(path, A::FORMAT)?;
+        Self::new(meta, weights)
+    }
+
+    pub fn save(&self, path: &Path) -> Result<()> {
+        save(path, &self.meta, &self.weights)
+    }
+
+    pub fn config(&self) -> &A::Config {
+        &self.meta.config
+    }
 }
 
 /// `<stem>.json` and `<stem>.safetensors` for a path given with either extension or none.

@@ -7,15 +7,14 @@
 use crate::error::{Error, Result};
 use crate::labels::layout::ActionLayout;
 use crate::labels::primitive::{Taxonomy, Thresholds};
-use crate::nn::checkpoint::{self, Meta};
+use crate::nn::checkpoint::{Architecture, Checkpointed};
 use crate::nn::data::normalize_into;
 use crate::nn::layers::{Attention, FeedForward, LayerNorm, Linear};
-use crate::nn::params::{check_names, frozen_builder, nn_err, SeededParams, Weights};
+use crate::nn::params::nn_err;
 use crate::nn::text::{TokenEmbedding, Vocab};
 use candle_core::{Device, Tensor, D};
 use candle_nn::{Module, VarBuilder};
 use serde::{Deserialize, Serialize};
-use std::path::Path;
 
 pub const FORMAT: &str = "prigo-panet";
 
@@ -203,35 +202,23 @@ impl PanetNet {
 }
 
 /// A loaded (or trained) PANet.
-pub struct Panet {
-    pub meta: Meta<PanetConfig>,
-    pub weights: Weights,
-    net: PanetNet,
+pub type Panet = Checkpointed<PanetNet>;
+
+impl Architecture for PanetNet {
+    type Config = PanetConfig;
+    const FORMAT: &'static str = FORMAT;
+    const NAME: &'static str = "PANet";
+
+    fn validate(config: &PanetConfig) -> Result<()> {
+        config.validate()
+    }
+
+    fn build(config: &PanetConfig, vocab: &Vocab, vb: VarBuilder) -> candle_core::Result<Self> {
+        PanetNet::new(config, vocab, vb)
+    }
 }
 
-impl Panet {
-    pub fn new(meta: Meta<PanetConfig>, weights: Weights) -> Result<Self> {
-        meta.config.validate()?;
-        let fresh = SeededParams::new(0);
-        PanetNet::new(&meta.config, &meta.vocab, fresh.builder()).map_err(nn_err("PANet architecture"))?;
-        check_names(&weights, &fresh, "PANet")?;
-        let net = PanetNet::new(&meta.config, &meta.vocab, frozen_builder(&weights)).map_err(nn_err("PANet weights"))?;
-        Ok(Panet { meta, weights, net })
-    }
-
-    pub fn load(path: &Path) -> Result<Self> {
-        let (meta, weights) = checkpoint::load(path, FORMAT)?;
-        Panet::new(meta, weights)
-    }
-
-    pub fn save(&self, path: &Path) -> Result<()> {
-        checkpoint::save(path, &self.meta, &self.weights)
-    }
-
-    pub fn config(&self) -> &PanetConfig {
-        &self.meta.config
-    }
-
+impl Checkpointed<PanetNet> {
     /// Primitive distributions B x H x C (row-major) for B observation histories
     /// (B x n_obs_steps x obs_dim, physical) and instructions.
     pub fn predict<S: AsRef<str>>(&self, obs: &[f64], instructions: &[S]) -> Result<Vec<f64>> {

@@ -5,10 +5,10 @@
 //! t = 0) and samples with the core's flow Euler.
 
 use crate::error::{Error, Result};
-use crate::nn::checkpoint::{self, Meta};
+use crate::nn::checkpoint::{Architecture, Checkpointed};
 use crate::nn::data::normalize_into;
 use crate::nn::denoiser::{ChunkNet, NativeDenoiser};
-use crate::nn::params::{check_names, frozen_builder, nn_err, SeededParams, Weights};
+use crate::nn::params::nn_err;
 use crate::nn::text::{TokenEmbedding, Vocab};
 use crate::nn::unet1d::{ConditionalUnet1d, UnetConfig};
 use crate::sampling::ddim::Ddim;
@@ -21,7 +21,6 @@ use crate::shape::{ChunkShape, Normalizer};
 use candle_core::{Device, Tensor};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
 
 pub const FORMAT: &str = "prigo-policy";
 
@@ -152,35 +151,23 @@ impl SamplerKind {
 }
 
 /// A loaded (or freshly trained) policy: metadata and the network with frozen weights.
-pub struct Policy {
-    pub meta: Meta<PolicyConfig>,
-    pub weights: Weights,
-    net: PolicyNet,
+pub type Policy = Checkpointed<PolicyNet>;
+
+impl Architecture for PolicyNet {
+    type Config = PolicyConfig;
+    const FORMAT: &'static str = FORMAT;
+    const NAME: &'static str = "policy";
+
+    fn validate(config: &PolicyConfig) -> Result<()> {
+        config.validate()
+    }
+
+    fn build(config: &PolicyConfig, vocab: &Vocab, vb: VarBuilder) -> candle_core::Result<Self> {
+        PolicyNet::new(config, vocab, vb)
+    }
 }
 
-impl Policy {
-    pub fn new(meta: Meta<PolicyConfig>, weights: Weights) -> Result<Self> {
-        meta.config.validate()?;
-        let fresh = SeededParams::new(0);
-        PolicyNet::new(&meta.config, &meta.vocab, fresh.builder()).map_err(nn_err("policy architecture"))?;
-        check_names(&weights, &fresh, "policy")?;
-        let net = PolicyNet::new(&meta.config, &meta.vocab, frozen_builder(&weights)).map_err(nn_err("policy weights"))?;
-        Ok(Policy { meta, weights, net })
-    }
-
-    pub fn load(path: &Path) -> Result<Self> {
-        let (meta, weights) = checkpoint::load(path, FORMAT)?;
-        Policy::new(meta, weights)
-    }
-
-    pub fn save(&self, path: &Path) -> Result<()> {
-        checkpoint::save(path, &self.meta, &self.weights)
-    }
-
-    pub fn config(&self) -> &PolicyConfig {
-        &self.meta.config
-    }
-
+impl Checkpointed<PolicyNet> {
     /// The chunk shape of a batch.
     pub fn shape(&self, batch: usize) -> ChunkShape {
         ChunkShape {
