@@ -61,7 +61,9 @@ def _pack(obj: Any) -> Any:
             a = a.astype(np.float64) if a.dtype.kind == "f" else a
         if a.dtype.str not in WIRE_DTYPES:
             raise ProtocolError(f"arrays of dtype {a.dtype} cannot be sent; use one of {', '.join(WIRE_DTYPES)}")
-        return {_ND: True, "dtype": a.dtype.str, "shape": list(a.shape), "data": a.tobytes()}
+        # The array's own buffer: msgpack copies it once into the frame (the one encode);
+        # the receiver's frombuffer reads the frame's bytes in place (the one decode).
+        return {_ND: True, "dtype": a.dtype.str, "shape": list(a.shape), "data": memoryview(a).cast("B") if a.size else b""}
     if isinstance(obj, np.generic):
         return obj.item()
     raise ProtocolError(f"cannot send a {type(obj).__name__}")
