@@ -43,7 +43,7 @@ if [ "${PRIGO_POLICY_ENV:-1}" != 0 ]; then
         fi
     fi
 fi
-# Debian's Chromium for the HTML report's browser test (tests/test_report.py). CI runs as
+# Debian's Chromium for the HTML report's browser test (tests/report/test_report.py). CI runs as
 # root with apt; elsewhere the test is skipped, and says why.
 if ! command -v chromium >/dev/null 2>&1; then
     if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then

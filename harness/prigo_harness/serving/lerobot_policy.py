@@ -27,7 +27,7 @@ What is LeRobot's and what is the core's:
 
 Unguided, from the same initial and per-step noise, a chunk equals LeRobot's own
 ``generate_actions(batch, noise=...)`` within 1e-5, state-only and vision policies alike
-(``tests/test_lerobot_policy.py``).
+(``tests/serving/test_lerobot_policy.py``).
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ Example (a local instance with 2 actors; ``ray`` must be installed):
     2
 
 (Skipped under pytest's doctest run: starting Ray takes ~5 s and the Ray tests in
-``tests/test_ray.py`` run this against a real loopback cluster.)
+``tests/run/test_ray.py`` run this against a real loopback cluster.)
 """
 
 from __future__ import annotations

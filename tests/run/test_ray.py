@@ -24,7 +24,7 @@ from prigo_harness.run.executors.ray import explain_connect_error, parse_address
 from prigo_harness.run.records import RECORDS, read_records  # noqa: E402
 from prigo_harness.run.runner import main  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def free_port() -> int:

@@ -17,8 +17,8 @@ from prigo_harness import _core, core
 from prigo_harness.errors import CheckpointError
 from prigo_harness.policies.lerobot_native import LeRobotNativePolicy
 
-FIXTURES = Path(__file__).parent / "fixtures" / "lerobot_native"
-ISSUE16 = Path(__file__).parents[1] / "checkpoints" / "lerobot" / "libero_goal_dp"
+FIXTURES = Path(__file__).parents[1] / "fixtures" / "lerobot_native"
+ISSUE16 = Path(__file__).parents[2] / "checkpoints" / "lerobot" / "libero_goal_dp"
 CASES = sorted(p.name for p in FIXTURES.iterdir() if (p / "case.npz").is_file())
 TOL = 1e-4
 

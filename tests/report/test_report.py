@@ -24,7 +24,7 @@ from prigo_harness.run.runner import main
 
 from chromium_cdp import Chromium, find_chromium
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "target" / "test-artifacts"
 ARGS = ["--suites", "libero_goal", "--tasks", "1", "--episodes", "1", "--policies", "fp", "--arms", "nopg,pg,oracle",
         "--step-budget", "40", "--workers", "1", "--executor", "serial", "--no-progress"]

@@ -9,7 +9,7 @@ import pytest
 
 from prigo_harness import _core, errors
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 KEY = {"suite": "libero_goal", "task": 3, "init_state": 0, "seed": 0, "policy": "dp", "arm": "pg", "taxonomy": "full", "chain": None}
 GOOD = {

@@ -4,7 +4,7 @@ package's __init__ re-exporting its submodules aside)."""
 import ast
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1] / "harness" / "prigo_harness"
+ROOT = Path(__file__).resolve().parents[2] / "harness" / "prigo_harness"
 
 
 def import_graph() -> dict:
