@@ -87,13 +87,20 @@ def write(work: Path, out: Path) -> str:
         f"`{str(ident.get('weights_sha256', '?'))[:16]}`.",
         f"- Training: {curve[-1][0]:,} steps at batch 32 on one CPU thread; loss {curve[0][1]:.3f} at step {curve[0][0]} -> "
         f"{curve[-1][1]:.3f} (`vision/loss.csv`, `vision/loss.png`).", "",
-        "| arm | success | 95% Wilson interval | episodes |", "|---|---|---|---|",
+        "| arm | success | 95% Wilson interval | episodes | vs nopg: won / lost, exact McNemar p |", "|---|---|---|---|---|",
     ]
+    base = {r["init_state"]: bool(r.get("success")) for r in records if r["arm"] == "nopg" and "error" not in r}
     for arm, k, n in arm_rates(records):
         lo, hi = _core.wilson_interval(k, n)
-        lines.append(f"| {arm} | {100 * k / n:.0f}% | [{100 * lo:.0f}, {100 * hi:.0f}] | {n} |")
-    lines += ["", "Low success here is the CPU's budget (a few thousand steps on one thread, 20 demos), not the "
-              "path: the loss curve says how far training got. The guidance target is the harness's state-based "
+        pairs = [(base[r["init_state"]], bool(r.get("success"))) for r in records
+                 if r["arm"] == arm and "error" not in r and r["init_state"] in base]
+        won, lost = sum(g and not b for b, g in pairs), sum(b and not g for b, g in pairs)
+        paired = "-" if arm == "nopg" else f"{won} / {lost}, {_core.mcnemar_exact(lost, won):.3f}"
+        lines.append(f"| {arm} | {100 * k / n:.0f}% | [{100 * lo:.0f}, {100 * hi:.0f}] | {n} | {paired} |")
+    lines += ["", f"An early checkpoint, not a converged one: {curve[-1][0]:,} steps on one CPU thread (about 2.6 s a step "
+              "here, most of it PyAV decoding the batch's video frames), with the loss still falling. Ten pairs per arm "
+              "can show no difference of guidance; this row shows that a policy that sees runs through the same "
+              "wrapper, pairing and tables as the state policies. The guidance target is the harness's state-based "
               "PANet, whatever the policy sees. The full tables are in `vision/tables/`."]
     text = "\n".join(lines) + "\n"
     out.with_suffix(".md").write_text(text)
