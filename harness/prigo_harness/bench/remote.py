@@ -139,16 +139,89 @@ def report(t: Dict[str, List[float]], lerobot: str, rounds: int, iters: int, thr
     return "\n".join(lines) + "\n"
 
 
+def measure_vision(checkpoint: str, rounds: int, iters: int, threads: int) -> Dict[str, List[float]]:
+    """A vision DP per chunk (B = 1, unguided) in-process and through the server, its
+    images as the cameras render them; and the chunk request's size and the protocol's
+    encode + decode of it (the copies an image makes on the way)."""
+    import torch
+
+    from ..serving import protocol
+    from ..serving.lerobot_policy import LeRobotDiffusion
+    from ..serving.observation import IMAGES, features
+
+    torch.set_num_threads(threads)
+    local = SamplingPolicyAdapter(LeRobotDiffusion.load(checkpoint))
+    spec = local.policy.observation_spec
+    rng = np.random.default_rng(0)
+    env_obs = {"robot0_eef_pos": rng.normal(size=3), "robot0_eef_quat": np.array([0.0, 0.0, 0.0, 1.0]),
+               "robot0_gripper_qpos": rng.normal(size=2) * 0.01, "object_state": rng.normal(size=24)}
+    for k, cam in IMAGES.items():
+        if k in spec:
+            n = spec[k][1]
+            env_obs[{"agentview": "agentview_image", "wrist": "robot0_eye_in_hand_image"}[cam]] = rng.integers(0, 256, (n, n, 3), dtype=np.uint8)
+    obs = features(env_obs, spec)
+    noise = rng.standard_normal((local.horizon, local.action_dim)).astype(np.float32)
+    request = {"type": "chunk", "observed": [obs] * max(1, local.policy.n_obs_steps - 1), "obs": obs, "instruction": "",
+               "noise": noise, "seed": 0, "guidance": None, "target": None, "prev_width": 1.0}
+    wire = protocol.encode(request)
+    proc, url = _server(checkpoint, threads)
+    try:
+        remote = RemotePolicy(url)
+        local.reset(obs)
+        remote.reset(env_obs)
+        calls = {"in-process": lambda: local.sample_chunk(obs, "", noise, 0),
+                 "server": lambda: remote.sample_chunk(env_obs, "", noise, 0),
+                 "encode + decode": lambda: protocol.decode(protocol.encode(request), 1 << 26)}
+        for fn in calls.values():
+            fn()
+        out: Dict[str, List[float]] = {k: [] for k in calls}
+        for _ in range(rounds):
+            for k, fn in calls.items():
+                out[k].append(_mean_ms(fn, iters))
+        out["_bytes"] = [float(len(wire))]
+        out["_images"] = [float(sum(1 for k in spec if k in IMAGES)), float(next(spec[k][1] for k in spec if k in IMAGES))]
+        return out
+    finally:
+        proc.kill()
+        proc.wait(10)
+
+
+def vision_report(t: Dict[str, List[float]], checkpoint: str, rounds: int, iters: int, threads: int) -> str:
+    b = {k: min(v) for k, v in t.items() if not k.startswith("_")}
+    cams, size = int(t["_images"][0]), int(t["_images"][1])
+    return "\n".join([
+        "# Served vision DiffusionPolicy: images over the socket", "",
+        f"`python -m prigo_harness bench-remote --vision {checkpoint} --rounds {rounds} --iters {iters}` (policy "
+        f"environment; {platform.processor() or platform.machine()}, {os.cpu_count()} cores shared, torch on {threads} "
+        f"thread). B = 1, unguided, {cams} camera(s) at {size} px; best of {rounds} rounds of {iters}, interleaved.", "",
+        "| | ms per chunk |", "|---|---|",
+        f"| in-process (SamplingPolicyAdapter over LeRobotDiffusion) | {b['in-process']:.2f} |",
+        f"| through the server (loopback WebSocket) | {b['server']:.2f} |",
+        f"| the chunk request's msgpack encode + decode alone | {b['encode + decode']:.3f} |", "",
+        f"server / in-process: {b['server'] / b['in-process']:.3f}. A chunk request with its observation history is "
+        f"{int(t['_bytes'][0]):,} bytes. An image is encoded from its own buffer (msgpack's one copy into the frame) "
+        "and decoded in place over the frame's bytes (`serving/protocol.py`); the server turns it into the policy's "
+        "input with LeRobot's own preprocessing.", "",
+    ])
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m prigo_harness bench-remote", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--lerobot", required=True, help="a LeRobot DiffusionPolicy from_pretrained folder")
+    ap.add_argument("--lerobot", help="a LeRobot DiffusionPolicy from_pretrained folder (state policy)")
+    ap.add_argument("--vision", help="a vision DiffusionPolicy folder: measure images over the socket instead")
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--iters", type=int, default=40)
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--out", default="results/bench/remote.md")
+    ap.add_argument("--out", help="default results/bench/remote.md (remote_images.md with --vision)")
     a = ap.parse_args(argv)
-    t = measure(a.lerobot, a.rounds, a.iters, a.threads)
-    text = report(t, a.lerobot, a.rounds, a.iters, a.threads)
+    if bool(a.lerobot) == bool(a.vision):
+        ap.error("give --lerobot DIR or --vision DIR")
+    if a.vision:
+        a.out = a.out or "results/bench/remote_images.md"
+        text = vision_report(measure_vision(a.vision, a.rounds, a.iters, a.threads), a.vision, a.rounds, a.iters, a.threads)
+    else:
+        a.out = a.out or "results/bench/remote.md"
+        text = report(measure(a.lerobot, a.rounds, a.iters, a.threads), a.lerobot, a.rounds, a.iters, a.threads)
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(text)
     print(text)
