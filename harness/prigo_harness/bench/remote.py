@@ -32,6 +32,7 @@ from ..policies.factory import make_policy
 from ..policies.protocols import SamplingPolicyAdapter
 from ..serving.client import RemotePolicy
 from ..serving.observation import ENV_STATE, STATE
+from ..vocabulary import camera_key
 
 SUITE = "libero_goal"
 
@@ -158,7 +159,7 @@ def measure_vision(checkpoint: str, rounds: int, iters: int, threads: int) -> Di
     for k, cam in IMAGES.items():
         if k in spec:
             n = spec[k][1]
-            env_obs[{"agentview": "agentview_image", "wrist": "robot0_eye_in_hand_image"}[cam]] = rng.integers(0, 256, (n, n, 3), dtype=np.uint8)
+            env_obs[camera_key(cam)] = rng.integers(0, 256, (n, n, 3), dtype=np.uint8)
     obs = features(env_obs, spec)
     noise = rng.standard_normal((local.horizon, local.action_dim)).astype(np.float32)
     request = {"type": "chunk", "observed": [obs] * max(1, local.policy.n_obs_steps - 1), "obs": obs, "instruction": "",

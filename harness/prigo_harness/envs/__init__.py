@@ -90,12 +90,7 @@ def make(
     """
     kind = kind_of(suite)
     kwargs = {"variant": variant, "stepping": stepping, "step_budget": step_budget, "render": render}
-    cameras = tuple(cameras)
-    if cameras:
-        check_cameras(cameras, image_size)
-        if not set(cameras) <= set(kind.cameras):
-            raise ConfigError(f"{suite} renders no camera {sorted(set(cameras) - set(kind.cameras))} "
-                              f"(its cameras: {', '.join(kind.cameras) or 'none'})")
+    cameras = check_cameras(tuple(cameras), image_size, suite) if cameras else ()
     if kind.chained:
         if task is not None:
             raise ConfigError("a chain env takes chain=, not task=")

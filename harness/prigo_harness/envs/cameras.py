@@ -27,13 +27,14 @@ Example:
 
 from __future__ import annotations
 
-from typing import Any, Dict, Sequence, Tuple
+from typing import Any, Dict, Optional, Sequence, Tuple
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from ..errors import ConfigError, SimulationError
+from ..suite_kinds import kind_of
 from ..vocabulary import CAMERAS, camera_key as observation_key
 
 #: Image sizes a run may ask for (square, pixels).
@@ -43,9 +44,9 @@ DEFAULT_IMAGE_SIZE = 128
 CONVENTION = "HWC uint8 RGB, rows in OpenGL order (bottom first), as robosuite's camera observations and LeRobot's LiberoEnv"
 
 
-def check_cameras(cameras: Sequence[str], image_size: int) -> Tuple[str, ...]:
-    """The cameras as a tuple, each once; a ConfigError for an unknown name or a size
-    outside :data:`IMAGE_SIZES`."""
+def check_cameras(cameras: Sequence[str], image_size: int, suite: Optional[str] = None) -> Tuple[str, ...]:
+    """The cameras as a tuple, each once; a ConfigError for an unknown name, a size
+    outside :data:`IMAGE_SIZES`, or (with ``suite``) a camera that suite's kind lacks."""
     bad = [c for c in cameras if c not in CAMERAS]
     if bad:
         raise ConfigError(f"unknown camera(s) {bad}; valid: {', '.join(CAMERAS)}")
@@ -54,7 +55,24 @@ def check_cameras(cameras: Sequence[str], image_size: int) -> Tuple[str, ...]:
     lo, hi = IMAGE_SIZES
     if not isinstance(image_size, int) or isinstance(image_size, bool) or not lo <= image_size <= hi:
         raise ConfigError(f"image_size must be an integer in {lo}..{hi} pixels, got {image_size!r}")
+    if suite is not None:
+        own = kind_of(suite).cameras
+        if not set(cameras) <= set(own):
+            raise ConfigError(f"{suite} renders no camera {sorted(set(cameras) - set(own))} (its cameras: {', '.join(own) or 'none'})")
     return tuple(cameras)
+
+
+def offscreen_context(sim: Any) -> Any:
+    """robosuite's offscreen render context on ``sim``, made as robosuite makes it for its
+    camera observations (once per simulator); a SimulationError when no GL can be had."""
+    if sim._render_context_offscreen is None:
+        from robosuite.utils.binding_utils import MjRenderContextOffscreen
+
+        try:
+            sim.add_render_context(MjRenderContextOffscreen(sim, device_id=-1))
+        except Exception as e:  # no EGL or OSMesa: a clear error, not a crash later
+            raise SimulationError(f"cannot create an offscreen renderer (MUJOCO_GL=egl or osmesa): {type(e).__name__}: {e}") from e
+    return sim._render_context_offscreen
 
 
 class CameraObservations(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
@@ -80,22 +98,12 @@ class CameraObservations(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
         missing = [c for c in self.cameras if CAMERAS[c] not in names]
         if missing:
             raise ConfigError(f"the scene has no camera {[CAMERAS[c] for c in missing]}")
-        self._attach()
+        offscreen_context(self.sim)
         shape = (self.image_size, self.image_size, 3)
         self.observation_space = spaces.Dict({
             **env.observation_space.spaces,
             **{observation_key(c): spaces.Box(0, 255, shape=shape, dtype=np.uint8) for c in self.cameras},
         })
-
-    def _attach(self) -> None:
-        """robosuite's offscreen context, as robosuite makes it for camera observations."""
-        if self.sim._render_context_offscreen is None:
-            from robosuite.utils.binding_utils import MjRenderContextOffscreen
-
-            try:
-                self.sim.add_render_context(MjRenderContextOffscreen(self.sim, device_id=-1))
-            except Exception as e:  # no EGL or OSMesa: a clear error, not a crash later
-                raise SimulationError(f"cannot create an offscreen renderer (MUJOCO_GL=egl or osmesa): {type(e).__name__}: {e}") from e
 
     def images(self) -> Dict[str, np.ndarray]:
         """Each camera's image of the simulator's current state, by observation key."""

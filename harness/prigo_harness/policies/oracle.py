@@ -37,6 +37,22 @@ from ..errors import ConfigError
 from ..vocabulary import DEFAULT_THRESHOLDS, Thresholds
 
 
+def check_smoothing(smoothing: float, who: str) -> float:
+    """``smoothing`` (the eps of a one-hot target) if it lies in [0, 1), else a ConfigError."""
+    if not 0.0 <= smoothing < 1.0:
+        raise ConfigError(f"{who} smoothing must be in [0, 1), got {smoothing}")
+    return float(smoothing)
+
+
+def smoothed_one_hot(labels: np.ndarray, n_classes: int, smoothing: float) -> np.ndarray:
+    """len(labels) x C: each position's class at 1 - eps + eps / C, eps / C elsewhere (the
+    oracle's and the placebo's target)."""
+    labels = np.asarray(labels, dtype=np.int64)
+    target = np.full((len(labels), n_classes), smoothing / n_classes)
+    target[np.arange(len(labels)), labels] += 1.0 - smoothing
+    return target
+
+
 def copy_sim_state(src: Any, dst: Any) -> None:
     """``dst``'s physics, solver warm start, gripper command memory and task progress set
     to ``src``'s (both unwrapped :class:`~prigo_harness.envs.gym_env.SuiteEnv` of one task)."""
@@ -79,8 +95,7 @@ class OraclePredictor:
         self, env: Any, scratch: Any, horizon: int, taxonomy: str, thresholds: Thresholds = DEFAULT_THRESHOLDS,
         smoothing: float = 0.05, flip: float = 0.0, seed: Optional[int] = None,
     ) -> None:
-        if not 0.0 <= smoothing < 1.0:
-            raise ConfigError(f"oracle smoothing must be in [0, 1), got {smoothing}")
+        check_smoothing(smoothing, "oracle")
         if not 0.0 <= flip <= 1.0:
             raise ConfigError(f"oracle flip must be in [0, 1], got {flip}")
         self.env, self.scratch = env.unwrapped, scratch.unwrapped
@@ -128,6 +143,4 @@ class OraclePredictor:
             other = (labels + self._rng.integers(1, self.n_classes, len(labels))) % self.n_classes
             labels = np.where(flips, other, labels)
         self.last_labels = labels
-        target = np.full((len(labels), self.n_classes), self.smoothing / self.n_classes)
-        target[np.arange(len(labels)), labels] += 1.0 - self.smoothing
-        return target
+        return smoothed_one_hot(labels, self.n_classes, self.smoothing)

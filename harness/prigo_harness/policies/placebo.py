@@ -36,7 +36,7 @@ from typing import Any, Optional
 import numpy as np
 
 from .. import core
-from ..errors import ConfigError
+from .oracle import check_smoothing, smoothed_one_hot
 
 #: Mixed with the episode's env seed, so the placebo's draws are a stream of their own
 #: (not the policy's noise, which the same seed also starts).
@@ -57,8 +57,7 @@ class PlaceboTarget:
 
     def __init__(self, panet: Any, horizon: int, layout: str = "libero", smoothing: float = 0.05,
                  seed: Optional[int] = None) -> None:
-        if not 0.0 <= smoothing < 1.0:
-            raise ConfigError(f"placebo smoothing must be in [0, 1), got {smoothing}")
+        check_smoothing(smoothing, "placebo")
         self.panet, self.taxonomy = panet, panet.taxonomy
         self.horizon, self.smoothing, self.seed = int(horizon), float(smoothing), seed
         self.n_classes = len(core.class_names(self.taxonomy))
@@ -81,6 +80,4 @@ class PlaceboTarget:
         """H x C: the drawn class's smoothed one-hot at every chunk position."""
         self.last_panet = self.panet.predict(obs, instruction)
         self.last_class = int(self._rng.choice(self.classes))
-        target = np.full((self.horizon, self.n_classes), self.smoothing / self.n_classes)
-        target[:, self.last_class] += 1.0 - self.smoothing
-        return target
+        return smoothed_one_hot(np.full(self.horizon, self.last_class), self.n_classes, self.smoothing)

@@ -21,7 +21,7 @@ from typing import Any, Optional
 import gymnasium as gym
 import numpy as np
 
-from ..errors import SimulationError
+from ..envs.cameras import offscreen_context
 
 #: The camera the policies' demos use (LIBERO's agentview) and the videos' frame size.
 CAMERA = "agentview"
@@ -33,15 +33,12 @@ def attach_renderer(sim: Any) -> Any:
     without multisampling, shadows or reflections: on a software EGL (llvmpipe) they
     more than double the cost of a frame and show nothing the videos are for."""
     import mujoco
-    from robosuite.utils.binding_utils import MjRenderContextOffscreen
 
     if sim._render_context_offscreen is None:
         quality = sim.model._model.vis.quality
         samples, quality.offsamples = quality.offsamples, 0  # read when the GL context is made
         try:
-            sim.add_render_context(MjRenderContextOffscreen(sim, device_id=-1))
-        except Exception as e:  # no EGL device, a broken driver: a clear error, not a crash later
-            raise SimulationError(f"cannot create an offscreen renderer (MUJOCO_GL=egl): {type(e).__name__}: {e}") from e
+            offscreen_context(sim)
         finally:
             quality.offsamples = samples
         ctx = sim._render_context_offscreen

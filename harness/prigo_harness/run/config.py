@@ -209,8 +209,10 @@ class RunConfig:
             _at_least("step_budget", self.step_budget, 1)
         check_cameras(self.cameras, self.image_size)
         for suite in self.suites if self.cameras else ():
-            if not set(self.cameras) <= set(kind_of(suite).cameras):
-                raise ConfigError(f"cameras: {suite} renders none of {sorted(set(self.cameras) - set(kind_of(suite).cameras))}")
+            try:
+                check_cameras(self.cameras, self.image_size, suite)
+            except ConfigError as e:
+                raise ConfigError(f"cameras: {e}") from None
         try:  # canonical, so one comparison written two ways hashes once
             object.__setattr__(self, "primary", tuple(_core.parse_comparison(c) for c in self.primary))
         except PriGoError as e:

@@ -28,8 +28,9 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 from .. import _core, console
 from ..envs.spec import load_suite
 from ..errors import PriGoError, RecordsError
-from ..envs.cameras import CONVENTION, observation_key
+from ..envs.cameras import CONVENTION
 from ..suite_kinds import kind_of
+from ..vocabulary import camera_key
 from .arguments import parse
 from .config import RunConfig, Runtime
 from .episodes import ENV_SEED_RULE, EpisodeKey, episode_keys
@@ -63,7 +64,7 @@ def protocol(cfg: RunConfig) -> Dict[str, Any]:
         "seeds": list(cfg.seeds),
         "env_seed": ENV_SEED_RULE,
         # What the policies observe besides the state (nothing rendered without cameras).
-        **({"observation": {"cameras": {c: observation_key(c) for c in cfg.cameras}, "image_size": cfg.image_size,
+        **({"observation": {"cameras": {c: camera_key(c) for c in cfg.cameras}, "image_size": cfg.image_size,
                             "image_convention": CONVENTION}} if cfg.cameras else {}),
     }
 
