@@ -7,6 +7,7 @@
 
 use prigo_core::nn::fused::{with_kernels, Kernels};
 use prigo_core::nn::fused_gemm::{gemm_flops, matmul};
+use prigo_core::nn::panet::Panet;
 use prigo_core::nn::policy::{Policy, SamplerKind};
 use std::hint::black_box;
 use std::path::PathBuf;
@@ -67,6 +68,42 @@ fn main() {
                 let share = flops / (fused * 1e6) / peak;
                 println!("| {suite} | {label} | {batch} | {graph:.2} | {fused:.2} | {:.2} | {:.1} | {:.0}% |", graph / fused, flops / 1e6, 100.0 * share);
             }
+        }
+    }
+    panets(&root);
+}
+
+/// PANet's prediction (one per guided chunk) on the forward-only fused LayerNorm and
+/// attention ops against the op graph, beside the FP chunk it guides.
+fn panets(root: &std::path::Path) {
+    println!("\n### PANet prediction (full taxonomy), once per guided chunk\n");
+    println!("Best of 5 interleaved rounds of 50 predictions; the last column divides the fused prediction by the suite's fused FP chunk (Euler-10) at the same B.\n");
+    println!("| suite | B | graph (ms) | fused (ms) | graph / fused | share of an FP chunk |");
+    println!("|---|---|---|---|---|---|");
+    for suite in ["libero_goal", "libero_long", "chains", "metaworld_mt10"] {
+        let (Ok(p), Ok(fp)) = (Panet::load(&root.join(suite).join("panet_full.json")), Policy::load(&root.join(suite).join("fp.json"))) else { continue };
+        let cfg = p.config().clone();
+        let text = p.meta.vocab.words.join(" ");
+        for batch in [1usize, 8] {
+            let obs = vec![0.1f64; batch * cfg.n_obs_steps * cfg.obs_dim];
+            let texts = vec![text.as_str(); batch];
+            let mut predict = || {
+                black_box(p.predict(&obs, &texts).unwrap());
+            };
+            let fcfg = fp.config().clone();
+            let fobs = vec![0.1f64; batch * fcfg.n_obs_steps * fcfg.obs_dim];
+            let chunk = best_ms(5, 5, || {
+                black_box(fp.sample_chunk(&fobs, &texts, SamplerKind::Euler(10), None, 1, None).unwrap());
+            });
+            let (mut graph, mut fused) = (f64::INFINITY, f64::INFINITY);
+            for _ in 0..5 {
+                graph = graph.min({
+                    let _g = with_kernels(Kernels::Graph);
+                    best_ms(1, 50, &mut predict)
+                });
+                fused = fused.min(best_ms(1, 50, &mut predict));
+            }
+            println!("| {suite} | {batch} | {graph:.3} | {fused:.3} | {:.2} | {:.1}% |", graph / fused, 100.0 * fused / chunk);
         }
     }
 }

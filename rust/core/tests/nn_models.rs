@@ -252,7 +252,7 @@ fn panet_without_rotation_never_predicts_a_rotation_class() {
 fn shipped_policies_sample_the_same_chunks_on_fused_kernels() {
     use prigo_core::nn::fused::{with_kernels, Kernels};
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../checkpoints");
-    let mut seen = 0;
+    let (mut seen, mut largest) = (0, 0.0f64);
     for suite in ["libero_goal", "libero_long", "chains", "metaworld_mt10"] {
         for (name, sampler) in [("dp", SamplerKind::Ddim(10)), ("fp", SamplerKind::Euler(10))] {
             let path = root.join(suite).join(format!("{name}.json"));
@@ -273,9 +273,54 @@ fn shipped_policies_sample_the_same_chunks_on_fused_kernels() {
                 let fused = p.sample_chunk(&obs, &texts, sampler, None, 5, None).unwrap().sample;
                 let worst = graph.iter().zip(&fused).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
                 assert!(worst <= 1e-5, "{suite}/{name} B={batch}: fused and graph chunks differ by {worst}");
+                largest = largest.max(worst);
             }
             seen += 1;
         }
     }
     assert!(seen >= 4, "shipped checkpoints not found under {}", root.display());
+    // The two kernels sum in other orders: identical chunks everywhere would mean the
+    // graph guard never reached the sampling thread (see nn::threads).
+    assert!(largest > 0.0, "fused and graph chunks are bit-identical: the kernel choice did not take effect");
+}
+
+/// Every shipped PANet predicts the same distributions on the forward-only fused
+/// LayerNorm and attention ops (the default for a loaded PANet) as on the op graph its
+/// training uses, within 1e-5 (B = 1 and B = 3, instructions of different lengths so the
+/// padding bias is exercised), and bit-identically again from the text cache.
+#[test]
+fn shipped_panets_predict_the_same_on_fused_kernels() {
+    use prigo_core::nn::fused::{with_kernels, Kernels};
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../checkpoints");
+    let (mut seen, mut largest) = (0, 0.0f64);
+    for suite in ["libero_spatial", "libero_object", "libero_goal", "libero_long", "chains", "metaworld_mt10"] {
+        for tax in ["full", "no_push_pull", "no_hybrid"] {
+            let path = root.join(suite).join(format!("panet_{tax}.json"));
+            if !path.is_file() {
+                continue;
+            }
+            let p = Panet::load(&path).unwrap();
+            let cfg = p.config().clone();
+            let words = &p.meta.vocab.words;
+            let long = words.join(" ");
+            let short = words.iter().take(3).cloned().collect::<Vec<_>>().join(" ");
+            for texts in [vec![long.as_str()], vec![short.as_str(), long.as_str(), "words it never saw"]] {
+                let mut rng = Rng::new(11);
+                let obs: Vec<f64> = (0..texts.len() * cfg.n_obs_steps * cfg.obs_dim).map(|_| 0.3 * rng.normal()).collect();
+                let graph = {
+                    let _g = with_kernels(Kernels::Graph);
+                    p.predict(&obs, &texts).unwrap()
+                };
+                let fused = p.predict(&obs, &texts).unwrap();
+                // The second call takes the instruction's encoding from the text cache.
+                assert_eq!(p.predict(&obs, &texts).unwrap(), fused, "{suite}/{tax}: a cached text encoding changed the prediction");
+                let worst = graph.iter().zip(&fused).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                assert!(worst <= 1e-5, "{suite}/{tax} B={}: fused and graph predictions differ by {worst}", texts.len());
+                largest = largest.max(worst);
+            }
+            seen += 1;
+        }
+    }
+    assert!(seen >= 12, "shipped PANets not found under {}", root.display());
+    assert!(largest > 0.0, "fused and graph predictions are bit-identical: the kernel choice did not take effect");
 }

@@ -4,6 +4,7 @@
 //! gradients ([`fused`]): few ops matter both when sampling (a forward pass per
 //! denoising step on tiny tensors) and when training.
 
+use crate::nn::fused_attention::{self, inference_for};
 use crate::nn::{fused, fused_gemm};
 use candle_core::{DType, Result, Tensor, D};
 use candle_nn::{Module, VarBuilder};
@@ -110,6 +111,9 @@ impl LayerNorm {
 
 impl Module for LayerNorm {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        if inference_for(&[x, &self.weight, &self.bias]) {
+            return x.contiguous()?.apply_op3_no_bwd(&self.weight, &self.bias, &fused_attention::LayerNorm { eps: 1e-5 });
+        }
         let mean = x.mean_keepdim(D::Minus1)?;
         let xc = x.broadcast_sub(&mean)?;
         let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
@@ -146,10 +150,14 @@ impl Attention {
         let (b, lq, d) = xq.dims3()?;
         let lk = xkv.dim(1)?;
         let dh = d / self.heads;
+        let (q, k, v) = (self.q.forward(xq)?, self.k.forward(xkv)?, self.v.forward(xkv)?);
+        if inference_for(&[&q, &k, &v]) && key_bias.map_or(true, |kb| !kb.track_op()) {
+            let key_bias = key_bias.map(|kb| kb.flatten_all()?.to_dtype(DType::F32)?.to_vec1::<f32>()).transpose()?;
+            let core = fused_attention::AttentionCore { heads: self.heads, key_bias };
+            return self.o.forward(&q.contiguous()?.apply_op3_no_bwd(&k.contiguous()?, &v.contiguous()?, &core)?);
+        }
         let split = |x: Tensor, l: usize| x.reshape((b, l, self.heads, dh))?.transpose(1, 2)?.contiguous();
-        let q = split(self.q.forward(xq)?, lq)?;
-        let k = split(self.k.forward(xkv)?, lk)?;
-        let v = split(self.v.forward(xkv)?, lk)?;
+        let (q, k, v) = (split(q, lq)?, split(k, lk)?, split(v, lk)?);
         let mut scores = (q.matmul(&k.t()?)? / (dh as f64).sqrt())?;
         if let Some(bias) = key_bias {
             scores = scores.broadcast_add(&bias.reshape((b, 1, 1, lk))?)?;

@@ -130,10 +130,12 @@ impl LeRobotPolicy {
     /// loop in Rust; `guidance` must map normalised to physical actions with
     /// `normalizers.action`.
     pub fn sample_normalized(&self, obs: &[f64], batch: usize, sampler: SamplerKind, init: Option<Vec<f64>>, seed: u64, guidance: Option<&Guidance>) -> Result<SampleOutput> {
-        let cond = self.condition(obs, batch)?;
-        let scheduler = self.scheduler(sampler)?;
-        let mut den = NativeDenoiser { net: &self.net, cond };
-        sample(scheduler.as_ref(), &mut den, self.shape(batch), init, seed, guidance)
+        crate::nn::threads::inference(|| {
+            let cond = self.condition(obs, batch)?;
+            let scheduler = self.scheduler(sampler)?;
+            let mut den = NativeDenoiser { net: &self.net, cond };
+            sample(scheduler.as_ref(), &mut den, self.shape(batch), init, seed, guidance)
+        })
     }
 
     /// [`Self::sample_normalized`] in physical units (the postprocessor's unnormaliser).

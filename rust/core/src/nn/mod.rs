@@ -8,6 +8,7 @@
 //! - [`train`]: AdamW + EMA loop; [`train_policy`], [`train_panet`].
 //! - [`checkpoint`]: the JSON + safetensors pair and its typed errors.
 //! - [`denoiser`]: a policy network as a core `Denoiser`.
+//! - [`threads`]: inference on one thread, whatever `RAYON_NUM_THREADS` says.
 //! - [`lerobot_unet`], [`lerobot_config`], [`lerobot_policy`]: LeRobot DiffusionPolicy
 //!   checkpoints (`config.json` + `model.safetensors` + processors) run natively, with
 //!   the inference ops of [`lerobot_ops`].
@@ -16,6 +17,7 @@ pub mod checkpoint;
 pub mod data;
 pub mod denoiser;
 pub mod fused;
+pub mod fused_attention;
 pub mod fused_gemm;
 pub mod layers;
 pub mod lerobot_config;
@@ -26,6 +28,7 @@ pub mod panet;
 pub mod params;
 pub mod policy;
 pub mod text;
+pub mod threads;
 pub mod train;
 pub mod train_panet;
 pub mod train_policy;

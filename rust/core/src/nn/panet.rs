@@ -9,6 +9,7 @@ use crate::labels::layout::ActionLayout;
 use crate::labels::primitive::{Taxonomy, Thresholds};
 use crate::nn::checkpoint::{Architecture, Checkpointed};
 use crate::nn::data::normalize_into;
+use crate::nn::fused_attention::inference_for;
 use crate::nn::layers::{Attention, FeedForward, LayerNorm, Linear};
 use crate::nn::params::nn_err;
 use crate::nn::text::{TokenEmbedding, Vocab};
@@ -139,6 +140,35 @@ pub struct PanetNet {
     queries: Tensor,
     layers: Vec<QFormerLayer>,
     head: [Linear; 3],
+    /// Text encodings by token ids, at inference ([`TextCache`]).
+    text_cache: TextCache,
+}
+
+/// The text encoder's output per batch of token ids, kept while the weights are frozen:
+/// an episode asks PANet about one instruction at every chunk, and the instruction's
+/// encoding (a fifth of a prediction's FLOPs) does not depend on the observation. The
+/// same ids give the same tensor the encoder would compute again, so predictions are
+/// bit-identical with and without it. Bounded: cleared when it holds [`Self::CAPACITY`].
+#[derive(Debug, Clone, Default)]
+struct TextCache(std::sync::Arc<std::sync::Mutex<std::collections::HashMap<Vec<u32>, Tensor>>>);
+
+impl TextCache {
+    const CAPACITY: usize = 1024;
+
+    fn get_or(&self, ids: &Tensor, encode: impl FnOnce() -> candle_core::Result<Tensor>) -> candle_core::Result<Tensor> {
+        let key: Vec<u32> = ids.flatten_all()?.to_vec1()?;
+        if let Some(t) = self.0.lock().ok().and_then(|m| m.get(&key).cloned()) {
+            return Ok(t);
+        }
+        let t = encode()?;
+        if let Ok(mut m) = self.0.lock() {
+            if m.len() >= Self::CAPACITY {
+                m.clear();
+            }
+            m.insert(key, t.clone());
+        }
+        Ok(t)
+    }
 }
 
 impl PanetNet {
@@ -160,16 +190,22 @@ impl PanetNet {
                 Linear::new(cfg.head_hidden, cfg.head_hidden, vb.pp("head.1"))?,
                 Linear::new(cfg.head_hidden, cfg.horizon * cfg.n_classes(), vb.pp("head.2"))?,
             ],
+            text_cache: TextCache::default(),
         })
     }
 
     /// `obs` (B, n_obs * obs_dim) normalised, `ids`/`bias` (B, L) -> logits (B, H, C).
     pub fn forward(&self, obs: &Tensor, ids: &Tensor, bias: &Tensor) -> candle_core::Result<Tensor> {
         let (b, d) = (obs.dim(0)?, self.cfg.width);
-        let mut text = self.tokens.forward(ids)?;
-        for blk in &self.text {
-            text = blk.forward(&text, bias)?;
-        }
+        let encode = || {
+            let mut text = self.tokens.forward(ids)?;
+            for blk in &self.text {
+                text = blk.forward(&text, bias)?;
+            }
+            Ok(text)
+        };
+        // Frozen weights only: while training, the encoder's graph must be recorded anew.
+        let text = if inference_for(&[&self.queries]) { self.text_cache.get_or(ids, encode)? } else { encode()? };
         let state = self.state_in.forward(obs)?.gelu()?;
         let state = self.state_out.forward(&state)?.reshape((b, self.cfg.state_tokens, d))?;
         let ctx = Tensor::cat(&[&text, &state], 1)?;
@@ -231,13 +267,15 @@ impl Checkpointed<PanetNet> {
         crate::error::check_finite("obs", obs)?;
         let mut norm = Vec::with_capacity(obs.len());
         normalize_into(&self.meta.obs_norm, obs, &mut norm);
+        let instructions: Vec<&str> = instructions.iter().map(AsRef::as_ref).collect();
         let run = || -> candle_core::Result<Vec<f32>> {
             let dev = Device::Cpu;
-            let (ids, bias) = self.meta.vocab.batch(instructions, &dev)?;
+            let (ids, bias) = self.meta.vocab.batch(&instructions, &dev)?;
             let obs = Tensor::from_vec(norm, (b, per), &dev)?;
             let logits = self.net.forward(&obs, &ids, &bias)?;
             candle_nn::ops::softmax(&logits, D::Minus1)?.flatten_all()?.to_vec1()
         };
-        Ok(run().map_err(nn_err("PANet forward"))?.into_iter().map(f64::from).collect())
+        let probs = crate::nn::threads::inference(run).map_err(nn_err("PANet forward"))?;
+        Ok(probs.into_iter().map(f64::from).collect())
     }
 }

@@ -214,10 +214,13 @@ impl Checkpointed<PolicyNet> {
     /// samples (B x H x A) and guidance statistics. `guidance` must map normalised to
     /// physical actions with this policy's `action_norm`.
     pub fn sample_normalized<S: AsRef<str>>(&self, obs: &[f64], instructions: &[S], sampler: SamplerKind, init: Option<Vec<f64>>, seed: u64, guidance: Option<&Guidance>) -> Result<SampleOutput> {
-        let cond = self.condition(obs, instructions)?;
-        let scheduler = self.scheduler(sampler)?;
-        let mut den = NativeDenoiser { net: &self.net, cond };
-        sample(scheduler.as_ref(), &mut den, self.shape(instructions.len()), init, seed, guidance)
+        let instructions: Vec<&str> = instructions.iter().map(AsRef::as_ref).collect();
+        crate::nn::threads::inference(|| {
+            let cond = self.condition(obs, &instructions)?;
+            let scheduler = self.scheduler(sampler)?;
+            let mut den = NativeDenoiser { net: &self.net, cond };
+            sample(scheduler.as_ref(), &mut den, self.shape(instructions.len()), init, seed, guidance)
+        })
     }
 
     /// [`Self::sample_normalized`] mapped to physical actions.
