@@ -12,31 +12,40 @@
 //!
 //! How: inference runs inside a one-thread rayon pool that this module owns, so every
 //! rayon fan-out candle makes (its matmul's and its row-parallel ops') stays on that one
-//! thread whatever the environment says. Training does not go through here: it keeps
-//! candle's defaults (one thread per core unless `RAYON_NUM_THREADS` says otherwise),
-//! where the batch is large enough for a pool to pay.
+//! thread whatever the environment says. Each calling thread has its own such pool
+//! (started on its first call), so callers on several threads still run side by side.
+//! Training does not go through here: it keeps candle's defaults (one thread per core
+//! unless `RAYON_NUM_THREADS` says otherwise), where the batch is large enough for a pool
+//! to pay.
 
 use crate::nn::fused::{kernels, with_kernels};
-use std::sync::OnceLock;
 
-static POOL: OnceLock<Option<rayon::ThreadPool>> = OnceLock::new();
+thread_local! {
+    static POOL: Option<rayon::ThreadPool> =
+        rayon::ThreadPoolBuilder::new().num_threads(1).thread_name(|_| "prigo-inference".into()).build().ok();
+}
 
 /// Runs `f` with every rayon fan-out inside it on one thread. Nested calls run inline;
 /// the caller's kernel choice ([`crate::nn::fused::with_kernels`]) goes with it. If the
 /// pool cannot be started (no thread to spare), `f` runs as the environment decides.
 pub fn inference<R: Send>(f: impl FnOnce() -> R + Send) -> R {
-    let pool = POOL.get_or_init(|| {
-        rayon::ThreadPoolBuilder::new().num_threads(1).thread_name(|_| "prigo-inference".into()).build().ok()
-    });
-    match pool {
-        Some(p) if p.current_thread_index().is_none() => {
-            let k = kernels();
+    if rayon::current_thread_index().is_some() && rayon::current_num_threads() == 1 {
+        return f(); // already on a one-thread pool (a nested call)
+    }
+    let k = kernels();
+    let mut f = Some(f);
+    let ran = POOL.with(|pool| {
+        pool.as_ref().map(|p| {
+            let f = f.take().expect("taken once");
             p.install(move || {
                 let _guard = with_kernels(k);
                 f()
             })
-        }
-        _ => f(),
+        })
+    });
+    match ran {
+        Some(r) => r,
+        None => (f.take().expect("not taken when there is no pool"))(),
     }
 }
 
@@ -44,4 +53,21 @@ pub fn inference<R: Send>(f: impl FnOnce() -> R + Send) -> R {
 /// per core): what training runs on.
 pub fn training_threads() -> usize {
     candle_core::utils::get_num_threads()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::fused::Kernels;
+
+    #[test]
+    fn inference_fans_out_to_one_thread_and_keeps_the_callers_kernels() {
+        assert_eq!(inference(rayon::current_num_threads), 1);
+        assert_eq!(inference(|| inference(rayon::current_num_threads)), 1, "a nested call runs inline");
+        let _g = with_kernels(Kernels::Graph);
+        assert_eq!(inference(kernels), Kernels::Graph);
+        // Threads of their own: two callers do not wait on one pool.
+        let other = std::thread::spawn(|| inference(|| std::thread::current().id())).join().unwrap();
+        assert_ne!(other, inference(|| std::thread::current().id()));
+    }
 }
