@@ -7,7 +7,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import prigo_harness.envs  # noqa: F401  (registers the ids)
-from prigo_harness.envs.chains import CHAIN_LENGTH, INITIAL_SYMBOLS, NUM_CHAINS, ChainEnv, generate_chains, load_chains
+from prigo_harness.kinds.chains.env import CHAIN_LENGTH, INITIAL_SYMBOLS, NUM_CHAINS, ChainEnv, generate_chains, load_chains
 from prigo_harness.envs.experts import Expert
 from prigo_harness.envs.spec import load_suite
 from prigo_harness.errors import ConfigError

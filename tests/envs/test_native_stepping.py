@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from prigo_harness import _core
-from prigo_harness.envs.chains import ChainEnv
+from prigo_harness.kinds.chains.env import ChainEnv
 from prigo_harness.envs.experts import Expert
 from prigo_harness.envs.gym_env import SuiteEnv
 from prigo_harness.envs.native_stepping import NativeStepping, stepper_kwargs, unsupported_reason

@@ -2,7 +2,7 @@
 
 import h5py
 
-from prigo_harness.envs.chains import load_chains
+from prigo_harness.kinds.chains.env import load_chains
 from prigo_harness.training.demos import main
 from prigo_harness.vocabulary import CHAIN_LENGTH
 

@@ -1,4 +1,5 @@
-"""Suite kinds that bring their own simulator. ``metaworld/``: Meta-World's MT10 / MT50 as
-a suite kind (its env, task variations, scripted expert, oracle and demo recorder). The
-LIBERO-style suites and the chains share the robosuite scene of ``envs/``; what every
-kind is, is :mod:`prigo_harness.suite_kinds`'s."""
+"""Suite kinds, one subpackage each: ``libero/`` (the LIBERO-style suites' demo recorder;
+their env, scene, experts and oracle are the robosuite machinery of ``envs/``, shared
+with the chains), ``chains/`` (the chain env and its subtask demos) and ``metaworld/``
+(Meta-World's MT10 / MT50 with their own simulator: env, task variations, scripted
+expert, oracle and demo recorder). What every kind is, is :mod:`prigo_harness.suite_kinds`'s."""

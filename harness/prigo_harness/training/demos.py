@@ -48,8 +48,6 @@ Example (one demo of pressing the button, about 3 s):
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
 from typing import Any, Callable
 
@@ -57,9 +55,9 @@ import numpy as np
 
 from ..envs.spec import TRAINING_INIT_START
 from ..errors import ConfigError, PriGoError
-from ..rollout import Transition, rollout
+from ..rollout import rollout
 from ..suite_kinds import kind_of
-from ..vocabulary import CHAIN_SUITE, CLASS_NAMES, DEFAULT_THRESHOLDS, LABEL_SOURCE_KEYS, LABEL_SOURCES
+from ..vocabulary import DEFAULT_THRESHOLDS, LABEL_SOURCE_KEYS, LABEL_SOURCES
 
 # Thresholds as --trans/--rot/--grip flags and as the file's label_thresholds attribute.
 THRESHOLD_FLAGS = DEFAULT_THRESHOLDS._asdict()
@@ -106,7 +104,8 @@ class Recording:
         return out
 
 
-def _expert(env: Any, noise: float, seed: int) -> Any:
+def scripted_expert(env: Any, noise: float, seed: int) -> Any:
+    """The robosuite scene's scripted expert (LIBERO-style suites and chains) on ``env``."""
     from ..envs.experts import Expert
 
     return Expert(env.unwrapped, noise=noise, seed=seed)
@@ -123,42 +122,6 @@ def record_expert(env: Any, expert: Any, **rollout_args: Any) -> dict[str, Any]:
         on_step=lambda t: rec.after(t.reward, t.terminated),
     )
     return {**rec.arrays(), "success": outcome.success}
-
-
-def record_episode(env: Any, init_state: int, noise: float, seed: int) -> dict[str, Any]:
-    """Runs the expert once on ``env`` (from :func:`prigo_harness.envs.make`); returns the
-    episode's arrays and whether it succeeded."""
-    return record_expert(env, _expert(env, noise, seed), seed=seed, init_state=init_state)
-
-
-def chain_segments(env: Any, noise: float, seed: int, init_state: int) -> list[dict[str, Any]]:
-    """Runs the subtask experts through the env's chain and cuts the episode at subtask
-    boundaries (the steps whose reward is positive): one demo per completed subtask,
-    with that subtask's instruction (as CALVIN trains on single-instruction segments)."""
-    chain = env.unwrapped
-    segments: list[dict[str, Any]] = []
-    cur = Recording()
-    task = instruction = ""
-    expert = _expert(env, noise, seed)
-
-    def before(obs: dict[str, np.ndarray], action: np.ndarray) -> None:
-        nonlocal task, instruction
-        if not cur.actions:  # a segment starts: the subtask the env poses now
-            task, instruction = chain.current.name, chain.instruction()
-        cur.before(env, obs, action, expert.intended)
-
-    def after(t: Transition) -> None:
-        nonlocal cur
-        finished = t.reward > 0  # a subtask completed on this step
-        cur.after(t.reward, finished)
-        if finished:
-            seg = cur.arrays()
-            seg.update(task=task, instruction=instruction, success=True)
-            segments.append(seg)
-            cur = Recording()
-
-    rollout(env, expert, seed=seed, init_state=init_state, before_step=before, on_step=after)
-    return segments
 
 
 def write_demo(group: Any, ep: dict[str, Any], labels: np.ndarray | None, attrs: dict[str, Any]) -> None:
@@ -219,7 +182,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
-def _labels(args: argparse.Namespace, ep: dict[str, Any], thr: dict[str, float], layout: str = "libero") -> np.ndarray | None:
+def demo_labels(args: argparse.Namespace, ep: dict[str, Any], thr: dict[str, float], layout: str = "libero") -> np.ndarray | None:
+    """The hard labels of one demo's actions (``--labels-from``), or None (``--no-labels``)."""
     if args.no_labels:
         return None
     return label_actions(ep[LABEL_SOURCE_KEYS[args.labels_from]].astype(np.float64), **thr, layout=layout)
@@ -241,7 +205,7 @@ def task_demos(f: Any, env: Any, suite: Any, task: Any, args: argparse.Namespace
         attempt += 1
         if not ep["success"]:
             continue
-        append_demo(f, ep, _labels(args, ep, thr, layout), {
+        append_demo(f, ep, demo_labels(args, ep, thr, layout), {
             "task": task.name, "task_index": task.index, "instruction": task.instruction,
             "init_state": init, "success": True, "noise": args.noise, "seed": seed,
         })
@@ -259,79 +223,6 @@ def main(argv: list[str] | None = None) -> int:
                           f"at {TRAINING_INIT_START} or later")
     kind = kind_of(args.suite)
     return int(kind.load(kind.demos)(args))
-
-
-def suite_main(args: argparse.Namespace) -> int:
-    """LIBERO-style demos: ``--episodes`` per task, each from its own training init state."""
-    import h5py
-    from tqdm import tqdm
-
-    from .. import envs
-    from ..envs.spec import load_suite
-
-    suite = load_suite(args.suite)
-    keys = args.tasks if args.tasks else [t.name for t in suite.tasks]
-    tasks = [suite.task(int(k) if str(k).isdigit() else k) for k in keys]
-    thr = {k: getattr(args, k) for k in THRESHOLD_FLAGS}
-    args.out.mkdir(parents=True, exist_ok=True)
-    suffix = "" if args.variant == "nominal" else f"_{args.variant}"
-    path = args.out / f"{suite.name}{suffix}.hdf5"
-    bar = tqdm(total=len(tasks) * args.episodes, desc=f"demos {suite.name}", disable=args.no_progress, file=sys.stderr)
-    with h5py.File(path, "a") as f:
-        data = f.require_group("data")
-        data.attrs["suite"] = suite.name
-        data.attrs["variant"] = args.variant
-        data.attrs["env_args"] = json.dumps(
-            {"env_name": envs.env_id(suite.name), "type": "gymnasium",
-             "env_kwargs": {"suite": suite.name, "variant": args.variant, "render": args.render},
-             "controller": "OSC_POSE", "control_freq": 20, "step_budget": suite.step_budget}
-        )
-        data.attrs["label_thresholds"] = json.dumps(thr)
-        data.attrs["labels_taxonomy"] = json.dumps(list(CLASS_NAMES))
-        data.attrs["labels_from"] = args.labels_from
-        for task in tasks:
-            env = envs.make(suite.name, task.index, variant=args.variant, render=args.render)
-            task_demos(f, env, suite, task, args, thr, record_episode, bar.update)
-            env.close()
-        write_total(data)
-    bar.close()
-    print(f"wrote {path}", file=sys.stderr)
-    return 0
-
-
-def chains_main(args: argparse.Namespace) -> int:
-    """Chain demos: ``--episodes`` chains taken from the end of ``suites/chains.json``
-    (evaluation runs the first ones), each from its own training init state of the scene
-    (evaluation starts every chain from init state 0), cut into one demo per completed subtask."""
-    import h5py
-    from tqdm import tqdm
-
-    from .. import envs
-    from ..envs.chains import load_chains
-
-    thr = {k: getattr(args, k) for k in THRESHOLD_FLAGS}
-    args.out.mkdir(parents=True, exist_ok=True)
-    suffix = "" if args.variant == "nominal" else f"_{args.variant}"
-    path = args.out / f"{CHAIN_SUITE}{suffix}.hdf5"
-    n = len(load_chains())
-    with h5py.File(path, "a") as f:
-        data = f.require_group("data")
-        data.attrs.update(suite=CHAIN_SUITE, variant=args.variant, label_thresholds=json.dumps(thr), labels_from=args.labels_from)
-        data.attrs["env_args"] = json.dumps({"env_name": envs.env_id(CHAIN_SUITE), "type": "gymnasium",
-                                             "controller": "OSC_POSE", "control_freq": 20})
-        for i in tqdm(range(args.episodes), desc=f"demos {CHAIN_SUITE}", disable=args.no_progress, file=sys.stderr):
-            chain, init = n - 1 - i, args.first_init_state + i
-            env = envs.make(CHAIN_SUITE, chain=chain, variant=args.variant, render=args.render)
-            seed = args.seed * 100_003 + chain
-            for seg in chain_segments(env, args.noise, seed, init):
-                append_demo(f, seg, _labels(args, seg, thr), {
-                    "task": seg["task"], "instruction": seg["instruction"], "chain": chain,
-                    "init_state": init, "success": True, "noise": args.noise, "seed": seed,
-                })
-            env.close()
-        write_total(data)
-    print(f"wrote {path}", file=sys.stderr)
-    return 0
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ Example:
     >>> env.close()
 
 Regenerate the data file (only if the subtask set changes):
-    ``python -m prigo_harness.envs.chains --generate``
+    ``python -m prigo_harness.kinds.chains.env --generate``
 """
 
 from __future__ import annotations
@@ -34,11 +34,11 @@ from typing import Any, SupportsFloat
 import numpy as np
 from gymnasium.utils import RecordConstructorArgs
 
-from ..errors import ConfigError
-from ..vocabulary import CHAIN_LENGTH, CHAIN_SUITE, DEFAULT_STEPPING
-from . import predicates as P
-from .gym_env import SuiteEnv
-from .spec import SuiteSpec, TaskSpec, load_suite, suites_dir
+from ...errors import ConfigError
+from ...vocabulary import CHAIN_LENGTH, CHAIN_SUITE, DEFAULT_STEPPING
+from ...envs import predicates as P
+from ...envs.gym_env import SuiteEnv
+from ...envs.spec import SuiteSpec, TaskSpec, load_suite, suites_dir
 
 NUM_CHAINS = 1000
 CHAIN_SEED = 20240607

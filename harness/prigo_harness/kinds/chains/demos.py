@@ -1,0 +1,81 @@
+"""The chains' demos: scripted-expert chains cut at subtask boundaries into one demo per
+completed subtask (as CALVIN trains on single-instruction segments), in the HDF5 layout of
+:mod:`prigo_harness.training.demos` (which parses the command and dispatches here)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+import numpy as np
+
+from ...rollout import Transition, rollout
+from ...training.demos import THRESHOLD_FLAGS, Recording, scripted_expert, demo_labels, append_demo, write_total
+from ...vocabulary import CHAIN_SUITE
+
+
+def chain_segments(env: Any, noise: float, seed: int, init_state: int) -> list[dict[str, Any]]:
+    """Runs the subtask experts through the env's chain and cuts the episode at subtask
+    boundaries (the steps whose reward is positive): one demo per completed subtask,
+    with that subtask's instruction (as CALVIN trains on single-instruction segments)."""
+    chain = env.unwrapped
+    segments: list[dict[str, Any]] = []
+    cur = Recording()
+    task = instruction = ""
+    expert = scripted_expert(env, noise, seed)
+
+    def before(obs: dict[str, np.ndarray], action: np.ndarray) -> None:
+        nonlocal task, instruction
+        if not cur.actions:  # a segment starts: the subtask the env poses now
+            task, instruction = chain.current.name, chain.instruction()
+        cur.before(env, obs, action, expert.intended)
+
+    def after(t: Transition) -> None:
+        nonlocal cur
+        finished = t.reward > 0  # a subtask completed on this step
+        cur.after(t.reward, finished)
+        if finished:
+            seg = cur.arrays()
+            seg.update(task=task, instruction=instruction, success=True)
+            segments.append(seg)
+            cur = Recording()
+
+    rollout(env, expert, seed=seed, init_state=init_state, before_step=before, on_step=after)
+    return segments
+
+
+def chains_main(args: argparse.Namespace) -> int:
+    """Chain demos: ``--episodes`` chains taken from the end of ``suites/chains.json``
+    (evaluation runs the first ones), each from its own training init state of the scene
+    (evaluation starts every chain from init state 0), cut into one demo per completed subtask."""
+    import h5py
+    from tqdm import tqdm
+
+    from ... import envs
+    from .env import load_chains
+
+    thr = {k: getattr(args, k) for k in THRESHOLD_FLAGS}
+    args.out.mkdir(parents=True, exist_ok=True)
+    suffix = "" if args.variant == "nominal" else f"_{args.variant}"
+    path = args.out / f"{CHAIN_SUITE}{suffix}.hdf5"
+    n = len(load_chains())
+    with h5py.File(path, "a") as f:
+        data = f.require_group("data")
+        data.attrs.update(suite=CHAIN_SUITE, variant=args.variant, label_thresholds=json.dumps(thr), labels_from=args.labels_from)
+        data.attrs["env_args"] = json.dumps({"env_name": envs.env_id(CHAIN_SUITE), "type": "gymnasium",
+                                             "controller": "OSC_POSE", "control_freq": 20})
+        for i in tqdm(range(args.episodes), desc=f"demos {CHAIN_SUITE}", disable=args.no_progress, file=sys.stderr):
+            chain, init = n - 1 - i, args.first_init_state + i
+            env = envs.make(CHAIN_SUITE, chain=chain, variant=args.variant, render=args.render)
+            seed = args.seed * 100_003 + chain
+            for seg in chain_segments(env, args.noise, seed, init):
+                append_demo(f, seg, demo_labels(args, seg, thr), {
+                    "task": seg["task"], "instruction": seg["instruction"], "chain": chain,
+                    "init_state": init, "success": True, "noise": args.noise, "seed": seed,
+                })
+            env.close()
+        write_total(data)
+    print(f"wrote {path}", file=sys.stderr)
+    return 0
