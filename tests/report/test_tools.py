@@ -73,3 +73,18 @@ def test_every_command_resolves_and_the_usage_puts_the_users_first(capsys):
     assert text.index("  run ") < text.index("  build-reference ") < text.index("  runner ")
     assert cli.main(["bench", "nope"]) == 2 and "unknown command 'bench-nope'" in capsys.readouterr().err
     assert cli.main(["bench"]) == 2
+
+
+def test_the_loop_profile_puts_every_function_in_one_part():
+    from prigo_harness.bench.loop_profile import PARTS, part_of, profile_loop
+
+    assert part_of(("~", 0, "<method 'sample_chunk' of 'prigo_harness._core.NativePolicy' objects>")) == PARTS[0]
+    assert part_of(("~", 0, "<method 'substeps' of 'prigo_harness._core.NativeStepper' objects>")) == PARTS[3]
+    assert part_of(("/x/site-packages/robosuite/utils/observables.py", 214, "update")) == PARTS[5]
+    assert part_of(("/x/prigo_harness/envs/native_stepping.py", 191, "advance_timers")) == PARTS[6]
+    assert part_of(("/x/numpy/core/_methods.py", 101, "_mean")) == PARTS[-1]
+    p = profile_loop("libero_goal", "fp", steps=16, rounds=1, root=None)  # the shipped checkpoints
+    assert p["env_steps"] == 16 and p["chunks"] == 2
+    assert set(p["seconds"]) == set(PARTS)
+    # One chunk and one prediction per 8 steps, 25 substeps per step: all measured.
+    assert all(p["seconds"][part] > 0 for part in PARTS[:2] + PARTS[3:4])

@@ -6,7 +6,8 @@
    and with robosuite stepping;
 2. episodes per minute with ``--workers 2`` against ``--workers 1`` on the same episodes;
 3. the videos' cost (``run --video``, :mod:`prigo_harness.report`): a pair replayed
-   without and with the camera, interleaved, and the pair video composed and encoded.
+   without and with the camera, interleaved, and the pair video composed and encoded;
+4. a profile of the loop: where one env step's time goes (:mod:`.loop_profile`).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from ..run.episodes import episode_keys
 from ..run.executors import execute
 from ..run.worker import Worker
 from ..vocabulary import STEPPINGS, Thresholds
+from .loop_profile import section_profile
 
 
 class StepTimer:
@@ -61,7 +63,7 @@ def loop_vs_raw(suite: str, policy: str, steps: int, rounds: int, root: Optional
     pan = NativePredictor(checkpoints.load_panet(suite, "full", root=root))
     thresholds = Thresholds(*pan.model.thresholds)
     w = PrimitiveGuidanceWrapper(envs.make(suite, 0, step_budget=steps, stepping=stepping), pol, pan,
-                                 cfg.guidance.build("full", thresholds), thresholds=tuple(thresholds))
+                                 cfg.guidance_for(policy).build("full", thresholds), thresholds=tuple(thresholds))
     raw = envs.make(suite, 0, step_budget=steps, stepping=stepping)
     zero = np.zeros(7)
     # One wrapper step executes a chunk: count the env steps it took.
@@ -78,13 +80,15 @@ def loop_vs_raw(suite: str, policy: str, steps: int, rounds: int, root: Optional
 def workers(suite: str, policy: str, n_episodes: int, steps: int, root: Optional[str]) -> dict:
     cfg = load("quick", suites=(suite,), policies=(policy,), n_init_states=5, step_budget=steps)
     keys = episode_keys(cfg)[:n_episodes]
-    out = {}
+    out, chunk_ms = {}, {}
     for w in (1, 2):
         t = time.perf_counter()
         recs = list(execute(Runtime(workers=w, executor="process", checkpoints=root), cfg, keys))
         out[w] = time.perf_counter() - t
         assert len(recs) == len(keys)
-    return {"episodes": len(keys), "w1_s": out[1], "w2_s": out[2]}
+        # Each record's mean sampling time per chunk (PANet included on guided arms).
+        chunk_ms[w] = float(np.median([r["sample_ms"] for r in recs]))
+    return {"episodes": len(keys), "w1_s": out[1], "w2_s": out[2], "w1_chunk_ms": chunk_ms[1], "w2_chunk_ms": chunk_ms[2]}
 
 
 def render_cost(suite: str, policy: str, pairs: int, steps: int, root: Optional[str]) -> dict:
@@ -139,8 +143,9 @@ def section_loop(a: argparse.Namespace) -> List[str]:
         "|---|---|---|---|",
         *(f"| {st} | {lr['loop_sps']:.1f} | {lr['raw_sps']:.1f} | {lr['loop_sps'] / lr['raw_sps']:.2f} |" for st, lr in lrs.items()),
         "",
-        "With native stepping the env is several times faster, so the policy's sampling (10 U-Net",
-        "evaluations per chunk of 8 steps) takes the larger share of the loop.",
+        "The ratio is the loop's distance from the physics bound: with native stepping the env is several",
+        "times faster than with robosuite's, so the networks' share shows there; section 4 says where the",
+        "full loop's time goes.",
     ]
 
 
@@ -149,9 +154,15 @@ def section_workers(a: argparse.Namespace) -> List[str]:
     return [
         f"## 2. Process pool: {wk['episodes']} episodes (both arms), --workers 2 vs 1",
         "",
-        "| workers 1 (s) | workers 2 (s) | speed-up |",
-        "|---|---|---|",
-        f"| {wk['w1_s']:.1f} | {wk['w2_s']:.1f} | {wk['w1_s'] / wk['w2_s']:.2f}x |",
+        "`--workers 1` runs the episodes in this process, `--workers 2` in a pool of two spawned workers; the",
+        "chunk columns are the median over the records of each episode's mean sampling time per chunk (PANet's",
+        "prediction included on the guided arm): the core runs every forward pass on one thread in both",
+        "(`nn/threads.rs`), so they should agree.",
+        "",
+        "| workers 1 (s) | workers 2 (s) | speed-up | chunk, workers 1 (ms) | chunk, workers 2 (ms) | serial / pooled chunk |",
+        "|---|---|---|---|---|---|",
+        f"| {wk['w1_s']:.1f} | {wk['w2_s']:.1f} | {wk['w1_s'] / wk['w2_s']:.2f}x | {wk['w1_chunk_ms']:.2f} | "
+        f"{wk['w2_chunk_ms']:.2f} | {wk['w1_chunk_ms'] / wk['w2_chunk_ms']:.2f} |",
     ]
 
 
@@ -178,7 +189,7 @@ def section_video(a: argparse.Namespace) -> List[str]:
     ]
 
 
-SECTIONS = {"1": section_loop, "2": section_workers, "3": section_video}
+SECTIONS = {"1": section_loop, "2": section_workers, "3": section_video, "4": section_profile}
 
 
 def merge(old: str, fresh: Dict[str, str]) -> List[str]:
@@ -204,7 +215,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--rounds", type=int, default=4)
     p.add_argument("--episodes", type=int, default=8)
     p.add_argument("--video-pairs", type=int, default=2, help="pairs replayed with and without the camera (section 3)")
-    p.add_argument("--sections", default="1,2,3", help="sections to measure (others are kept from --out as they were)")
+    p.add_argument("--sections", default="1,2,3,4", help="sections to measure (others are kept from --out as they were)")
     p.add_argument("--checkpoints")
     p.add_argument("--out", default="results/bench/runner.md")
     a = p.parse_args(argv)

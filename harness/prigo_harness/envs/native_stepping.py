@@ -196,13 +196,18 @@ class NativeStepping:
         if k <= 0:
             return
         dt = self.env.model_timestep
+        # Observables in the same timer state end in the same state: the arithmetic runs
+        # once per distinct state (usually one: every observable samples at the control
+        # rate) instead of once per observable, on the same floats.
+        groups: dict[tuple[float, bool, float], list[Any]] = {}
         for o in self.env._observables.values():
-            if not o._enabled:
-                continue
-            t, sampled, period = o._time_since_last_sample, o._sampled, o._sampling_timestep
+            if o._enabled:
+                groups.setdefault((o._time_since_last_sample, o._sampled, o._sampling_timestep), []).append(o)
+        for (t, sampled, period), members in groups.items():
             for _ in range(k):  # never a substep that reads: segments() ends a run there
                 t, sampled, _ = _tick(t, sampled, period, dt)
-            o._time_since_last_sample, o._sampled = t, sampled
+            for o in members:
+                o._time_since_last_sample, o._sampled = t, sampled
 
     def step(self, action: np.ndarray, observe: bool = True) -> tuple[Optional[dict[str, Any]], float, bool, dict[str, Any]]:
         """``MujocoEnv.step`` with the physics and control loop run natively.
