@@ -26,6 +26,19 @@ fn best_ms(rounds: usize, iters: usize, mut f: impl FnMut()) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
+/// (graph, fused): the best of 5 interleaved rounds of `iters` calls on each kernel set, in ms.
+fn graph_and_fused(iters: usize, mut f: impl FnMut()) -> (f64, f64) {
+    let (mut graph, mut fused) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..5 {
+        graph = graph.min({
+            let _g = with_kernels(Kernels::Graph);
+            best_ms(1, iters, &mut f)
+        });
+        fused = fused.min(best_ms(1, iters, &mut f));
+    }
+    (graph, fused)
+}
+
 /// GFLOP/s of one 256 x 256 x 256 GEMM on this thread: the peak the chunks are held to.
 fn gemm_peak() -> f64 {
     let n = 256;
@@ -57,14 +70,7 @@ fn main() {
                 let before = gemm_flops();
                 chunk();
                 let flops = (gemm_flops() - before) as f64;
-                let (mut graph, mut fused) = (f64::INFINITY, f64::INFINITY);
-                for _ in 0..5 {
-                    graph = graph.min({
-                        let _g = with_kernels(Kernels::Graph);
-                        best_ms(1, 10, &mut chunk)
-                    });
-                    fused = fused.min(best_ms(1, 10, &mut chunk));
-                }
+                let (graph, fused) = graph_and_fused(10, &mut chunk);
                 let share = flops / (fused * 1e6) / peak;
                 println!("| {suite} | {label} | {batch} | {graph:.2} | {fused:.2} | {:.2} | {:.1} | {:.0}% |", graph / fused, flops / 1e6, 100.0 * share);
             }
@@ -95,14 +101,7 @@ fn panets(root: &std::path::Path) {
             let chunk = best_ms(5, 5, || {
                 black_box(fp.sample_chunk(&fobs, &texts, SamplerKind::Euler(10), None, 1, None).unwrap());
             });
-            let (mut graph, mut fused) = (f64::INFINITY, f64::INFINITY);
-            for _ in 0..5 {
-                graph = graph.min({
-                    let _g = with_kernels(Kernels::Graph);
-                    best_ms(1, 50, &mut predict)
-                });
-                fused = fused.min(best_ms(1, 50, &mut predict));
-            }
+            let (graph, fused) = graph_and_fused(50, &mut predict);
             println!("| {suite} | {batch} | {graph:.3} | {fused:.3} | {:.2} | {:.1}% |", graph / fused, 100.0 * fused / chunk);
         }
     }
