@@ -2,11 +2,10 @@
 //! torch). Conversion and error mapping only; the network, the normalisers and the
 //! scheduler mapping live in `prigo_core::nn::lerobot_*`.
 
-use crate::convert::{flat, to_array};
+use crate::convert::flat;
 use crate::errors::{guarded, to_py, IntoPyResult};
 use crate::guidance::PyGuidance;
-use crate::models::initial_noise;
-use crate::sampler::{build_guidance, stats_dict};
+use crate::sampler::chunk_from;
 use numpy::PyReadonlyArrayDyn;
 use prigo_core::nn::lerobot_config::SchedulerType;
 use prigo_core::nn::lerobot_policy::LeRobotPolicy;
@@ -124,12 +123,9 @@ impl PyLeRobotPolicy {
                 None if steps.is_none() => p.default_sampler(),
                 name => SamplerKind::parse(name.unwrap_or(self.sampler()), Some(steps.unwrap_or(self.steps()))).py_err(py)?,
             };
-            let shape = p.shape(b);
-            let init = initial_noise(py, noise, shape)?;
-            let guided = guidance.map(|g| build_guidance(py, g, shape, target, prev_width, p.normalizers.action.clone())).transpose()?;
-            let out = p.sample_chunk(&o.data, b, kind, init, seed, guided.as_ref()).py_err(py)?;
-            let stats = stats_dict(py, &out.stats, b)?;
-            Ok((to_array(py, out.sample, &[shape.batch, shape.horizon, shape.dim])?, stats))
+            chunk_from(py, p.shape(b), noise, guidance, target, prev_width, p.normalizers.action.clone(), |init, guided| {
+                p.sample_chunk(&o.data, b, kind, init, seed, guided)
+            })
         })
     }
 

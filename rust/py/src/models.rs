@@ -5,7 +5,7 @@
 use crate::convert::{flat, to_array};
 use crate::errors::{guarded, to_py, IntoPyResult};
 use crate::guidance::PyGuidance;
-use crate::sampler::{build_guidance, stats_dict};
+use crate::sampler::chunk_from;
 use numpy::PyReadonlyArrayDyn;
 use prigo_core::labels::primitive::{Taxonomy, Thresholds};
 use prigo_core::nn::data::Demos;
@@ -227,12 +227,9 @@ impl PyNativePolicy {
                 PolicyKind::Flow => "euler",
             };
             let kind = SamplerKind::parse(sampler.unwrap_or(default), steps).py_err(py)?;
-            let shape = self.inner.shape(b);
-            let init = initial_noise(py, noise, shape)?;
-            let guided = guidance.map(|g| build_guidance(py, g, shape, target, prev_width, cfg.action_norm.clone())).transpose()?;
-            let out = self.inner.sample_chunk(&o, &instructions, kind, init, seed, guided.as_ref()).py_err(py)?;
-            let stats = stats_dict(py, &out.stats, b)?;
-            Ok((to_array(py, out.sample, &[shape.batch, shape.horizon, shape.dim])?, stats))
+            chunk_from(py, self.inner.shape(b), noise, guidance, target, prev_width, cfg.action_norm.clone(), |init, guided| {
+                self.inner.sample_chunk(&o, &instructions, kind, init, seed, guided)
+            })
         })
     }
 

@@ -10,7 +10,7 @@ use prigo_core::sampling::ddim::Ddim;
 use prigo_core::sampling::ddpm::Ddpm;
 use prigo_core::sampling::flow::{FlowConvention, FlowEuler};
 use prigo_core::sampling::guidance::{Guidance, StepStats};
-use prigo_core::sampling::sampler::{sample, Scheduler};
+use prigo_core::sampling::sampler::{sample, SampleOutput, Scheduler};
 use prigo_core::sampling::schedule::{BetaSchedule, DiffusionConfig, PredictionType};
 use prigo_core::shape::{ChunkShape, Normalizer};
 use prigo_core::Error;
@@ -82,6 +82,27 @@ pub(crate) fn build_guidance(
     let pw = opt_vec(py, "prev_width", prev_width)?.ok_or_else(|| to_py(py, Error::config("guidance needs prev_width (one width per batch element)")))?;
     let obj = Objective::new(g.soft.clone(), shape, t.data, pw).py_err(py)?;
     Guidance::new(g.config.clone(), obj, normalizer).py_err(py)
+}
+
+/// What every network's `sample_chunk` binding shares: the initial noise and the
+/// guidance from their Python arguments, `sample(init, guidance)` (the network's own
+/// call), and the (B x H x A chunk, statistics) pair it returns to Python.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn chunk_from<'py>(
+    py: Python<'py>,
+    shape: ChunkShape,
+    noise: Option<PyReadonlyArrayDyn<'py, f64>>,
+    guidance: Option<&PyGuidance>,
+    target: Option<PyReadonlyArrayDyn<'py, f64>>,
+    prev_width: Option<PyReadonlyArrayDyn<'py, f64>>,
+    normalizer: Normalizer,
+    sample: impl FnOnce(Option<Vec<f64>>, Option<&Guidance>) -> prigo_core::Result<SampleOutput>,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
+    let init = crate::models::initial_noise(py, noise, shape)?;
+    let guided = guidance.map(|g| build_guidance(py, g, shape, target, prev_width, normalizer)).transpose()?;
+    let out = sample(init, guided.as_ref()).py_err(py)?;
+    let stats = stats_dict(py, &out.stats, shape.batch)?;
+    Ok((to_array(py, out.sample, &[shape.batch, shape.horizon, shape.dim])?, stats))
 }
 
 /// The guidance statistics of a run as a dict (`step`, `eta`: S values; `loss_before`,
