@@ -140,3 +140,21 @@ def test_obs_history_and_state_vector():
     assert np.array_equal(second[0], first[1]) and second[1, 0] == 0.0
     with pytest.raises(ConfigError):
         state_vector({"robot0_eef_pos": np.ones(3)}, object_dim=7)
+
+
+def test_gemm_flops_counts_a_chunk_of_the_shipped_policy():
+    """The fused kernels count their GEMMs (bench-models' FLOP column): a DDIM-10 chunk at
+    B = 1 of the shipped libero_goal DP counts the same each time, and twice a DDIM-5 chunk."""
+    p = checkpoints.load_policy("libero_goal", "dp")
+    obs = np.zeros((1, p.n_obs_steps, p.obs_dim))
+
+    def counted() -> int:
+        before = _core.gemm_flops()
+        p.sample_chunk(obs, ["open the middle drawer of the cabinet"], sampler="ddim", steps=10)
+        return _core.gemm_flops() - before
+
+    first, ten_steps = counted(), counted()
+    assert first == ten_steps > 0
+    before = _core.gemm_flops()
+    p.sample_chunk(obs, ["open the middle drawer of the cabinet"], sampler="ddim", steps=5)
+    assert 2 * (_core.gemm_flops() - before) == ten_steps  # every GEMM is in the U-Net's denoising steps

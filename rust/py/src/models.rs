@@ -68,6 +68,13 @@ fn demos(py: Python<'_>, obs: PyReadonlyArrayDyn<'_, f64>, actions: PyReadonlyAr
     Demos::new(o.data, o.shape[1], a.data, a.shape[1], episode_ends, instructions).py_err(py)
 }
 
+/// GEMM FLOPs the fused kernels have run in this process (2 m n k per GEMM): the
+/// difference around a call counts its FLOPs (`bench-models`).
+#[pyfunction]
+pub fn gemm_flops() -> u64 {
+    prigo_core::nn::fused_gemm::gemm_flops()
+}
+
 /// The training-data hash a checkpoint trained on these arrays records (`data_hash`).
 #[pyfunction]
 pub fn demo_hash(
