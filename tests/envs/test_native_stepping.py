@@ -179,7 +179,7 @@ def test_verify_and_bench_commands_write_their_reports(tmp_path):
     from prigo_harness.tools import verify_stepping
 
     eq = tmp_path / "eq.md"
-    assert verify_stepping.main(["--suites", "libero_goal", "--init-states", "2", "--one-step-states", "3",
+    assert verify_stepping.main(["--suites", "libero_goal", "--expert-episodes", "2", "--one-step-states", "3",
                                  "--path-steps", "5", "--out", str(eq)]) == 0
     text = eq.read_text()
     assert "| libero_goal | 3 |" in text and "| libero_goal | 2 | 2 | 2 | yes |" in text

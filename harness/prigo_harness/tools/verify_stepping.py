@@ -205,7 +205,8 @@ def report(rows: List[dict], cmd: str, path_steps: int) -> str:
 def main(argv: Optional[List[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m prigo_harness verify-stepping", description=__doc__.split("\n\n")[0])
     ap.add_argument("--suites", nargs="*", default=list(SUITES), choices=SUITES)
-    ap.add_argument("--init-states", type=int, default=50, help="expert episodes per suite")
+    ap.add_argument("--expert-episodes", type=int, default=50,
+                    help="expert episodes per suite, the i-th on task i mod tasks from init state i (chains: chain i)")
     ap.add_argument("--one-step-states", type=int, default=100)
     ap.add_argument("--path-steps", type=int, default=200)
     ap.add_argument("--out", type=Path, default=Path("results") / "stepping_equality.md")
@@ -214,7 +215,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     for suite in a.suites:
         make = maker(suite)
         rows.append({"suite": suite, "one_step": one_step(make, a.one_step_states), "paths": paths(make, a.path_steps),
-                     "experts": expert_outcomes(suite, make, a.init_states)})
+                     "experts": expert_outcomes(suite, make, a.expert_episodes)})
         a.out.parent.mkdir(parents=True, exist_ok=True)
         a.out.with_suffix(".json").write_text(json.dumps(rows, indent=1))
         print(f"{suite}: {json.dumps({k: v for k, v in rows[-1].items() if k != 'experts'})} "
