@@ -23,6 +23,7 @@ import numpy as np
 from .. import _core
 from ..core import Guidance
 from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
+from ..suite_kinds import kind_of
 from ..vocabulary import CLASS_NAMES, POLICIES, TAXONOMIES
 
 CASES = (("dp", "ddpm", 100), ("dp", "ddim", 10), ("fp", "euler", 10))
@@ -48,7 +49,7 @@ def bench_suite(suite: str, root: Path, rounds: int) -> list[str]:
             pobs = np.zeros((b, pn.n_obs_steps, pn.obs_dim))
             instr = ["put the bowl on the plate"] * b
             target = np.full((b, p.horizon, len(CLASS_NAMES)), 1.0 / len(CLASS_NAMES))
-            g = Guidance(eta=0.05, temperature=0.5)
+            g = Guidance(eta=0.05, temperature=0.5, layout=_core.ActionLayout.preset(kind_of(suite).layout))
             iters = 2 if steps == 100 else 10
 
             def unguided() -> object:
