@@ -150,6 +150,11 @@ fn a_stopped_training_resumes_to_the_uninterrupted_weights() {
         assert!(max_diff(&snap, &whole) > 0.0);
         assert!(keep.snapshot_path(20).unwrap().with_extension("json").exists());
         assert!(!keep.snapshot_path(60).unwrap().with_extension("json").exists(), "the last step is the checkpoint itself");
+        // Times count every session: the step-40 snapshot (after the restart) took longer
+        // than the step-20 one (before the stop), and the checkpoint longer still.
+        let early = Policy::load(&keep.snapshot_path(20).unwrap()).unwrap().meta.training.seconds;
+        let late = snap.meta.training.seconds;
+        assert!(0.0 < early && early < late && late < resumed.meta.training.seconds, "{kind:?}: {early} {late} {}", resumed.meta.training.seconds);
     }
 }
 

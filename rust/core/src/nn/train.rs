@@ -75,7 +75,9 @@ impl OptimConfig {
 pub type Progress<'a> = &'a mut dyn FnMut(usize, f64) -> Result<()>;
 
 /// Called every [`Session::snapshot_every`] steps with (step, EMA weights, loss log).
-pub type Snapshot<'a> = &'a mut dyn FnMut(usize, &Weights, &[LossPoint]) -> Result<()>;
+/// A snapshot's consumer: (step, EMA weights, loss log, training seconds so far, over
+/// every session of a resumed run).
+pub type Snapshot<'a> = &'a mut dyn FnMut(usize, &Weights, &[LossPoint], f64) -> Result<()>;
 
 /// What a run keeps between sessions and hands out on the way; the default keeps and
 /// hands out nothing.
@@ -233,7 +235,7 @@ pub fn fit(params: &SeededParams, cfg: &OptimConfig, mut loss: impl FnMut(usize,
         }
         if session.snapshot_every > 0 && (step + 1) % session.snapshot_every == 0 && step + 1 < cfg.steps {
             if let Some(cb) = session.on_snapshot.as_mut() {
-                cb(step + 1, &ema_weights(&state.params)?, &state.header.losses())?;
+                cb(step + 1, &ema_weights(&state.params)?, &state.header.losses(), before + start.elapsed().as_secs_f64())?;
             }
         }
         if let Some(path) = &session.state {

@@ -11,7 +11,6 @@ use crate::nn::text::Vocab;
 use crate::nn::train::{draw_batch, fingerprint, fit, Keeping, OptimConfig, Progress};
 use crate::sampling::schedule::NoiseSchedule;
 use candle_core::{Device, Tensor};
-use std::time::Instant;
 
 /// Scale floors of the min-max statistics: below them a dimension counts as constant.
 const OBS_FLOOR: f64 = 1e-2;
@@ -27,7 +26,6 @@ pub fn train_policy(demos: &Demos, mut cfg: PolicyConfig, opt: &OptimConfig, dty
     }
     cfg.action_norm = fit_minmax(&demos.actions, demos.action_dim, ACTION_FLOOR);
     cfg.validate()?;
-    let start = Instant::now();
     let vocab = Vocab::build(&demos.instructions);
     let obs_norm = fit_minmax(&demos.obs, demos.obs_dim, OBS_FLOOR);
     let params = SeededParams::new(opt.seed);
@@ -100,9 +98,11 @@ pub fn train_policy(demos: &Demos, mut cfg: PolicyConfig, opt: &OptimConfig, dty
         training: TrainReport { steps, batch_size: b, lr: opt.lr, seed: opt.seed, seconds, n_params: params.n_params(), n_episodes: demos.n_episodes(), n_samples: index.len(), losses, eval: serde_json::Value::Null },
         info: info.clone(),
     };
-    let mut snapshot = |k: usize, w: &Weights, log: &[LossPoint]| -> Result<()> {
+    // A snapshot records the training time of all the run's sessions (a resumed run
+    // counts the time before its restart too), as the final checkpoint does.
+    let mut snapshot = |k: usize, w: &Weights, log: &[LossPoint], seconds: f64| -> Result<()> {
         let path = keeping.snapshot_path(k).expect("snapshots are taken only with a folder");
-        Policy::new(meta(k, start.elapsed().as_secs_f64(), log.to_vec()), w.clone())?.save(&path)
+        Policy::new(meta(k, seconds, log.to_vec()), w.clone())?.save(&path)
     };
     let print = fingerprint(&(&data_hash, &cfg, opt, dtype));
     let fitted = fit(&params, opt, loss, progress, keeping.session(print, Some(&mut snapshot)))?;
