@@ -6,9 +6,10 @@ simulator.
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import sys
-from typing import List, Optional
+from typing import Any, List, Optional
 
 # command -> (module or "module:function", one-line help); the function defaults to main.
 # Grouped as the usage lists them: the user's commands first, the maintainers' after.
@@ -54,6 +55,40 @@ GROUPS = (
     }),
 )
 COMMANDS = {name: entry for _, group in GROUPS for name, entry in group.items()}
+
+
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Every option's help ends with its default, read from the parser, so a new option
+    needs no default spelled out in its help. Flags, options whose default is decided
+    later (None: the run profile's, the suite's) and helps that already say what the
+    default means are left as written."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        quiet = (action.default in (None, False, argparse.SUPPRESS) or not action.option_strings
+                 or "default" in text or isinstance(action, argparse._HelpAction))
+        return text if quiet else f"{text} (default: %(default)s)".strip()
+
+    def _format_action(self, action: argparse.Action) -> str:
+        if action.help is None and action.option_strings and action.default not in (None, False, argparse.SUPPRESS):
+            action.help = "(default: %(default)s)"  # an option without a help text still shows it
+        return super()._format_action(action)
+
+
+class RawDefaultsHelpFormatter(argparse.RawDescriptionHelpFormatter, DefaultsHelpFormatter):
+    """:class:`DefaultsHelpFormatter` keeping the description's own line breaks."""
+
+
+def command_parser(command: str, description: Optional[str] = None, raw: bool = False, **kwargs: Any) -> argparse.ArgumentParser:
+    """The parser of ``python -m prigo_harness COMMAND``: its prog, the first paragraph of
+    ``description`` (a module docstring is fine; ``raw``: all of it, as written) and
+    every option's default shown by :class:`DefaultsHelpFormatter`. Every command builds
+    its parser here."""
+    text = description.strip() if description else None
+    if text and not raw:
+        text = text.split("\n\n")[0]
+    return argparse.ArgumentParser(prog=f"python -m prigo_harness {command}", description=text,
+                                   formatter_class=RawDefaultsHelpFormatter if raw else DefaultsHelpFormatter, **kwargs)
 
 
 def usage() -> str:

@@ -1,6 +1,7 @@
 """The report tools, each a ``python -m prigo_harness <command>`` with ``main(argv)``, on
 tiny sizes: expert-report (the sweep and the label histograms) and bench-envs."""
 
+import pytest
 from prigo_harness.bench import envs as bench_envs
 from prigo_harness.tools import expert_report
 from prigo_harness.training import demos
@@ -88,3 +89,18 @@ def test_the_loop_profile_puts_every_function_in_one_part():
     assert set(p["seconds"]) == set(PARTS)
     # One chunk and one prediction per 8 steps, 25 substeps per step: all measured.
     assert all(p["seconds"][part] > 0 for part in PARTS[:2] + PARTS[3:4])
+
+
+def test_every_command_parses_its_help_with_its_defaults(capsys):
+    """Every command builds its parser with cli.command_parser: `--help` exits 0 and names
+    the command, and an option with a default its help does not mention shows it."""
+    from prigo_harness import cli
+
+    for name in cli.COMMANDS:
+        with pytest.raises(SystemExit) as e:
+            cli.main([name, "--help"])
+        out = capsys.readouterr().out
+        assert e.value.code == 0 and f"python -m prigo_harness {name}" in out, name
+    with pytest.raises(SystemExit):
+        cli.main(["bench-runner", "--help"])
+    assert "(default: libero_goal)" in capsys.readouterr().out

@@ -18,7 +18,6 @@ another process holds the cores.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -33,6 +32,7 @@ import numpy as np
 from .. import _core, core
 from ..reference import paper_loss_grad
 from ..vocabulary import CLASS_NAMES, TAXONOMIES
+from ..cli import command_parser
 
 H, A, C = 16, 7, len(CLASS_NAMES)
 
@@ -237,7 +237,7 @@ def render(loss, ddpm, step, agree, rust, seconds) -> str:
 
 
 def main(argv: List[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="prigo_harness bench-core", description=__doc__.splitlines()[0])
+    p = command_parser("bench-core", __doc__.splitlines()[0])
     p.add_argument("--out", default="results/bench/core.md", help="Markdown file to write")
     p.add_argument("--rounds", type=int, default=15, help="interleaved rounds per figure")
     p.add_argument("--no-cargo", action="store_true", help="skip the pure-Rust cargo bench")

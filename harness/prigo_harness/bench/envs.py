@@ -15,7 +15,6 @@ against Meta-World's own env; ``--only-metaworld`` measures and replaces only th
 
 from __future__ import annotations
 
-import argparse
 import platform
 import statistics
 import time
@@ -26,6 +25,7 @@ import numpy as np
 
 from ..suite_kinds import kind_of
 from ..vocabulary import METAWORLD_SUITES, SUITES
+from ..cli import command_parser
 
 
 def make_lift() -> Any:
@@ -66,8 +66,7 @@ def reset_time(reset: Callable[[], Any], n: int) -> float:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m prigo_harness bench-envs", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = command_parser("bench-envs", __doc__, raw=True)
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--resets", type=int, default=10)

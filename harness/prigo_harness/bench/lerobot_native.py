@@ -30,6 +30,7 @@ from typing import Any, Dict, List, Optional, Sequence
 import numpy as np
 
 from ..policies.checkpoints import CHECKPOINTS
+from ..cli import command_parser
 
 
 def _calls_ms(fn: Any, n: int) -> List[float]:
@@ -182,7 +183,7 @@ def report(m: Dict[str, Any], checkpoint: str, rounds: int, iters: int) -> str:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m prigo_harness bench-lerobot-native", description=__doc__.split("\n\n")[0])
+    ap = command_parser("bench-lerobot-native", __doc__.split("\n\n")[0])
     ap.add_argument("--lerobot", default=str(DEFAULT), help="a LeRobot DiffusionPolicy from_pretrained folder")
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--iters", type=int, default=10, help="chunks per DDIM-10 cell and round (DDPM-100: a fifth)")

@@ -11,7 +11,6 @@ estimate least disturbed by other load. Every forward pass runs on one thread
 
 from __future__ import annotations
 
-import argparse
 import os
 import platform
 import time
@@ -25,6 +24,7 @@ from ..core import Guidance
 from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
 from ..suite_kinds import kind_of
 from ..vocabulary import CLASS_NAMES, POLICIES, TAXONOMIES
+from ..cli import command_parser
 
 CASES = (("dp", "ddpm", 100), ("dp", "ddim", 10), ("fp", "euler", 10))
 
@@ -75,7 +75,7 @@ def bench_suite(suite: str, root: Path, rounds: int) -> list[str]:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog="prigo_harness bench-models", description=__doc__.split("\n\n")[0])
+    ap = command_parser("bench-models", __doc__.split("\n\n")[0])
     ap.add_argument("--suites", nargs="*", default=None)
     ap.add_argument("--root", type=Path, default=CHECKPOINTS)
     ap.add_argument("--rounds", type=int, default=3)

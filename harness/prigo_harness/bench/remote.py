@@ -15,7 +15,6 @@ run on one thread (``--threads``), the server too.
 
 from __future__ import annotations
 
-import argparse
 import os
 import platform
 import subprocess
@@ -33,6 +32,7 @@ from ..policies.protocols import SamplingPolicyAdapter
 from ..serving.client import RemotePolicy
 from ..serving.observation import ENV_STATE, STATE
 from ..vocabulary import camera_key
+from ..cli import command_parser
 
 SUITE = "libero_goal"
 
@@ -207,7 +207,7 @@ def vision_report(t: Dict[str, List[float]], checkpoint: str, rounds: int, iters
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m prigo_harness bench-remote", description=__doc__.split("\n\n")[0])
+    ap = command_parser("bench-remote", __doc__.split("\n\n")[0])
     ap.add_argument("--lerobot", help="a LeRobot DiffusionPolicy from_pretrained folder (state policy)")
     ap.add_argument("--vision", help="a vision DiffusionPolicy folder: measure images over the socket instead")
     ap.add_argument("--rounds", type=int, default=5)

@@ -15,7 +15,6 @@ GL this machine has (``MUJOCO_GL``; software EGL here).
 
 from __future__ import annotations
 
-import argparse
 import os
 import platform
 import statistics
@@ -26,6 +25,7 @@ from typing import Any, Dict, List, Optional, Tuple
 import numpy as np
 
 from ..envs.cameras import CAMERAS
+from ..cli import command_parser
 
 
 def make(suite: str, cameras: Tuple[str, ...], size: int) -> Any:
@@ -79,7 +79,7 @@ def markdown(suite: str, rates: Dict[Tuple[int, int], float], steps: int, rounds
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m prigo_harness bench-render", description=__doc__.split("\n\n")[0])
+    p = command_parser("bench-render", __doc__.split("\n\n")[0])
     p.add_argument("--suite", default="libero_goal")
     p.add_argument("--sizes", default="84,128,224")
     p.add_argument("--steps", type=int, default=40)

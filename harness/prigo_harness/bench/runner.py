@@ -33,6 +33,7 @@ from ..run.executors import execute
 from ..run.worker import Worker
 from ..vocabulary import STEPPINGS, Thresholds
 from .loop_profile import section_profile
+from ..cli import command_parser
 
 
 class StepTimer:
@@ -208,7 +209,7 @@ def merge(old: str, fresh: Dict[str, str]) -> List[str]:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m prigo_harness bench-runner", description=__doc__.splitlines()[0])
+    p = command_parser("bench-runner", __doc__.splitlines()[0])
     p.add_argument("--suite", default="libero_goal")
     p.add_argument("--policy", default="fp")
     p.add_argument("--steps", type=int, default=160, help="step budget of each benchmark episode")

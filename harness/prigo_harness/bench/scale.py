@@ -29,6 +29,7 @@ from ..run.episodes import EpisodeKey, episode_keys
 from ..run.executors import execute
 from ..suite_kinds import kind_of
 from ..vocabulary import CHAIN_LENGTH
+from ..cli import command_parser
 
 CORES = (1, 8, 64)
 
@@ -170,7 +171,7 @@ def report(a: argparse.Namespace, n: int, steps: int, pool: Dict, r2: Dict, r1: 
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m prigo_harness bench-scale", description=__doc__.splitlines()[0])
+    p = command_parser("bench-scale", __doc__.splitlines()[0])
     p.add_argument("--suites", default="libero_goal", help="comma-separated suites")
     p.add_argument("--tasks", default="0,1,2,3", help="comma-separated task indices")
     p.add_argument("--episodes", type=int, default=2, help="init states per task (chains per arm)")

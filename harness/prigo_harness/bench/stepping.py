@@ -13,7 +13,6 @@ run, round by round interleaved, on the same seeded random actions:
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 from typing import Any, List, Optional
@@ -23,6 +22,7 @@ import numpy as np
 
 from ..vocabulary import SUITES
 from ..tools.verify_stepping import maker, scene
+from ..cli import command_parser
 
 
 def _timed(step: Any, actions: np.ndarray) -> float:
@@ -86,7 +86,7 @@ def report(rows: List[dict], cmd: str) -> str:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m prigo_harness bench-stepping", description=__doc__.split("\n\n")[0])
+    ap = command_parser("bench-stepping", __doc__.split("\n\n")[0])
     ap.add_argument("--suites", nargs="*", default=list(SUITES), choices=SUITES)
     ap.add_argument("--steps", type=int, default=100, help="steps per round")
     ap.add_argument("--rounds", type=int, default=3)

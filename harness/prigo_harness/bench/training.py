@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence
 
 from ..errors import ConfigError, PriGoError
+from ..cli import command_parser
 
 ROOT = Path(__file__).resolve().parents[3]
 POLICY_PYTHON = ROOT / ".venv-policy" / "bin" / "python"
@@ -256,7 +257,7 @@ def report(m: Dict[str, Any], command: str, kinds: Sequence[str], steps: int, wa
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m prigo_harness bench-training", description=__doc__.split("\n\n")[0])
+    ap = command_parser("bench-training", __doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=60, help="timed optimizer steps per measurement")
     ap.add_argument("--warmup", type=int, default=5, help="untimed steps before them")
     ap.add_argument("--rounds", type=int, default=3)

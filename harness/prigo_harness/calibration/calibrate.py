@@ -59,6 +59,7 @@ from ..run.runner import LOG, open_run, pending, record_episodes
 from ..suite_kinds import kind_of
 from ..vocabulary import GUIDED_ARMS
 from .report import summarize
+from ..cli import command_parser
 
 #: The issue's grid; a key enters only where GuidanceSettings has the field.
 DEFAULT_GRID: Tuple[Tuple[str, Tuple[Any, ...]], ...] = (
@@ -336,8 +337,7 @@ class Calibration:
 
 # ------------------------------------------------------------------ command line
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m prigo_harness calibrate",
-                                description="Choose guidance settings per policy on calibration init states; write a guidance profile.")
+    p = command_parser("calibrate", "Choose guidance settings per policy on calibration init states; write a guidance profile.")
     p.add_argument("--profile", default="quick", help="the run profile the settings start from (its [guidance] table)")
     p.add_argument("--suites", default="libero_goal", help="comma-separated task suites (not chains)")
     p.add_argument("--tasks", help="comma-separated task indices (default all)")

@@ -12,7 +12,6 @@ images and videos it names by relative path: no server, no external URL, no scri
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -25,6 +24,7 @@ from .paired import Cell, outcome, paired_cells
 from .page import INDEX, escape, page
 from .trend_page import write_trend_page
 from .video_index import REPORT_DIR, read_index
+from ..cli import command_parser
 
 PLOTS = (("success.png", "Success rate per suite, policy and arm, 95% Wilson intervals"),
          ("timeline.png", "Primitive timelines: executed hard labels against PANet's argmax"))
@@ -146,8 +146,7 @@ def write_report(run: Path) -> Path:
 def main(argv: Optional[List[str]] = None) -> int:
     """`python -m prigo_harness report RUN`: tables, plots and report/index.html from the records;
     `report --trend DIR`: the trend folder's index.html (after ``tables --trend DIR``)."""
-    p = argparse.ArgumentParser(prog="python -m prigo_harness report",
-                                description="Rebuild a run folder's HTML report (report/index.html) from its records.")
+    p = command_parser("report", "Rebuild a run folder's HTML report (report/index.html) from its records.")
     p.add_argument("run", nargs="?", help="run folder holding manifest.json and records.jsonl")
     p.add_argument("--trend", metavar="DIR", help="nightly trend folder: write DIR/index.html from trend.md and trend.png")
     a = p.parse_args(argv)

@@ -17,7 +17,6 @@ Example:
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -31,6 +30,7 @@ from ..errors import ConfigError, PriGoError, RecordsError
 from ..suite_kinds import kind_of
 from ..vocabulary import DEFAULT_PRIMARY
 from ..run.records import MANIFEST, RECORDS, run_records_text
+from ..cli import command_parser
 
 #: No plan asks for more pairs than this (a run of 100,000 episode pairs per arm).
 MAX_PAIRS = 100_000
@@ -129,7 +129,7 @@ def plan(runs: Sequence[Path], comparisons: Sequence[str], effect: float, alpha:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m prigo_harness plan", description=__doc__.split("\n\n")[0])
+    p = command_parser("plan", __doc__.split("\n\n")[0])
     p.add_argument("runs", nargs="+", metavar="RUN", help="pilot run folders (records.jsonl or .gz, manifest.json), pooled")
     p.add_argument("--effect", type=float, required=True, help="the wanted difference, percentage points (e.g. 3)")
     p.add_argument("--comparison", action="append", metavar="COMPARISON",

@@ -20,7 +20,6 @@ Each video's summary goes into ``report/videos.json``, which the HTML report rea
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -36,6 +35,7 @@ from .frames import FrameTap
 from .paired import first_pairs, paired_cells
 from .pair_video import Arm, video_name, write_pair_video
 from .video_index import REPORT_DIR, VIDEO_DIR, update_index
+from ..cli import command_parser
 
 #: Record fields that are wall-clock measurements, not outcomes of the episode.
 TIMING_FIELDS = ("wall_s", "sample_ms")
@@ -171,8 +171,7 @@ def describe(summaries: List[Dict[str, Any]]) -> str:
 
 def main(argv: Optional[List[str]] = None) -> int:
     """`python -m prigo_harness replay RUN --episode KEY`."""
-    p = argparse.ArgumentParser(prog="python -m prigo_harness replay",
-                                description="Re-render one recorded episode from its key (beside its unguided twin for a guided arm).")
+    p = command_parser("replay", "Re-render one recorded episode from its key (beside its unguided twin for a guided arm).")
     p.add_argument("run", help="run folder (manifest.json, records.jsonl)")
     p.add_argument("--episode", required=True, metavar="KEY", help="episode key, e.g. libero_goal-t0-i1-s0-fp-pg-full (the report lists them)")
     p.add_argument("--single", action="store_true", help="the episode alone, without its twin")

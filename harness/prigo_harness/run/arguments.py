@@ -20,6 +20,7 @@ from typing import Any, Dict, List, Optional, Tuple
 from ..errors import ConfigError
 from ..vocabulary import ARMS, DEFAULT_ARMS, EXECUTORS
 from .config import RunConfig, Runtime, build, load
+from ..cli import command_parser
 
 USAGE = """python -m prigo_harness run [--profile quick|full|nightly] [--suites ...] [--policies dp,fp]
     [--arms nopg,pg,oracle,placebo] [--ablation] [--episodes N | --init-states N --chains N] [--workers N]
@@ -29,8 +30,7 @@ USAGE = """python -m prigo_harness run [--profile quick|full|nightly] [--suites 
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m prigo_harness run", usage=USAGE,
-                                description="The paired PG / no-PG benchmark (default: --profile quick).")
+    p = command_parser("run", "The paired PG / no-PG benchmark (default: --profile quick).", usage=USAGE)
     p.add_argument("--profile", default="quick", help="profile in suites/profiles.toml (quick, full, nightly)")
     p.add_argument("--suites", help="comma-separated suites (default: the profile's)")
     p.add_argument("--policies", help="comma-separated: dp, fp")

@@ -6,7 +6,6 @@ The tables (CSV, Markdown, JSON) are built by the Rust core from ``records.jsonl
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import tempfile
@@ -16,6 +15,7 @@ from typing import List, Optional
 from .. import _core
 from ..errors import PriGoError
 from .records import MANIFEST, RECORDS, run_records_text
+from ..cli import command_parser
 
 
 def write_tables(out: Path) -> str:
@@ -75,7 +75,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     `tables RUN RUN ... --out DIR`: one table of runs that differ only in init states or
     seeds (:mod:`prigo_harness.run.merge`);
     `tables --trend DIR`: the nightly trend over DIR's run folders (:mod:`prigo_harness.run.trend`)."""
-    p = argparse.ArgumentParser(prog="python -m prigo_harness tables")
+    p = command_parser("tables")
     p.add_argument("run", nargs="*", help="run folder holding records.jsonl; several: merged into --out first")
     p.add_argument("--out", metavar="DIR", help="with several run folders: the merged folder (records, manifest, tables)")
     p.add_argument("--trend", metavar="DIR", help="folder of nightly run folders (e.g. results/nightly): trend.md, .csv, .png")

@@ -44,6 +44,7 @@ from ..envs.cameras import DEFAULT_IMAGE_SIZE, check_cameras
 from ..suite_kinds import kind_of
 from ..vocabulary import camera_key
 from .observation import ENV_STATE, IMAGES, STATE, split
+from ..cli import command_parser
 
 #: The simulators' control rate (robosuite's control_freq 20): the dataset's fps.
 FPS = 20
@@ -104,7 +105,7 @@ def write_npz(demos: Path, suite: str, path: Path, cameras: Tuple[str, ...] = ()
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m prigo_harness export-lerobot", description=__doc__.splitlines()[0])
+    p = command_parser("export-lerobot", __doc__.splitlines()[0])
     p.add_argument("--suite", required=True, help=f"one of {', '.join(SUITES)}")
     p.add_argument("--demos", required=True, help="folder holding <suite>.hdf5 (or the file)")
     p.add_argument("--out", required=True, help="dataset root to create (must not exist)")

@@ -23,10 +23,11 @@ from typing import Any, List, Optional
 from ..errors import ConfigError, PriGoError
 from . import protocol
 from .server import TOKEN_ENV, PolicyServer
+from ..cli import command_parser
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m prigo_harness serve", description="Serve a sampling policy over WebSocket.")
+    p = command_parser("serve", "Serve a sampling policy over WebSocket.")
     what = p.add_mutually_exclusive_group(required=True)
     what.add_argument("--lerobot", metavar="DIR", help="a LeRobot DiffusionPolicy from_pretrained folder")
     what.add_argument("--policy", metavar="MODULE:FACTORY", help="a factory returning a ServedPolicy")

@@ -33,6 +33,7 @@ from typing import List, Optional
 
 from ..suite_kinds import kind_of
 from ..vocabulary import CHAIN_LENGTH, CHAIN_SUITE, CLASS_NAMES, LIBERO_SUITES, POLICIES
+from ..cli import command_parser
 
 N_CLASSES = len(CLASS_NAMES)
 
@@ -231,8 +232,7 @@ def histograms(demo_dir: Path, out: Path) -> None:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m prigo_harness expert-report", description=__doc__.split("\n\nExample")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = command_parser("expert-report", __doc__.split("\n\nExample")[0], raw=True)
     ap.add_argument("--suites", nargs="*", default=list(LIBERO_SUITES))
     ap.add_argument("--states", type=int, default=50)
     ap.add_argument("--workers", type=int, default=2)

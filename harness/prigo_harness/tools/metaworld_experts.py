@@ -17,7 +17,6 @@ Example:
 
 from __future__ import annotations
 
-import argparse
 import platform
 import time
 from pathlib import Path
@@ -25,6 +24,7 @@ from typing import List, Optional
 
 from ..vocabulary import METAWORLD_SUITES
 from .expert_report import write_section
+from ..cli import command_parser
 
 
 def episode_seed(task_index: int, init_state: int) -> int:
@@ -53,8 +53,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     from .._core import wilson_interval
     from ..envs.spec import load_suite
 
-    ap = argparse.ArgumentParser(prog="python -m prigo_harness metaworld-experts", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = command_parser("metaworld-experts", __doc__, raw=True)
     ap.add_argument("--suite", default=METAWORLD_SUITES[0], choices=METAWORLD_SUITES)
     ap.add_argument("--states", type=int, default=10)
     ap.add_argument("--noise", type=float, nargs="+", default=[0.0, 0.05])

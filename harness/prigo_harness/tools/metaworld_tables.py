@@ -17,13 +17,13 @@ Example:
 
 from __future__ import annotations
 
-import argparse
 from collections import defaultdict
 from pathlib import Path
 from typing import Any, Dict, List, Optional
 
 from .._core import mcnemar_exact, wilson_interval
 from ..vocabulary import ARMS, arm_label
+from ..cli import command_parser
 
 
 def _pct(k: int, n: int) -> str:
@@ -72,8 +72,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     from ..vocabulary import METAWORLD_SUITES
     from .expert_report import write_section
 
-    ap = argparse.ArgumentParser(prog="python -m prigo_harness metaworld-tables", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = command_parser("metaworld-tables", __doc__, raw=True)
     ap.add_argument("runs", type=Path, nargs="+", help="run folders (e.g. one per policy)")
     ap.add_argument("--suite", default=METAWORLD_SUITES[0], choices=METAWORLD_SUITES)
     ap.add_argument("--out", type=Path, default=Path("results") / "metaworld.md")

@@ -17,7 +17,6 @@ Example (the committed first-evidence run at the profiles' defaults):
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence
@@ -28,6 +27,7 @@ from ..report.paired import paired_cells
 from ..run.records import RECORDS, read_records
 from ..suite_kinds import kind_of
 from ..vocabulary import FIXED_TARGET_ARMS, GUIDED_ARMS
+from ..cli import command_parser
 
 
 @dataclass(frozen=True)
@@ -89,7 +89,7 @@ def markdown(runs: Sequence[str | Path]) -> str:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m prigo_harness pair-divergence", description=__doc__.split("\n\n")[0])
+    ap = command_parser("pair-divergence", __doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", type=Path, help="run folders")
     a = ap.parse_args(argv)
     print(markdown(a.runs))

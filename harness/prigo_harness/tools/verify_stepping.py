@@ -16,7 +16,6 @@ Per suite, both steppings side by side:
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
@@ -30,6 +29,7 @@ from ..envs.spec import load_suite
 from ..rollout import rollout
 from ..suite_kinds import kind_of
 from ..vocabulary import SUITES
+from ..cli import command_parser
 
 
 def maker(suite: str) -> Callable[[str, int], Any]:
@@ -203,7 +203,7 @@ def report(rows: List[dict], cmd: str, path_steps: int) -> str:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m prigo_harness verify-stepping", description=__doc__.split("\n\n")[0])
+    ap = command_parser("verify-stepping", __doc__.split("\n\n")[0])
     ap.add_argument("--suites", nargs="*", default=list(SUITES), choices=SUITES)
     ap.add_argument("--expert-episodes", type=int, default=50,
                     help="expert episodes per suite, the i-th on task i mod tasks from init state i (chains: chain i)")

@@ -71,6 +71,7 @@ from ..suite_kinds import LIBERO, kind_of
 from ..vocabulary import LABEL_SOURCES, METAWORLD_SUITES, POLICIES, SUITES, TAXONOMIES
 from .label_noise import noise_ceiling
 from .policy_build import Recipe, build_policies
+from ..cli import command_parser
 from .train import (KINDS, PANET_EPISODES, PANET_EVENT_WINDOW, PANET_LR, PANET_STEPS, DemoArrays, concat_demos,
                     read_demos, train_panet)
 
@@ -317,7 +318,7 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float, cpu:
 
 
 def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="prigo_harness build-reference", description=__doc__.split("\n\n")[0])
+    ap = command_parser("build-reference", __doc__.split("\n\n")[0])
     ap.add_argument("--suites", nargs="*", default=list(REFERENCE_SUITES), choices=REFERENCE_SUITES)
     ap.add_argument("--episodes", type=int, default=EPISODES, help=f"demos per task for the policies (default {EPISODES})")
     ap.add_argument("--chain-demos", type=int, default=60, help="chains cut into subtask demos (chains suite)")

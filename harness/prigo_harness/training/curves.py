@@ -32,7 +32,6 @@ Example (a two-step policy, one task, one calibration state):
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import sys
@@ -44,6 +43,7 @@ from ..envs.spec import TRAINING_INIT_START
 from ..errors import ConfigError
 from ..suite_kinds import kind_of
 from .train import snapshot_dir
+from ..cli import command_parser
 
 #: First of the held-out training states that select checkpoints where a suite has no
 #: calibration states (far above any demo's or DAgger round's: training/dagger.py).
@@ -201,7 +201,7 @@ def parse_run(text: str) -> tuple[str, Path]:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     from ..envs.spec import load_suite
 
-    ap = argparse.ArgumentParser(prog="prigo_harness learning-curves", description=__doc__.split("\n\n")[0])
+    ap = command_parser("learning-curves", __doc__.split("\n\n")[0])
     ap.add_argument("--suite", required=True)
     ap.add_argument("--run", action="append", required=True, metavar="NAME=CHECKPOINT",
                     help="a training run by its final checkpoint (its snapshots are found beside it); repeatable")

@@ -54,6 +54,7 @@ from ..envs.spec import TRAINING_INIT_START
 from ..errors import ConfigError, SimulationError
 from ..vocabulary import CLASS_NAMES, DEFAULT_THRESHOLDS, LIBERO_SUITES
 from .demos import append_demo, label_actions, record_expert, write_total
+from ..cli import command_parser
 
 #: Training init states between two rounds' first states.
 ROUND_STRIDE = 10_000
@@ -95,7 +96,7 @@ def dagger_episode(suite: str, task: int, policy: Any, init_state: int, seed: in
 
 
 def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="prigo_harness dagger", description=__doc__.split("\n\n")[0])
+    ap = command_parser("dagger", __doc__.split("\n\n")[0])
     ap.add_argument("--suite", required=True, choices=LIBERO_SUITES)
     ap.add_argument("--policy", type=Path, required=True, help="the current policy's checkpoint")
     ap.add_argument("--round", type=int, required=True, help="round number (>= 1): picks its own training init states")

@@ -58,6 +58,7 @@ from ..errors import ConfigError, PriGoError
 from ..rollout import rollout
 from ..suite_kinds import kind_of
 from ..vocabulary import DEFAULT_THRESHOLDS, LABEL_SOURCE_KEYS, LABEL_SOURCES
+from ..cli import command_parser
 
 # Thresholds as --trans/--rot/--grip flags and as the file's label_thresholds attribute.
 THRESHOLD_FLAGS = DEFAULT_THRESHOLDS._asdict()
@@ -161,7 +162,7 @@ def write_total(data: Any) -> None:
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="prigo_harness demos", description="Write scripted-expert demonstrations (HDF5).")
+    ap = command_parser("demos", "Write scripted-expert demonstrations (HDF5).")
     ap.add_argument("--suite", required=True)
     ap.add_argument("--tasks", nargs="*", default=None, help="task names or indices (default: all)")
     ap.add_argument("--episodes", type=int, required=True, help="successful demos per task")

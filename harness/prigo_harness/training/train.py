@@ -48,6 +48,7 @@ from ..errors import CheckpointError, ConfigError
 from ..policies.checkpoints import meta
 from ..policies.obs import FLAT_KEY, PROPRIO_DIM, PROPRIO_KEYS, state_vectors
 from ..vocabulary import ALL_SUITES, DEFAULT_THRESHOLDS, LABEL_SOURCE_KEYS, LABEL_SOURCES, POLICIES, TAXONOMIES, check_names
+from ..cli import command_parser
 
 #: The core's policy kinds and the names of their checkpoints (``dp``, ``fp``).
 KINDS = dict(zip(("diffusion", "flow"), POLICIES))
@@ -304,7 +305,7 @@ def _report_losses(model: Any) -> None:
 
 def main_policy(argv: Optional[Sequence[str]] = None) -> int:
     """``train-policy``."""
-    ap = argparse.ArgumentParser(prog="prigo_harness train-policy", description="Train a reference DP or FP policy in Rust.")
+    ap = command_parser("train-policy", "Train a reference DP or FP policy in Rust.")
     ap.add_argument("--kind", required=True, choices=list(KINDS))
     ap.add_argument("--actions-from", choices=LABEL_SOURCES, default="executed",
                     help="learn the executed actions (default) or the expert's intended ones at the visited states (DART)")
@@ -325,7 +326,7 @@ def main_policy(argv: Optional[Sequence[str]] = None) -> int:
 
 def main_panet(argv: Optional[Sequence[str]] = None) -> int:
     """``train-panet``."""
-    ap = argparse.ArgumentParser(prog="prigo_harness train-panet", description="Train a PANet primitive classifier in Rust.")
+    ap = command_parser("train-panet", "Train a PANet primitive classifier in Rust.")
     ap.add_argument("--taxonomy", default="full", choices=TAXONOMIES)
     ap.add_argument("--class-weight-power", type=float, default=0.0)
     ap.add_argument("--event-window", type=int, default=PANET_EVENT_WINDOW,
