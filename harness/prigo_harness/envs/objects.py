@@ -28,7 +28,6 @@ from robosuite.models.objects import (
     BreadObject,
     CanObject,
     CapsuleObject,
-    CerealObject,
     CylinderObject,
     LemonObject,
     MilkObject,

@@ -32,7 +32,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Dict, List, Optional, Tuple
 
 from .._core import fisher_exact, mcnemar_exact, welch_z_p, wilson_interval
 from ..suite_kinds import kind_of

@@ -117,7 +117,7 @@ def takeover_section(rows: list[tuple], args: argparse.Namespace, wall: float) -
     lines = [
         "## Takeover: a fresh expert finishes what a policy began", "",
         f"The shipped `{args.policy}` policy (unguided, 8 actions per chunk, the benchmark's episode seed and init state)",
-        f"runs k env steps, then a noise-free expert made on the state it reached goes on in the same env until",
+        "runs k env steps, then a noise-free expert made on the state it reached goes on in the same env until",
         "the step budget (which counts both) runs out; chains: the subtask current at step k, within its budget.",
         "*Done by policy*: the policy had succeeded before k (the env terminates on success; chains: not counted,",
         "the subtask current at k is taken over). *Impossible*: an object the plan moves or places onto or into",

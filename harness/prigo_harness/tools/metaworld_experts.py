@@ -67,7 +67,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     lines = [
         f"## Experts ({args.suite})",
         "",
-        f"Meta-World's scripted policies (`metaworld.policies.ENV_POLICY_MAP`, metaworld 3.0.0, mujoco 3.8.1) from",
+        "Meta-World's scripted policies (`metaworld.policies.ENV_POLICY_MAP`, metaworld 3.0.0, mujoco 3.8.1) from",
         f"init states 0-{args.states - 1} (the variations of `metaworld.{spec.benchmark}(seed={spec.seed})`), "
         f"{spec.step_budget} steps at most, success = Meta-World's `info[\"success\"]`;",
         "noise = std of the Gaussian exploration noise on the xyz dims (the demos use 0.05).",
