@@ -30,27 +30,17 @@ from typing import Callable, Dict, List
 import numpy as np
 
 from .. import _core, core
+from ..cli import command_parser
 from ..reference import paper_loss_grad
 from ..vocabulary import CLASS_NAMES, TAXONOMIES
-from ..cli import command_parser
+from .timing import interleaved_ms
 
 H, A, C = 16, 7, len(CLASS_NAMES)
 
 
-def _mean_us(fn: Callable[[], object], iters: int) -> float:
-    t = time.perf_counter()
-    for _ in range(iters):
-        fn()
-    return (time.perf_counter() - t) / iters * 1e6
-
-
 def _interleaved(fns: Dict[str, Callable[[], object]], iters: int, rounds: int) -> Dict[str, float]:
     """Best-round mean microseconds per call of each function, alternating them round by round."""
-    samples: Dict[str, List[float]] = {k: [] for k in fns}
-    for _ in range(rounds):
-        for k, f in fns.items():
-            samples[k].append(_mean_us(f, iters))
-    return {k: float(np.min(v)) for k, v in samples.items()}
+    return {k: 1e3 * min(v) for k, v in interleaved_ms(fns, iters, rounds).items()}
 
 
 class NumpyMLP:

@@ -23,9 +23,9 @@ from typing import Any, Callable, List, Optional
 
 import numpy as np
 
+from ..cli import command_parser
 from ..suite_kinds import kind_of
 from ..vocabulary import METAWORLD_SUITES, SUITES
-from ..cli import command_parser
 
 
 def make_lift() -> Any:

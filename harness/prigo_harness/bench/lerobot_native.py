@@ -29,8 +29,8 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from ..policies.checkpoints import CHECKPOINTS
 from ..cli import command_parser
+from ..policies.checkpoints import CHECKPOINTS
 
 
 def _calls_ms(fn: Any, n: int) -> List[float]:

@@ -15,28 +15,19 @@ import os
 import platform
 import time
 from pathlib import Path
-from typing import Callable, Optional, Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 
 from .. import _core
+from ..cli import command_parser
 from ..core import Guidance
 from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
 from ..suite_kinds import kind_of
 from ..vocabulary import CLASS_NAMES, POLICIES, TAXONOMIES
-from ..cli import command_parser
+from .timing import interleaved_ms
 
 CASES = (("dp", "ddpm", 100), ("dp", "ddim", 10), ("fp", "euler", 10))
-
-
-def _best_ms(fn: Callable[[], object], iters: int, rounds: int) -> list[float]:
-    out = []
-    for _ in range(rounds):
-        t = time.perf_counter()
-        for _ in range(iters):
-            fn()
-        out.append((time.perf_counter() - t) / iters * 1e3)
-    return out
 
 
 def bench_suite(suite: str, root: Path, rounds: int) -> list[str]:
@@ -61,10 +52,7 @@ def bench_suite(suite: str, root: Path, rounds: int) -> list[str]:
             def with_panet() -> object:
                 return guided(pn.predict(pobs, instr)[:, 0, :])  # B x C: one target for the whole chunk
 
-            times: dict[str, list[float]] = {"u": [], "g": [], "gp": []}
-            for _ in range(rounds):  # interleaved, so all three see the same load
-                for key, fn in (("u", unguided), ("g", guided), ("gp", with_panet)):
-                    times[key] += _best_ms(fn, iters, 1)
+            times = interleaved_ms({"u": unguided, "g": guided, "gp": with_panet}, iters, rounds)
             u, gd, gp = (min(times[k]) for k in ("u", "g", "gp"))
             before = _core.gemm_flops()
             unguided()
@@ -100,7 +88,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             pn = load_panet(s, tax, root=a.root)
             for b in (1, 8):
                 obs = np.zeros((b, pn.n_obs_steps, pn.obs_dim))
-                ms = min(_best_ms(lambda: pn.predict(obs, ["put the bowl on the plate"] * b), 20, a.rounds))
+                ms = min(interleaved_ms({"p": lambda: pn.predict(obs, ["put the bowl on the plate"] * b)}, 20, a.rounds)["p"])
                 lines.append(f"| {s} | {tax} | {b} | {ms:.2f} |")
     lines += ["", "## Training time (recorded in each checkpoint)", "", "| suite | model | steps | batch | minutes |", "|---|---|---|---|---|"]
     for s in suites:

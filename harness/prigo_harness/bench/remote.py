@@ -19,29 +19,22 @@ import os
 import platform
 import subprocess
 import sys
-import time
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
 from .. import core
+from ..cli import command_parser
 from ..policies.checkpoints import load_panet
 from ..policies.factory import make_policy
 from ..policies.protocols import SamplingPolicyAdapter
 from ..serving.client import RemotePolicy
 from ..serving.observation import ENV_STATE, STATE
 from ..vocabulary import camera_key
-from ..cli import command_parser
+from .timing import interleaved_ms, mean_ms
 
 SUITE = "libero_goal"
-
-
-def _mean_ms(fn: Callable[[], object], iters: int) -> float:
-    t = time.perf_counter()
-    for _ in range(iters):
-        fn()
-    return (time.perf_counter() - t) / iters * 1e3
 
 
 def _server(lerobot: str, threads: int) -> tuple:
@@ -101,7 +94,7 @@ def measure(lerobot: str, rounds: int, iters: int, threads: int) -> Dict[str, Li
         timed = {**calls, "server guided": guided_served}
         for _ in range(rounds):
             for k, fn in timed.items():
-                out[k].append(_mean_ms(fn, iters))
+                out[k].append(mean_ms(fn, iters))
             out.setdefault("_server_ms", []).append(float(np.mean(served[-iters:])))
         out["_params"] = [float(local.policy.identity()["parameters"])]
         return out
@@ -175,10 +168,7 @@ def measure_vision(checkpoint: str, rounds: int, iters: int, threads: int) -> Di
                  "encode + decode": lambda: protocol.decode(protocol.encode(request), 1 << 26)}
         for fn in calls.values():
             fn()
-        out: Dict[str, List[float]] = {k: [] for k in calls}
-        for _ in range(rounds):
-            for k, fn in calls.items():
-                out[k].append(_mean_ms(fn, iters))
+        out = interleaved_ms(calls, iters, rounds)
         out["_bytes"] = [float(len(wire))]
         out["_images"] = [float(sum(1 for k in spec if k in IMAGES)), float(next(spec[k][1] for k in spec if k in IMAGES))]
         return out

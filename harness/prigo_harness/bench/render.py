@@ -24,8 +24,8 @@ from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
-from ..envs.cameras import CAMERAS
 from ..cli import command_parser
+from ..envs.cameras import CAMERAS
 
 
 def make(suite: str, cameras: Tuple[str, ...], size: int) -> Any:

@@ -22,6 +22,7 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 
 from .. import envs
+from ..cli import command_parser
 from ..policies import checkpoints
 from ..policies.factory import make_policy
 from ..policies.native import NativePredictor
@@ -33,7 +34,6 @@ from ..run.executors import execute
 from ..run.worker import Worker
 from ..vocabulary import STEPPINGS, Thresholds
 from .loop_profile import section_profile
-from ..cli import command_parser
 
 
 class StepTimer:

@@ -23,13 +23,13 @@ from collections import Counter
 from pathlib import Path
 from typing import Any, Dict, List, Optional
 
+from ..cli import command_parser
 from ..envs.spec import load_suite
 from ..run.config import RunConfig, Runtime, load
 from ..run.episodes import EpisodeKey, episode_keys
 from ..run.executors import execute
 from ..suite_kinds import kind_of
 from ..vocabulary import CHAIN_LENGTH
-from ..cli import command_parser
 
 CORES = (1, 8, 64)
 

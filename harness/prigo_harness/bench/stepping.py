@@ -20,9 +20,9 @@ from typing import Any, List, Optional
 import mujoco
 import numpy as np
 
+from ..cli import command_parser
 from ..vocabulary import SUITES
 from ..tools.verify_stepping import maker, scene
-from ..cli import command_parser
 
 
 def _timed(step: Any, actions: np.ndarray) -> float:

@@ -42,8 +42,8 @@ import time
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence
 
-from ..errors import ConfigError, PriGoError
 from ..cli import command_parser
+from ..errors import ConfigError, PriGoError
 
 ROOT = Path(__file__).resolve().parents[3]
 POLICY_PYTHON = ROOT / ".venv-policy" / "bin" / "python"

@@ -48,6 +48,7 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple, get_type_hints
 
 from .. import console
+from ..cli import command_parser
 from ..envs.spec import load_suite
 from ..errors import ConfigError, PriGoError
 from ..run.arguments import guidance_settings
@@ -59,7 +60,6 @@ from ..run.runner import LOG, open_run, pending, record_episodes
 from ..suite_kinds import kind_of
 from ..vocabulary import GUIDED_ARMS
 from .report import summarize
-from ..cli import command_parser
 
 #: The issue's grid; a key enters only where GuidanceSettings has the field.
 DEFAULT_GRID: Tuple[Tuple[str, Tuple[Any, ...]], ...] = (

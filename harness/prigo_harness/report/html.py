@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 from typing import Any, Dict, List, Optional
 
+from ..cli import command_parser
 from ..errors import PriGoError, RecordsError
 from ..run.records import MANIFEST, RECORDS, read_records
 from .markdown import to_html
@@ -24,7 +25,6 @@ from .paired import Cell, outcome, paired_cells
 from .page import INDEX, escape, page
 from .trend_page import write_trend_page
 from .video_index import REPORT_DIR, read_index
-from ..cli import command_parser
 
 PLOTS = (("success.png", "Success rate per suite, policy and arm, 95% Wilson intervals"),
          ("timeline.png", "Primitive timelines: executed hard labels against PANet's argmax"))

@@ -26,11 +26,11 @@ from pathlib import Path
 from typing import List, Optional, Sequence
 
 from .. import _core
+from ..cli import command_parser
 from ..errors import ConfigError, PriGoError, RecordsError
 from ..suite_kinds import kind_of
 from ..vocabulary import DEFAULT_PRIMARY
 from ..run.records import MANIFEST, RECORDS, run_records_text
-from ..cli import command_parser
 
 #: No plan asks for more pairs than this (a run of 100,000 episode pairs per arm).
 MAX_PAIRS = 100_000

@@ -27,6 +27,7 @@ import time
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence
 
+from ..cli import command_parser
 from ..errors import ConfigError, PriGoError, RecordsError
 from ..run.config import RunConfig, build
 from ..run.episodes import EpisodeKey
@@ -35,7 +36,6 @@ from .frames import FrameTap
 from .paired import first_pairs, paired_cells
 from .pair_video import Arm, video_name, write_pair_video
 from .video_index import REPORT_DIR, VIDEO_DIR, update_index
-from ..cli import command_parser
 
 #: Record fields that are wall-clock measurements, not outcomes of the episode.
 TIMING_FIELDS = ("wall_s", "sample_ms")

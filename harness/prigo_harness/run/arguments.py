@@ -17,10 +17,10 @@ from __future__ import annotations
 import argparse
 from typing import Any, Dict, List, Optional, Tuple
 
+from ..cli import command_parser
 from ..errors import ConfigError
 from ..vocabulary import ARMS, DEFAULT_ARMS, EXECUTORS
 from .config import RunConfig, Runtime, build, load
-from ..cli import command_parser
 
 USAGE = """python -m prigo_harness run [--profile quick|full|nightly] [--suites ...] [--policies dp,fp]
     [--arms nopg,pg,oracle,placebo] [--ablation] [--episodes N | --init-states N --chains N] [--workers N]

@@ -13,9 +13,9 @@ from pathlib import Path
 from typing import List, Optional
 
 from .. import _core
+from ..cli import command_parser
 from ..errors import PriGoError
 from .records import MANIFEST, RECORDS, run_records_text
-from ..cli import command_parser
 
 
 def write_tables(out: Path) -> str:

@@ -37,6 +37,7 @@ from typing import Any, Dict, List, Optional, Tuple
 import numpy as np
 
 from .. import core
+from ..cli import command_parser
 from ..errors import ConfigError, PriGoError
 from ..vocabulary import CLASS_NAMES, SUITES
 from .local import POLICY_PYTHON
@@ -44,7 +45,6 @@ from ..envs.cameras import DEFAULT_IMAGE_SIZE, check_cameras
 from ..suite_kinds import kind_of
 from ..vocabulary import camera_key
 from .observation import ENV_STATE, IMAGES, STATE, split
-from ..cli import command_parser
 
 #: The simulators' control rate (robosuite's control_freq 20): the dataset's fps.
 FPS = 20

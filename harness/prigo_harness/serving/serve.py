@@ -20,10 +20,10 @@ import os
 import sys
 from typing import Any, List, Optional
 
+from ..cli import command_parser
 from ..errors import ConfigError, PriGoError
 from . import protocol
 from .server import TOKEN_ENV, PolicyServer
-from ..cli import command_parser
 
 
 def parser() -> argparse.ArgumentParser:

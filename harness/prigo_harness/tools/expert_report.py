@@ -31,9 +31,9 @@ from multiprocessing import Pool
 from pathlib import Path
 from typing import List, Optional
 
+from ..cli import command_parser
 from ..suite_kinds import kind_of
 from ..vocabulary import CHAIN_LENGTH, CHAIN_SUITE, CLASS_NAMES, LIBERO_SUITES, POLICIES
-from ..cli import command_parser
 
 N_CLASSES = len(CLASS_NAMES)
 

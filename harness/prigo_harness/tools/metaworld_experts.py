@@ -22,9 +22,9 @@ import time
 from pathlib import Path
 from typing import List, Optional
 
+from ..cli import command_parser
 from ..vocabulary import METAWORLD_SUITES
 from .expert_report import write_section
-from ..cli import command_parser
 
 
 def episode_seed(task_index: int, init_state: int) -> int:

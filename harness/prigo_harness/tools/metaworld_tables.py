@@ -22,8 +22,8 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional
 
 from .._core import mcnemar_exact, wilson_interval
-from ..vocabulary import ARMS, arm_label
 from ..cli import command_parser
+from ..vocabulary import ARMS, arm_label
 
 
 def _pct(k: int, n: int) -> str:

@@ -23,11 +23,11 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from ..cli import command_parser
 from ..report.paired import paired_cells
 from ..run.records import RECORDS, read_records
 from ..suite_kinds import kind_of
 from ..vocabulary import FIXED_TARGET_ARMS, GUIDED_ARMS
-from ..cli import command_parser
 
 
 @dataclass(frozen=True)

@@ -24,12 +24,12 @@ from typing import Any, Callable, List, Optional
 import numpy as np
 
 from .. import envs
+from ..cli import command_parser
 from ..envs.experts import Expert
 from ..envs.spec import load_suite
 from ..rollout import rollout
 from ..suite_kinds import kind_of
 from ..vocabulary import SUITES
-from ..cli import command_parser
 
 
 def maker(suite: str) -> Callable[[str, int], Any]:

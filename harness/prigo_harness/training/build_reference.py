@@ -65,13 +65,13 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from .. import _core
+from ..cli import command_parser
 from ..errors import ConfigError, PriGoError
 from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
 from ..suite_kinds import LIBERO, kind_of
 from ..vocabulary import LABEL_SOURCES, METAWORLD_SUITES, POLICIES, SUITES, TAXONOMIES
 from .label_noise import noise_ceiling
 from .policy_build import Recipe, build_policies
-from ..cli import command_parser
 from .train import (KINDS, PANET_EPISODES, PANET_EVENT_WINDOW, PANET_LR, PANET_STEPS, DemoArrays, concat_demos,
                     read_demos, train_panet)
 

@@ -39,11 +39,11 @@ import time
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
+from ..cli import command_parser
 from ..envs.spec import TRAINING_INIT_START
 from ..errors import ConfigError
 from ..suite_kinds import kind_of
 from .train import snapshot_dir
-from ..cli import command_parser
 
 #: First of the held-out training states that select checkpoints where a suite has no
 #: calibration states (far above any demo's or DAgger round's: training/dagger.py).

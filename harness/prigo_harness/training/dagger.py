@@ -50,11 +50,11 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
+from ..cli import command_parser
 from ..envs.spec import TRAINING_INIT_START
 from ..errors import ConfigError, SimulationError
 from ..vocabulary import CLASS_NAMES, DEFAULT_THRESHOLDS, LIBERO_SUITES
 from .demos import append_demo, label_actions, record_expert, write_total
-from ..cli import command_parser
 
 #: Training init states between two rounds' first states.
 ROUND_STRIDE = 10_000

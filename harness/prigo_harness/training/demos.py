@@ -53,12 +53,12 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..cli import command_parser
 from ..envs.spec import TRAINING_INIT_START
 from ..errors import ConfigError, PriGoError
 from ..rollout import rollout
 from ..suite_kinds import kind_of
 from ..vocabulary import DEFAULT_THRESHOLDS, LABEL_SOURCE_KEYS, LABEL_SOURCES
-from ..cli import command_parser
 
 # Thresholds as --trans/--rot/--grip flags and as the file's label_thresholds attribute.
 THRESHOLD_FLAGS = DEFAULT_THRESHOLDS._asdict()

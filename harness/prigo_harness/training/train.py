@@ -43,11 +43,11 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 
 from .. import _core
+from ..cli import command_parser
 from ..errors import CheckpointError, ConfigError
 from ..policies.checkpoints import meta
 from ..policies.obs import FLAT_KEY, PROPRIO_DIM, PROPRIO_KEYS, state_vectors
 from ..vocabulary import ALL_SUITES, DEFAULT_THRESHOLDS, LABEL_SOURCE_KEYS, LABEL_SOURCES, POLICIES, TAXONOMIES, check_names
-from ..cli import command_parser
 
 #: The core's policy kinds and the names of their checkpoints (``dp``, ``fp``).
 KINDS = dict(zip(("diffusion", "flow"), POLICIES))
