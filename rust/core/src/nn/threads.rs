@@ -8,7 +8,8 @@
 //! is candle's own ops (attention's batched matmuls, softmax, layer norm), which split
 //! their work over `RAYON_NUM_THREADS` threads, one per core when it is unset. Measured
 //! on a PANet prediction (libero_goal, B = 1, 2 cores): 1.2 ms with the variable unset,
-//! 0.68 ms with it at 1 (see `results/bench/models.md` for the current figures).
+//! 0.68 ms with it at 1 (`results/bench/kernels.md` has the figures since PANet's own fused
+//! ops).
 //!
 //! How: inference runs inside a one-thread rayon pool that this module owns, so every
 //! rayon fan-out candle makes (its matmul's and its row-parallel ops') stays on that one
@@ -33,26 +34,13 @@ pub fn inference<R: Send>(f: impl FnOnce() -> R + Send) -> R {
         return f(); // already on a one-thread pool (a nested call)
     }
     let k = kernels();
-    let mut f = Some(f);
-    let ran = POOL.with(|pool| {
-        pool.as_ref().map(|p| {
-            let f = f.take().expect("taken once");
-            p.install(move || {
-                let _guard = with_kernels(k);
-                f()
-            })
-        })
-    });
-    match ran {
-        Some(r) => r,
-        None => (f.take().expect("not taken when there is no pool"))(),
-    }
-}
-
-/// Threads candle's ops would use outside [`inference`] (`RAYON_NUM_THREADS`, else one
-/// per core): what training runs on.
-pub fn training_threads() -> usize {
-    candle_core::utils::get_num_threads()
+    POOL.with(|pool| match pool {
+        Some(p) => p.install(move || {
+            let _guard = with_kernels(k);
+            f()
+        }),
+        None => f(),
+    })
 }
 
 #[cfg(test)]
