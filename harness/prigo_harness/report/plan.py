@@ -134,8 +134,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--effect", type=float, required=True, help="the wanted difference, percentage points (e.g. 3)")
     p.add_argument("--comparison", action="append", metavar="COMPARISON",
                    help="POLICY ARM vs BASE on SCOPE (repeatable; default: the run's primary comparisons)")
-    p.add_argument("--power", type=float, default=0.8, help="wanted power (default 0.8)")
-    p.add_argument("--alpha", type=float, default=0.05, help="two-sided level (default 0.05)")
+    p.add_argument("--power", type=float, default=0.8, help="wanted power")
+    p.add_argument("--alpha", type=float, default=0.05, help="two-sided level")
     a = p.parse_args(argv)
     try:
         if not 0 < a.effect < 100 or not 0 < a.power < 1 or not 0 < a.alpha < 1:

@@ -111,7 +111,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="dataset root to create (must not exist)")
     p.add_argument("--repo-id", help="the dataset's repo id (default local/<suite>)")
     p.add_argument("--cameras", default="", help="comma-separated cameras rendered into video features: agentview, wrist")
-    p.add_argument("--image-size", type=int, default=DEFAULT_IMAGE_SIZE, help="their height and width, pixels (default 128)")
+    p.add_argument("--image-size", type=int, default=DEFAULT_IMAGE_SIZE, help="their height and width, pixels")
     p.add_argument("--episodes", type=int, help="the first N demos of each task (default: all)")
     p.add_argument("--policy-python", default=str(POLICY_PYTHON), help="the policy environment's python (writes the dataset)")
     return p

@@ -33,9 +33,9 @@ def parser() -> argparse.ArgumentParser:
     what.add_argument("--policy", metavar="MODULE:FACTORY", help="a factory returning a ServedPolicy")
     p.add_argument("--sampler", choices=("ddpm", "ddim"), help="LeRobot: override the checkpoint's scheduler type")
     p.add_argument("--steps", type=int, help="LeRobot: override the inference steps")
-    p.add_argument("--host", default="127.0.0.1", help=f"bind address (default 127.0.0.1; others need {TOKEN_ENV})")
-    p.add_argument("--port", type=int, default=8765, help="port (0: any free one; default 8765)")
-    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    p.add_argument("--host", default="127.0.0.1", help=f"bind address (others than loopback need {TOKEN_ENV})")
+    p.add_argument("--port", type=int, default=8765, help="port (0: any free one)")
+    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     p.add_argument("--max-message-bytes", type=int, default=protocol.MAX_MESSAGE_BYTES, help="largest message accepted")
     return p
 

@@ -243,7 +243,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                     help="only write label histograms of the demos in DIR (to primitive_histograms.md beside --out)")
     ap.add_argument("--takeover", type=lambda v: [int(k) for k in v.split(",")], default=None, metavar="K,...",
                     help="only measure takeovers after k policy steps (multiples of 8); --chains: chains to take over in")
-    ap.add_argument("--policy", default="fp", choices=POLICIES, help="the policy before a takeover (default fp)")
+    ap.add_argument("--policy", default="fp", choices=POLICIES, help="the policy before a takeover")
     args = ap.parse_args(argv)
     if args.histograms is not None:
         histograms(args.histograms, args.out.with_name("primitive_histograms.md"))

@@ -320,7 +320,7 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float, cpu:
 def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap = command_parser("build-reference", __doc__.split("\n\n")[0])
     ap.add_argument("--suites", nargs="*", default=list(REFERENCE_SUITES), choices=REFERENCE_SUITES)
-    ap.add_argument("--episodes", type=int, default=EPISODES, help=f"demos per task for the policies (default {EPISODES})")
+    ap.add_argument("--episodes", type=int, default=EPISODES, help="demos per task for the policies")
     ap.add_argument("--chain-demos", type=int, default=60, help="chains cut into subtask demos (chains suite)")
     ap.add_argument("--demos", type=Path, default=Path("demos"))
     ap.add_argument("--skip-demos", action="store_true", help="use the demo files as they are")
@@ -328,17 +328,17 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap.add_argument("--work", type=Path, default=Path("build/reference"),
                     help="training states, snapshots, DAgger episodes and curves (resumable; not committed)")
     ap.add_argument("--results", type=Path, default=Path("results"))
-    ap.add_argument("--policy-steps", type=int, default=BUILD_POLICY_STEPS, help=f"default {BUILD_POLICY_STEPS}")
+    ap.add_argument("--policy-steps", type=int, default=BUILD_POLICY_STEPS, help="training steps of each policy")
     ap.add_argument("--snapshot-every", type=int, default=SNAPSHOT_EVERY, help="steps between the snapshots selection rolls out")
     ap.add_argument("--actions-from", choices=LABEL_SOURCES, default="intended",
-                    help="policies learn the expert's intended actions at the visited states (default, DART) or the executed ones")
+                    help="policies learn the expert's intended actions at the visited states (DART) or the executed ones")
     ap.add_argument("--dagger-rounds", type=int, default=DAGGER_ROUNDS,
-                    help=f"DAgger rounds after the demos (LIBERO-style suites; default {DAGGER_ROUNDS})")
+                    help="DAgger rounds after the demos (LIBERO-style suites)")
     ap.add_argument("--dagger-episodes", type=int, default=10, help="policy episodes per task and DAgger round")
     ap.add_argument("--dagger-below", type=float, default=Recipe.dagger_below,
                     help="a policy goes on to another DAgger round only while its selected success on the selection "
-                         "states is below this fraction (default %(default)s; 1: every round, always)")
-    ap.add_argument("--select-states", type=int, default=None, help="calibration states per task that select checkpoints (default 10)")
+                         "states is below this fraction (1: every round, always)")
+    ap.add_argument("--select-states", type=int, default=None, help="calibration states per task that select checkpoints (default: all of the suite's)")
     ap.add_argument("--eval-states", type=int, default=10, help="evaluation init states per task reported (0: none)")
     ap.add_argument("--jobs", type=int, default=2, help="trainings and rollout workers at once (one thread each)")
     ap.add_argument("--panet-steps", type=int, default=PANET_STEPS)

@@ -208,7 +208,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--tasks", nargs="*", default=None, help="task names (default: all)")
     ap.add_argument("--init-states", type=int, default=None, help="selection (calibration) init states per task (default: all 10)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--no-plot", action="store_true")
     a = ap.parse_args(argv)

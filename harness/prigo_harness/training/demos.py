@@ -171,14 +171,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--noise", type=float, default=0.05, help="std of the expert's arm-action noise")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--first-init-state", type=int, default=TRAINING_INIT_START,
-                    help=f"first training init state of each task (default {TRAINING_INIT_START}; evaluation and calibration "
-                         "states are refused)")
+                    help="first training init state of each task (evaluation and calibration states are refused)")
     ap.add_argument("--render", action="store_true", help="also record agentview images (needs MUJOCO_GL)")
     ap.add_argument("--no-labels", action="store_true", help="skip the core's hard labels")
     ap.add_argument("--labels-from", choices=LABEL_SOURCES, default=LABEL_SOURCES[0],
-                    help="label the expert's intended (noise-free) actions or the executed ones (default intended)")
+                    help="label the expert's intended (noise-free) actions or the executed ones")
     for k, v in THRESHOLD_FLAGS.items():
-        ap.add_argument(f"--{k}", type=float, default=v, help=f"label threshold (default {v})")
+        ap.add_argument(f"--{k}", type=float, default=v, help="label threshold")
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)
 

@@ -329,8 +329,7 @@ def main_panet(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--taxonomy", default="full", choices=TAXONOMIES)
     ap.add_argument("--class-weight-power", type=float, default=0.0)
     ap.add_argument("--event-window", type=int, default=PANET_EVENT_WINDOW,
-                    help=f"also label the N steps before and after each grasp / release with it (default {PANET_EVENT_WINDOW}; "
-                         "0: Eq. 2 as it is)")
+                    help="also label the N steps before and after each grasp / release with it (0: Eq. 2 as it is)")
     ap.add_argument("--labels-from", choices=LABEL_SOURCES, default=None,
                     help="label the intended or the executed actions (default: the demo file's labels_from)")
     _common(ap, PANET_STEPS, PANET_LR, 128)
