@@ -54,6 +54,9 @@ class SuiteKind:
     """The scene variants it has (``nominal``; LIBERO-style and chains also ``shifted``)."""
     oracle: str
     """The oracle arm's look-ahead predictor (``module:Class``)."""
+    expert: str
+    """Its scripted expert (``module:Class``, built from an env, ``act(obs)``): what
+    demos, DAgger labels and the reports' expert column run."""
     demos: str
     """Its demos writer, ``module:function`` taking the parsed ``demos`` arguments."""
     dagger: bool
@@ -83,6 +86,7 @@ LIBERO = SuiteKind(
     layout="libero",
     variants=("nominal", "shifted"),
     oracle="prigo_harness.policies.oracle:OraclePredictor",
+    expert="prigo_harness.envs.experts:Expert",
     demos="prigo_harness.kinds.libero.demos:suite_main",
     dagger=True,
     step_budget_unit="per episode",
@@ -97,6 +101,7 @@ CHAINS = SuiteKind(
     layout="libero",
     variants=("nominal", "shifted"),
     oracle="prigo_harness.policies.oracle:OraclePredictor",
+    expert="prigo_harness.envs.experts:Expert",
     demos="prigo_harness.kinds.chains.demos:chains_main",
     dagger=False,
     step_budget_unit="per subtask",
@@ -111,6 +116,7 @@ METAWORLD = SuiteKind(
     layout="metaworld",
     variants=("nominal",),
     oracle="prigo_harness.kinds.metaworld.oracle:MetaWorldOraclePredictor",
+    expert="prigo_harness.kinds.metaworld.expert:MetaWorldExpert",
     demos="prigo_harness.kinds.metaworld.demos:metaworld_main",
     dagger=False,
     step_budget_unit="per episode",

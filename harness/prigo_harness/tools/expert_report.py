@@ -39,17 +39,19 @@ N_CLASSES = len(CLASS_NAMES)
 
 
 def run_task(job: tuple[str, int, int, str]) -> tuple[str, int, str, int, float, int]:
-    """Runs one task's expert on ``states`` init states; returns (suite, index, name, successes, mean steps, budget)."""
+    """Runs one task's noise-free expert (its kind's) on ``states`` init states; returns (suite, index, name, successes, mean steps, budget)."""
     suite, task, states, variant = job
     from .. import envs
-    from ..envs.experts import Expert
     from ..rollout import rollout
+    from ..suite_kinds import kind_of
 
+    kind = kind_of(suite)
+    expert = kind.load(kind.expert)
     env = envs.make(suite, task, variant=variant)
     raw = env.unwrapped
     ok, steps = 0, []
     for i in range(states):
-        out = rollout(env, Expert(raw), seed=None, init_state=i, max_steps=raw.step_budget)
+        out = rollout(env, expert(raw), seed=None, init_state=i, max_steps=raw.step_budget)
         ok += int(out.success)
         steps.append(out.steps)
     env.close()

@@ -68,8 +68,9 @@ from .. import _core
 from ..cli import command_parser
 from ..errors import ConfigError, PriGoError
 from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
-from ..suite_kinds import LIBERO, kind_of
+from ..suite_kinds import kind_of
 from ..vocabulary import LABEL_SOURCES, METAWORLD_SUITES, POLICIES, SUITES, TAXONOMIES
+from .curves import HELD_OUT_TRAINING
 from .label_noise import noise_ceiling
 from .policy_build import Recipe, build_policies
 from .train import (KINDS, PANET_EPISODES, PANET_EVENT_WINDOW, PANET_LR, PANET_STEPS, DemoArrays, concat_demos,
@@ -96,12 +97,13 @@ PAPER_HISTOGRAM = (16.0, 6.3, 5.2, 8.5, 13.6, 13.9, 19.0, 17.5)
 def label_histogram(d: DemoArrays) -> list[float]:
     """% of the demos' steps per full-taxonomy class, labelled as the PANets learn them
     (Eq. 2 of ``d.label_actions``, episode by episode)."""
-    from ..core import hard_labels
+    from ..core import ActionLayout, hard_labels
 
     trans, rot, grip = d.thresholds
+    layout = ActionLayout.preset(d.layout)  # Meta-World's 4-D actions, LIBERO's 7-D
     counts = np.zeros(len(FIG3))
     for start, end in zip([0, *d.episode_ends[:-1]], d.episode_ends):
-        labels = hard_labels(d.label_actions[start:end], trans=trans, rot=rot, grip=grip)
+        labels = hard_labels(d.label_actions[start:end], trans=trans, rot=rot, grip=grip, layout=layout)
         counts += np.bincount(labels, minlength=len(FIG3))
     return (100.0 * counts / max(counts.sum(), 1.0)).tolist()
 
@@ -202,8 +204,9 @@ def evaluation_run(suites: Sequence[str], a: argparse.Namespace) -> dict[str, An
 
 
 def expert_success(suite: str, states: int) -> Optional[float]:
-    """The noise-free expert's success on the same evaluation states (LIBERO-style suites)."""
-    if kind_of(suite) is not LIBERO:  # the report's experts are the LIBERO-style ones
+    """The noise-free expert's success on the same evaluation states (the suite kind's
+    expert: robosuite's scripted ones, Meta-World's own policies); chains report none."""
+    if kind_of(suite).chained:
         return None
     from ..envs.spec import load_suite
     from ..tools.expert_report import run_task
@@ -291,7 +294,9 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float, cpu:
              f"Built by `python -m prigo_harness build-reference` on this machine (this invocation {total / 60:.1f} min wall, "
              f"{cpu / 3600:.2f} CPU-hours{', reusing finished checkpoints' if a.reuse else ''}"
              f"{', the policies kept as they were' if a.keep_policies else ''}). Demos and DAgger episodes start from training "
-             "init states (1000 on); checkpoints are selected by unguided rollouts on the calibration states (50-59); the "
+             "init states (1000 on); checkpoints are selected by unguided rollouts on the calibration states (50-59; "
+             f"Meta-World, whose 50 variations are all evaluation states: held-out training states {HELD_OUT_TRAINING}-"
+             f"{HELD_OUT_TRAINING + 9}); the "
              f"evaluation column is `run --arms nopg` on init states 0-{a.eval_states - 1} (report only: nothing is selected on it). "
              f"PANets {a.panet_steps} steps at lr {a.panet_lr}, seed {a.seed}.", "", *policy_lines(rows)]
     lines += ["", "## PANet (held-out episodes)", "",
