@@ -200,7 +200,7 @@ def fidelity() -> dict:
     import diffusers.schedulers.scheduling_ddpm as ddpm_module
     from lerobot.policies.utils import populate_queues
 
-    from prigo_harness import core
+    from prigo_harness import method
     from prigo_harness.policies.protocols import SamplingPolicyAdapter
     from prigo_harness.serving.lerobot_policy import LeRobotDiffusion
 
@@ -225,7 +225,7 @@ def fidelity() -> dict:
                 policy._queues = populate_queues(policy._queues, batch)
             stacked = {k: torch.stack(list(policy._queues[k]), dim=1) for k in o}
             n = 16 * 7
-            draws = core.Sampler.flow_euler(steps=1).sample(lambda x, t: np.zeros_like(x), batch=steps, horizon=16, action_dim=7,
+            draws = method.Sampler.flow_euler(steps=1).sample(lambda x, t: np.zeros_like(x), batch=steps, horizon=16, action_dim=7,
                                                             seed=seed, float32=False).sample
             it = iter(draws)
             original = ddpm_module.randn_tensor

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from prigo_harness import core, errors
+from prigo_harness import errors, method
 
 SHAPE = dict(batch=2, horizon=16, action_dim=7)
 
@@ -13,15 +13,15 @@ def smooth(x, t):
 
 
 SAMPLERS = {
-    "ddpm": lambda: core.Sampler.ddpm(),
-    "ddim": lambda: core.Sampler.ddim(),
-    "flow0": lambda: core.Sampler.flow_euler(steps=10),
-    "flow1": lambda: core.Sampler.flow_euler(steps=10, convention="noise_at_one"),
+    "ddpm": lambda: method.Sampler.ddpm(),
+    "ddim": lambda: method.Sampler.ddim(),
+    "flow0": lambda: method.Sampler.flow_euler(steps=10),
+    "flow1": lambda: method.Sampler.flow_euler(steps=10, convention="noise_at_one"),
 }
 
 
 def guidance(eta, **kw):
-    return core.Guidance(eta=eta, temperature=0.5, **kw)
+    return method.Guidance(eta=eta, temperature=0.5, **kw)
 
 
 def target(rng, c=8):
@@ -49,13 +49,13 @@ def test_guidance_lowers_the_loss(name):
         assert (out.stats["loss_after"] < out.stats["loss_before"]).all()
         plain = s.sample(smooth, **SHAPE, seed=seed)
         strong = s.sample(smooth, **SHAPE, seed=seed, guidance=guidance(0.05), target=t, prev_width=0.5)
-        lp = core.guidance_loss_grad(plain.sample, t, prev_width=0.5, temperature=0.5)[0].sum()
-        lg = core.guidance_loss_grad(strong.sample, t, prev_width=0.5, temperature=0.5)[0].sum()
+        lp = method.guidance_loss_grad(plain.sample, t, prev_width=0.5, temperature=0.5)[0].sum()
+        lg = method.guidance_loss_grad(strong.sample, t, prev_width=0.5, temperature=0.5)[0].sum()
         assert lg < lp
 
 
 def test_seeds_explicit_noise_and_dtypes():
-    s = core.Sampler.ddpm()
+    s = method.Sampler.ddpm()
     a = s.sample(smooth, **SHAPE, seed=5)
     b = s.sample(smooth, **SHAPE, seed=5)
     c = s.sample(smooth, **SHAPE, seed=6)
@@ -69,28 +69,28 @@ def test_seeds_explicit_noise_and_dtypes():
         seen.append(x.dtype)
         return x  # returning its own input must be safe (no borrow is held)
 
-    f = core.Sampler.flow_euler(steps=4)
+    f = method.Sampler.flow_euler(steps=4)
     f.sample(record, **SHAPE, noise=noise, float32=False)
     assert seen == [np.float64] * 4
-    d1 = core.Sampler.ddim().sample(smooth, **SHAPE, noise=noise, seed=1)
-    d2 = core.Sampler.ddim().sample(smooth, **SHAPE, noise=noise, seed=2)
+    d1 = method.Sampler.ddim().sample(smooth, **SHAPE, noise=noise, seed=1)
+    d2 = method.Sampler.ddim().sample(smooth, **SHAPE, noise=noise, seed=2)
     np.testing.assert_array_equal(d1.sample, d2.sample)  # DDIM is deterministic given the noise
 
 
 def test_flow_is_exact_on_an_oracle_velocity():
     rng = np.random.default_rng(2)
     goal = rng.normal(size=(2, 16, 7))
-    f = core.Sampler.flow_euler(steps=8)
+    f = method.Sampler.flow_euler(steps=8)
     out = f.sample(lambda x, t: (goal - x) / (1.0 - t), **SHAPE, float32=False)
     np.testing.assert_allclose(out.sample, goal, atol=1e-9)
-    g = core.Sampler.flow_euler(steps=8, convention="noise_at_one")
+    g = method.Sampler.flow_euler(steps=8, convention="noise_at_one")
     out = g.sample(lambda x, t: (x - goal) / t, **SHAPE, float32=False)
     np.testing.assert_allclose(out.sample, goal, atol=1e-9)
     assert g.times[0] == 1.0 and f.times[0] == 0.0
 
 
 def test_denoiser_failures_are_typed_and_name_the_step():
-    s = core.Sampler.ddim()
+    s = method.Sampler.ddim()
     calls = []
 
     def nan_later(x, t):
@@ -114,22 +114,22 @@ def test_denoiser_failures_are_typed_and_name_the_step():
 
 def test_bad_sampler_and_guidance_options():
     with pytest.raises(errors.ConfigError, match="squaredcos_cap_v2"):
-        core.Sampler.ddpm(beta_schedule="cosine")
+        method.Sampler.ddpm(beta_schedule="cosine")
     with pytest.raises(errors.ConfigError, match="num_inference_steps"):
-        core.Sampler.ddim(num_inference_steps=0)
+        method.Sampler.ddim(num_inference_steps=0)
     with pytest.raises(errors.ConfigError, match="noise_at_zero"):
-        core.Sampler.flow_euler(convention="rectified")
+        method.Sampler.flow_euler(convention="rectified")
     with pytest.raises(errors.ConfigError, match="epsilon"):
-        core.Sampler.ddpm(prediction_type="v_prediction")
+        method.Sampler.ddpm(prediction_type="v_prediction")
     with pytest.raises(errors.ConfigError, match="eta"):
-        core.Guidance(eta=-0.1)
+        method.Guidance(eta=-0.1)
     with pytest.raises(errors.ConfigError, match="window"):
-        core.Guidance(window=(0.8, 0.2))
+        method.Guidance(window=(0.8, 0.2))
     with pytest.raises(errors.ConfigError, match="noise_level"):
-        core.Guidance(eta_schedule="cosine")
+        method.Guidance(eta_schedule="cosine")
     with pytest.raises(errors.ShapeError):
-        core.Guidance(scale=[1.0] * 6)
-    s = core.Sampler.flow_euler()
+        method.Guidance(scale=[1.0] * 6)
+    s = method.Sampler.flow_euler()
     with pytest.raises(errors.ConfigError, match="target"):
         s.sample(smooth, **SHAPE, guidance=guidance(0.1), prev_width=0.5)
     with pytest.raises(errors.ShapeError, match="noise"):
@@ -143,7 +143,7 @@ def test_bad_sampler_and_guidance_options():
 def test_knobs_window_mask_normalizer():
     rng = np.random.default_rng(7)
     t = target(rng)
-    s = core.Sampler.flow_euler(steps=10)
+    s = method.Sampler.flow_euler(steps=10)
     g = guidance(0.5, window=(0.5, 1.0), eta_schedule="noise_level", dim_mask=[True] * 6 + [False])
     out = s.sample(smooth, **SHAPE, seed=0, guidance=g, target=t, prev_width=0.5)
     assert out.stats["step"] == [5, 6, 7, 8, 9]

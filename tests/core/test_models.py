@@ -9,7 +9,7 @@ import pytest
 from prigo_harness.policies.obs import ObsHistory, state_vector
 from prigo_harness import _core
 from prigo_harness.policies import checkpoints
-from prigo_harness.core import Guidance
+from prigo_harness.method import Guidance
 from prigo_harness.errors import CheckpointError, ConfigError, ShapeError
 
 TINY_POLICY = {"horizon": 8, "n_action_steps": 4, "text_dim": 8,

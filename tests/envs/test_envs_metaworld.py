@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from prigo_harness import core, envs, errors
+from prigo_harness import envs, errors, method
 from prigo_harness.kinds.metaworld.expert import MetaWorldExpert
 from prigo_harness.kinds.metaworld.tasks import variation
 from prigo_harness.rollout import rollout
 from prigo_harness.vocabulary import METAWORLD_SUITES
 
-MW = core.ActionLayout.preset("metaworld")
-ROTATION = [i for i, n in enumerate(core.class_names("full")) if "rotation" in n]
+MW = method.ActionLayout.preset("metaworld")
+ROTATION = [i for i, n in enumerate(method.class_names("full")) if "rotation" in n]
 
 
 @pytest.fixture(scope="module")
@@ -107,31 +107,31 @@ def test_labels_of_expert_actions_without_rotation(env):
     out = rollout(env, expert, seed=0, init_state=2, on_step=lambda t: acts.append(np.asarray(t.action, dtype=np.float64)))
     assert out.success
     a = np.stack(acts)
-    full = core.hard_labels(a, trans=0.1, rot=0.15, grip=0.5, layout=MW)
-    names = [core.class_names("full")[c] for c in full]
+    full = method.hard_labels(a, trans=0.1, rot=0.15, grip=0.5, layout=MW)
+    names = [method.class_names("full")[c] for c in full]
     # A pick-and-place: moves, then a grasp, and no rotation class ever.
     assert "grasp" in names and ("push" in names or "pull" in names)
     assert not set(full.tolist()) & set(ROTATION)
-    assert np.array_equal(core.hard_labels(a, trans=0.1, rot=0.15, grip=0.5, layout=MW, taxonomy="no_hybrid"), full)
-    merged = core.hard_labels(a, trans=0.1, rot=0.15, grip=0.5, layout=MW, taxonomy="no_push_pull")
+    assert np.array_equal(method.hard_labels(a, trans=0.1, rot=0.15, grip=0.5, layout=MW, taxonomy="no_hybrid"), full)
+    merged = method.hard_labels(a, trans=0.1, rot=0.15, grip=0.5, layout=MW, taxonomy="no_push_pull")
     assert set(merged.tolist()) <= {0, 1, 2, 3}
     with pytest.raises(errors.ShapeError):
-        core.hard_labels(np.zeros((5, 7)), trans=0.1, rot=0.15, grip=0.5, layout=MW)
+        method.hard_labels(np.zeros((5, 7)), trans=0.1, rot=0.15, grip=0.5, layout=MW)
 
 
 @pytest.mark.parametrize("taxonomy", ["full", "no_push_pull", "no_hybrid"])
 def test_soft_scores_and_gradient_without_rotation(taxonomy):
     rng = np.random.default_rng(0)
     chunk = rng.normal(0, 0.5, (2, 16, 4))
-    names = core.class_names(taxonomy)
+    names = method.class_names(taxonomy)
     out = [i for i, n in enumerate(names) if "rotation" in n]
     for scores, thr in (("paper", None), ("calibrated", (0.1, 0.15, 0.5))):
-        p = core.soft_distribution(chunk, prev_width=[1.0, 0.0], temperature=0.5, taxonomy=taxonomy, scores=scores,
+        p = method.soft_distribution(chunk, prev_width=[1.0, 0.0], temperature=0.5, taxonomy=taxonomy, scores=scores,
                                    thresholds=thr, layout=MW)
         assert p.shape == (2, 16, len(names)) and np.allclose(p.sum(-1), 1.0)
         assert np.all(p[..., out] == 0.0) and np.all(np.delete(p, out, axis=-1) > 0.0)
         target = np.full(len(names), 1.0 / len(names))  # mass on impossible classes is ignored
-        loss, grad = core.guidance_loss_grad(chunk, target[None].repeat(2, 0), prev_width=[1.0, 0.0], temperature=0.5,
+        loss, grad = method.guidance_loss_grad(chunk, target[None].repeat(2, 0), prev_width=[1.0, 0.0], temperature=0.5,
                                              taxonomy=taxonomy, scores=scores, thresholds=thr, layout=MW)
         assert np.all(np.isfinite(loss)) and grad.shape == chunk.shape and np.all(np.isfinite(grad))
         assert np.abs(grad[..., :3]).max() > 0
@@ -139,12 +139,12 @@ def test_soft_scores_and_gradient_without_rotation(taxonomy):
 
 def test_layout_presets():
     assert (MW.dim, MW.rotation, MW.gripper, MW.forward, MW.gripper_convention) == (4, None, 3, 1, "close_positive")
-    assert core.ActionLayout.preset("libero").rotation == (3, 4, 5) == core.ActionLayout().rotation
-    assert core.ActionLayout(dim=4, rotation=None, gripper=3).has_rotation is False
+    assert method.ActionLayout.preset("libero").rotation == (3, 4, 5) == method.ActionLayout().rotation
+    assert method.ActionLayout(dim=4, rotation=None, gripper=3).has_rotation is False
     with pytest.raises(errors.ConfigError, match="metaworld"):
-        core.ActionLayout.preset("sawyer")
+        method.ActionLayout.preset("sawyer")
     with pytest.raises(errors.ConfigError):
-        core.ActionLayout(dim=4, gripper=3)  # the default rotation (3, 4, 5) does not fit in 4
+        method.ActionLayout(dim=4, gripper=3)  # the default rotation (3, 4, 5) does not fit in 4
 
 
 def test_oracle_look_ahead_is_what_the_env_would_do():
@@ -186,14 +186,14 @@ def test_demos_train_a_panet_in_the_metaworld_layout(tmp_path):
         assert g["intended_actions"].shape == g["actions"].shape and g["actions"].shape[1] == 4
         labels = g["labels"][:]
         assert not set(labels.tolist()) & set(ROTATION)
-        np.testing.assert_array_equal(labels, core.hard_labels(g["intended_actions"][:].astype(np.float64), trans=0.1,
+        np.testing.assert_array_equal(labels, method.hard_labels(g["intended_actions"][:].astype(np.float64), trans=0.1,
                                                                rot=0.15, grip=0.5, layout=MW))
     d = read_demos(tmp_path / "metaworld_mt10.hdf5")
     assert d.obs.shape[1] == 39 and d.actions.shape[1] == 4 and d.layout == "metaworld"
     train_panet(d, "no_push_pull", tmp_path / "panet", steps=2, progress=False)
     panet = _core.PANet.load(str(tmp_path / "panet.json"))
     p = np.asarray(panet.predict(np.repeat(d.obs[None, :1], panet.n_obs_steps, axis=1), ["reach the goal position"]))
-    out = [i for i, n in enumerate(core.class_names("no_push_pull")) if "rotation" in n]
+    out = [i for i, n in enumerate(method.class_names("no_push_pull")) if "rotation" in n]
     assert np.all(p[..., out] == 0.0) and np.allclose(p.sum(-1), 1.0, atol=1e-5)
 
 

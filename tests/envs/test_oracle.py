@@ -5,7 +5,7 @@ is never touched."""
 import numpy as np
 import pytest
 
-from prigo_harness import core, envs
+from prigo_harness import envs, method
 from prigo_harness.envs.experts import Expert
 from prigo_harness.errors import ConfigError
 from prigo_harness.policies.oracle import OraclePredictor
@@ -36,7 +36,7 @@ def test_at_reset_the_oracle_labels_the_experts_own_next_actions(pair):
         a = expert.act(obs)
         actions.append(a)
         obs, *_ = env.step(a)
-    want = core.hard_labels(np.array(actions, dtype=np.float64), trans=T.trans, rot=T.rot, grip=T.grip)
+    want = method.hard_labels(np.array(actions, dtype=np.float64), trans=T.trans, rot=T.rot, grip=T.grip)
     assert oracle.last_labels.tolist() == want.tolist()
     assert np.array_equal(target.argmax(axis=1), want)
     assert np.allclose(target.max(axis=1), 0.95 + 0.05 / 8)
@@ -105,7 +105,7 @@ def test_mid_episode_the_oracle_takes_over_where_the_episode_is():
         a = expert.act(obs)
         actions.append(a)
         obs, *_ = env.step(a)
-    going_on = core.hard_labels(np.array(actions, dtype=np.float64), trans=T.trans, rot=T.rot, grip=T.grip).tolist()
+    going_on = method.hard_labels(np.array(actions, dtype=np.float64), trans=T.trans, rot=T.rot, grip=T.grip).tolist()
     agree = sum(a == b for a, b in zip(labels, going_on))
     env.close()
     scratch.close()

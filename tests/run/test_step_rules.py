@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import run_args as args
 
-from prigo_harness import _core, core, errors
+from prigo_harness import _core, errors, method
 from prigo_harness.run.records import RECORDS, read_records
 from prigo_harness.run.runner import main
 
@@ -16,8 +16,8 @@ from prigo_harness.run.runner import main
 def _sample(rule, eta, seed=0):
     rng = np.random.default_rng(seed)
     target = rng.dirichlet(np.ones(8) * 0.3, size=(2, 16))
-    g = core.Guidance(eta=eta, temperature=0.1, scores="calibrated", thresholds=(0.1, 0.15, 0.5), step_rule=rule)
-    s = core.Sampler.ddim(num_inference_steps=10, clip_sample=False)
+    g = method.Guidance(eta=eta, temperature=0.1, scores="calibrated", thresholds=(0.1, 0.15, 0.5), step_rule=rule)
+    s = method.Sampler.ddim(num_inference_steps=10, clip_sample=False)
     den = lambda x, t: 0.5 * np.tanh(x)  # noqa: E731 - a smooth stand-in denoiser
     return s.sample(den, batch=2, horizon=16, action_dim=7, seed=seed, guidance=g, target=target,
                     prev_width=np.ones(2)).stats
@@ -36,12 +36,12 @@ def test_backtracking_never_raises_the_loss_and_raw_does(eta):
 
 def test_step_rule_settings_are_checked():
     with pytest.raises(errors.ConfigError, match="step rule"):
-        core.Guidance(step_rule="armijo")
+        method.Guidance(step_rule="armijo")
     with pytest.raises(errors.ConfigError, match="max_step"):
-        core.Guidance(max_step=0.0)
+        method.Guidance(max_step=0.0)
     with pytest.raises(errors.ConfigError, match="max_halvings"):
-        core.Guidance(max_halvings=31)
-    g = core.Guidance(temperature=0.3)
+        method.Guidance(max_halvings=31)
+    g = method.Guidance(temperature=0.3)
     p = g.soft_distribution(np.zeros((1, 4, 7)), prev_width=np.ones(1))
     assert p.shape == (1, 4, 8) and np.allclose(p.sum(-1), 1.0)
 

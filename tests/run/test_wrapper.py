@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from prigo_harness import core, envs, errors
+from prigo_harness import envs, errors, method
 from prigo_harness.policies.protocols import SamplingPolicyAdapter
 from prigo_harness.policies.wrapper import PrimitiveGuidanceWrapper, make_pair
 
@@ -16,7 +16,7 @@ class TinyFlow:
 
     kind, horizon, action_dim = "flow", H, A
     normalizer = (np.full(A, 0.5), np.zeros(A))
-    schedule = core.Sampler.flow_euler(steps=5)
+    schedule = method.Sampler.flow_euler(steps=5)
 
     def __init__(self):
         rng = np.random.default_rng(0)
@@ -62,7 +62,7 @@ def run_chunks(w, seed, chunks=3):
 
 @pytest.fixture(scope="module")
 def pair0():
-    return make_pair(make_env, TinyFlow(), UniformPANet(), core.Guidance(eta=0.0, temperature=0.5))
+    return make_pair(make_env, TinyFlow(), UniformPANet(), method.Guidance(eta=0.0, temperature=0.5))
 
 
 def test_eta_zero_pair_executes_identical_trajectories(pair0):
@@ -89,7 +89,7 @@ def test_same_seed_same_episode_and_info_fields(pair0):
 
 
 def test_guidance_changes_the_chunk_and_lowers_its_loss():
-    guided, plain = make_pair(make_env, TinyFlow(), UniformPANet(), core.Guidance(eta=0.2, temperature=0.5))
+    guided, plain = make_pair(make_env, TinyFlow(), UniformPANet(), method.Guidance(eta=0.2, temperature=0.5))
     a, b = run_chunks(guided, 3, chunks=1), run_chunks(plain, 3, chunks=1)
     assert not np.array_equal(a[0][0], b[0][0])
     guided.reset(seed=3, options={"init_state": 1})
@@ -108,11 +108,11 @@ def test_bad_noise_and_config_are_typed():
     with pytest.raises(errors.NonFiniteError):
         w.step(bad)
     with pytest.raises(errors.ConfigError, match="PANet"):
-        PrimitiveGuidanceWrapper(make_env(), TinyFlow(), guidance=core.Guidance())
+        PrimitiveGuidanceWrapper(make_env(), TinyFlow(), guidance=method.Guidance())
     with pytest.raises(errors.ConfigError, match="n_action_steps"):
         PrimitiveGuidanceWrapper(make_env(), TinyFlow(), n_action_steps=17)
     with pytest.raises(errors.ConfigError, match="taxonomy"):
-        PrimitiveGuidanceWrapper(make_env(), TinyFlow(), UniformPANet(), core.Guidance(taxonomy="no_hybrid"))
+        PrimitiveGuidanceWrapper(make_env(), TinyFlow(), UniformPANet(), method.Guidance(taxonomy="no_hybrid"))
     with pytest.raises(errors.ConfigError, match="SamplingPolicy"):
         PrimitiveGuidanceWrapper(make_env(), object())
     # An explicit noise chunk is used as given: the same noise gives the same chunk.

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import policy_env
 
-from prigo_harness import core
+from prigo_harness import method
 from prigo_harness.serving.client import RemotePolicy
 from prigo_harness.serving.export import main as export
 from prigo_harness.training.demos import main as write_demos
@@ -32,7 +32,7 @@ def test_demos_export_load_train_and_serve(tmp_path):
     np.testing.assert_allclose(got["observation.state"], d.obs[:, :9], atol=1e-6)
     np.testing.assert_allclose(got["observation.environment_state"], d.obs[:, 9:], atol=1e-6)
     np.testing.assert_allclose(got["action"], d.actions, atol=1e-6)
-    labels = core.hard_labels(d.label_actions, trans=d.thresholds[0], rot=d.thresholds[1], grip=d.thresholds[2])
+    labels = method.hard_labels(d.label_actions, trans=d.thresholds[0], rot=d.thresholds[1], grip=d.thresholds[2])
     assert np.ravel(got["primitive"]).tolist() == labels.tolist() and len(set(labels.tolist())) > 1
 
     out = tmp_path / "train"

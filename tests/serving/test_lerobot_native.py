@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from prigo_harness import _core, core
+from prigo_harness import _core, method
 from prigo_harness.errors import CheckpointError
 from prigo_harness.policies.lerobot_native import LeRobotNativePolicy
 
@@ -25,7 +25,7 @@ TOL = 1e-4
 
 def core_stream(seed, n):
     """The first n normals of the core's stream for ``seed`` (what its DDPM draws per step)."""
-    return core.Sampler.flow_euler(steps=1).sample(lambda x, t: np.zeros_like(x), batch=n, horizon=1, action_dim=1, seed=seed,
+    return method.Sampler.flow_euler(steps=1).sample(lambda x, t: np.zeros_like(x), batch=n, horizon=1, action_dim=1, seed=seed,
                                                    float32=False).sample.reshape(-1)
 
 
@@ -205,7 +205,7 @@ def test_the_chunk_policy_guides_toward_a_target():
     rng = np.random.default_rng(1)
     obs = env_obs(rng)
     noise = rng.standard_normal((16, 7))
-    g = core.Guidance(eta=0.5)
+    g = method.Guidance(eta=0.5)
     target = np.full((16, g.n_classes), 1e-3)
     target[:, 0] = 1.0
     target /= target.sum(1, keepdims=True)

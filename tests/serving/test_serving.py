@@ -16,7 +16,7 @@ from policy_env import tiny_lerobot  # noqa: F401  (a fixture)
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from prigo_harness import core
+from prigo_harness import method
 from prigo_harness.errors import ConfigError, ProtocolError, ServerError
 from prigo_harness.serving import protocol
 from prigo_harness.serving.client import RemotePolicy
@@ -62,7 +62,7 @@ def test_chunks_are_deterministic_and_guidance_moves_them(server):
     b, _ = twin.sample_chunk(OBS, "open the drawer", NOISE, seed=3)
     np.testing.assert_array_equal(a, b)  # same noise and seed: the same chunk (paired arms)
     target = np.tile(np.eye(8)[3], (16, 1)) * 0.9 + 0.1 / 8
-    g, gstats = twin.sample_chunk(OBS, "open the drawer", NOISE, seed=3, guidance=core.Guidance(eta=0.5), target=target)
+    g, gstats = twin.sample_chunk(OBS, "open the drawer", NOISE, seed=3, guidance=method.Guidance(eta=0.5), target=target)
     assert np.abs(g - a).max() > 1e-3 and gstats["loss_before"].shape == (10, 1)
     assert np.all(gstats["loss_after"] <= gstats["loss_before"] + 1e-9)
 
@@ -97,7 +97,7 @@ def test_lying_arrays_and_object_dtypes_are_refused(server):
         p._request({**good, "noise": NOISE, "obs": {**good["obs"], "observation.state": np.zeros(8, np.float32)}})
     with pytest.raises(ConfigError, match="bad Guidance state"):
         p._request({**good, "noise": NOISE, "guidance": "{not json"})
-    g = core.Guidance().__reduce__()[1][0]
+    g = method.Guidance().__reduce__()[1][0]
     with pytest.raises(ProtocolError, match=r"'target' must have shape \(16, 8\) or \(8,\)"):
         p._request({**good, "noise": NOISE, "guidance": g, "target": np.zeros((16, 6))})
     with pytest.raises(ProtocolError, match="'seed' must be int"):

@@ -36,7 +36,7 @@ def test_demo_file_layout_and_append(tmp_path):
 
 def test_demo_labels_from_core(tmp_path):
     pytest.importorskip("prigo_harness._core")
-    from prigo_harness import core
+    from prigo_harness import method
     from prigo_harness.vocabulary import CLASS_NAMES, DEFAULT_THRESHOLDS
 
     path = write(tmp_path)
@@ -54,7 +54,7 @@ def test_demo_labels_from_core(tmp_path):
     arm = actions[:, :6] - intended[:, :6]
     assert 0.5 * noise < arm.std() < 1.5 * noise and np.array_equal(actions[:, 6], intended[:, 6])
     # The stored labels are Eq. 2 of the intended actions (the gripper's +1 closes).
-    expected = core.hard_labels(intended.astype(np.float64), **thresholds, gripper="close_positive")
+    expected = method.hard_labels(intended.astype(np.float64), **thresholds, gripper="close_positive")
     assert labels.dtype == np.uint8 and labels.tolist() == expected.tolist()
     # Pressing the button is mostly a forward move: push is the commonest label.
     assert np.bincount(labels, minlength=8).argmax() == CLASS_NAMES.index("push")
@@ -62,7 +62,7 @@ def test_demo_labels_from_core(tmp_path):
 
 def test_labels_from_executed_and_read_back(tmp_path):
     pytest.importorskip("prigo_harness._core")
-    from prigo_harness import core
+    from prigo_harness import method
     from prigo_harness.errors import ConfigError
     from prigo_harness.training.train import read_demos
     from prigo_harness.vocabulary import DEFAULT_THRESHOLDS
@@ -72,7 +72,7 @@ def test_labels_from_executed_and_read_back(tmp_path):
         assert f["data"].attrs["labels_from"] == "executed"
         labels = f["data/demo_0/labels"][:]
         actions = f["data/demo_0/actions"][:]
-    expected = core.hard_labels(actions.astype(np.float64), **DEFAULT_THRESHOLDS._asdict(), gripper="close_positive")
+    expected = method.hard_labels(actions.astype(np.float64), **DEFAULT_THRESHOLDS._asdict(), gripper="close_positive")
     assert labels.tolist() == expected.tolist()
     # The reader follows the file's attribute unless told otherwise.
     d = read_demos(path)

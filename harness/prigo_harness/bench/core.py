@@ -29,7 +29,7 @@ from typing import Callable, Dict, List
 
 import numpy as np
 
-from .. import _core, core
+from .. import _core, method
 from ..cli import command_parser
 from ..reference import paper_loss_grad
 from ..vocabulary import CLASS_NAMES, TAXONOMIES
@@ -65,7 +65,7 @@ class NumpyMLP:
 
 def bench_loss(rounds: int) -> List[dict]:
     rng = np.random.default_rng(0)
-    layout = core.ActionLayout()
+    layout = method.ActionLayout()
     rows = []
     for b in (1, 8, 64):
         chunk = rng.normal(size=(b, H, A)) * 0.3
@@ -89,12 +89,12 @@ def bench_loss(rounds: int) -> List[dict]:
 def bench_ddpm(rounds: int) -> List[dict]:
     rows = []
     mlp = NumpyMLP()
-    sampler = core.Sampler.ddpm()
+    sampler = method.Sampler.ddpm()
     rng = np.random.default_rng(1)
     for b in (1, 8):
         target = rng.dirichlet(np.ones(C), size=(b, H))
-        full = core.Guidance(eta=0.05, temperature=1.0)  # the temperature the committed figures used
-        lean = core.Guidance(eta=0.05, temperature=1.0, track_loss_after=False)
+        full = method.Guidance(eta=0.05, temperature=1.0)  # the temperature the committed figures used
+        lean = method.Guidance(eta=0.05, temperature=1.0, track_loss_after=False)
         kw = dict(batch=b, horizon=H, action_dim=A, seed=0)
         r = _interleaved(
             {
@@ -123,9 +123,9 @@ def bench_ddpm(rounds: int) -> List[dict]:
 
 def bench_step_overhead(rounds: int) -> dict:
     """Sampling with an identity callback minus the same callback called directly."""
-    sampler = core.Sampler.ddpm()
+    sampler = method.Sampler.ddpm()
     target = np.full((1, H, C), 1 / C)
-    g = core.Guidance(eta=0.05, temperature=1.0)
+    g = method.Guidance(eta=0.05, temperature=1.0)
     x = np.zeros((1, H, A), np.float32)
 
     def ident(s, t):
@@ -153,7 +153,7 @@ def agreement() -> List[dict]:
     for scores in ("paper", "calibrated"):
         for tax in TAXONOMIES:
             vals = [
-                core.label_agreement(**thr, layout=core.ActionLayout(), taxonomy=tax, scores=scores, temperature=t, n=20000)
+                method.label_agreement(**thr, layout=method.ActionLayout(), taxonomy=tax, scores=scores, temperature=t, n=20000)
                 for t in (0.1, 1.0)
             ]
             rows.append({"scores": scores, "taxonomy": tax, "T=0.1": vals[0], "T=1": vals[1]})

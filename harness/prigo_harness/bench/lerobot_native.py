@@ -118,7 +118,7 @@ class _Torch:
 
 # ------------------------------------------------------------ native side
 def measure(checkpoint: str, rounds: int, iters: int) -> Dict[str, Any]:
-    from .. import _core, core
+    from .. import _core, method
     from ..policies.checkpoints import load_panet
 
     model = _core.LeRobotPolicy.load(checkpoint)
@@ -129,7 +129,7 @@ def measure(checkpoint: str, rounds: int, iters: int) -> Dict[str, Any]:
     panet = load_panet(SUITE, "full")
     target = np.asarray(panet.predict(obs[:, :panet.n_obs_steps].astype(np.float64), ["put the bowl on the plate"] * 8))
     target = target[:, 0] if target.shape[1] == 1 else target  # the paper's single prediction: B x C
-    g = core.Guidance(eta=0.05, temperature=0.5)
+    g = method.Guidance(eta=0.05, temperature=0.5)
     torch_side = _Torch(checkpoint)
     try:
         info = torch_side.ask(cmd="setup", obs=obs.tolist(), noise=noise.tolist())

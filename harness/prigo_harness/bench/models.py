@@ -21,7 +21,7 @@ import numpy as np
 
 from .. import _core
 from ..cli import command_parser
-from ..core import Guidance
+from ..method import Guidance
 from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
 from ..suite_kinds import kind_of
 from ..vocabulary import CLASS_NAMES, POLICIES, TAXONOMIES

@@ -24,7 +24,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from .. import core
+from .. import method
 from ..cli import command_parser
 from ..policies.checkpoints import load_panet
 from ..policies.factory import make_policy
@@ -65,7 +65,7 @@ def measure(lerobot: str, rounds: int, iters: int, threads: int) -> Dict[str, Li
     state = np.concatenate([obs[STATE], obs[ENV_STATE]]).astype(np.float64)
     target = np.asarray(panet.predict(np.tile(state, (1, panet.n_obs_steps, 1)), ["put the bowl on the plate"]))[0]
     target = target[0] if target.shape[0] == 1 else target  # the paper's single prediction: C values
-    g = core.Guidance(eta=0.05, temperature=0.5)
+    g = method.Guidance(eta=0.05, temperature=0.5)
     noise = rng.standard_normal((16, 7)).astype(np.float32)
     native = make_policy(SUITE, "dp", dp_sampler="ddim")  # DDIM-10, the served DP's schedule
     native.history.reset(env_obs)

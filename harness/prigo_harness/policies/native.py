@@ -25,7 +25,7 @@ from typing import Optional
 
 import numpy as np
 
-from .. import _core, core
+from .. import _core, method
 from .obs import PROPRIO_DIM, ObsHistory
 from .protocols import Obs
 from ..errors import ConfigError
@@ -100,7 +100,7 @@ class NativePredictor:
         return p[0] if p.shape[0] == 1 else p
 
 
-def check_compatible(policy: NativeChunkPolicy, predictor: NativePredictor, guidance: core.Guidance) -> None:
+def check_compatible(policy: NativeChunkPolicy, predictor: NativePredictor, guidance: method.Guidance) -> None:
     """PANet's horizon and classes must fit the policy's chunk and the guidance."""
     h = predictor.model.horizon
     if h not in (1, policy.horizon):

@@ -32,7 +32,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from .. import core
+from .. import method
 from ..errors import ConfigError
 from ..vocabulary import DEFAULT_THRESHOLDS, Thresholds
 
@@ -103,7 +103,7 @@ class OraclePredictor:
             raise ConfigError("the oracle's scratch env must be another env than the episode's")
         self.horizon, self.taxonomy = int(horizon), taxonomy
         self.thresholds = Thresholds(*thresholds)
-        self.n_classes = len(core.class_names(taxonomy))
+        self.n_classes = len(method.class_names(taxonomy))
         self.smoothing, self.flip = float(smoothing), float(flip)
         self._rng = np.random.default_rng(seed)
         self.last_labels = np.zeros(0, dtype=np.int64)
@@ -136,8 +136,8 @@ class OraclePredictor:
         t = self.thresholds
         # The look-ahead is a trajectory of its own: its first action's previous width is
         # its own (a grasp exactly at a chunk boundary is labelled by its motion).
-        labels = np.asarray(core.hard_labels(actions, trans=t.trans, rot=t.rot, grip=t.grip, taxonomy=self.taxonomy,
-                                             layout=core.ActionLayout.preset(self.layout)), dtype=np.int64)
+        labels = np.asarray(method.hard_labels(actions, trans=t.trans, rot=t.rot, grip=t.grip, taxonomy=self.taxonomy,
+                                             layout=method.ActionLayout.preset(self.layout)), dtype=np.int64)
         if self.flip > 0:
             flips = self._rng.random(len(labels)) < self.flip
             other = (labels + self._rng.integers(1, self.n_classes, len(labels))) % self.n_classes

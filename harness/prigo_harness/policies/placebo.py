@@ -35,7 +35,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from .. import core
+from .. import method
 from .oracle import check_smoothing, smoothed_one_hot
 
 #: Mixed with the episode's env seed, so the placebo's draws are a stream of their own
@@ -60,8 +60,8 @@ class PlaceboTarget:
         check_smoothing(smoothing, "placebo")
         self.panet, self.taxonomy = panet, panet.taxonomy
         self.horizon, self.smoothing, self.seed = int(horizon), float(smoothing), seed
-        self.n_classes = len(core.class_names(self.taxonomy))
-        self.classes = tuple(core.ActionLayout.preset(layout).possible_classes(self.taxonomy))
+        self.n_classes = len(method.class_names(self.taxonomy))
+        self.classes = tuple(method.ActionLayout.preset(layout).possible_classes(self.taxonomy))
         self.last_panet: Optional[np.ndarray] = None
         self.last_class = -1
         self._rng = self._stream()

@@ -11,12 +11,12 @@ Two protocols:
 
 Example (a toy flow policy that flows towards "push forward"):
     >>> import numpy as np
-    >>> from prigo_harness import core
+    >>> from prigo_harness import method
     >>> from prigo_harness.policies.protocols import SamplingPolicyAdapter
     >>> class Forward:
     ...     kind, horizon, action_dim = "flow", 16, 7
     ...     normalizer = (np.ones(7), np.zeros(7))
-    ...     schedule = core.Sampler.flow_euler(steps=10)
+    ...     schedule = method.Sampler.flow_euler(steps=10)
     ...     def condition(self, obs, instruction):
     ...         return np.array([0.5, 0, 0, 0, 0, 0, -1.0])
     ...     def predict(self, cond, sample, t):
@@ -33,7 +33,7 @@ from typing import Any, Mapping, Optional, Protocol, Tuple, runtime_checkable
 
 import numpy as np
 
-from .. import core
+from .. import method
 from ..errors import ConfigError, ShapeError
 
 Obs = Mapping[str, np.ndarray]
@@ -49,7 +49,7 @@ class SamplingPolicy(Protocol):
         horizon: chunk length H.
         action_dim: A (7 for LIBERO's layout).
         normalizer: (scale, offset), A values each: physical = normalized * scale + offset.
-        schedule: a :class:`prigo_harness.core.Sampler` (DDPM / DDIM / flow Euler).
+        schedule: a :class:`prigo_harness.method.Sampler` (DDPM / DDIM / flow Euler).
         first_action (optional, default 0): the index of the sampled action that belongs
             to the current observation. Diffusion Policy with n_obs_steps > 1 samples
             from its oldest observation on (LeRobot executes from n_obs_steps - 1): the
@@ -60,7 +60,7 @@ class SamplingPolicy(Protocol):
     horizon: int
     action_dim: int
     normalizer: Tuple[np.ndarray, np.ndarray]
-    schedule: core.Sampler
+    schedule: method.Sampler
 
     def condition(self, obs: Obs, instruction: str) -> Any:
         """Encodes the current observation once per chunk (keep history here if needed)."""
@@ -88,7 +88,7 @@ class ChunkPolicy(Protocol):
         instruction: str,
         noise: np.ndarray,
         seed: int,
-        guidance: Optional[core.Guidance] = None,
+        guidance: Optional[method.Guidance] = None,
         target: Optional[np.ndarray] = None,
         prev_width: float = 1.0,
     ) -> Tuple[np.ndarray, dict]:

@@ -3,13 +3,13 @@ not) from its initial noise and executes it.
 
 Example (the shipped libero_goal FP policy and PANet; one chunk of each arm):
     >>> import numpy as np
-    >>> from prigo_harness import core, envs
+    >>> from prigo_harness import envs, method
     >>> from prigo_harness.policies import checkpoints
     >>> from prigo_harness.policies.native import NativeChunkPolicy, NativePredictor
     >>> policy = NativeChunkPolicy(checkpoints.load_policy("libero_goal", "fp"))
     >>> panet = NativePredictor(checkpoints.load_panet("libero_goal", "full"))
     >>> guided, plain = make_pair(lambda: envs.make("libero_goal", task=0), policy, panet,
-    ...                           core.Guidance(eta=0.05, temperature=0.5))
+    ...                           method.Guidance(eta=0.05, temperature=0.5))
     >>> _ = guided.reset(seed=0, options={"init_state": 3})
     >>> obs, reward, terminated, truncated, info = guided.step(None)
     >>> info["executed_actions"].shape, info["labels"].shape, info["chunk"]
@@ -33,7 +33,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import RecordConstructorArgs
 
-from .. import core
+from .. import method
 from ..errors import ConfigError, NonFiniteError, ShapeError
 from ..vocabulary import DEFAULT_THRESHOLDS, OPEN_WIDTH
 from .protocols import ChunkPolicy, Obs, SamplingPolicy, SamplingPolicyAdapter
@@ -85,7 +85,7 @@ class PrimitiveGuidanceWrapper(gym.Wrapper, RecordConstructorArgs):
         policy: a :class:`~prigo_harness.policies.protocols.ChunkPolicy` (native reference policies)
             or a :class:`~prigo_harness.policies.protocols.SamplingPolicy`.
         panet: the primitive predictor; required when ``guidance`` is given.
-        guidance: a :class:`prigo_harness.core.Guidance`; ``None`` samples unguided.
+        guidance: a :class:`prigo_harness.method.Guidance`; ``None`` samples unguided.
         n_action_steps: actions executed per chunk (at most the horizon).
         thresholds: (trans, rot, grip) of the executed actions' hard labels.
     """
@@ -95,7 +95,7 @@ class PrimitiveGuidanceWrapper(gym.Wrapper, RecordConstructorArgs):
         env: gym.Env,
         policy: Any,
         panet: Optional[PrimitivePredictor] = None,
-        guidance: Optional[core.Guidance] = None,
+        guidance: Optional[method.Guidance] = None,
         n_action_steps: int = 8,
         thresholds: Tuple[float, float, float] = tuple(DEFAULT_THRESHOLDS),
     ) -> None:
@@ -121,7 +121,7 @@ class PrimitiveGuidanceWrapper(gym.Wrapper, RecordConstructorArgs):
         self.thresholds = tuple(float(t) for t in thresholds)
         self.noise_shape = (self.policy.horizon, self.policy.action_dim)
         # The core's layout of the env's actions (Meta-World's envs name theirs: 4-D, no rotation).
-        self.layout = core.ActionLayout.preset(getattr(env.unwrapped, "action_layout", "libero"))
+        self.layout = method.ActionLayout.preset(getattr(env.unwrapped, "action_layout", "libero"))
         self.action_space = spaces.Box(-np.inf, np.inf, self.noise_shape, np.float32)
         self.observation_space = env.observation_space
         self._rng = np.random.default_rng()
@@ -184,7 +184,7 @@ class PrimitiveGuidanceWrapper(gym.Wrapper, RecordConstructorArgs):
                 break
         acts = np.stack(executed)
         trans, rot, grip = self.thresholds
-        labels = core.hard_labels(acts, trans=trans, rot=rot, grip=grip, prev_width=self._prev_width, layout=self.layout)
+        labels = method.hard_labels(acts, trans=trans, rot=rot, grip=grip, prev_width=self._prev_width, layout=self.layout)
         extra = {}
         if self.guided:
             # How sharp the guidance objective is on what was executed (uniform: ln C).
@@ -210,7 +210,7 @@ def make_pair(
     make_env: Callable[[], gym.Env],
     policy: Any,
     panet: PrimitivePredictor,
-    guidance: core.Guidance,
+    guidance: method.Guidance,
     n_action_steps: int = 8,
     **kwargs: Any,
 ) -> Tuple[PrimitiveGuidanceWrapper, PrimitiveGuidanceWrapper]:

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, Mapping, Optional, Tuple, Union
 
-from .. import _core, core
+from .. import _core, method
 from ..envs.spec import load_suite, suites_dir
 from ..envs.cameras import DEFAULT_IMAGE_SIZE, check_cameras
 from ..suite_kinds import kind_of
@@ -78,14 +78,14 @@ class GuidanceSettings:
     max_halvings: int = _G["max_halvings"]
     """Backtracking: halvings tried before a step is rejected."""
 
-    def build(self, taxonomy: str, thresholds: Thresholds = DEFAULT_THRESHOLDS, layout: str = "libero") -> core.Guidance:
+    def build(self, taxonomy: str, thresholds: Thresholds = DEFAULT_THRESHOLDS, layout: str = "libero") -> method.Guidance:
         """The core's ``Guidance`` for one taxonomy; ``thresholds`` (the PANet's) feed the
         calibrated scores; ``layout`` is the suite's action layout preset (``metaworld``)."""
         kwargs = dataclasses.asdict(self)
         kwargs["window"] = tuple(self.window)
         thr = tuple(thresholds) if self.scores == "calibrated" else None
-        lay = None if layout == "libero" else core.ActionLayout.preset(layout)
-        return core.Guidance(taxonomy=taxonomy, thresholds=thr, layout=lay, **kwargs)
+        lay = None if layout == "libero" else method.ActionLayout.preset(layout)
+        return method.Guidance(taxonomy=taxonomy, thresholds=thr, layout=lay, **kwargs)
 
 
 @dataclass(frozen=True)

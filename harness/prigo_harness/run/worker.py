@@ -19,7 +19,7 @@ from typing import Any, Callable, Dict, Optional, Tuple
 import gymnasium as gym
 import numpy as np
 
-from .. import core, envs
+from .. import envs, method
 from ..policies.factory import make_policy
 from ..policies.native import NativeChunkPolicy, NativePredictor, check_compatible
 from ..policies.oracle import OraclePredictor
@@ -59,7 +59,7 @@ class Worker:
         self.root = checkpoints
         self._policies: Dict[Tuple[str, str], NativeChunkPolicy] = {}
         self._panets: Dict[Tuple[str, str], NativePredictor] = {}
-        self._guidance: Dict[Tuple[str, str, str], core.Guidance] = {}
+        self._guidance: Dict[Tuple[str, str, str], method.Guidance] = {}
         self._envs: Dict[Tuple[str, int], gym.Env] = {}
         self._scratch: Dict[Tuple[str, int], gym.Env] = {}
 
@@ -75,7 +75,7 @@ class Worker:
             self._panets[(suite, taxonomy)] = NativePredictor(self._ckpt.load_panet(suite, taxonomy, root=self.root))
         return self._panets[(suite, taxonomy)]
 
-    def guidance(self, policy: str, suite: str, taxonomy: str) -> core.Guidance:
+    def guidance(self, policy: str, suite: str, taxonomy: str) -> method.Guidance:
         """Built once per (policy, suite, taxonomy): a policy may have its own settings (a
         guidance profile), and the calibrated scores use that PANet's thresholds."""
         if (policy, suite, taxonomy) not in self._guidance:

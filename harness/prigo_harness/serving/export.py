@@ -36,7 +36,7 @@ from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
-from .. import core
+from .. import method
 from ..cli import command_parser
 from ..errors import ConfigError, PriGoError
 from ..vocabulary import CLASS_NAMES, SUITES
@@ -95,7 +95,7 @@ def write_npz(demos: Path, suite: str, path: Path, cameras: Tuple[str, ...] = ()
     images = demo_images(demo_file(demos, suite), suite, cameras, size, per_task) if cameras else {}
     feats = split(d.obs, {STATE: (9,), ENV_STATE: (d.obs.shape[1] - 9,)})
     starts = [0, *d.episode_ends[:-1]]
-    labels = np.concatenate([core.hard_labels(d.label_actions[s:e], trans=d.thresholds[0], rot=d.thresholds[1],
+    labels = np.concatenate([method.hard_labels(d.label_actions[s:e], trans=d.thresholds[0], rot=d.thresholds[1],
                                               grip=d.thresholds[2]) for s, e in zip(starts, d.episode_ends)])
     np.savez(path, state=feats[STATE], environment_state=feats[ENV_STATE], action=d.actions.astype(np.float32),
              primitive=labels.astype(np.int64), episode_ends=np.asarray(d.episode_ends, dtype=np.int64),

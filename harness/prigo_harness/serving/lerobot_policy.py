@@ -40,7 +40,7 @@ from typing import Any, Deque, Dict, Optional, Tuple
 
 import numpy as np
 
-from .. import _core, core
+from .. import _core, method
 from ..errors import CheckpointError, ConfigError
 from .observation import IMAGES
 
@@ -54,7 +54,7 @@ _SUPPORTED = {
 }
 
 
-def sampler_from(scheduler: Any, steps: int, kind: Optional[str] = None) -> core.Sampler:
+def sampler_from(scheduler: Any, steps: int, kind: Optional[str] = None) -> method.Sampler:
     """The core's DDPM / DDIM with a diffusers scheduler's settings; ``kind`` ("ddpm" or
     "ddim") overrides the scheduler's own type, ``steps`` the inference steps."""
     name = type(scheduler).__name__
@@ -73,7 +73,7 @@ def sampler_from(scheduler: Any, steps: int, kind: Optional[str] = None) -> core
     kind = kind or ("ddpm" if name == "DDPMScheduler" else "ddim")
     if kind not in ("ddpm", "ddim"):
         raise ConfigError(f"a diffusion policy samples with ddpm or ddim, got {kind!r}")
-    return core.Sampler.ddpm(**opts) if kind == "ddpm" else core.Sampler.ddim(**opts)
+    return method.Sampler.ddpm(**opts) if kind == "ddpm" else method.Sampler.ddim(**opts)
 
 
 def affine_unnormalizer(postprocessor: Any, action_dim: int) -> Tuple[np.ndarray, np.ndarray]:

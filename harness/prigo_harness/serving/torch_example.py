@@ -24,7 +24,7 @@ from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
-from .. import core
+from .. import method
 from .observation import ENV_STATE, STATE
 
 
@@ -69,11 +69,11 @@ class TorchPolicy:
     n_obs_steps = 1
 
     def __init__(self, module: Any, env_dim: int = 8, horizon: int = 16, action_dim: int = 7,
-                 normalizer: Optional[Tuple[np.ndarray, np.ndarray]] = None, schedule: Optional[core.Sampler] = None) -> None:
+                 normalizer: Optional[Tuple[np.ndarray, np.ndarray]] = None, schedule: Optional[method.Sampler] = None) -> None:
         self.module = module.eval()
         self.horizon, self.action_dim = horizon, action_dim
         self.normalizer = normalizer or (np.ones(action_dim), np.zeros(action_dim))
-        self.schedule = schedule or core.Sampler.ddim(num_inference_steps=10)
+        self.schedule = schedule or method.Sampler.ddim(num_inference_steps=10)
         self.observation_spec = {STATE: (9,), ENV_STATE: (env_dim,)}
 
     def fork(self) -> "TorchPolicy":

@@ -97,7 +97,7 @@ PAPER_HISTOGRAM = (16.0, 6.3, 5.2, 8.5, 13.6, 13.9, 19.0, 17.5)
 def label_histogram(d: DemoArrays) -> list[float]:
     """% of the demos' steps per full-taxonomy class, labelled as the PANets learn them
     (Eq. 2 of ``d.label_actions``, episode by episode)."""
-    from ..core import ActionLayout, hard_labels
+    from ..method import ActionLayout, hard_labels
 
     trans, rot, grip = d.thresholds
     layout = ActionLayout.preset(d.layout)  # Meta-World's 4-D actions, LIBERO's 7-D

@@ -68,7 +68,7 @@ def label_actions(actions: np.ndarray, trans: float, rot: float, grip: float, la
     """Hard primitive labels of one trajectory from the native core (imported lazily);
     ``layout`` names the core's action layout preset (``metaworld``: 4-D, no rotation)."""
     try:
-        from ..core import ActionLayout, hard_labels
+        from ..method import ActionLayout, hard_labels
     except ImportError as e:  # the native extension is not built
         raise PriGoError("hard labels need the native core (prigo_harness._core); build it or pass --no-labels") from e
     return np.asarray(hard_labels(actions, trans=trans, rot=rot, grip=grip, layout=ActionLayout.preset(layout)), dtype=np.uint8)

@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from .. import core
+from .. import method
 
 if TYPE_CHECKING:
     from .train import DemoArrays
@@ -74,7 +74,7 @@ def noise_ceiling(d: "DemoArrays", taxonomy: str, episodes: Sequence[int] | None
         clean = smoothed(acts, window)
         draws = np.repeat(clean[None], samples, axis=0)
         draws[..., :ARM_DIMS] = np.clip(draws[..., :ARM_DIMS] + rng.normal(0.0, d.noise[e], draws[..., :ARM_DIMS].shape), -1, 1)
-        labels = core.hard_labels(draws, trans=trans, rot=rot, grip=grip, taxonomy=taxonomy)  # samples x T
+        labels = method.hard_labels(draws, trans=trans, rot=rot, grip=grip, taxonomy=taxonomy)  # samples x T
         counts = np.stack([np.bincount(col, minlength=8) for col in labels.T])
         best += float(counts.max(axis=1).sum()) / samples
         total += len(acts)

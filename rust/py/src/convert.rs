@@ -1,4 +1,4 @@
-//! numpy <-> Rust buffers. The Python layer (`prigo_harness.core`) hands over C-contiguous
+//! numpy <-> Rust buffers. The Python layer (`prigo_harness.method`) hands over C-contiguous
 //! float64 arrays; this module checks the number of dimensions and copies.
 
 use crate::errors::py_error;

@@ -27,7 +27,7 @@ fn thresholds_of(scores: &ScoreVariant) -> Option<(f64, f64, f64)> {
 /// (physical = normalized * scale + offset); labels and scores use physical units.
 ///
 /// Example:
-///     >>> from prigo_harness.core import Guidance
+///     >>> from prigo_harness.method import Guidance
 ///     >>> Guidance(eta=0.05, temperature=0.5).eta
 ///     0.05
 #[pyclass(frozen, module = "prigo_harness._core", name = "Guidance")]

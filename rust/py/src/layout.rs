@@ -11,7 +11,7 @@ use pyo3::prelude::*;
 /// is ever labelled a rotation class, and the soft distribution gives those classes 0.
 ///
 /// Example:
-///     >>> from prigo_harness.core import ActionLayout
+///     >>> from prigo_harness.method import ActionLayout
 ///     >>> ActionLayout(gripper_convention="width").dim
 ///     7
 ///     >>> mw = ActionLayout.preset("metaworld")

@@ -20,7 +20,7 @@ use pyo3::types::PyDict;
 /// A diffusion or flow sampler. Build one with `Sampler.ddpm`, `Sampler.ddim` or
 /// `Sampler.flow_euler`.
 ///
-/// `prigo_harness.core.Sampler` wraps this class with dtype handling.
+/// `prigo_harness.method.Sampler` wraps this class with dtype handling.
 ///
 /// Example:
 ///     >>> from prigo_harness import _core

@@ -1,5 +1,6 @@
-"""The PriGo core from Python: hard labels, soft distributions, the guidance loss and
-gradient, and samplers whose whole loop runs in Rust.
+"""The paper's method from Python, run by the Rust core (``_core``, built from
+``rust/core``): hard labels (Eq. 2), soft distributions (Def. 3.2), the guidance loss and
+gradient, samplers whose whole loop runs in Rust, and the action-delta conversions.
 
 Arrays may be float32 or float64 (integers are accepted and read as float64); results
 come back in the input's float dtype. Bad input raises a subclass of
@@ -18,9 +19,9 @@ Conventions (see ``rust/core/src/primitive.rs`` and ``soft.rs``):
 
 Example:
     >>> import numpy as np
-    >>> from prigo_harness import core
+    >>> from prigo_harness import method
     >>> a = np.zeros((3, 7)); a[1, 0] = 0.5; a[2, 6] = 1.0
-    >>> core.hard_labels(a, trans=0.1, rot=0.1, grip=0.1).tolist()
+    >>> method.hard_labels(a, trans=0.1, rot=0.1, grip=0.1).tolist()
     [0, 3, 1]
 """
 
@@ -235,7 +236,7 @@ class Sampler:
 
     Example:
         >>> import numpy as np
-        >>> from prigo_harness.core import Sampler
+        >>> from prigo_harness.method import Sampler
         >>> s = Sampler.flow_euler(steps=10)
         >>> s.sample(lambda x, t: -x, batch=1, horizon=16, action_dim=7, seed=0).sample.shape
         (1, 16, 7)
