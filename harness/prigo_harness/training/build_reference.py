@@ -34,8 +34,13 @@ selection state, one DAgger round of one episode, no evaluation run; ~40 s):
     >>> sorted(p.stem for p in (tmp / "ck" / "libero_goal").glob("*.safetensors"))
     ['dp', 'fp', 'panet_full', 'panet_no_hybrid', 'panet_no_push_pull']
     >>> sel = meta(load_policy(tmp / "ck" / "libero_goal" / "fp.json"))["info"]["selection"]
-    >>> sel["step"] in (1, 2), sel["round"], sel["init_states"], sel["recipe"]["actions_from"]
-    (True, 1, '50-50', 'intended')
+    >>> sel["step"] in (1, 2), sel["init_states"], sel["recipe"]["actions_from"]
+    (True, '50-50', 'intended')
+    >>> # Both rounds ran; the installed one is the better on the selection states (ties: round 0).
+    >>> import json
+    >>> curve = json.loads((tmp / "res" / "training" / "reference" / "libero_goal" / "selection.json").read_text())
+    >>> sorted(curve), sel["round"] == (curve["fp_r1"]["success"] > curve["fp_r0"]["success"])
+    (['dp_r0', 'dp_r1', 'fp_r0', 'fp_r1'], True)
     >>> (tmp / "res" / "reference.md").read_text().splitlines()[0]
     '# Reference checkpoints'
 
@@ -70,7 +75,7 @@ from ..errors import ConfigError, PriGoError
 from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
 from ..suite_kinds import kind_of
 from ..vocabulary import LABEL_SOURCES, METAWORLD_SUITES, POLICIES, SUITES, TAXONOMIES
-from .curves import HELD_OUT_TRAINING
+from .curves import HELD_OUT_TRAINING, publish, read_rows
 from .label_noise import noise_ceiling
 from .policy_build import Recipe, build_policies
 from .train import (KINDS, PANET_EPISODES, PANET_EVENT_WINDOW, PANET_LR, PANET_STEPS, DemoArrays, concat_demos,
@@ -229,6 +234,8 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
         dagger_files: list[str] = []
     else:
         pol = build_policies(suite, path, a.work / suite, a.out, recipe, progress=not a.no_progress)
+        # The selection curves of every round, committed with the checkpoints.
+        publish(read_rows(a.work / suite / "curves" / "curves.csv"), a.results / "training" / "reference" / suite, suite)
         dagger_files = [f for name in KINDS.values() for f in pol[name]["dagger_files"]]
     row.update(recipe=dataclasses.asdict(recipe), **{name: {**pol[name], **meta(load_policy(a.out / suite / f"{name}.json"))["training"]}
                                                     for name in KINDS.values()})
@@ -275,7 +282,10 @@ def policy_lines(rows: list[dict[str, Any]]) -> list[str]:
     for r in rows:
         for name in KINDS.values():
             t = r[name]
-            sel = ((t.get("rounds") or [{}])[-1]).get("selection") or {}
+            # The installed checkpoint: the best round's (builds before that was recorded: the last).
+            shipped = t.get("shipped") or {"round": len(t.get("rounds") or [None]) - 1,
+                                           "selection": ((t.get("rounds") or [{}])[-1]).get("selection")}
+            sel = shipped.get("selection") or {}
             ev = r.get("evaluation", {}).get(name)
             chains = kind_of(r["suite"]).chained
             ev_text = "not evaluated" if ev is None else (f"avg. length {ev['value']:.2f} ({ev['n']} chains)" if chains
@@ -283,8 +293,9 @@ def policy_lines(rows: list[dict[str, Any]]) -> list[str]:
             recipe = r.get("recipe") or {}
             rounds = len(t.get("rounds") or [None]) - 1  # round 0 is the demos alone
             steps = recipe.get("steps", t["steps"])  # a selected snapshot records its own step as its steps
+            of_round = f", round {shipped['round']}" if rounds else ""
             lines.append(f"| {r['suite']} | {name} | {t['n_params']:,} | {recipe.get('episodes', '-')} | {recipe.get('actions_from', 'executed')} | "
-                         f"{rounds} ({recipe.get('dagger_rounds', 0)}) | {steps:,} ({sel.get('step', '-')}) | {t['seconds']:.0f} | "
+                         f"{rounds} ({recipe.get('dagger_rounds', 0)}) | {steps:,} ({sel.get('step', '-')}{of_round}) | {t['seconds']:.0f} | "
                          f"{_pct(sel.get('success'))} | {ev_text} | {_pct(r.get('expert_success'))} |")
     return lines
 

@@ -191,6 +191,19 @@ def plot(rows: list[dict[str, str]], path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def publish(rows: list[dict[str, str]], out: Path, suite: str) -> None:
+    """``rows`` as committed beside the results: ``out/curves.csv`` (the rows as they are),
+    ``out/selection.json`` (each run's best step) and ``out/curves.png``."""
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "curves.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, COLUMNS)
+        w.writeheader()
+        w.writerows({k: r.get(k, "") for k in COLUMNS} for r in rows)
+    (out / "selection.json").write_text(json.dumps(selection(rows), indent=1) + "\n")
+    inits = sorted({r["inits"] for r in rows})
+    plot(rows, out / "curves.png", f"{suite}: unguided success on selection init states {', '.join(inits)}")
+
+
 def parse_run(text: str) -> tuple[str, Path]:
     name, sep, path = text.partition("=")
     if not sep or not name or not path:

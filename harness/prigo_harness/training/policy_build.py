@@ -8,9 +8,11 @@ snapshots; every snapshot is rolled out unguided on the selection states
 (:func:`~prigo_harness.training.curves.selection_states`: calibration states 50-59, never
 an evaluation state) and the best one is the round's policy; it then runs round ``r + 1``
 of DAgger (:mod:`.dagger`) from its own fresh training states, as long as its success is
-below ``dagger_below`` (a policy already good enough keeps its round). The last round's selected
-checkpoints are installed as ``<out>/<suite>/{dp,fp}``, with the selection in their
-``info.selection``. Work files (states, snapshots, DAgger episodes, curves) live under
+below ``dagger_below`` (a policy already good enough keeps its round). The best checkpoint
+of all its rounds on the selection states (ties: the earlier round, as within a round the
+earlier step) is installed as ``<out>/<suite>/{dp,fp}``, with the selection in their
+``info.selection``: a DAgger round that did not help (libero_spatial's DP: 77% before it,
+74% after) is not shipped. Work files (states, snapshots, DAgger episodes, curves) live under
 ``<work>/<suite>/``: a killed build started again resumes each training from its last
 saved step and keeps every finished checkpoint, curve row and DAgger episode.
 
@@ -114,6 +116,17 @@ def install(selected: Path, dest: Path, selection: dict[str, Any]) -> None:
     dest.with_suffix(".json").write_text(json.dumps(m, indent=2) + "\n")
 
 
+def best_round(selections: list[dict[str, Any]]) -> int:
+    """The round whose selected checkpoint did best on the selection states (ties: the
+    earlier round, as within a round the earlier step).
+
+    Example:
+        >>> best_round([{"success": 0.77}, {"success": 0.74}]), best_round([{"success": 0.5}, {"success": 0.5}, {"success": 0.6}])
+        (0, 2)
+    """
+    return max(range(len(selections)), key=lambda k: (selections[k]["success"], -k))
+
+
 def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, progress: bool = True) -> dict[str, Any]:
     """Trains, selects and installs the suite's policies (see the module docstring);
     returns, per policy name, each round's training report, curve and selection."""
@@ -130,7 +143,7 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
     names = {KINDS[k]: k for k in r.kinds}
     rows: dict[str, Any] = {n: {"rounds": []} for n in names}
     extras: dict[str, list[str]] = {n: [] for n in names}
-    best: dict[str, Path] = {}
+    best: dict[str, list[Path]] = {n: [] for n in names}  # each policy's best checkpoint per round
     active = dict(names)  # the policies still training: each leaves once it is good enough
     for rnd in range(r.dagger_rounds + 1):
         runs = {n: work / f"{n}_r{rnd}" for n in active}
@@ -141,7 +154,7 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
         chosen = selection(curve)
         for n in active:
             sel = chosen[f"{n}_r{rnd}"]
-            best[n] = dict(checkpoints_of(runs[n]))[sel["step"]]
+            best[n].append(dict(checkpoints_of(runs[n]))[sel["step"]])
             rows[n]["rounds"].append({"round": rnd, "training": {k: v for k, v in reports[n].items() if k != "losses"},
                                       "losses": [reports[n]["losses"][0], reports[n]["losses"][-1]], "selection": sel,
                                       "curve": [c for c in curve if c["run"] == f"{n}_r{rnd}"], "dagger_files": list(extras[n])})
@@ -149,16 +162,18 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
         if rnd < r.dagger_rounds and active:
             files = {n: work / f"dagger_{n}_r{rnd + 1}.hdf5" for n in active}
             with spawned_pool(r.jobs) as pool:
-                for f in [pool.submit(_dagger, suite, str(best[n]), rnd + 1, r.dagger_episodes, tasks, str(files[n]), r.seed) for n in active]:
+                for f in [pool.submit(_dagger, suite, str(best[n][-1]), rnd + 1, r.dagger_episodes, tasks, str(files[n]), r.seed) for n in active]:
                     f.result()
             for n in active:  # a round whose episodes all added nothing leaves no demos to learn
                 if _demo_count(files[n]):
                     extras[n].append(str(files[n]))
     for n in names:
-        last = rows[n]["rounds"][-1]
-        install(best[n], out / suite / n, {"round": last["round"], "step": last["selection"]["step"],
-                                           "success": last["selection"]["success"], "n": last["selection"]["n"],
-                                           "init_states": f"{inits[0]}-{inits[-1]}", "recipe": asdict(r)})
+        k = best_round([rd["selection"] for rd in rows[n]["rounds"]])
+        sel = rows[n]["rounds"][k]["selection"]
+        install(best[n][k], out / suite / n, {"round": k, "step": sel["step"],
+                                        "success": sel["success"], "n": sel["n"],
+                                        "init_states": f"{inits[0]}-{inits[-1]}", "recipe": asdict(r)})
         rows[n]["installed"] = str(out / suite / n)
+        rows[n]["shipped"] = {"round": k, "selection": sel}
         rows[n]["dagger_files"] = extras[n]
     return rows
