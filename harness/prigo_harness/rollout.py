@@ -82,6 +82,7 @@ def rollout(
     *,
     seed: Optional[int],
     init_state: Optional[int] = None,
+    chain: Optional[int] = None,
     max_steps: Optional[int] = None,
     before_step: Optional[Callable[[Obs, Any], None]] = None,
     on_step: Optional[Callable[[Transition], None]] = None,
@@ -93,14 +94,15 @@ def rollout(
         actor: ``None``, an object with ``act(obs)``, or a callable ``obs -> action``.
         seed: the reset seed (env, and a wrapper's noise stream).
         init_state: the init-state index (``None``: the env draws one from ``seed``).
+        chain: the chain a chains env runs (``None``: the one it was made for).
         max_steps: stop after this many steps even if the episode goes on (benchmarks).
         before_step: called with (obs, action) before each step (e.g. to record the
             simulator state the action is applied to).
         on_step: called with each :class:`Transition` after the step.
     """
     act = _policy(actor)
-    options = None if init_state is None else {"init_state": init_state}
-    obs, info = env.reset(seed=seed, options=options)
+    options = {k: v for k, v in (("init_state", init_state), ("chain", chain)) if v is not None}
+    obs, info = env.reset(seed=seed, options=options or None)
     steps, total = 0, 0.0
     terminated = truncated = False
     while not (terminated or truncated) and (max_steps is None or steps < max_steps):

@@ -136,3 +136,19 @@ def test_a_stopped_training_resumes_to_the_same_weights(demos_file, tmp_path):
     b, _ = load_policy(tmp_path / "cut.json").sample_chunk(obs, ["press the button"], seed=3)
     np.testing.assert_array_equal(a, b)
     assert whole.kind == resumed.kind
+
+
+def test_a_chain_checkpoint_selected_on_an_evaluated_chain_is_refused():
+    """build-reference selects the chains' checkpoints on whole chains (700-749): a run
+    evaluating one of them with such a checkpoint measures on its selection data."""
+    from types import SimpleNamespace
+
+    from prigo_harness.run.config import RunConfig
+    from prigo_harness.run.training_states import check
+
+    info = {"training_states": {"recorded": True, "init_states": {}, "chains": [999]}, "selection": {"chains": [700, 701]}}
+    model = SimpleNamespace(meta_json=json.dumps({"info": info}))
+    assert check(RunConfig(n_chains=700), "chains", "fp", model, allow=False) == {"training_states": "disjoint"}
+    with pytest.raises(ConfigError, match=r"selected on chains \[700\]"):
+        check(RunConfig(n_chains=701), "chains", "fp", model, allow=False)
+    assert check(RunConfig(n_chains=702), "chains", "fp", model, allow=True)["training_overlap"] == ["selected on chains [700, 701]"]

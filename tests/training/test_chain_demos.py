@@ -19,3 +19,15 @@ def test_chain_demos_are_cut_at_subtask_boundaries(tmp_path):
             assert d["actions"].shape == (n, 7) and d["labels"].shape == (n,)
             assert d["dones"][-1] == 1 and d["dones"][:-1].sum() == 0
             assert d["obs"]["object_state"].shape[0] == n and d.attrs["instruction"]
+
+
+def test_chain_demos_never_reach_the_selection_chains(tmp_path):
+    import pytest
+
+    from prigo_harness.errors import ConfigError
+    from prigo_harness.kinds.chains.env import SELECTION_CHAINS
+
+    room = len(load_chains()) - SELECTION_CHAINS.stop  # the demos take chains from the end
+    with pytest.raises(ConfigError, match="select checkpoints"):
+        main(["--suite", "chains", "--episodes", str(room + 1), "--out", str(tmp_path), "--no-progress"])
+    assert not (tmp_path / "chains.hdf5").exists()

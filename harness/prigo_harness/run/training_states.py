@@ -4,7 +4,8 @@ A checkpoint trained by this harness records, in its ``info.training_states``, t
 states (per task) and the chains its demos started from (``DemoArrays.training_states``).
 A run evaluates, per suite, the init states ``first_init_state ..`` of its tasks (the
 chains suite: chains ``0 .. n_chains - 1``, each from init state 0). Any state in both is
-a result measured on training data: :func:`check` refuses the run (``ConfigError``, exit
+a result measured on training data, and so is a chain the checkpoint was selected on
+(``info.selection.chains``): :func:`check` refuses the run (``ConfigError``, exit
 2, nothing written) unless ``--allow-training-states`` is given, and then the manifest
 names every overlap. A checkpoint that records nothing (built before the record existed)
 is named ``unrecorded`` in the manifest and in one warning line (:func:`warn_unrecorded`): whether it learned from the
@@ -71,13 +72,25 @@ def learned_states(model: Any) -> Optional[Dict[str, Any]]:
     return rec if isinstance(rec, dict) and rec.get("recorded") else None
 
 
+def selection_chains(model: Any) -> List[int]:
+    """The chains a loaded checkpoint was selected on (``info.selection.chains``; none for
+    task suites, whose selection states 50-59 no table reports)."""
+    from ..policies.checkpoints import meta
+
+    return list(((meta(model).get("info") or {}).get("selection") or {}).get("chains") or [])
+
+
 def check(cfg: Any, suite: str, name: str, model: Any, allow: bool) -> Dict[str, Any]:
     """The manifest's ``training_states`` entry of one checkpoint (see the module
     docstring); raises :class:`ConfigError` on an overlap unless ``allow``."""
     rec = learned_states(model)
     if rec is None:
         return {"training_states": UNRECORDED}
-    lines = overlap(rec, *evaluated(cfg, suite))
+    per_task, chains = evaluated(cfg, suite)
+    lines = overlap(rec, per_task, chains)
+    selected = sorted(chains & set(selection_chains(model)))
+    if selected:
+        lines.append(f"selected on chains {selected}")
     if lines and not allow:
         raise ConfigError(f"{suite}/{name} learned from states this run evaluates ({'; '.join(lines)}); evaluate other "
                           "init states, retrain on training states (demos start at 1000), or pass --allow-training-states "

@@ -11,6 +11,12 @@ hash). Rows already in the CSV are kept, so a killed evaluation resumes. ``curve
 plots them and ``selection.json`` names each run's best step (ties: the earlier one), as
 Diffusion Policy reports its best checkpoint, but selected on states the tables never use.
 
+The chains are selected on whole chains (five per calibration state, from the block
+``kinds.chains.env.SELECTION_CHAINS`` that neither evaluation nor the demos use), scored as
+Table 3 scores them: a subtask counts only after the ones before it. Rolled out alone from
+the initial scene, six of the 24 subtasks could never succeed (their preconditions, e.g. an
+open drawer, do not hold there), which is what the first chains build selected on.
+
 Example (a two-step policy, one task, one calibration state):
     >>> import tempfile
     >>> from pathlib import Path
@@ -43,7 +49,11 @@ from ..cli import command_parser
 from ..envs.spec import TRAINING_INIT_START
 from ..errors import ConfigError
 from ..suite_kinds import kind_of
+from ..vocabulary import CHAIN_LENGTH
 from .train import snapshot_dir
+
+#: Selection chains per selection init state (10 states: the 50 ``SELECTION_CHAINS``).
+CHAINS_PER_STATE = 5
 
 #: First of the held-out training states that select checkpoints where a suite has no
 #: calibration states (far above any demo's or DAgger round's: training/dagger.py).
@@ -110,6 +120,23 @@ def task_successes(path: str, suite: str, task: str, inits: list[int], seed: int
         w.close()
 
 
+def chain_completions(path: str, chains: list[int], inits: list[int], seed: int) -> int:
+    """Subtasks one policy checkpoint completes in a row, summed over whole chains (the
+    harness's wrapper, unguided), chain ``c`` from init state ``inits[j]`` seeded ``seed + c``."""
+    from .. import envs
+    from ..policies.factory import policy_from_checkpoint
+    from ..policies.wrapper import PrimitiveGuidanceWrapper
+    from ..rollout import rollout
+    from ..vocabulary import CHAIN_SUITE
+
+    p = policy_from_checkpoint(path)
+    w = PrimitiveGuidanceWrapper(envs.make(CHAIN_SUITE, chain=chains[0]), p, n_action_steps=p.n_action_steps)
+    try:
+        return sum(int(rollout(w, seed=seed + c, init_state=i, chain=c).info["subtasks_done"]) for c, i in zip(chains, inits))
+    finally:
+        w.close()
+
+
 def read_rows(path: Path) -> list[dict[str, str]]:
     if not path.is_file():
         return []
@@ -118,41 +145,69 @@ def read_rows(path: Path) -> list[dict[str, str]]:
 
 
 def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: list[int], out: Path, seed: int, jobs: int) -> list[dict[str, str]]:
-    """Evaluates every checkpoint of every run not yet in ``out/curves.csv``; returns all rows."""
+    """Evaluates every checkpoint of every run not yet in ``out/curves.csv`` with its data
+    (a row of a checkpoint since retrained on other data is dropped); returns all rows.
+
+    A task suite rolls out every task from each of ``inits``; the chains roll out whole
+    chains, :data:`CHAINS_PER_STATE` per init state (the first of
+    ``kinds.chains.env.SELECTION_CHAINS``, chain j from ``inits[j % len(inits)]``), what their
+    table scores: a row's ``wins`` are the subtasks completed in a row, ``n`` five per
+    chain, so ``5 * success`` is the average length."""
     from .. import _core
     from ..policies.checkpoints import load_policy, meta
     from ..run.worker import spawned_pool
 
     path = out / "curves.csv"
-    rows = read_rows(path)
-    done = {(r["run"], int(r["step"])) for r in rows}
     out.mkdir(parents=True, exist_ok=True)
-    new = not path.is_file()
+    metas = {(name, step): (ck, meta(load_policy(ck))) for name, final in runs.items() for step, ck in checkpoints_of(final)}
+    chained = kind_of(suite).chained
+    where = f"{inits[0]}-{inits[-1]}"  # what a row was rolled out on: a row of other states is not reused
+    if chained:
+        from ..kinds.chains.env import SELECTION_CHAINS
+
+        chains = list(SELECTION_CHAINS)[:CHAINS_PER_STATE * len(inits)]
+        starts = [inits[j % len(inits)] for j in range(len(chains))]
+        parts = [(chains[k::jobs], starts[k::jobs]) for k in range(min(jobs, len(chains)))]
+        where = f"chains {chains[0]}-{chains[-1]} from {where}"
+    rows = read_rows(path)
+    current = {key: (m["data_hash"], where) for key, (_, m) in metas.items()}
+    kept = [r for r in rows if current.get((r["run"], int(r["step"])), (r["data_hash"], r["inits"])) == (r["data_hash"], r["inits"])]
+    if len(kept) < len(rows) or not path.is_file():  # rows of a checkpoint since trained on other data, or of other states: gone
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, COLUMNS)
+            w.writeheader()
+            w.writerows(kept)
+    rows = kept
+    done = {(r["run"], int(r["step"])) for r in rows}
     with open(path, "a", newline="") as f, spawned_pool(jobs) as pool:
         w = csv.DictWriter(f, COLUMNS)
-        if new:
-            w.writeheader()
-        for name, final in runs.items():
-            for step, ck in checkpoints_of(final):
-                if (name, step) in done:
-                    continue
-                m = meta(load_policy(ck))
-                t0 = time.perf_counter()
+        for (name, step), (ck, m) in metas.items():
+            if (name, step) in done:
+                continue
+            final = runs[name]
+            t0 = time.perf_counter()
+            if chained:
+                wins = sum(pool.map(chain_completions, [str(ck)] * len(parts), [c for c, _ in parts], [i for _, i in parts],
+                                    [seed] * len(parts)))
+                n = CHAIN_LENGTH * len(chains)
+            else:
                 wins = sum(pool.map(task_successes, [str(ck)] * len(tasks), [suite] * len(tasks), tasks,
                                     [inits] * len(tasks), [seed] * len(tasks)))
                 n = len(tasks) * len(inits)
-                lo, hi = _core.wilson_interval(wins, n)
-                info = m.get("info") or {}
-                per_task = info.get("training_states", {}).get("init_states", {})
-                row = {"run": name, "kind": m["config"]["kind"], "step": step, "steps_total": m["training"]["steps"] if ck == final else "",
-                       "demos_per_task": min((len(v) for v in per_task.values()), default=""),
-                       "actions_from": info.get("actions_from", "executed"), "success": f"{wins / n:.4f}", "wins": wins, "n": n,
-                       "lo": f"{lo:.4f}", "hi": f"{hi:.4f}", "inits": f"{inits[0]}-{inits[-1]}", "data_hash": m["data_hash"],
-                       "seconds": f"{time.perf_counter() - t0:.1f}"}
-                w.writerow(row)
-                f.flush()
-                rows.append({k: str(v) for k, v in row.items()})
-                print(f"{name} step {step}: {wins}/{n}", file=sys.stderr)
+            lo, hi = _core.wilson_interval(wins, n)
+            info = m.get("info") or {}
+            learned = info.get("training_states", {})
+            per_task = learned.get("init_states", {})
+            row = {"run": name, "kind": m["config"]["kind"], "step": step,
+                   "steps_total": m["training"]["steps"] if ck == Path(final).with_suffix(".json") else "",
+                   "demos_per_task": len(learned.get("chains", [])) if chained else min((len(v) for v in per_task.values()), default=""),
+                   "actions_from": info.get("actions_from", "executed"), "success": f"{wins / n:.4f}", "wins": wins, "n": n,
+                   "lo": f"{lo:.4f}", "hi": f"{hi:.4f}", "inits": where, "data_hash": m["data_hash"],
+                   "seconds": f"{time.perf_counter() - t0:.1f}"}
+            w.writerow(row)
+            f.flush()
+            rows.append({k: str(v) for k, v in row.items()})
+            print(f"{name} step {step}: {wins}/{n}", file=sys.stderr)
     return rows
 
 

@@ -167,12 +167,17 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
             for n in active:  # a round whose episodes all added nothing leaves no demos to learn
                 if _demo_count(files[n]):
                     extras[n].append(str(files[n]))
+    selected_chains: dict[str, Any] = {}
+    if kind_of(suite).chained:  # the chains select on whole chains (training/curves.py)
+        from ..kinds.chains.env import SELECTION_CHAINS
+
+        selected_chains = {"chains": list(SELECTION_CHAINS)}
     for n in names:
         k = best_round([rd["selection"] for rd in rows[n]["rounds"]])
         sel = rows[n]["rounds"][k]["selection"]
         install(best[n][k], out / suite / n, {"round": k, "step": sel["step"],
                                         "success": sel["success"], "n": sel["n"],
-                                        "init_states": f"{inits[0]}-{inits[-1]}", "recipe": asdict(r)})
+                                        "init_states": f"{inits[0]}-{inits[-1]}", "recipe": asdict(r), **selected_chains})
         rows[n]["installed"] = str(out / suite / n)
         rows[n]["shipped"] = {"round": k, "selection": sel}
         rows[n]["dagger_files"] = extras[n]

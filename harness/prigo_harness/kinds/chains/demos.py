@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from ...errors import ConfigError
 from ...rollout import Transition, rollout
 from ...training.demos import THRESHOLD_FLAGS, Recording, scripted_expert, demo_labels, append_demo, write_total
 from ...vocabulary import CHAIN_SUITE
@@ -54,13 +55,16 @@ def chains_main(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from ... import envs
-    from .env import load_chains
+    from .env import SELECTION_CHAINS, load_chains
 
     thr = {k: getattr(args, k) for k in THRESHOLD_FLAGS}
     args.out.mkdir(parents=True, exist_ok=True)
     suffix = "" if args.variant == "nominal" else f"_{args.variant}"
     path = args.out / f"{CHAIN_SUITE}{suffix}.hdf5"
     n = len(load_chains())
+    if not 1 <= args.episodes <= n - SELECTION_CHAINS.stop:
+        raise ConfigError(f"chain demos come from the last {n - SELECTION_CHAINS.stop} chains (before them, "
+                          f"chains {SELECTION_CHAINS.start}-{SELECTION_CHAINS.stop - 1} select checkpoints); got --episodes {args.episodes}")
     with h5py.File(path, "a") as f:
         data = f.require_group("data")
         data.attrs.update(suite=CHAIN_SUITE, variant=args.variant, label_thresholds=json.dumps(thr), labels_from=args.labels_from)

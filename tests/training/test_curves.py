@@ -1,0 +1,48 @@
+"""Selection curves: rows belong to the data a checkpoint learned (a retrained run's old
+rows go), and the chains are selected on whole chains, as their table scores them."""
+
+import json
+
+import pytest
+
+from conftest import TINY_POLICY
+from prigo_harness.training import demos
+from prigo_harness.training.curves import CHAINS_PER_STATE, evaluate, read_rows
+from prigo_harness.training.train import read_demos, train_policy
+from prigo_harness.vocabulary import CHAIN_LENGTH
+
+pytest.importorskip("h5py")
+
+
+def _train(demo_file, out, episodes=None):
+    d = read_demos(demo_file, episodes)
+    train_policy(d, "flow", out, steps=2, batch_size=8, config=json.loads(TINY_POLICY), progress=False)
+    return out
+
+
+def test_a_retrained_run_drops_its_rows_of_other_data(tmp_path):
+    assert demos.main(["--suite", "libero_goal", "--tasks", "press_the_button", "--episodes", "2",
+                       "--out", str(tmp_path), "--no-progress"]) == 0
+    f = tmp_path / "libero_goal.hdf5"
+    run = _train(f, tmp_path / "fp", episodes=1)
+    first = evaluate({"fp": run}, "libero_goal", ["press_the_button"], [50], tmp_path / "curves", 0, 1)
+    assert [(r["run"], r["step"], r["n"]) for r in first] == [("fp", "2", "1")]
+    again = evaluate({"fp": run}, "libero_goal", ["press_the_button"], [50], tmp_path / "curves", 0, 1)
+    assert again == first  # the same checkpoint: its row is kept, nothing rolled out
+    _train(f, run, episodes=2)  # the same run and step, other data
+    rows = evaluate({"fp": run}, "libero_goal", ["press_the_button"], [50], tmp_path / "curves", 0, 1)
+    assert len(rows) == 1 and rows[0]["data_hash"] != first[0]["data_hash"]
+    assert read_rows(tmp_path / "curves" / "curves.csv") == rows
+    other = evaluate({"fp": run}, "libero_goal", ["press_the_button"], [51], tmp_path / "curves", 0, 1)
+    assert [r["inits"] for r in other] == ["51-51"]  # other selection states: rolled out again
+
+
+def test_chains_select_on_whole_chains(tmp_path):
+    from prigo_harness.kinds.chains.env import SELECTION_CHAINS
+
+    assert demos.main(["--suite", "chains", "--episodes", "1", "--out", str(tmp_path), "--no-progress"]) == 0
+    run = _train(tmp_path / "chains.hdf5", tmp_path / "fp")
+    (row,) = evaluate({"fp": run}, "chains", [], [50], tmp_path / "curves", 0, 2)
+    # One selection state: its five chains, five subtasks each; one chain learned from.
+    assert int(row["n"]) == CHAIN_LENGTH * CHAINS_PER_STATE and row["demos_per_task"] == "1"
+    assert row["inits"] == f"chains {SELECTION_CHAINS.start}-{SELECTION_CHAINS.start + CHAINS_PER_STATE - 1} from 50-50"
