@@ -212,3 +212,21 @@ def test_run_on_the_shipped_metaworld_checkpoints(tmp_path):
         assert r["steps"] == 16 and not any(r["label_hist"][c] for c in ROTATION)
         if r["arm"] == "oracle":
             assert set(r["timeline"]["oracle"]) <= {0, 1, 2, 3, 4}
+
+
+@pytest.mark.timeout(120)
+def test_training_variations_follow_the_tasks_own_reset_rules():
+    """Training variations are drawn by the task's own reset (its rejection rules): a
+    vector drawn from the reset space alone put reach-v3's goal next to its object, and
+    the reset retried forever on it (build-reference hung in the MT10 demos)."""
+    from prigo_harness.envs.spec import TRAINING_INIT_START
+
+    for task in ("reach-v3", "pick-place-v3"):
+        env = envs.make("metaworld_mt10", task)
+        raw = env.unwrapped
+        first = raw.init_state(TRAINING_INIT_START)
+        np.testing.assert_array_equal(first, raw.init_state(TRAINING_INIT_START))  # seeded: reproducible
+        assert not np.array_equal(first, raw.init_state(TRAINING_INIT_START + 1))
+        for i in range(TRAINING_INIT_START, TRAINING_INIT_START + 40):
+            env.reset(options={"init_state": i})
+        env.close()

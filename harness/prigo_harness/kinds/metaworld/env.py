@@ -125,6 +125,8 @@ class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray], RecordConstructorArgs):
             raise ConfigError(f"Meta-World steps its own physics; stepping {stepping!r} does not apply (use 'auto')")
         self.variant, self.stepping, self.render_mode = variant, STEPPING, None
         self.raw = ALL_V3_ENVIRONMENTS[self.task_spec.name]()
+        #: A second env of the task that draws training variations (:meth:`init_state`).
+        self._scratch: Any = None
         limit = int(self.raw.max_path_length)
         self.step_budget = int(step_budget or self.suite.step_budget)
         if not 1 <= self.step_budget <= limit:
@@ -152,14 +154,24 @@ class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray], RecordConstructorArgs):
     def init_state(self, index: int) -> np.ndarray:
         """Variation ``index`` of this task: Meta-World's ``rand_vec`` (exactly reproducible).
         Training variations (from ``TRAINING_INIT_START``: demos, DAgger) are not the
-        benchmark's: drawn uniformly from the task's own random reset space, as Meta-World
-        draws its 50, from ``default_rng([suite seed, task, index])``."""
+        benchmark's: drawn as Meta-World draws its 50 (``metaworld._make_tasks``), by the
+        task's own reset with its rejection rules, from a scratch env seeded with
+        ``default_rng([suite seed, task, index])``. A vector drawn uniformly from the reset
+        space alone can break a rule that the reset then retries forever on a fixed
+        vector (``reach-v3``: goal and object at least 0.15 apart)."""
         index = self.suite.check_init_state(index)
         if self.suite.role_of(index) != "training":
             return variation(self.suite.name, self.task_spec.name, index)
-        space = self.raw.unwrapped._random_reset_space
-        rng = np.random.default_rng([self.suite.seed, self.task_spec.index, index])
-        return rng.uniform(space.low, space.high).astype(np.float64)
+        if self._scratch is None:
+            from metaworld.env_dict import ALL_V3_ENVIRONMENTS
+
+            self._scratch = ALL_V3_ENVIRONMENTS[self.task_spec.name]()
+        env = self._scratch
+        env._freeze_rand_vec, env._set_task_called, env.seeded_rand_vec = False, True, True
+        seed = int(np.random.default_rng([self.suite.seed, self.task_spec.index, index]).integers(2**31))
+        env.seed(seed)  # Meta-World's reset ignores its seed argument
+        env.reset()  # draws the vector from env.np_random, rejection rules and all
+        return np.array(env._last_rand_vec, dtype=np.float64)
 
     # ------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
@@ -203,8 +215,10 @@ class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray], RecordConstructorArgs):
         return obs, float(success), success, truncated, info
 
     def close(self) -> None:
-        """Releases the simulator."""
+        """Releases the simulator (and the scratch env of training variations)."""
         self.raw.close()
+        if self._scratch is not None:
+            self._scratch.close()
 
     # ------------------------------------------------------------ state copies (oracle, demos)
     def sim_state(self) -> np.ndarray:
