@@ -35,6 +35,13 @@ METAWORLD_SUITES = METAWORLD.suites
 ALL_SUITES = (*SUITES, *METAWORLD_SUITES)
 #: Subtasks per chain (owned by the core's record schema).
 CHAIN_LENGTH: int = int(_core.CHAIN_LENGTH)
+#: The chains of ``suites/chains.json`` (2000) by role: a run evaluates the first
+#: ``n_chains`` of these 1000 (CALVIN evaluates 1000 chains) ...
+EVALUATION_CHAINS = range(0, 1000)
+#: ... ``build-reference`` selects the chains' checkpoints on these, rolled out whole from
+#: the calibration init states (a run evaluating one with a checkpoint selected on it is
+#: refused: ``run/training_states.py``), and the demos take theirs from the file's end.
+SELECTION_CHAINS = range(1000, 1050)
 #: Scene variants: the nominal one and the distribution-shifted one.
 VARIANTS = ("nominal", "shifted")
 DEFAULT_VARIANT = "nominal"

@@ -53,11 +53,11 @@ def test_first_subtask_expert_and_no_reset_between_subtasks():
 
 
 def test_bad_chain_and_subtask_raise_config_error():
-    with pytest.raises(ConfigError, match=r"\[0, 1000\)"):
-        ChainEnv(chain=1000)
+    with pytest.raises(ConfigError, match=rf"\[0, {NUM_CHAINS}\)"):
+        ChainEnv(chain=NUM_CHAINS)
     env = ChainEnv(chain=0)
     with pytest.raises(ConfigError, match="valid tasks"):
         env.subtask("fly")
-    with pytest.raises(ConfigError, match=r"\[0, 1000\)"):
+    with pytest.raises(ConfigError, match=rf"\[0, {NUM_CHAINS}\)"):
         env.reset(options={"chain": -1})
     env.close()

@@ -52,6 +52,7 @@ def test_what_is_measured_changes_the_hash_and_the_runtime_does_not():
     ({"suites": ("libero_nope",)}, "unknown suites ['libero_nope']"),
     ({"n_init_states": 51}, "libero_spatial has 50 init states, asked for 51"),
     ({"n_chains": -1}, "n_chains must be an integer >= 0"),
+    ({"n_chains": 1001}, "n_chains must be at most 1000"),
     ({"n_action_steps": 1.5}, "n_action_steps must be an integer, got 1.5"),
     ({"ablation": "maybe"}, "ablation must be true or false"),
     ({"tasks": "some"}, "tasks must be 'all'"),

@@ -25,7 +25,7 @@ def test_chain_demos_never_reach_the_selection_chains(tmp_path):
     import pytest
 
     from prigo_harness.errors import ConfigError
-    from prigo_harness.kinds.chains.env import SELECTION_CHAINS
+    from prigo_harness.vocabulary import SELECTION_CHAINS
 
     room = len(load_chains()) - SELECTION_CHAINS.stop  # the demos take chains from the end
     with pytest.raises(ConfigError, match="select checkpoints"):

@@ -38,7 +38,7 @@ def test_a_retrained_run_drops_its_rows_of_other_data(tmp_path):
 
 
 def test_chains_select_on_whole_chains(tmp_path):
-    from prigo_harness.kinds.chains.env import SELECTION_CHAINS
+    from prigo_harness.vocabulary import SELECTION_CHAINS
 
     assert demos.main(["--suite", "chains", "--episodes", "1", "--out", str(tmp_path), "--no-progress"]) == 0
     run = _train(tmp_path / "chains.hdf5", tmp_path / "fp")

@@ -43,7 +43,7 @@ from .guidance_profile import read_guidance_profile
 from .later_fields import without_later_defaults
 from ..vocabulary import (
     ABLATION_TAXONOMIES, ARMS, DEFAULT_DP_SAMPLER, DEFAULT_VARIANT, VARIANTS, DP_SAMPLERS, DEFAULT_ARMS, DEFAULT_STEPPING, GUIDED_ARMS, DEFAULT_THRESHOLDS, EXECUTORS, POLICIES, STEPPINGS,
-    ALL_SUITES, DEFAULT_PRIMARY, GUIDANCE_KINDS, SUITES, Thresholds, check_names, guidance_kind,
+    ALL_SUITES, DEFAULT_PRIMARY, EVALUATION_CHAINS, GUIDANCE_KINDS, SUITES, Thresholds, check_names, guidance_kind,
 )
 
 #: The core's guidance defaults, the only ones (the binding's signature equals them).
@@ -200,6 +200,9 @@ class RunConfig:
             if self.variant not in kind_of(suite).variants:
                 raise ConfigError(f"variant {self.variant!r}: {suite} has only {', '.join(kind_of(suite).variants)}")
         _at_least("n_chains", self.n_chains, 0)
+        if self.n_chains > len(EVALUATION_CHAINS):
+            raise ConfigError(f"n_chains must be at most {len(EVALUATION_CHAINS)} (the evaluation chains of "
+                              f"suites/chains.json; the others select checkpoints or are demos), got {self.n_chains}")
         _at_least("n_action_steps", self.n_action_steps, 1)
         if not 0.0 <= self.oracle_smoothing < 1.0:
             raise ConfigError(f"oracle_smoothing must be in [0, 1), got {self.oracle_smoothing}")

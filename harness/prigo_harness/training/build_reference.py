@@ -74,7 +74,7 @@ from ..cli import command_parser
 from ..errors import ConfigError, PriGoError
 from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
 from ..suite_kinds import kind_of
-from ..vocabulary import LABEL_SOURCES, METAWORLD_SUITES, POLICIES, SUITES, TAXONOMIES
+from ..vocabulary import LABEL_SOURCES, METAWORLD_SUITES, POLICIES, SELECTION_CHAINS, SUITES, TAXONOMIES
 from .curves import HELD_OUT_TRAINING, publish, read_rows
 from .label_noise import noise_ceiling
 from .policy_build import Recipe, build_policies
@@ -119,8 +119,8 @@ def demo_count(path: Path, suite: str) -> int:
 
     with h5py.File(path, "r") as f:
         groups = [f["data"][k] for k in f["data"] if k.startswith("demo_")]
-        if kind_of(suite).chained:
-            return len({int(g.attrs["chain"]) for g in groups})
+        if kind_of(suite).chained:  # chains before the demos' own (a file of an older chain layout) do not count
+            return len({int(g.attrs["chain"]) for g in groups} - set(range(SELECTION_CHAINS.stop)))
         counts: dict[str, int] = {}
         for g in groups:
             counts[str(g.attrs["task"])] = counts.get(str(g.attrs["task"]), 0) + 1

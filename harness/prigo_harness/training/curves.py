@@ -12,7 +12,7 @@ plots them and ``selection.json`` names each run's best step (ties: the earlier 
 Diffusion Policy reports its best checkpoint, but selected on states the tables never use.
 
 The chains are selected on whole chains (five per calibration state, from the block
-``kinds.chains.env.SELECTION_CHAINS`` that neither evaluation nor the demos use), scored as
+``vocabulary.SELECTION_CHAINS`` that neither evaluation nor the demos use), scored as
 Table 3 scores them: a subtask counts only after the ones before it. Rolled out alone from
 the initial scene, six of the 24 subtasks could never succeed (their preconditions, e.g. an
 open drawer, do not hold there), which is what the first chains build selected on.
@@ -49,7 +49,7 @@ from ..cli import command_parser
 from ..envs.spec import TRAINING_INIT_START
 from ..errors import ConfigError
 from ..suite_kinds import kind_of
-from ..vocabulary import CHAIN_LENGTH
+from ..vocabulary import CHAIN_LENGTH, SELECTION_CHAINS
 from .train import snapshot_dir
 
 #: Selection chains per selection init state (10 states: the 50 ``SELECTION_CHAINS``).
@@ -150,7 +150,7 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
 
     A task suite rolls out every task from each of ``inits``; the chains roll out whole
     chains, :data:`CHAINS_PER_STATE` per init state (the first of
-    ``kinds.chains.env.SELECTION_CHAINS``, chain j from ``inits[j % len(inits)]``), what their
+    ``vocabulary.SELECTION_CHAINS``, chain j from ``inits[j % len(inits)]``), what their
     table scores: a row's ``wins`` are the subtasks completed in a row, ``n`` five per
     chain, so ``5 * success`` is the average length."""
     from .. import _core
@@ -163,8 +163,6 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
     chained = kind_of(suite).chained
     where = f"{inits[0]}-{inits[-1]}"  # what a row was rolled out on: a row of other states is not reused
     if chained:
-        from ..kinds.chains.env import SELECTION_CHAINS
-
         chains = list(SELECTION_CHAINS)[:CHAINS_PER_STATE * len(inits)]
         starts = [inits[j % len(inits)] for j in range(len(chains))]
         parts = [(chains[k::jobs], starts[k::jobs]) for k in range(min(jobs, len(chains)))]

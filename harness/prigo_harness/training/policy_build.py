@@ -31,6 +31,7 @@ from typing import Any, Optional
 from ..errors import PriGoError
 from ..run.worker import spawned_pool
 from ..suite_kinds import kind_of
+from ..vocabulary import SELECTION_CHAINS
 from .train import KINDS, policy_demos, read_demos, train_policy
 
 
@@ -169,9 +170,9 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
                     extras[n].append(str(files[n]))
     selected_chains: dict[str, Any] = {}
     if kind_of(suite).chained:  # the chains select on whole chains (training/curves.py)
-        from ..kinds.chains.env import SELECTION_CHAINS
+        from .curves import CHAINS_PER_STATE
 
-        selected_chains = {"chains": list(SELECTION_CHAINS)}
+        selected_chains = {"chains": list(SELECTION_CHAINS)[:CHAINS_PER_STATE * len(inits)]}
     for n in names:
         k = best_round([rd["selection"] for rd in rows[n]["rounds"]])
         sel = rows[n]["rounds"][k]["selection"]

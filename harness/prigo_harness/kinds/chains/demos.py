@@ -14,7 +14,7 @@ import numpy as np
 from ...errors import ConfigError
 from ...rollout import Transition, rollout
 from ...training.demos import THRESHOLD_FLAGS, Recording, scripted_expert, demo_labels, append_demo, write_total
-from ...vocabulary import CHAIN_SUITE
+from ...vocabulary import CHAIN_SUITE, SELECTION_CHAINS
 
 
 def chain_segments(env: Any, noise: float, seed: int, init_state: int) -> list[dict[str, Any]]:
@@ -55,7 +55,7 @@ def chains_main(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from ... import envs
-    from .env import SELECTION_CHAINS, load_chains
+    from .env import load_chains
 
     thr = {k: getattr(args, k) for k in THRESHOLD_FLAGS}
     args.out.mkdir(parents=True, exist_ok=True)

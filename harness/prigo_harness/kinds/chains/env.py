@@ -40,12 +40,9 @@ from ...envs import predicates as P
 from ...envs.gym_env import SuiteEnv
 from ...envs.spec import SuiteSpec, TaskSpec, load_suite, suites_dir
 
-NUM_CHAINS = 1000
-#: The chains that select the chains' checkpoints (``build-reference``), rolled out whole
-#: from the calibration init states: a block that evaluation (the first chains, at most
-#: 700 of them) and the demos (the last ones, at most 250) never use; a run evaluating one
-#: of them with a checkpoint selected on it is refused (``run/training_states.py``).
-SELECTION_CHAINS = range(700, 750)
+#: Chains in ``suites/chains.json``: ``vocabulary.EVALUATION_CHAINS``, then
+#: ``SELECTION_CHAINS``, and the demos take theirs from the end.
+NUM_CHAINS = 2000
 CHAIN_SEED = 20240607
 INITIAL_SYMBOLS = {"drawer": "closed", "slider": "right", "light": "off", "red": "table", "green": "table", "blue": "table"}
 LIGHT_ON = (1.0, 0.9, 0.2, 1.0)
