@@ -74,7 +74,7 @@ from ..cli import command_parser
 from ..errors import ConfigError, PriGoError
 from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
 from ..suite_kinds import kind_of
-from ..vocabulary import LABEL_SOURCES, METAWORLD_SUITES, POLICIES, SELECTION_CHAINS, SUITES, TAXONOMIES
+from ..vocabulary import CHAIN_LENGTH, LABEL_SOURCES, METAWORLD_SUITES, POLICIES, SELECTION_CHAINS, SUITES, TAXONOMIES
 from .curves import HELD_OUT_TRAINING, publish, read_rows
 from .label_noise import noise_ceiling
 from .policy_build import Recipe, build_policies
@@ -189,15 +189,15 @@ def reusable(path: Path, load: Any, data_hash: str, steps: int, lr: Optional[flo
 def evaluation_run(suites: Sequence[str], a: argparse.Namespace) -> dict[str, Any]:
     """Unguided success of the installed policies on the evaluation states (report only:
     nothing is selected on them) by the benchmark itself: ``run --arms nopg`` on
-    ``--eval-states`` init states per task (chains: as many chains); per suite and policy,
+    ``--eval-states`` init states per task and ``--eval-chains`` chains; per suite and policy,
     the success rate (chains: the average chain length) and n."""
     from ..run.records import read_records
     from ..run.runner import main as run
 
     folder = a.work / "evaluation"
     shutil.rmtree(folder, ignore_errors=True)  # always the checkpoints as installed now
-    argv = ["--suites", ",".join(suites), "--policies", ",".join(POLICIES), "--arms", "nopg", "--init-states", str(a.eval_states),
-            "--chains", str(a.eval_states), "--checkpoints", str(a.out), "--workers", str(a.jobs), "--out", str(folder), "--no-progress"]
+    argv = ["--suites", ",".join(suites), "--policies", ",".join(POLICIES), "--arms", "nopg", "--init-states", str(max(a.eval_states, 1)),
+            "--chains", str(a.eval_chains), "--checkpoints", str(a.out), "--workers", str(a.jobs), "--out", str(folder), "--no-progress"]
     if run(argv) != 0:
         raise PriGoError(f"the evaluation run failed: python -m prigo_harness run {' '.join(argv)}")
     out: dict[str, Any] = {}
@@ -208,11 +208,23 @@ def evaluation_run(suites: Sequence[str], a: argparse.Namespace) -> dict[str, An
     return {s: {p: {"value": c["sum"] / max(c["n"], 1), "n": c["n"]} for p, c in ps.items()} for s, ps in out.items()}
 
 
-def expert_success(suite: str, states: int) -> Optional[float]:
+def expert_success(suite: str, states: int, chains: int) -> Optional[float]:
     """The noise-free expert's success on the same evaluation states (the suite kind's
-    expert: robosuite's scripted ones, Meta-World's own policies); chains report none."""
+    expert: robosuite's scripted ones, Meta-World's own policies); for the chains, the
+    subtask experts' average length on the same chains (each from init state 0, as `run`)."""
     if kind_of(suite).chained:
-        return None
+        if not chains:
+            return None
+        from .. import envs
+        from ..envs.experts import Expert
+        from ..rollout import rollout
+
+        env = envs.make(suite, chain=0)
+        try:
+            return sum(int(rollout(env, Expert(env.unwrapped), seed=None, init_state=0, chain=c).info["subtasks_done"])
+                       for c in range(chains)) / chains
+        finally:
+            env.close()
     from ..envs.spec import load_suite
     from ..tools.expert_report import run_task
 
@@ -259,8 +271,8 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
         if tax == "full":
             confusion_tables(suite, row["panet_full"]["eval"], a.results / "panet", row["panet_full"]["noise_ceiling"],
                              dp.labels_from)
-    if a.eval_states:
-        row["expert_success"] = expert_success(suite, a.eval_states)
+    if a.eval_chains if chains else a.eval_states:
+        row["expert_success"] = expert_success(suite, a.eval_states, a.eval_chains)
     row["cpu_s"] = time.process_time() - t_suite
     return row
 
@@ -273,6 +285,20 @@ def cpu_seconds() -> float:
 
 def _pct(x: Optional[float]) -> str:
     return "-" if x is None else f"{100 * x:.1f}%"
+
+
+def _selected(sel: dict[str, Any], chains: bool) -> str:
+    """A selection's success: the chains' average length over whole chains, or, for the
+    first chains build, its success on subtasks alone from the initial scene."""
+    if not chains or sel.get("success") is None:
+        return _pct(sel.get("success"))
+    if str(sel.get("inits", "")).startswith("chains"):
+        return f"avg. length {CHAIN_LENGTH * sel['success']:.2f}"
+    return f"{_pct(sel['success'])} of subtasks alone"
+
+
+def _expert(value: Optional[float], chains: bool) -> str:
+    return f"avg. length {value:.2f}" if chains and value is not None else _pct(value)
 
 
 def policy_lines(rows: list[dict[str, Any]]) -> list[str]:
@@ -296,7 +322,7 @@ def policy_lines(rows: list[dict[str, Any]]) -> list[str]:
             of_round = f", round {shipped['round']}" if rounds else ""
             lines.append(f"| {r['suite']} | {name} | {t['n_params']:,} | {recipe.get('episodes', '-')} | {recipe.get('actions_from', 'executed')} | "
                          f"{rounds} ({recipe.get('dagger_rounds', 0)}) | {steps:,} ({sel.get('step', '-')}{of_round}) | {t['seconds']:.0f} | "
-                         f"{_pct(sel.get('success'))} | {ev_text} | {_pct(r.get('expert_success'))} |")
+                         f"{_selected(sel, chains)} | {ev_text} | {_expert(r.get('expert_success'), chains)} |")
     return lines
 
 
@@ -308,7 +334,8 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float, cpu:
              "init states (1000 on); checkpoints are selected by unguided rollouts on the calibration states (50-59; "
              f"Meta-World, whose 50 variations are all evaluation states: held-out training states {HELD_OUT_TRAINING}-"
              f"{HELD_OUT_TRAINING + 9}); the "
-             f"evaluation column is `run --arms nopg` on init states 0-{a.eval_states - 1} (report only: nothing is selected on it). "
+             f"evaluation column is `run --arms nopg` on init states 0-{a.eval_states - 1} (chains: chains 0-{a.eval_chains - 1}; "
+             "report only: nothing is selected on it). "
              f"PANets {a.panet_steps} steps at lr {a.panet_lr}, seed {a.seed}.", "", *policy_lines(rows)]
     lines += ["", "## PANet (held-out episodes)", "",
               "| suite | taxonomy | params | time (s) | loss first -> last | held-out acc. | noise ceiling (est.) | ambiguity-forgiven acc. | train acc. |",
@@ -356,6 +383,7 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
                          "states is below this fraction (1: every round, always)")
     ap.add_argument("--select-states", type=int, default=None, help="calibration states per task that select checkpoints (default: all of the suite's)")
     ap.add_argument("--eval-states", type=int, default=10, help="evaluation init states per task reported (0: none)")
+    ap.add_argument("--eval-chains", type=int, default=100, help="evaluation chains reported (0: none)")
     ap.add_argument("--jobs", type=int, default=2, help="trainings and rollout workers at once (one thread each)")
     ap.add_argument("--panet-steps", type=int, default=PANET_STEPS)
     ap.add_argument("--panet-lr", type=float, default=PANET_LR)
@@ -370,8 +398,8 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     a = ap.parse_args(argv)
     if not 0.0 <= a.dagger_below <= 1.0:
         raise ConfigError(f"--dagger-below must be a fraction in [0, 1], not {a.dagger_below}")
-    if min(a.episodes, a.policy_steps, a.snapshot_every, a.jobs) < 1 or a.dagger_rounds < 0 or a.eval_states < 0:
-        raise ConfigError("--episodes, --policy-steps, --snapshot-every and --jobs must be >= 1, --dagger-rounds and --eval-states >= 0")
+    if min(a.episodes, a.policy_steps, a.snapshot_every, a.jobs) < 1 or a.dagger_rounds < 0 or min(a.eval_states, a.eval_chains) < 0:
+        raise ConfigError("--episodes, --policy-steps, --snapshot-every and --jobs must be >= 1, --dagger-rounds, --eval-states and --eval-chains >= 0")
     return a
 
 
@@ -393,8 +421,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rows: list[dict[str, Any]] = []
     for suite in a.suites:
         rows.append(build_suite(suite, a))
-    if a.eval_states:
-        ev = evaluation_run(a.suites, a)
+    evaluated = [s for s in a.suites if (a.eval_chains if kind_of(s).chained else a.eval_states)]
+    if evaluated:
+        ev = evaluation_run(evaluated, a)
         for r in rows:
             r["evaluation"] = ev.get(r["suite"], {})
     a.results.mkdir(parents=True, exist_ok=True)

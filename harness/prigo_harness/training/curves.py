@@ -215,7 +215,8 @@ def selection(rows: list[dict[str, str]]) -> dict[str, Any]:
     for r in sorted(rows, key=lambda r: (r["run"], int(r["step"]))):
         if r["run"] not in best or float(r["success"]) > float(best[r["run"]]["success"]):
             best[r["run"]] = r
-    return {k: {"step": int(v["step"]), "success": float(v["success"]), "n": int(v["n"])} for k, v in best.items()}
+    return {k: {"step": int(v["step"]), "success": float(v["success"]), "n": int(v["n"]), "inits": v.get("inits", "")}
+            for k, v in best.items()}
 
 
 def plot(rows: list[dict[str, str]], path: Path, title: str) -> None:
