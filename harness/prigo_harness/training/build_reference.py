@@ -194,7 +194,7 @@ def evaluation_run(suites: Sequence[str], a: argparse.Namespace) -> dict[str, An
     from ..run.records import read_records
     from ..run.runner import main as run
 
-    folder = a.work / "evaluation"
+    folder = a.work / "evaluation" / "+".join(suites)  # builds of other suites at once keep theirs
     shutil.rmtree(folder, ignore_errors=True)  # always the checkpoints as installed now
     argv = ["--suites", ",".join(suites), "--policies", ",".join(POLICIES), "--arms", "nopg", "--init-states", str(max(a.eval_states, 1)),
             "--chains", str(a.eval_chains), "--checkpoints", str(a.out), "--workers", str(a.jobs), "--out", str(folder), "--no-progress"]
