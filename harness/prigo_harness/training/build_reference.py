@@ -83,6 +83,9 @@ from .train import (KINDS, PANET_EPISODES, PANET_EVENT_WINDOW, PANET_LR, PANET_S
 
 #: The suites build-reference rebuilds: the five of the paper's tables and Meta-World MT10.
 REFERENCE_SUITES = (*SUITES, METAWORLD_SUITES[0])
+#: Chains cut into subtask demos for the chains' policies: 60 gave 1-22 demos per subtask
+#: (the rare ones, e.g. close_drawer, one) and an average length of 0.66 / 1.14 (DP / FP).
+CHAIN_DEMOS = 200
 #: Scripted demos per task of the reference policies (LIBERO ships 50).
 EPISODES = 50
 #: Steps between the EMA snapshots that select a checkpoint.
@@ -364,7 +367,7 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap = command_parser("build-reference", __doc__.split("\n\n")[0])
     ap.add_argument("--suites", nargs="*", default=list(REFERENCE_SUITES), choices=REFERENCE_SUITES)
     ap.add_argument("--episodes", type=int, default=EPISODES, help="demos per task for the policies")
-    ap.add_argument("--chain-demos", type=int, default=60, help="chains cut into subtask demos (chains suite)")
+    ap.add_argument("--chain-demos", type=int, default=CHAIN_DEMOS, help="chains cut into subtask demos (chains suite)")
     ap.add_argument("--demos", type=Path, default=Path("demos"))
     ap.add_argument("--skip-demos", action="store_true", help="use the demo files as they are")
     ap.add_argument("--out", type=Path, default=CHECKPOINTS)
