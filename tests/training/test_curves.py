@@ -35,6 +35,8 @@ def test_a_retrained_run_drops_its_rows_of_other_data(tmp_path):
     assert read_rows(tmp_path / "curves" / "curves.csv") == rows
     other = evaluate({"fp": run}, "libero_goal", ["press_the_button"], [51], tmp_path / "curves", 0, 1)
     assert [r["inits"] for r in other] == ["51-51"]  # other selection states: rolled out again
+    euler = evaluate({"fp": run}, "libero_goal", ["press_the_button"], [51], tmp_path / "curves", 0, 1, ("euler", 4))
+    assert [(r["inits"], r["sampler"]) for r in euler] == [("51-51", "euler-4")]  # another sampler: again
 
 
 def test_chains_select_on_whole_chains(tmp_path):

@@ -60,7 +60,7 @@ CHAINS_PER_STATE = 5
 HELD_OUT_TRAINING = TRAINING_INIT_START + 90_000
 
 COLUMNS = ("run", "kind", "step", "steps_total", "demos_per_task", "actions_from", "success", "wins", "n", "lo", "hi",
-           "inits", "data_hash", "seconds")
+           "inits", "data_hash", "seconds", "sampler")
 
 
 def checkpoints_of(final: Path) -> list[tuple[int, Path]]:
@@ -104,7 +104,7 @@ def selection_states(suite: str, n: Optional[int] = None) -> list[int]:
     return list(range(first, first + n))
 
 
-def task_successes(path: str, suite: str, task: str, inits: list[int], seed: int) -> int:
+def task_successes(path: str, suite: str, task: str, inits: list[int], seed: int, sampler: tuple = (None, None)) -> int:
     """Unguided successes of one policy checkpoint on one task (the harness's wrapper with
     the policy's default sampler, DDIM-10 / Euler-10), episode i seeded ``seed + i``."""
     from ..envs.spec import load_suite
@@ -112,7 +112,7 @@ def task_successes(path: str, suite: str, task: str, inits: list[int], seed: int
     from ..policies.wrapper import PrimitiveGuidanceWrapper
     from ..rollout import rollout
 
-    p = policy_from_checkpoint(path)
+    p = policy_from_checkpoint(path, *sampler)
     w = PrimitiveGuidanceWrapper(task_env(suite, load_suite(suite).task(task).index), p, n_action_steps=p.n_action_steps)
     try:
         return sum(rollout(w, seed=seed + i, init_state=i).success for i in inits)
@@ -120,7 +120,7 @@ def task_successes(path: str, suite: str, task: str, inits: list[int], seed: int
         w.close()
 
 
-def chain_completions(path: str, chains: list[int], inits: list[int], seed: int) -> int:
+def chain_completions(path: str, chains: list[int], inits: list[int], seed: int, sampler: tuple = (None, None)) -> int:
     """Subtasks one policy checkpoint completes in a row, summed over whole chains (the
     harness's wrapper, unguided), chain ``c`` from init state ``inits[j]`` seeded ``seed + c``."""
     from .. import envs
@@ -129,12 +129,28 @@ def chain_completions(path: str, chains: list[int], inits: list[int], seed: int)
     from ..rollout import rollout
     from ..vocabulary import CHAIN_SUITE
 
-    p = policy_from_checkpoint(path)
+    p = policy_from_checkpoint(path, *sampler)
     w = PrimitiveGuidanceWrapper(envs.make(CHAIN_SUITE, chain=chains[0]), p, n_action_steps=p.n_action_steps)
     try:
         return sum(int(rollout(w, seed=seed + c, init_state=i, chain=c).info["subtasks_done"]) for c, i in zip(chains, inits))
     finally:
         w.close()
+
+
+def sampler_name(sampler: tuple) -> str:
+    """A curve row's ``sampler``: empty for the kind's default, else ``NAME`` or ``NAME-STEPS``."""
+    name, steps = sampler
+    return "" if name is None and steps is None else f"{name or 'default'}{'' if steps is None else f'-{steps}'}"
+
+
+def _header(path: Path) -> tuple:
+    with open(path, newline="") as f:
+        return tuple(next(csv.reader(f), ()))
+
+
+def _identity(row: dict[str, str]) -> tuple:
+    """What a curve row measured besides its checkpoint: its data, states and sampler."""
+    return row["data_hash"], row["inits"], row.get("sampler") or ""
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:
@@ -144,7 +160,8 @@ def read_rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: list[int], out: Path, seed: int, jobs: int) -> list[dict[str, str]]:
+def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: list[int], out: Path, seed: int, jobs: int,
+             sampler: tuple = (None, None)) -> list[dict[str, str]]:
     """Evaluates every checkpoint of every run not yet in ``out/curves.csv`` with its data
     (a row of a checkpoint since retrained on other data is dropped); returns all rows.
 
@@ -168,13 +185,17 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
         parts = [(chains[k::jobs], starts[k::jobs]) for k in range(min(jobs, len(chains)))]
         where = f"chains {chains[0]}-{chains[-1]} from {where}"
     rows = read_rows(path)
-    current = {key: (m["data_hash"], where) for key, (_, m) in metas.items()}
-    kept = [r for r in rows if current.get((r["run"], int(r["step"])), (r["data_hash"], r["inits"])) == (r["data_hash"], r["inits"])]
-    if len(kept) < len(rows) or not path.is_file():  # rows of a checkpoint since trained on other data, or of other states: gone
+    how = sampler_name(sampler)
+    current = {key: (m["data_hash"], where, how) for key, (_, m) in metas.items()}
+    kept = [r for r in rows if current.get((r["run"], int(r["step"])), _identity(r)) == _identity(r)]
+    stale_header = path.is_file() and _header(path) != COLUMNS
+    # Rows of a checkpoint since trained on other data, or of other states or sampler, go; an
+    # older file's header gains the newer columns.
+    if len(kept) < len(rows) or not path.is_file() or stale_header:
         with open(path, "w", newline="") as f:
             w = csv.DictWriter(f, COLUMNS)
             w.writeheader()
-            w.writerows(kept)
+            w.writerows({k: r.get(k, "") for k in COLUMNS} for r in kept)
     rows = kept
     done = {(r["run"], int(r["step"])) for r in rows}
     with open(path, "a", newline="") as f, spawned_pool(jobs) as pool:
@@ -186,11 +207,11 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
             t0 = time.perf_counter()
             if chained:
                 wins = sum(pool.map(chain_completions, [str(ck)] * len(parts), [c for c, _ in parts], [i for _, i in parts],
-                                    [seed] * len(parts)))
+                                    [seed] * len(parts), [sampler] * len(parts)))
                 n = CHAIN_LENGTH * len(chains)
             else:
                 wins = sum(pool.map(task_successes, [str(ck)] * len(tasks), [suite] * len(tasks), tasks,
-                                    [inits] * len(tasks), [seed] * len(tasks)))
+                                    [inits] * len(tasks), [seed] * len(tasks), [sampler] * len(tasks)))
                 n = len(tasks) * len(inits)
             lo, hi = _core.wilson_interval(wins, n)
             info = m.get("info") or {}
@@ -201,7 +222,7 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
                    "demos_per_task": len(learned.get("chains", [])) if chained else min((len(v) for v in per_task.values()), default=""),
                    "actions_from": info.get("actions_from", "executed"), "success": f"{wins / n:.4f}", "wins": wins, "n": n,
                    "lo": f"{lo:.4f}", "hi": f"{hi:.4f}", "inits": where, "data_hash": m["data_hash"],
-                   "seconds": f"{time.perf_counter() - t0:.1f}"}
+                   "seconds": f"{time.perf_counter() - t0:.1f}", "sampler": how}
             w.writerow(row)
             f.flush()
             rows.append({k: str(v) for k, v in row.items()})
@@ -277,6 +298,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=2, help="worker processes")
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--sampler", choices=("ddim", "ddpm", "euler"), default=None,
+                    help="sample every checkpoint with this sampler (default: its kind's, DDIM-10 / Euler-10)")
+    ap.add_argument("--steps", type=int, default=None, help="its denoising steps (default: the sampler's)")
     ap.add_argument("--no-plot", action="store_true")
     a = ap.parse_args(argv)
     spec = load_suite(a.suite)
@@ -285,7 +309,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if a.jobs < 1:
         raise ConfigError(f"--jobs must be >= 1, got {a.jobs}")
     inits = selection_states(a.suite, a.init_states)
-    rows = evaluate(runs, a.suite, tasks, inits, a.out, a.seed, a.jobs)
+    rows = evaluate(runs, a.suite, tasks, inits, a.out, a.seed, a.jobs, (a.sampler, a.steps))
     (a.out / "selection.json").write_text(json.dumps(selection(rows), indent=1) + "\n")
     if not a.no_plot:
         plot(rows, a.out / "curves.png", f"{a.suite}: unguided success on calibration init states {inits[0]}-{inits[-1]}")
