@@ -43,7 +43,6 @@ def run_task(job: tuple[str, int, int, str]) -> tuple[str, int, str, int, float,
     suite, task, states, variant = job
     from .. import envs
     from ..rollout import rollout
-    from ..suite_kinds import kind_of
 
     kind = kind_of(suite)
     expert = kind.load(kind.expert)

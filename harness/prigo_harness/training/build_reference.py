@@ -211,6 +211,11 @@ def evaluation_run(suites: Sequence[str], a: argparse.Namespace) -> dict[str, An
     return {s: {p: {"value": c["sum"] / max(c["n"], 1), "n": c["n"]} for p, c in ps.items()} for s, ps in out.items()}
 
 
+def evaluated_count(suite: str, a: argparse.Namespace) -> int:
+    """Evaluation episodes per task reported for ``suite`` (chains: chains in all)."""
+    return a.eval_chains if kind_of(suite).chained else a.eval_states
+
+
 def expert_success(suite: str, states: int, chains: int) -> Optional[float]:
     """The noise-free expert's success on the same evaluation states (the suite kind's
     expert: robosuite's scripted ones, Meta-World's own policies); for the chains, the
@@ -274,7 +279,7 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
         if tax == "full":
             confusion_tables(suite, row["panet_full"]["eval"], a.results / "panet", row["panet_full"]["noise_ceiling"],
                              dp.labels_from)
-    if a.eval_chains if chains else a.eval_states:
+    if evaluated_count(suite, a):
         row["expert_success"] = expert_success(suite, a.eval_states, a.eval_chains)
     row["cpu_s"] = time.process_time() - t_suite
     return row
@@ -424,7 +429,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rows: list[dict[str, Any]] = []
     for suite in a.suites:
         rows.append(build_suite(suite, a))
-    evaluated = [s for s in a.suites if (a.eval_chains if kind_of(s).chained else a.eval_states)]
+    evaluated = [s for s in a.suites if evaluated_count(s, a)]
     if evaluated:
         ev = evaluation_run(evaluated, a)
         for r in rows:

@@ -49,7 +49,7 @@ from ..cli import command_parser
 from ..envs.spec import TRAINING_INIT_START
 from ..errors import ConfigError
 from ..suite_kinds import kind_of
-from ..vocabulary import CHAIN_LENGTH, SELECTION_CHAINS
+from ..vocabulary import CHAIN_LENGTH, CHAIN_SUITE, SELECTION_CHAINS
 from .train import snapshot_dir
 
 #: Selection chains per selection init state (10 states: the 50 ``SELECTION_CHAINS``).
@@ -104,9 +104,16 @@ def selection_states(suite: str, n: Optional[int] = None) -> list[int]:
     return list(range(first, first + n))
 
 
+def selection_chains(states: int) -> list[int]:
+    """The chains that select the chains' checkpoints for ``states`` selection init states:
+    the first :data:`CHAINS_PER_STATE` per state of ``vocabulary.SELECTION_CHAINS``."""
+    return list(SELECTION_CHAINS)[:CHAINS_PER_STATE * states]
+
+
 def task_successes(path: str, suite: str, task: str, inits: list[int], seed: int, sampler: tuple = (None, None)) -> int:
     """Unguided successes of one policy checkpoint on one task (the harness's wrapper with
-    the policy's default sampler, DDIM-10 / Euler-10), episode i seeded ``seed + i``."""
+    ``sampler``, (name, steps), or the policy's default, DDIM-10 / Euler-10), episode i
+    seeded ``seed + i``."""
     from ..envs.spec import load_suite
     from ..policies.factory import policy_from_checkpoint
     from ..policies.wrapper import PrimitiveGuidanceWrapper
@@ -127,7 +134,6 @@ def chain_completions(path: str, chains: list[int], inits: list[int], seed: int,
     from ..policies.factory import policy_from_checkpoint
     from ..policies.wrapper import PrimitiveGuidanceWrapper
     from ..rollout import rollout
-    from ..vocabulary import CHAIN_SUITE
 
     p = policy_from_checkpoint(path, *sampler)
     w = PrimitiveGuidanceWrapper(envs.make(CHAIN_SUITE, chain=chains[0]), p, n_action_steps=p.n_action_steps)
@@ -151,6 +157,14 @@ def _header(path: Path) -> tuple:
 def _identity(row: dict[str, str]) -> tuple:
     """What a curve row measured besides its checkpoint: its data, states and sampler."""
     return row["data_hash"], row["inits"], row.get("sampler") or ""
+
+
+def write_rows(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+    """``rows`` as a curves CSV of :data:`COLUMNS` (a column a row lacks is left empty)."""
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, COLUMNS)
+        w.writeheader()
+        w.writerows({k: r.get(k, "") for k in COLUMNS} for r in rows)
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:
@@ -180,7 +194,7 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
     chained = kind_of(suite).chained
     where = f"{inits[0]}-{inits[-1]}"  # what a row was rolled out on: a row of other states is not reused
     if chained:
-        chains = list(SELECTION_CHAINS)[:CHAINS_PER_STATE * len(inits)]
+        chains = selection_chains(len(inits))
         starts = [inits[j % len(inits)] for j in range(len(chains))]
         parts = [(chains[k::jobs], starts[k::jobs]) for k in range(min(jobs, len(chains)))]
         where = f"chains {chains[0]}-{chains[-1]} from {where}"
@@ -192,10 +206,7 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
     # Rows of a checkpoint since trained on other data, or of other states or sampler, go; an
     # older file's header gains the newer columns.
     if len(kept) < len(rows) or not path.is_file() or stale_header:
-        with open(path, "w", newline="") as f:
-            w = csv.DictWriter(f, COLUMNS)
-            w.writeheader()
-            w.writerows({k: r.get(k, "") for k in COLUMNS} for r in kept)
+        write_rows(path, kept)
     rows = kept
     done = {(r["run"], int(r["step"])) for r in rows}
     with open(path, "a", newline="") as f, spawned_pool(jobs) as pool:
@@ -266,17 +277,20 @@ def plot(rows: list[dict[str, str]], path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def publish(rows: list[dict[str, str]], out: Path, suite: str) -> None:
-    """``rows`` as committed beside the results: ``out/curves.csv`` (the rows as they are),
-    ``out/selection.json`` (each run's best step) and ``out/curves.png``."""
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "curves.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, COLUMNS)
-        w.writeheader()
-        w.writerows({k: r.get(k, "") for k in COLUMNS} for r in rows)
+def summarize(rows: list[dict[str, str]], out: Path, suite: str, with_plot: bool = True) -> None:
+    """``out/selection.json`` (each run's best step) and ``out/curves.png`` of ``rows``."""
     (out / "selection.json").write_text(json.dumps(selection(rows), indent=1) + "\n")
-    inits = sorted({r["inits"] for r in rows})
-    plot(rows, out / "curves.png", f"{suite}: unguided success on selection init states {', '.join(inits)}")
+    if with_plot:
+        inits = sorted({r["inits"] for r in rows})
+        plot(rows, out / "curves.png", f"{suite}: unguided success on selection init states {', '.join(inits)}")
+
+
+def publish(rows: list[dict[str, str]], out: Path, suite: str) -> None:
+    """``rows`` as committed beside the results: ``out/curves.csv`` (the rows as they are)
+    and their :func:`summarize`."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_rows(out / "curves.csv", rows)
+    summarize(rows, out, suite)
 
 
 def parse_run(text: str) -> tuple[str, Path]:
@@ -310,7 +324,5 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         raise ConfigError(f"--jobs must be >= 1, got {a.jobs}")
     inits = selection_states(a.suite, a.init_states)
     rows = evaluate(runs, a.suite, tasks, inits, a.out, a.seed, a.jobs, (a.sampler, a.steps))
-    (a.out / "selection.json").write_text(json.dumps(selection(rows), indent=1) + "\n")
-    if not a.no_plot:
-        plot(rows, a.out / "curves.png", f"{a.suite}: unguided success on calibration init states {inits[0]}-{inits[-1]}")
+    summarize(rows, a.out, a.suite, with_plot=not a.no_plot)
     return 0

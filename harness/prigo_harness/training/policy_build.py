@@ -31,7 +31,6 @@ from typing import Any, Optional
 from ..errors import PriGoError
 from ..run.worker import spawned_pool
 from ..suite_kinds import kind_of
-from ..vocabulary import SELECTION_CHAINS
 from .train import KINDS, policy_demos, read_demos, train_policy
 
 
@@ -131,7 +130,7 @@ def best_round(selections: list[dict[str, Any]]) -> int:
 def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, progress: bool = True) -> dict[str, Any]:
     """Trains, selects and installs the suite's policies (see the module docstring);
     returns, per policy name, each round's training report, curve and selection."""
-    from .curves import checkpoints_of, evaluate, selection, selection_states
+    from .curves import checkpoints_of, evaluate, selection, selection_chains, selection_states
 
     if r.dagger_rounds and not kind_of(suite).dagger:
         raise PriGoError(f"DAgger runs on the LIBERO-style suites only, not {suite}: pass --dagger-rounds 0")
@@ -168,11 +167,8 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
             for n in active:  # a round whose episodes all added nothing leaves no demos to learn
                 if _demo_count(files[n]):
                     extras[n].append(str(files[n]))
-    selected_chains: dict[str, Any] = {}
-    if kind_of(suite).chained:  # the chains select on whole chains (training/curves.py)
-        from .curves import CHAINS_PER_STATE
-
-        selected_chains = {"chains": list(SELECTION_CHAINS)[:CHAINS_PER_STATE * len(inits)]}
+    # The chains select on whole chains (training/curves.py): the checkpoint names them.
+    selected_chains = {"chains": selection_chains(len(inits))} if kind_of(suite).chained else {}
     for n in names:
         k = best_round([rd["selection"] for rd in rows[n]["rounds"]])
         sel = rows[n]["rounds"][k]["selection"]
