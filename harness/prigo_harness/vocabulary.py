@@ -46,7 +46,7 @@ SELECTION_CHAINS = range(1000, 1050)
 VARIANTS = ("nominal", "shifted")
 DEFAULT_VARIANT = "nominal"
 
-#: The reference policies: a diffusion policy (DDIM-10 by default) and a flow policy.
+#: The reference policies: a diffusion policy (DDPM-10 by default) and a flow policy.
 POLICIES = ("dp", "fp")
 #: Arms of a paired run (owned by the core's record schema): without guidance, guided by
 #: PANet, guided by the oracle target (the scripted expert's intended primitive, looked
@@ -78,13 +78,18 @@ LABEL_SOURCE_KEYS = {"intended": "intended_actions", "executed": "actions"}
 #: Physics stepping of the envs: the control step in the Rust core or robosuite's own
 #: Python controller; ``auto`` (envs only) picks native wherever it is supported.
 STEPPINGS = ("native", "robosuite")
-#: How the reference DP samples: DDIM with 10 steps (the default) or DDPM with 100 (its
-#: training schedule; 10x the network calls).
-DP_SAMPLERS = ("ddim", "ddpm")
-DEFAULT_DP_SAMPLER = "ddim"
+#: How the reference DP samples -> (the core's sampler, denoising steps): DDPM on 10 of its
+#: 100 training timesteps (the default), DDIM-10 (the default before 2026-12-21, and what
+#: a manifest without ``dp_sampler`` ran) or DDPM-100 (its training schedule, 10x the
+#: network calls). Why DDPM-10: on the calibration states 50-59 it recovers DDPM-100's
+#: success at DDIM-10's cost (libero_object 73 / 74 / 61 of 100 for DDPM-10 / DDPM-100 /
+#: DDIM-10; docs/reference_policies.md has every suite); the injected noise, not the step
+#: count, is what DDIM-10 lacks (DDIM-25 64, DDIM-50 67).
+DP_SAMPLERS = {"ddpm10": ("ddpm", 10), "ddim": ("ddim", 10), "ddpm": ("ddpm", 100)}
+DEFAULT_DP_SAMPLER = "ddpm10"
 #: The policy kinds a guidance profile has a ``[guidance.KIND]`` table for: a reference
 #: policy's name, except that the DP sampled by DDPM-100 is its own kind (ten times the
-#: guided updates of DDIM-10 per chunk, so its own step bound).
+#: guided updates of a 10-step sampler per chunk, so its own step bound).
 GUIDANCE_KINDS = ("dp", "dp_ddpm", "fp")
 ENV_STEPPINGS = ("auto", *STEPPINGS)
 DEFAULT_STEPPING = "native"
@@ -127,10 +132,10 @@ def arm_label(arm: str, taxonomy: str) -> str:
 
 def guidance_kind(policy: str, dp_sampler: str = DEFAULT_DP_SAMPLER) -> str:
     """The guidance-profile table of ``policy``: ``dp_ddpm`` for the reference DP sampled
-    by DDPM, else the policy's own name (served policies included).
+    by DDPM-100, else the policy's own name (served policies included).
 
-    >>> guidance_kind("dp", "ddpm"), guidance_kind("dp"), guidance_kind("fp", "ddpm")
-    ('dp_ddpm', 'dp', 'fp')
+    >>> guidance_kind("dp", "ddpm"), guidance_kind("dp"), guidance_kind("dp", "ddim"), guidance_kind("fp", "ddpm")
+    ('dp_ddpm', 'dp', 'dp', 'fp')
     """
     return "dp_ddpm" if policy == "dp" and dp_sampler == "ddpm" else policy
 

@@ -86,14 +86,19 @@ def test_episode_keys_pair_the_arms():
     assert len({k.env_seed for k in keys}) == 10 * 2 + 3
 
 
-def test_dp_sampler_reaches_the_workers_policy_and_keeps_default_hashes():
+def test_dp_sampler_reaches_the_workers_policy_and_keeps_old_hashes():
     from prigo_harness.run.worker import Worker
 
-    base, ddpm = load("quick", policies=("dp",)), load("quick", policies=("dp",), dp_sampler="ddpm")
-    assert "dp_sampler" not in base.to_dict() and ddpm.to_dict()["dp_sampler"] == "ddpm"
-    assert base.hash() != ddpm.hash()
-    assert Worker(ddpm, None).policy("libero_goal", "dp").sampler == "ddpm"
-    assert Worker(base, None).policy("libero_goal", "dp").sampler == "ddim"
+    cfgs = {s: load("quick", policies=("dp",), dp_sampler=s) for s in ("ddpm10", "ddim", "ddpm")}
+    assert load("quick", policies=("dp",)).hash() == cfgs["ddpm10"].hash()  # the default
+    # DDIM-10 is what a manifest without the field ran: left out, so those runs keep their
+    # hash; the others are named.
+    assert "dp_sampler" not in cfgs["ddim"].to_dict()
+    assert cfgs["ddpm10"].to_dict()["dp_sampler"] == "ddpm10" and cfgs["ddpm"].to_dict()["dp_sampler"] == "ddpm"
+    assert len({c.hash() for c in cfgs.values()}) == 3
+    got = {s: Worker(c, None).policy("libero_goal", "dp") for s, c in cfgs.items()}
+    assert {s: (p.sampler, p.steps) for s, p in got.items()} == {"ddpm10": ("ddpm", 10), "ddim": ("ddim", 10), "ddpm": ("ddpm", 100)}
+    assert Worker(cfgs["ddpm10"], None).policy("libero_goal", "fp").sampler is None  # FP: Euler-10
     with pytest.raises(ConfigError, match="unknown dp_sampler 'euler'"):
         load("quick", dp_sampler="euler")
 

@@ -14,9 +14,9 @@ from prigo_harness.vocabulary import CHAIN_LENGTH
 pytest.importorskip("h5py")
 
 
-def _train(demo_file, out, episodes=None):
+def _train(demo_file, out, episodes=None, kind="flow"):
     d = read_demos(demo_file, episodes)
-    train_policy(d, "flow", out, steps=2, batch_size=8, config=json.loads(TINY_POLICY), progress=False)
+    train_policy(d, kind, out, steps=2, batch_size=8, config=json.loads(TINY_POLICY), progress=False)
     return out
 
 
@@ -48,3 +48,18 @@ def test_chains_select_on_whole_chains(tmp_path):
     # One selection state: its five chains, five subtasks each; one chain learned from.
     assert int(row["n"]) == CHAIN_LENGTH * CHAINS_PER_STATE and row["demos_per_task"] == "1"
     assert row["inits"] == f"chains {SELECTION_CHAINS.start}-{SELECTION_CHAINS.start + CHAINS_PER_STATE - 1} from 50-50"
+
+
+def test_a_dp_selects_with_the_sampler_runs_use_and_older_rows_are_not_reused(tmp_path):
+    from prigo_harness.training.curves import write_rows
+
+    assert demos.main(["--suite", "libero_goal", "--tasks", "press_the_button", "--episodes", "1",
+                       "--out", str(tmp_path), "--no-progress"]) == 0
+    run = _train(tmp_path / "libero_goal.hdf5", tmp_path / "dp", kind="diffusion")
+    (row,) = evaluate({"dp": run}, "libero_goal", ["press_the_button"], [50], tmp_path / "curves", 0, 1)
+    assert row["sampler"] == "ddpm-10"  # what a run samples the DP with, named
+    # A row of the DDIM-10 default (written before the column named it: empty) is stale.
+    old = dict(row, sampler="", wins="9", n="9")
+    write_rows(tmp_path / "curves" / "curves.csv", [old])
+    (again,) = evaluate({"dp": run}, "libero_goal", ["press_the_button"], [50], tmp_path / "curves", 0, 1)
+    assert again["sampler"] == "ddpm-10" and again["n"] == "1"

@@ -351,8 +351,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--init-states", type=int, help="calibration init states per task (default: all the suite's, 10)")
     p.add_argument("--budget-min", type=float, help="minutes this sitting may take (successive halving sized to fit)")
     p.add_argument("--step-budget", help="override every suite's step budget (smoke runs)")
-    p.add_argument("--dp-sampler", dest="dp_sampler", help="the reference DP's sampler: ddim (default) or ddpm; a DDPM "
-                   "calibration writes the dp_ddpm table, which `run --dp-sampler ddpm` uses")
+    p.add_argument("--dp-sampler", dest="dp_sampler", help="the reference DP's sampler: ddpm10 (default), ddim or ddpm (DDPM-100); a "
+                   "DDPM-100 calibration writes the dp_ddpm table, which `run --dp-sampler ddpm` uses")
     p.add_argument("--update-profile", dest="update_profile", metavar="FILE", help="also write the chosen tables into this "
                    "guidance profile (made if missing), keeping its other policies' tables")
     p.add_argument("--seed", default="0", help="run seed")

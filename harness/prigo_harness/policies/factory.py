@@ -4,23 +4,24 @@ A policy of a run is named: a reference one (``dp``, ``fp``: a shipped or ``--ch
 checkpoint of the suite, sampled natively) or one a run addresses (``NAME=lerobot:DIR``,
 ``ws://HOST:PORT``, ``lerobot-server:DIR``: :mod:`.external`). The runner's workers, its
 preflight, the benchmarks, the expert report, DAgger and the learning curves all build
-theirs here, so the sampler a reference DP uses (DDIM-10 unless a run says DDPM-100) is
-decided in one place.
+theirs here, so the sampler a reference DP uses (DDPM-10 unless a run says DDIM-10 or
+DDPM-100: ``vocabulary.DP_SAMPLERS``) is decided in one place.
 
 Example:
     >>> from prigo_harness.policies.factory import make_policy
     >>> p = make_policy("libero_goal", "dp")
-    >>> type(p).__name__, p.sampler, p.horizon, p.action_dim
-    ('NativeChunkPolicy', 'ddim', 16, 7)
-    >>> make_policy("libero_goal", "dp", dp_sampler="ddpm").sampler
-    'ddpm'
+    >>> type(p).__name__, p.sampler, p.steps, p.horizon, p.action_dim
+    ('NativeChunkPolicy', 'ddpm', 10, 16, 7)
+    >>> q = make_policy("libero_goal", "dp", dp_sampler="ddim")
+    >>> q.sampler, q.steps
+    ('ddim', 10)
 """
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Optional
+from typing import Any, Mapping, Optional, Tuple
 
-from ..vocabulary import DEFAULT_DP_SAMPLER
+from ..vocabulary import DEFAULT_DP_SAMPLER, DP_SAMPLERS
 from . import checkpoints
 from .checkpoints import PathLike
 from .native import NativeChunkPolicy
@@ -37,13 +38,29 @@ def make_policy(suite: str, name: str, *, servers: Optional[Mapping[str, str]] =
         from .external import open_policy
 
         return open_policy(address)
-    return NativeChunkPolicy(checkpoints.load_policy(suite, name, root=root), dp_sampler if name == "dp" else None)
+    model = checkpoints.load_policy(suite, name, root=root)
+    if name != "dp":
+        return NativeChunkPolicy(model)
+    if dp_sampler not in DP_SAMPLERS:
+        raise ConfigError(f"unknown dp_sampler {dp_sampler!r}; valid: {', '.join(DP_SAMPLERS)}")
+    return NativeChunkPolicy(model, *DP_SAMPLERS[dp_sampler])
+
+
+def default_sampler(kind: str) -> Tuple[Optional[str], Optional[int]]:
+    """The (sampler, steps) a reference policy of ``kind`` runs with unless told otherwise:
+    a diffusion policy the reference DP's (``vocabulary.DEFAULT_DP_SAMPLER``: DDPM-10), a
+    flow policy its core default (None, None: Euler-10)."""
+    return DP_SAMPLERS[DEFAULT_DP_SAMPLER] if kind == "diffusion" else (None, None)
 
 
 def policy_from_checkpoint(path: PathLike, sampler: Optional[str] = None, steps: Optional[int] = None) -> NativeChunkPolicy:
     """The native policy of one checkpoint file (a snapshot, a DAgger round's training),
-    sampled by its kind's default (DDIM-10, Euler-10) unless told otherwise."""
-    return NativeChunkPolicy(checkpoints.load_policy(path), sampler, steps)
+    sampled as a run samples it (:func:`default_sampler`) unless told otherwise, so that
+    what selects and what DAgger rolls out is what the tables evaluate."""
+    model = checkpoints.load_policy(path)
+    if sampler is None and steps is None:
+        sampler, steps = default_sampler(model.kind)
+    return NativeChunkPolicy(model, sampler, steps)
 
 
-__all__ = ["make_policy", "policy_from_checkpoint"]
+__all__ = ["default_sampler", "make_policy", "policy_from_checkpoint"]

@@ -52,7 +52,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--first-init-state", dest="first_init_state",
                    help=f"first init-state index ({_default(RunConfig, 'first_init_state')}; 50..59 are the calibration states)")
     p.add_argument("--chains", dest="n_chains", help="chains per arm")
-    p.add_argument("--dp-sampler", dest="dp_sampler", help=f"the reference DP's sampler: ddim (10 steps) or ddpm (100) ({_default(RunConfig, 'dp_sampler')})")
+    p.add_argument("--dp-sampler", dest="dp_sampler", help=f"the reference DP's sampler: ddpm10 (DDPM on 10 timesteps), ddim (DDIM-10) or ddpm (DDPM-100) ({_default(RunConfig, 'dp_sampler')})")
     p.add_argument("--variant", help=f"scene variant: nominal or shifted (the distribution shift) ({_default(RunConfig, 'variant')})")
     p.add_argument("--tasks", help="comma-separated task indices (default: all)")
     p.add_argument("--step-budget", help="override every suite's step budget (smoke runs)")

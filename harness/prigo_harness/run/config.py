@@ -119,8 +119,10 @@ class RunConfig:
     and no evaluation does. A run's states lie all in one of the two ranges. Left out of
     the manifest's config (and hash) at 0, so earlier runs keep their hash."""
     dp_sampler: str = DEFAULT_DP_SAMPLER
-    """How the reference DP samples: ``ddim`` (10 steps) or ``ddpm`` (100 steps, its
-    training schedule). Left out of the manifest's config (and hash) at ``ddim``."""
+    """How the reference DP samples (``vocabulary.DP_SAMPLERS``): ``ddpm10`` (DDPM on 10
+    of its training timesteps), ``ddim`` (DDIM-10) or ``ddpm`` (DDPM-100, its training
+    schedule). Left out of the manifest's config (and hash) at ``ddim``, the default before
+    the field's default became ``ddpm10``, so a manifest without it ran DDIM-10."""
     variant: str = DEFAULT_VARIANT
     """Scene variant of every LIBERO-style suite and chain: ``nominal``, or ``shifted``
     (placements outside the nominal region, extra distractors, observation noise: the
@@ -353,7 +355,7 @@ def load(profile: str = "quick", guidance: Optional[Mapping[str, Any]] = None, g
     ``profiles.toml`` names, relative to ``suites/``) gives policies of the run their own
     settings: the profile's guidance, then the file's table of that policy's kind
     (:func:`~prigo_harness.vocabulary.guidance_kind`: ``dp_ddpm`` for DP with
-    ``dp_sampler="ddpm"``), then ``guidance`` (the command line's, which wins everywhere)."""
+    ``dp_sampler="ddpm"``, DDPM-100), then ``guidance`` (the command line's, which wins everywhere)."""
     raw = load_profiles()
     profiles = raw.get("profiles", {})
     if profile not in profiles:
@@ -380,7 +382,7 @@ def load(profile: str = "quick", guidance: Optional[Mapping[str, Any]] = None, g
     unknown = sorted(set(per_policy) - set(policies) - set(GUIDANCE_KINDS))
     if unknown:
         raise ConfigError(f"guidance profile {guidance_profile}: unknown policies {unknown}; this run's: {', '.join(policies)}")
-    # Each policy's table is its kind's (dp sampled by DDPM: dp_ddpm); a DDPM run whose
+    # Each policy's table is its kind's (dp sampled by DDPM-100: dp_ddpm); a DDPM-100 run whose
     # profile has no dp_ddpm table falls back to dp's, the closest calibrated settings.
     sampler = coerce(str, values.get("dp_sampler", DEFAULT_DP_SAMPLER), "dp_sampler")
     tables = {p: per_policy.get(guidance_kind(p, sampler), per_policy.get(p)) for p in policies}

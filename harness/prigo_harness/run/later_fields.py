@@ -10,7 +10,7 @@ from typing import Any, Dict, Mapping, Tuple
 
 from .. import _core
 from ..envs.cameras import DEFAULT_IMAGE_SIZE
-from ..vocabulary import DEFAULT_DP_SAMPLER, DEFAULT_PRIMARY, DEFAULT_VARIANT
+from ..vocabulary import DEFAULT_PRIMARY, DEFAULT_VARIANT
 
 #: The core's guidance defaults, the only ones (the binding's signature equals them).
 _G = _core.Guidance.defaults()
@@ -20,7 +20,9 @@ _G = _core.Guidance.defaults()
 LATER_FIELDS: Tuple[Tuple[Tuple[str, ...], Any], ...] = (
     (("first_init_state",), 0),
     (("policy_guidance",), []),
-    (("dp_sampler",), DEFAULT_DP_SAMPLER),
+    # The value runs had before the field: DDIM-10 (the default is DDPM-10 since; a run at
+    # that default names it, so a manifest without dp_sampler still means DDIM-10).
+    (("dp_sampler",), "ddim"),
     (("variant",), DEFAULT_VARIANT),
     (("primary",), list(DEFAULT_PRIMARY)),
     (("cameras",), []),

@@ -3,8 +3,9 @@ against training steps, and the checkpoint each run would select.
 
 A training run with ``train-policy --snapshot-every N`` leaves its EMA weights every N
 steps in ``<out>.snapshots/step_<k>``; this command rolls out every snapshot and the final
-checkpoint, unguided (the harness's wrapper, DDIM-10 / Euler-10), on a suite's
-calibration init states (50-59: never a state a table reports, never a training state),
+checkpoint, unguided (the harness's wrapper, sampled as a run samples it: DP DDPM-10, FP
+Euler-10), on a suite's calibration init states (50-59: never a state a table reports,
+never a training state),
 and appends one row per (run, step) to ``<out>/curves.csv``: success, its 95% Wilson
 interval, and what the run learned from (demos per task, the action source, its data
 hash). Rows already in the CSV are kept, so a killed evaluation resumes. ``curves.png``
@@ -112,7 +113,7 @@ def selection_chains(states: int) -> list[int]:
 
 def task_successes(path: str, suite: str, task: str, inits: list[int], seed: int, sampler: tuple = (None, None)) -> int:
     """Unguided successes of one policy checkpoint on one task (the harness's wrapper with
-    ``sampler``, (name, steps), or the policy's default, DDIM-10 / Euler-10), episode i
+    ``sampler``, (name, steps), or (None, None) as a run samples it), episode i
     seeded ``seed + i``."""
     from ..envs.spec import load_suite
     from ..policies.factory import policy_from_checkpoint
@@ -144,9 +145,19 @@ def chain_completions(path: str, chains: list[int], inits: list[int], seed: int,
 
 
 def sampler_name(sampler: tuple) -> str:
-    """A curve row's ``sampler``: empty for the kind's default, else ``NAME`` or ``NAME-STEPS``."""
+    """A curve row's ``sampler``: ``NAME`` or ``NAME-STEPS``; empty for the core's default
+    (DDIM-10 / Euler-10), which is what every row made before this column meant."""
     name, steps = sampler
     return "" if name is None and steps is None else f"{name or 'default'}{'' if steps is None else f'-{steps}'}"
+
+
+def checkpoint_sampler(sampler: tuple, kind: str) -> tuple:
+    """What one checkpoint of ``kind`` is rolled out with: ``sampler`` if one was asked
+    for, else what a run samples it with (``factory.default_sampler``: DDPM-10 for a DP),
+    named explicitly in its rows so that rows of an older default are not reused."""
+    from ..policies.factory import default_sampler
+
+    return sampler if sampler != (None, None) else default_sampler(kind)
 
 
 def _header(path: Path) -> tuple:
@@ -199,8 +210,8 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
         parts = [(chains[k::jobs], starts[k::jobs]) for k in range(min(jobs, len(chains)))]
         where = f"chains {chains[0]}-{chains[-1]} from {where}"
     rows = read_rows(path)
-    how = sampler_name(sampler)
-    current = {key: (m["data_hash"], where, how) for key, (_, m) in metas.items()}
+    used = {key: checkpoint_sampler(sampler, m["config"]["kind"]) for key, (_, m) in metas.items()}
+    current = {key: (m["data_hash"], where, sampler_name(used[key])) for key, (_, m) in metas.items()}
     kept = [r for r in rows if current.get((r["run"], int(r["step"])), _identity(r)) == _identity(r)]
     stale_header = path.is_file() and _header(path) != COLUMNS
     # Rows of a checkpoint since trained on other data, or of other states or sampler, go; an
@@ -218,11 +229,11 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
             t0 = time.perf_counter()
             if chained:
                 wins = sum(pool.map(chain_completions, [str(ck)] * len(parts), [c for c, _ in parts], [i for _, i in parts],
-                                    [seed] * len(parts), [sampler] * len(parts)))
+                                    [seed] * len(parts), [used[name, step]] * len(parts)))
                 n = CHAIN_LENGTH * len(chains)
             else:
                 wins = sum(pool.map(task_successes, [str(ck)] * len(tasks), [suite] * len(tasks), tasks,
-                                    [inits] * len(tasks), [seed] * len(tasks), [sampler] * len(tasks)))
+                                    [inits] * len(tasks), [seed] * len(tasks), [used[name, step]] * len(tasks)))
                 n = len(tasks) * len(inits)
             lo, hi = _core.wilson_interval(wins, n)
             info = m.get("info") or {}
@@ -233,7 +244,7 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
                    "demos_per_task": len(learned.get("chains", [])) if chained else min((len(v) for v in per_task.values()), default=""),
                    "actions_from": info.get("actions_from", "executed"), "success": f"{wins / n:.4f}", "wins": wins, "n": n,
                    "lo": f"{lo:.4f}", "hi": f"{hi:.4f}", "inits": where, "data_hash": m["data_hash"],
-                   "seconds": f"{time.perf_counter() - t0:.1f}", "sampler": how}
+                   "seconds": f"{time.perf_counter() - t0:.1f}", "sampler": sampler_name(used[name, step])}
             w.writerow(row)
             f.flush()
             rows.append({k: str(v) for k, v in row.items()})
@@ -313,7 +324,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--jobs", type=int, default=2, help="worker processes")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--sampler", choices=("ddim", "ddpm", "euler"), default=None,
-                    help="sample every checkpoint with this sampler (default: its kind's, DDIM-10 / Euler-10)")
+                    help="sample every checkpoint with this sampler (default: as a run samples it: DP DDPM-10, FP Euler-10)")
     ap.add_argument("--steps", type=int, default=None, help="its denoising steps (default: the sampler's)")
     ap.add_argument("--no-plot", action="store_true")
     a = ap.parse_args(argv)
