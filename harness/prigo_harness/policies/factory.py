@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from typing import Any, Mapping, Optional, Tuple
 
+from ..errors import ConfigError
 from ..vocabulary import DEFAULT_DP_SAMPLER, DP_SAMPLERS
 from . import checkpoints
 from .checkpoints import PathLike
