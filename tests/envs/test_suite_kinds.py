@@ -25,3 +25,14 @@ def test_expert_success_runs_the_metaworld_kinds_own_expert():
     suite, index, name, ok, steps, budget = run_task(("metaworld_mt10", 0, 2, "nominal"))
     # Meta-World's scripted policy solves its own task from the first variations.
     assert (suite, index, ok) == ("metaworld_mt10", 0, 2) and 0 < steps <= budget, name
+
+
+def test_the_chains_expert_row_follows_runs_protocol():
+    from prigo_harness.training.build_reference import expert_success
+    from prigo_harness.tools.expert_report import chain_length
+
+    # build-reference's chains row: every chain from init state 0, as `run` starts them.
+    assert expert_success("chains", 1, 2) == (chain_length(0, init_state=0) + chain_length(1, init_state=0)) / 2
+    assert expert_success("chains", 1, 0) is None
+    # The report's own protocol (chain i from init state i mod 10) is the same chain's length there.
+    assert 0 <= chain_length(1) <= 5

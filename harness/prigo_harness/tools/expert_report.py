@@ -57,18 +57,27 @@ def run_task(job: tuple[str, int, int, str]) -> tuple[str, int, str, int, float,
     return suite, task, raw.task_spec.name, ok, sum(steps) / len(steps), raw.step_budget
 
 
-def run_chain(job: tuple[int, str]) -> tuple[int, int]:
-    """Runs chain ``index`` with the subtask experts; returns (index, completed subtasks)."""
-    index, variant = job
+def chain_length(index: int, variant: str = "nominal", init_state: Optional[int] = None) -> int:
+    """The subtasks the noise-free subtask experts complete in a row on chain ``index`` from
+    ``init_state`` (None: ``index`` modulo the init states, this report's protocol; `run`
+    starts every chain from 0, which build-reference's expert row follows)."""
     from .. import envs
     from ..envs.experts import Expert
     from ..rollout import rollout
 
     env = envs.make(CHAIN_SUITE, chain=index, variant=variant)
-    raw = env.unwrapped
-    out = rollout(env, Expert(raw), seed=None, init_state=index % raw.suite.num_init_states)
-    env.close()
-    return index, int(out.info["subtasks_done"])
+    try:
+        raw = env.unwrapped
+        start = index % raw.suite.num_init_states if init_state is None else init_state
+        return int(rollout(env, Expert(raw), seed=None, init_state=start, chain=index).info["subtasks_done"])
+    finally:
+        env.close()
+
+
+def run_chain(job: tuple[int, str]) -> tuple[int, int]:
+    """Runs chain ``index`` with the subtask experts; returns (index, completed subtasks)."""
+    index, variant = job
+    return index, chain_length(index, variant)
 
 
 _POLICIES: dict[str, object] = {}

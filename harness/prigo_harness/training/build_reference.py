@@ -220,21 +220,11 @@ def expert_success(suite: str, states: int, chains: int) -> Optional[float]:
     """The noise-free expert's success on the same evaluation states (the suite kind's
     expert: robosuite's scripted ones, Meta-World's own policies); for the chains, the
     subtask experts' average length on the same chains (each from init state 0, as `run`)."""
-    if kind_of(suite).chained:
-        if not chains:
-            return None
-        from .. import envs
-        from ..envs.experts import Expert
-        from ..rollout import rollout
+    from ..tools.expert_report import chain_length, run_task
 
-        env = envs.make(suite, chain=0)
-        try:
-            return sum(int(rollout(env, Expert(env.unwrapped), seed=None, init_state=0, chain=c).info["subtasks_done"])
-                       for c in range(chains)) / chains
-        finally:
-            env.close()
+    if kind_of(suite).chained:
+        return sum(chain_length(c, init_state=0) for c in range(chains)) / chains if chains else None
     from ..envs.spec import load_suite
-    from ..tools.expert_report import run_task
 
     rows = [run_task((suite, t.index, states, "nominal")) for t in load_suite(suite).tasks]
     return sum(r[3] for r in rows) / (states * len(rows))
