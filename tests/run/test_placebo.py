@@ -96,3 +96,38 @@ def test_a_placebo_run_records_its_classes_and_the_tables_test_pg_against_it(che
                          "--primary", "fp pg vs placebo on libero_goal")) == 0
     strip = lambda rs: sorted(json.dumps({k: v for k, v in r.items() if k not in ("wall_s", "sample_ms")}, sort_keys=True) for r in rs)  # noqa: E731
     assert strip(read_records(again / RECORDS)) == strip(recs)
+
+
+def test_the_placebo_draws_are_uniform_over_the_allowed_classes():
+    # 6000 chunks of the full taxonomy on the LIBERO layout: eight classes, each 1/8; every
+    # count within 4.5 standard deviations of 750 (a seeded draw: the test is deterministic).
+    t = PlaceboTarget(type("P", (Uniform,), {"taxonomy": "full", "predict": lambda s, o, i: np.full(8, 1 / 8)})(),
+                      horizon=1, layout="libero", seed=3)
+    t.reset(None)
+    counts = np.bincount([int(t.predict(None, "")[0].argmax()) for _ in range(6000)], minlength=8)
+    sd = np.sqrt(6000 * (1 / 8) * (7 / 8))
+    assert counts.shape == (8,) and np.all(np.abs(counts - 750) < 4.5 * sd), counts
+    chi2 = float(((counts - 750) ** 2 / 750).sum())
+    assert chi2 < 24.3, chi2  # the 0.001 quantile of chi-square with 7 degrees of freedom
+
+
+def test_a_placebo_arm_at_eta_0_runs_exactly_its_unguided_twins(checkpoints, tmp_path):
+    from conftest import run_args
+
+    from prigo_harness.run.records import RECORDS, read_records
+    from prigo_harness.run.runner import main
+
+    out = tmp_path / "placebo0"
+    assert main(run_args(out, checkpoints, "--workers", "1", "--arms", "nopg,placebo", "--guidance", "eta=0")) == 0
+    recs = read_records(out / RECORDS)
+    by = {(r["task"], r["arm"]): r for r in recs}
+    assert len(recs) == 4 and not any("error" in r for r in recs)
+    for task in (0, 3):
+        nopg, placebo = by[(task, "nopg")], by[(task, "placebo")]
+        # Twins: the same init state and run seed (so env seed and noise), and with no step
+        # the same episode.
+        assert (placebo["init_state"], placebo["seed"]) == (nopg["init_state"], nopg["seed"])
+        for k in ("success", "steps", "chunks", "label_hist"):
+            assert placebo[k] == nopg[k], k
+        assert placebo["timeline"]["labels"] == nopg["timeline"]["labels"]
+        assert len(placebo["timeline"]["placebo"]) == placebo["steps"]
