@@ -133,8 +133,12 @@ def test_what_runs_is_what_the_manifest_and_header_show():
     eff = cfg.guidance_in_effect()
     assert set(eff) == {"dp", "fp"} and all(s is cfg.guidance_for(p) for p, s in eff.items())
     assert cfg.guidance.eta == 0.05 and {s.eta for s in eff.values()} == {2.0}  # the profile's, not the default
+    from prigo_harness.run.config import read_guidance_profile, suites_dir
+
+    shipped = read_guidance_profile(str(suites_dir() / "guidance_calibrated.toml"))["fp"]
     man = manifest(cfg, Runtime(), {})
-    assert man["guidance_in_effect"]["fp"]["step_rule"] == "backtracking" and man["guidance_in_effect"]["fp"]["max_step"] == 0.02
+    assert man["guidance_in_effect"]["fp"]["step_rule"] == "backtracking" == shipped["step_rule"]
+    assert man["guidance_in_effect"]["fp"]["max_step"] == shipped["max_step"]
     text = header(cfg, Runtime(), "h", 1, 0, Path("out"))
-    assert "guidance  fp: backtracking steps of at most 0.02, eta 2" in text and "eta 0.05" not in text
+    assert f"guidance  fp: backtracking steps of at most {shipped['max_step']:g}, eta 2" in text and "eta 0.05" not in text
     assert load("quick", arms=("nopg",)).guidance_in_effect() == {}
