@@ -65,26 +65,30 @@ def test_bad_settings_are_config_errors(pair):
         OraclePredictor(env, scratch, 16, "full", smoothing=1.0)
 
 
-def test_an_oracle_arm_at_eta_0_runs_exactly_the_unguided_episodes(checkpoints, tmp_path):
+@pytest.mark.parametrize("arm", ["oracle", "placebo"])
+def test_a_target_arm_at_eta_0_runs_exactly_the_unguided_episodes(checkpoints, tmp_path, arm):
+    # The oracle's and the placebo's targets change only where guidance steps: at eta 0 each
+    # guided twin is its nopg twin (same init state and seed, so env seed and noise).
     from conftest import run_args
 
     from prigo_harness.run.records import RECORDS, read_records
     from prigo_harness.run.runner import main
 
-    out = tmp_path / "oracle"
-    assert main(run_args(out, checkpoints, "--workers", "1", "--arms", "nopg,pg,oracle", "--guidance", "eta=0")) == 0
+    out = tmp_path / arm
+    assert main(run_args(out, checkpoints, "--workers", "1", "--arms", f"nopg,pg,{arm}", "--guidance", "eta=0")) == 0
     recs = read_records(out / RECORDS)
     by = {(r["task"], r["arm"]): r for r in recs}
     assert len(recs) == 6 and not any("error" in r for r in recs)
-    same = ("success", "steps", "chunks", "label_hist")
+    same = ("init_state", "seed", "success", "steps", "chunks", "label_hist")
     for task in (0, 3):
-        nopg, oracle = by[(task, "nopg")], by[(task, "oracle")]
-        assert [oracle[k] for k in same] == [nopg[k] for k in same]
-        assert oracle["timeline"]["labels"] == nopg["timeline"]["labels"]
-        # The record holds the oracle's class and PANet's on every executed step.
-        assert len(oracle["timeline"]["oracle"]) == len(oracle["timeline"]["panet"]) == oracle["steps"]
+        nopg, guided = by[(task, "nopg")], by[(task, arm)]
+        assert [guided[k] for k in same] == [nopg[k] for k in same]
+        assert guided["timeline"]["labels"] == nopg["timeline"]["labels"]
+        # The record holds the target's class and PANet's on every executed step.
+        assert len(guided["timeline"][arm]) == len(guided["timeline"]["panet"]) == guided["steps"]
     md = (out / "tables" / "tables.md").read_text()
-    assert "| fp | w/ oracle |" in md and "McNemar p oracle vs nopg [Holm] (pairs: won / lost)" in md and "online accuracy" in md
+    assert f"| fp | w/ {arm} |" in md and f"McNemar p {arm} vs nopg [Holm] (pairs: won / lost)" in md
+    assert ("online accuracy" in md) == (arm == "oracle")
 
 
 def test_mid_episode_the_oracle_takes_over_where_the_episode_is():

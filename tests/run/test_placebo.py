@@ -110,24 +110,3 @@ def test_the_placebo_draws_are_uniform_over_the_allowed_classes():
     chi2 = float(((counts - 750) ** 2 / 750).sum())
     assert chi2 < 24.3, chi2  # the 0.001 quantile of chi-square with 7 degrees of freedom
 
-
-def test_a_placebo_arm_at_eta_0_runs_exactly_its_unguided_twins(checkpoints, tmp_path):
-    from conftest import run_args
-
-    from prigo_harness.run.records import RECORDS, read_records
-    from prigo_harness.run.runner import main
-
-    out = tmp_path / "placebo0"
-    assert main(run_args(out, checkpoints, "--workers", "1", "--arms", "nopg,placebo", "--guidance", "eta=0")) == 0
-    recs = read_records(out / RECORDS)
-    by = {(r["task"], r["arm"]): r for r in recs}
-    assert len(recs) == 4 and not any("error" in r for r in recs)
-    for task in (0, 3):
-        nopg, placebo = by[(task, "nopg")], by[(task, "placebo")]
-        # Twins: the same init state and run seed (so env seed and noise), and with no step
-        # the same episode.
-        assert (placebo["init_state"], placebo["seed"]) == (nopg["init_state"], nopg["seed"])
-        for k in ("success", "steps", "chunks", "label_hist"):
-            assert placebo[k] == nopg[k], k
-        assert placebo["timeline"]["labels"] == nopg["timeline"]["labels"]
-        assert len(placebo["timeline"]["placebo"]) == placebo["steps"]
