@@ -130,6 +130,18 @@ def arm_label(arm: str, taxonomy: str) -> str:
     return arm if arm == "nopg" else f"{arm}/{taxonomy}"
 
 
+def dp_sampler_steps(name: str) -> tuple[str, int]:
+    """The core's (sampler, denoising steps) of a :data:`DP_SAMPLERS` name; ConfigError for
+    another name (the one check, for the run config and for ``make_policy`` alike).
+
+    >>> dp_sampler_steps("ddpm10"), dp_sampler_steps("ddim")
+    (('ddpm', 10), ('ddim', 10))
+    """
+    if name not in DP_SAMPLERS:
+        raise ConfigError(f"unknown dp_sampler {name!r}; valid: {', '.join(DP_SAMPLERS)}")
+    return DP_SAMPLERS[name]
+
+
 def guidance_kind(policy: str, dp_sampler: str = DEFAULT_DP_SAMPLER) -> str:
     """The guidance-profile table of ``policy``: ``dp_ddpm`` for the reference DP sampled
     by DDPM-100, else the policy's own name (served policies included).

@@ -21,8 +21,7 @@ from __future__ import annotations
 
 from typing import Any, Mapping, Optional, Tuple
 
-from ..errors import ConfigError
-from ..vocabulary import DEFAULT_DP_SAMPLER, DP_SAMPLERS
+from ..vocabulary import DEFAULT_DP_SAMPLER, dp_sampler_steps
 from . import checkpoints
 from .checkpoints import PathLike
 from .native import NativeChunkPolicy
@@ -40,28 +39,25 @@ def make_policy(suite: str, name: str, *, servers: Optional[Mapping[str, str]] =
 
         return open_policy(address)
     model = checkpoints.load_policy(suite, name, root=root)
-    if name != "dp":
-        return NativeChunkPolicy(model)
-    if dp_sampler not in DP_SAMPLERS:
-        raise ConfigError(f"unknown dp_sampler {dp_sampler!r}; valid: {', '.join(DP_SAMPLERS)}")
-    return NativeChunkPolicy(model, *DP_SAMPLERS[dp_sampler])
+    return NativeChunkPolicy(model, *dp_sampler_steps(dp_sampler)) if name == "dp" else NativeChunkPolicy(model)
 
 
-def default_sampler(kind: str) -> Tuple[Optional[str], Optional[int]]:
-    """The (sampler, steps) a reference policy of ``kind`` runs with unless told otherwise:
-    a diffusion policy the reference DP's (``vocabulary.DEFAULT_DP_SAMPLER``: DDPM-10), a
-    flow policy its core default (None, None: Euler-10)."""
-    return DP_SAMPLERS[DEFAULT_DP_SAMPLER] if kind == "diffusion" else (None, None)
+def sampler_for(kind: str, sampler: Optional[str] = None, steps: Optional[int] = None) -> Tuple[Optional[str], Optional[int]]:
+    """The (sampler, steps) a reference policy of ``kind`` is sampled with: the ones asked
+    for, else what a run uses: a diffusion policy the reference DP's
+    (``vocabulary.DEFAULT_DP_SAMPLER``: DDPM-10), a flow policy its core default (None,
+    None: Euler-10)."""
+    if sampler is not None or steps is not None:
+        return sampler, steps
+    return dp_sampler_steps(DEFAULT_DP_SAMPLER) if kind == "diffusion" else (None, None)
 
 
 def policy_from_checkpoint(path: PathLike, sampler: Optional[str] = None, steps: Optional[int] = None) -> NativeChunkPolicy:
     """The native policy of one checkpoint file (a snapshot, a DAgger round's training),
-    sampled as a run samples it (:func:`default_sampler`) unless told otherwise, so that
-    what selects and what DAgger rolls out is what the tables evaluate."""
+    sampled as a run samples it (:func:`sampler_for`) unless told otherwise, so that what
+    selects and what DAgger rolls out is what the tables evaluate."""
     model = checkpoints.load_policy(path)
-    if sampler is None and steps is None:
-        sampler, steps = default_sampler(model.kind)
-    return NativeChunkPolicy(model, sampler, steps)
+    return NativeChunkPolicy(model, *sampler_for(model.kind, sampler, steps))
 
 
-__all__ = ["default_sampler", "make_policy", "policy_from_checkpoint"]
+__all__ = ["make_policy", "policy_from_checkpoint", "sampler_for"]

@@ -42,8 +42,8 @@ from .coerce import _check_types, build, coerce
 from .guidance_profile import read_guidance_profile
 from .later_fields import without_later_defaults
 from ..vocabulary import (
-    ABLATION_TAXONOMIES, ARMS, DEFAULT_DP_SAMPLER, DEFAULT_VARIANT, VARIANTS, DP_SAMPLERS, DEFAULT_ARMS, DEFAULT_STEPPING, GUIDED_ARMS, DEFAULT_THRESHOLDS, EXECUTORS, POLICIES, STEPPINGS,
-    ALL_SUITES, DEFAULT_PRIMARY, EVALUATION_CHAINS, GUIDANCE_KINDS, SUITES, Thresholds, check_names, guidance_kind,
+    ABLATION_TAXONOMIES, ARMS, DEFAULT_DP_SAMPLER, DEFAULT_VARIANT, VARIANTS, DEFAULT_ARMS, DEFAULT_STEPPING, GUIDED_ARMS, DEFAULT_THRESHOLDS, EXECUTORS, POLICIES, STEPPINGS,
+    ALL_SUITES, DEFAULT_PRIMARY, EVALUATION_CHAINS, GUIDANCE_KINDS, SUITES, Thresholds, check_names, dp_sampler_steps, guidance_kind,
 )
 
 #: The core's guidance defaults, the only ones (the binding's signature equals them).
@@ -194,8 +194,7 @@ class RunConfig:
             raise ConfigError(f"unknown stepping {self.stepping!r}; valid: {', '.join(STEPPINGS)}")
         _at_least("n_init_states", self.n_init_states, 1)
         _at_least("first_init_state", self.first_init_state, 0)
-        if self.dp_sampler not in DP_SAMPLERS:
-            raise ConfigError(f"unknown dp_sampler {self.dp_sampler!r}; valid: {', '.join(DP_SAMPLERS)}")
+        dp_sampler_steps(self.dp_sampler)
         if self.variant not in VARIANTS:
             raise ConfigError(f"unknown variant {self.variant!r}; valid: {', '.join(VARIANTS)}")
         for suite in self.suites:

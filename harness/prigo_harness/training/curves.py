@@ -151,15 +151,6 @@ def sampler_name(sampler: tuple) -> str:
     return "" if name is None and steps is None else f"{name or 'default'}{'' if steps is None else f'-{steps}'}"
 
 
-def checkpoint_sampler(sampler: tuple, kind: str) -> tuple:
-    """What one checkpoint of ``kind`` is rolled out with: ``sampler`` if one was asked
-    for, else what a run samples it with (``factory.default_sampler``: DDPM-10 for a DP),
-    named explicitly in its rows so that rows of an older default are not reused."""
-    from ..policies.factory import default_sampler
-
-    return sampler if sampler != (None, None) else default_sampler(kind)
-
-
 def _header(path: Path) -> tuple:
     with open(path, newline="") as f:
         return tuple(next(csv.reader(f), ()))
@@ -197,6 +188,7 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
     chain, so ``5 * success`` is the average length."""
     from .. import _core
     from ..policies.checkpoints import load_policy, meta
+    from ..policies.factory import sampler_for
     from ..run.worker import spawned_pool
 
     path = out / "curves.csv"
@@ -210,7 +202,8 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
         parts = [(chains[k::jobs], starts[k::jobs]) for k in range(min(jobs, len(chains)))]
         where = f"chains {chains[0]}-{chains[-1]} from {where}"
     rows = read_rows(path)
-    used = {key: checkpoint_sampler(sampler, m["config"]["kind"]) for key, (_, m) in metas.items()}
+    # Each checkpoint's sampler, named in its rows, so that rows of an older default are not reused.
+    used = {key: sampler_for(m["config"]["kind"], *sampler) for key, (_, m) in metas.items()}
     current = {key: (m["data_hash"], where, sampler_name(used[key])) for key, (_, m) in metas.items()}
     kept = [r for r in rows if current.get((r["run"], int(r["step"])), _identity(r)) == _identity(r)]
     stale_header = path.is_file() and _header(path) != COLUMNS
