@@ -109,4 +109,3 @@ def test_the_placebo_draws_are_uniform_over_the_allowed_classes():
     assert counts.shape == (8,) and np.all(np.abs(counts - 750) < 4.5 * sd), counts
     chi2 = float(((counts - 750) ** 2 / 750).sum())
     assert chi2 < 24.3, chi2  # the 0.001 quantile of chi-square with 7 degrees of freedom
-
