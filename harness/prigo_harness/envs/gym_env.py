@@ -42,33 +42,21 @@ from __future__ import annotations
 
 from typing import Any, SupportsFloat
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from gymnasium.utils import RecordConstructorArgs
 
-from ..errors import NonFiniteError, ShapeError, SimulationError
+from ..errors import SimulationError
 from ..vocabulary import DEFAULT_STEPPING
 from . import predicates as P
 from .init_states import Footprint, InitState, check_variant, sample_init_state
 from .scene import TABLE_TOP, SceneEnv
-from .spec import SuiteSpec, TaskSpec, load_suite
+from .task_env import TaskEnv
 
 ACTION_DIM = 7
 PROPRIO = {"robot0_eef_pos": 3, "robot0_eef_quat": 4, "robot0_gripper_qpos": 2, "robot0_joint_pos": 7}
 
 
-def validate_action(action: Any) -> np.ndarray:
-    """The action as a float64 (7,) array; bad shapes and non-finite values raise typed errors."""
-    a = np.asarray(action, dtype=np.float64)
-    if a.shape != (ACTION_DIM,):
-        raise ShapeError(f"action must have shape ({ACTION_DIM},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise NonFiniteError(f"action contains NaN or inf: {a.tolist()}")
-    return a
-
-
-class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs):
+class SuiteEnv(TaskEnv[dict[str, np.ndarray]]):
     """One task of a suite on a robosuite Panda (see the module docstring for spaces).
 
     Args:
@@ -83,6 +71,7 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+    action_dim = ACTION_DIM
 
     def __init__(
         self,
@@ -93,14 +82,8 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
         step_budget: int | None = None,
         stepping: str = DEFAULT_STEPPING,
     ) -> None:
-        RecordConstructorArgs.__init__(
-            self, suite=suite, task=task, variant=variant, render=render, step_budget=step_budget, stepping=stepping
-        )
-        self.suite: SuiteSpec = load_suite(suite)
-        self.task_spec: TaskSpec = self.suite.task(task)
-        self.variant = variant
+        super().__init__(suite, task, variant, render, step_budget, stepping)
         self.variant_id = check_variant(variant)
-        self.step_budget = int(step_budget or self.suite.step_budget)
         self.render_mode = "rgb_array" if render else None
         shifted = variant == "shifted"
         objects = self.task_spec.objects + (self.suite.shifted.distractors if shifted else ())
@@ -137,18 +120,12 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
         self.action_space = spaces.Box(-1.0, 1.0, shape=(ACTION_DIM,), dtype=np.float32)
         self.latches = P.Latches()
         self.start = P.snapshot(self.sim_env, self.latches)
-        self.steps = 0
-        self.init_index = 0
         self._last_obs: dict[str, np.ndarray] = {}
 
     # ------------------------------------------------------------ hooks
     def success_predicates(self) -> tuple[tuple[Any, ...], ...]:
         """The conjunction that defines success of the current task."""
         return self.task_spec.success
-
-    def instruction(self) -> str:
-        """The language instruction of the current task."""
-        return self.task_spec.instruction
 
     def plan(self) -> tuple[tuple[Any, ...], ...]:
         """The expert plan (skills) of the current task."""
@@ -177,13 +154,9 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Resets to init state ``options["init_state"]`` (default: drawn from the seeded RNG)."""
         super().reset(seed=seed)
-        options = options or {}
-        if "init_state" in options:
-            index = options["init_state"]
-        else:
-            index = int(self.np_random.integers(self.suite.num_init_states))
+        index = self.reset_index(options)
         self.sim_env.init_state = self.init_state(index)
-        self.init_index = int(index)
+        self.init_index = index
         raw = self.sim_env.reset()
         self.latches = P.Latches(light=False)
         self.on_reset()
@@ -202,7 +175,7 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
             SimulationError: MuJoCo failed (its message; both steppings raise the same),
                 the physics diverged, or an earlier step failed and there was no reset since.
         """
-        a = validate_action(action)
+        a = self.validate_action(action)
         raw, _, _, _ = self.sim_env.step(a)
         if not np.all(np.isfinite(self.sim_env.sim.data.qpos)):
             msg = "the physics diverged (non-finite joint positions)"
@@ -245,16 +218,8 @@ class SuiteEnv(gym.Env[dict[str, np.ndarray], np.ndarray], RecordConstructorArgs
         return obs
 
     def _info(self, success: bool) -> dict[str, Any]:
-        info = {
-            "is_success": bool(success),
-            "instruction": self.instruction(),
-            "task": self.task_spec.name,
-            "suite": self.suite.name,
-            "variant": self.variant,
-            "init_state": self.init_index,
-            "step_budget": self.step_budget,
-            "light_on": self.latches.light,
-        }
+        info = self.base_info(success)
+        info["light_on"] = self.latches.light
         warnings = self.sim_env.mujoco_warnings()
         if warnings:
             info["mujoco_warnings"] = warnings

@@ -38,32 +38,20 @@ from __future__ import annotations
 
 from typing import Any, SupportsFloat
 
-import gymnasium as gym
 import mujoco
 import numpy as np
-from gymnasium.utils import RecordConstructorArgs
 
-from ...errors import ConfigError, NonFiniteError, ShapeError, SimulationError
-from ...vocabulary import DEFAULT_STEPPING
 from ...envs.init_states import check_variant
+from ...envs.task_env import TaskEnv
+from ...errors import ConfigError, SimulationError
+from ...vocabulary import DEFAULT_STEPPING
 from .tasks import metaworld_task, variation
-from ...envs.spec import SuiteSpec, TaskSpec, load_suite
 
 ACTION_DIM = 4
 #: Meta-World's env classes step their own MuJoCo (mocap welds, no controller to port).
 STEPPING = "metaworld"
 #: Index of the finger opening in the observation (0 closed, 1 open).
 OPENING = 3
-
-
-def validate_action(action: Any) -> np.ndarray:
-    """The action as a float64 (4,) array; bad shapes and non-finite values raise typed errors."""
-    a = np.asarray(action, dtype=np.float64)
-    if a.shape != (ACTION_DIM,):
-        raise ShapeError(f"action must have shape ({ACTION_DIM},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise NonFiniteError(f"action contains NaN or inf: {a.tolist()}")
-    return a
 
 
 def observed_width(obs: np.ndarray) -> float:
@@ -82,7 +70,7 @@ def copy_physics(src: Any, dst: Any) -> None:
     dst._last_stable_obs = None if src._last_stable_obs is None else np.array(src._last_stable_obs)
 
 
-class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray], RecordConstructorArgs):
+class MetaWorldEnv(TaskEnv[np.ndarray]):
     """One task of a Meta-World suite (see the module docstring for spaces and episodes).
 
     Args:
@@ -96,6 +84,7 @@ class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray], RecordConstructorArgs):
     """
 
     metadata = {"render_modes": []}
+    action_dim = ACTION_DIM
     #: The core's layout preset of this env's actions (the guidance wrapper reads it).
     action_layout = "metaworld"
 
@@ -108,35 +97,28 @@ class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray], RecordConstructorArgs):
         step_budget: int | None = None,
         stepping: str = DEFAULT_STEPPING,
     ) -> None:
-        RecordConstructorArgs.__init__(
-            self, suite=suite, task=task, variant=variant, render=render, step_budget=step_budget, stepping=stepping
-        )
         from metaworld.env_dict import ALL_V3_ENVIRONMENTS
 
-        self.suite: SuiteSpec = load_suite(suite)
+        super().__init__(suite, task, variant, render, step_budget, stepping)
         if self.suite.benchmark is None:
             raise ConfigError(f"{suite} is not a Meta-World suite")
-        self.task_spec: TaskSpec = self.suite.task(task)
         if check_variant(variant) != 0:
             raise ConfigError(f"Meta-World suites have only the nominal variant, got {variant!r}")
         if render:
             raise ConfigError("Meta-World suites run with state observations only (render=False)")
         if stepping not in ("auto", DEFAULT_STEPPING):
             raise ConfigError(f"Meta-World steps its own physics; stepping {stepping!r} does not apply (use 'auto')")
-        self.variant, self.stepping, self.render_mode = variant, STEPPING, None
+        self.stepping, self.render_mode = STEPPING, None
         self.raw = ALL_V3_ENVIRONMENTS[self.task_spec.name]()
         #: A second env of the task that draws training variations (:meth:`init_state`).
         self._scratch: Any = None
         limit = int(self.raw.max_path_length)
-        self.step_budget = int(step_budget or self.suite.step_budget)
         if not 1 <= self.step_budget <= limit:
             raise ConfigError(f"step_budget must be in 1..{limit} (Meta-World's max_path_length), got {self.step_budget}")
-        self.init_index = 0
         self._set_variation(0)
         # After set_task: with the goal visible (MT benchmarks) its bounds are the goal space.
         self.observation_space = self.raw.sawyer_observation_space
         self.action_space = self.raw.action_space
-        self.steps = 0
         #: Why the env cannot step now (None while an episode runs).
         self._stopped: str | None = "has not started"
         #: The variation Meta-World's env was last reset to (its task attributes are set then).
@@ -147,10 +129,6 @@ class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray], RecordConstructorArgs):
         self.init_index = index
 
     # ------------------------------------------------------------ hooks shared with SuiteEnv
-    def instruction(self) -> str:
-        """The language instruction of the current task."""
-        return self.task_spec.instruction
-
     def init_state(self, index: int) -> np.ndarray:
         """Variation ``index`` of this task: Meta-World's ``rand_vec`` (exactly reproducible).
         Training variations (from ``TRAINING_INIT_START``: demos, DAgger) are not the
@@ -177,11 +155,7 @@ class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray], RecordConstructorArgs):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Resets to variation ``options["init_state"]`` (default: drawn from the seeded RNG)."""
         super().reset(seed=seed)
-        options = options or {}
-        if "init_state" in options:
-            index = self.suite.check_init_state(options["init_state"])
-        else:
-            index = int(self.np_random.integers(self.suite.num_init_states))
+        index = self.reset_index(options)
         if index != self.init_index:
             self._set_variation(index)
         obs, _ = self.raw.reset()
@@ -195,7 +169,7 @@ class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray], RecordConstructorArgs):
             ConfigError: no reset yet, or the episode already ended (success, step budget).
             SimulationError: the physics diverged (non-finite joint positions).
         """
-        a = validate_action(action)
+        a = self.validate_action(action)
         if self._stopped is not None:
             raise ConfigError(f"the episode {self._stopped}; call reset()")
         obs, shaped, _, _, raw_info = self.raw.step(a)
@@ -242,13 +216,6 @@ class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray], RecordConstructorArgs):
 
     # ------------------------------------------------------------ helpers
     def _info(self, success: bool, raw_info: dict[str, Any]) -> dict[str, Any]:
-        return {
-            "is_success": bool(success),
-            "instruction": self.instruction(),
-            "task": self.task_spec.name,
-            "suite": self.suite.name,
-            "variant": self.variant,
-            "init_state": self.init_index,
-            "step_budget": self.step_budget,
-            "metaworld": {k: float(v) for k, v in raw_info.items()},
-        }
+        info = self.base_info(success)
+        info["metaworld"] = {k: float(v) for k, v in raw_info.items()}
+        return info
