@@ -19,6 +19,7 @@ GROUPS = (
         "tables": ("prigo_harness.run.tables", "re-render tables and plots of a run folder; --trend DIR: the nightly trend"),
         "report": ("prigo_harness.report.html", "rebuild a run folder's HTML report (report/index.html); --trend DIR: the trend's index.html"),
         "plan": ("prigo_harness.report.plan", "how many init states per task a wanted effect needs at 80% power, from a pilot run's discordance"),
+        "flip-curve": ("prigo_harness.report.flip_curve", "guidance's gain against its target's accuracy: oracle runs at several --oracle-flip, PANet and the placebo, each paired with its unguided twins and the placebo"),
         "replay": ("prigo_harness.report.replay", "re-render one recorded episode (--episode KEY) beside its twin as a video"),
         "calibrate": ("prigo_harness.calibration.calibrate:main", "choose guidance settings per policy on calibration init states (50-59); writes a guidance profile"),
     }),
