@@ -65,6 +65,9 @@ class SuiteKind:
     """What a step budget bounds: ``per episode`` or ``per subtask``."""
     cameras: Tuple[str, ...]
     """The cameras its envs can render into observations (``envs/cameras.py``)."""
+    tables: str = ""
+    """Its own tables beside the core's (``module:function`` taking a run's records and
+    its ``tables/`` folder, returning a Markdown section), or '' for none."""
 
     @property
     def chained(self) -> bool:
@@ -106,6 +109,7 @@ CHAINS = SuiteKind(
     dagger=False,
     step_budget_unit="per subtask",
     cameras=("agentview", "wrist"),
+    tables="prigo_harness.kinds.chains.subtasks:write",
 )
 METAWORLD = SuiteKind(
     name="metaworld",

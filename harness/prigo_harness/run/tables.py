@@ -15,7 +15,8 @@ from typing import List, Optional
 from .. import _core
 from ..cli import command_parser
 from ..errors import PriGoError
-from .records import MANIFEST, RECORDS, run_records_text
+from ..suite_kinds import KINDS
+from .records import MANIFEST, RECORDS, parse_lines, run_records_text
 
 
 def write_tables(out: Path) -> str:
@@ -56,11 +57,21 @@ def primary_of(out: Path) -> Optional[List[str]]:
     return list(named) if named else None
 
 
+def kind_tables(records: Path, tables: Path) -> str:
+    """The sections of the suite kinds' own tables (:attr:`SuiteKind.tables`) for the kinds
+    the records hold, written into ``tables``; '' when none has any."""
+    rows = [json.loads(line) for line in parse_lines(records.read_text(), records)]
+    suites = {r.get("suite") for r in rows}
+    sections = [k.load(k.tables)(rows, tables) for k in KINDS if k.tables and suites & set(k.suites)]
+    return "\n".join(s for s in sections if s)
+
+
 def _write(out: Path, records: Path) -> str:
     md_text = _core.write_tables(str(records), str(out / "tables"), primary_of(out))
-    note = reuse_note(out)
-    if note:  # beside the core's tables, in its tables.md too
-        md_text = md_text.rstrip("\n") + "\n" + note
+    # Beside the core's tables, in its tables.md too.
+    extra = [s for s in (kind_tables(records, out / "tables"), reuse_note(out)) if s]
+    if extra:
+        md_text = md_text.rstrip("\n") + "\n\n" + "\n".join(s.strip("\n") + "\n" for s in extra)
         (out / "tables" / "tables.md").write_text(md_text)
     try:
         from .plots import plot_all
