@@ -67,17 +67,55 @@ def write_guidance_profile(path: Path, settings: Mapping[str, Mapping[str, Any]]
     os.replace(tmp, path)
 
 
+#: The first comment line of each write (``calibrate``'s): the block it opens describes it.
+WRITTEN_BY = "Guidance profile written by:"
+
+
+def current_comments(kept: Iterable[str], replaced: Iterable[str]) -> list:
+    """The comment lines still true once the tables ``replaced`` are rewritten: each table
+    is described by the last write that chose it, so in every block a write left (from
+    its ``written by`` line to the next) the ``POLICY: ...`` lines of a table a later write
+    (or this one) chose again go, and a block with no table left goes whole; lines before
+    the first block, and blocks that never named a table, stay."""
+    head: list = []
+    blocks: list = []
+    for line in kept:
+        if line.startswith(WRITTEN_BY):
+            blocks.append([line])
+        elif blocks:
+            blocks[-1].append(line)
+        else:
+            head.append(line)
+    later = set(replaced)
+    out: list = []
+    for block in reversed(blocks):
+        names = [line.split(":", 1)[0] for line in block if _names_table(line)]
+        left = [line for line in block if not (_names_table(line) and line.split(":", 1)[0] in later)]
+        if not names or any(_names_table(line) for line in left):
+            out = left + out
+        later.update(names)
+    return head + out
+
+
+def _names_table(line: str) -> bool:
+    """Whether a comment line is a write's ``POLICY: SETTING ...`` line (a table's name,
+    lower-case letters and underscores, then a setting slug)."""
+    name, sep, rest = line.partition(": ")
+    return bool(sep) and name.replace("_", "").isalpha() and name.islower() and rest.startswith("g")
+
+
 def update_guidance_profile(path: Path, settings: Mapping[str, Mapping[str, Any]], comments: Iterable[str] = ()) -> None:
     """Replaces (or adds) ``settings``' tables in the profile at ``path`` (made if
-    missing), keeping its other tables and its ``#`` lines, then ``comments``: one file
-    holds the calibrations of several policy kinds (``calibrate --update-profile``)."""
+    missing), keeping its other tables and the ``#`` lines that still describe them
+    (:func:`current_comments`), then ``comments``: one file holds the calibrations of
+    several policy kinds (``calibrate --update-profile``)."""
     path = Path(path)
     old: Dict[str, Dict[str, Any]] = {}
     kept: list = []
     if path.exists():
         old = read_guidance_profile(str(path))
         kept = [line[1:].strip() for line in path.read_text().splitlines() if line.startswith("#")]
-    write_guidance_profile(path, {**old, **settings}, [*kept, *comments])
+    write_guidance_profile(path, {**old, **settings}, [*current_comments(kept, settings), *comments])
 
 
 __all__ = ["read_guidance_profile", "write_guidance_profile", "update_guidance_profile", "toml_value"]
