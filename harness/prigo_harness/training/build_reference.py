@@ -72,9 +72,11 @@ import numpy as np
 from .. import _core
 from ..cli import command_parser
 from ..errors import ConfigError, PriGoError
+from ..kinds.chains.demos import demo_chains
+from ..kinds.chains.env import load_chains
 from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
 from ..suite_kinds import kind_of
-from ..vocabulary import CHAIN_LENGTH, LABEL_SOURCES, METAWORLD_SUITES, POLICIES, SELECTION_CHAINS, SUITES, TAXONOMIES
+from ..vocabulary import CHAIN_LENGTH, LABEL_SOURCES, METAWORLD_SUITES, POLICIES, SUITES, TAXONOMIES
 from .curves import HELD_OUT_TRAINING, publish, read_rows
 from .label_noise import noise_ceiling
 from .policy_build import Recipe, build_policies
@@ -84,7 +86,9 @@ from .train import (KINDS, PANET_EPISODES, PANET_EVENT_WINDOW, PANET_LR, PANET_S
 #: The suites build-reference rebuilds: the five of the paper's tables and Meta-World MT10.
 REFERENCE_SUITES = (*SUITES, METAWORLD_SUITES[0])
 #: Chains cut into subtask demos for the chains' policies: 60 gave 1-22 demos per subtask
-#: (the rare ones, e.g. close_drawer, one) and an average length of 0.66 / 1.14 (DP / FP).
+#: (the rare ones, e.g. close_drawer, one) and an average length of 0.66 / 1.14 (DP / FP);
+#: 200 from the end 1-10 of the rare ones and 1.09 / 1.72 (Table 3); chosen by
+#: ``demo_chains`` (the chains of rare subtasks first) they hold 22-34 of each.
 CHAIN_DEMOS = 200
 #: Scripted demos per task of the reference policies (LIBERO ships 50).
 EPISODES = 50
@@ -122,8 +126,12 @@ def demo_count(path: Path, suite: str) -> int:
 
     with h5py.File(path, "r") as f:
         groups = [f["data"][k] for k in f["data"] if k.startswith("demo_")]
-        if kind_of(suite).chained:  # chains before the demos' own (a file of an older chain layout) do not count
-            return len({int(g.attrs["chain"]) for g in groups} - set(range(SELECTION_CHAINS.stop)))
+        if kind_of(suite).chained:
+            # The chains of the demos' order the file holds from its start: a file of
+            # another order (an older layout, the chains from the end) counts what it shares.
+            have = {int(g.attrs["chain"]) for g in groups}
+            order = demo_chains(load_chains(), len(load_chains()))
+            return next((i for i, c in enumerate(order) if c not in have), len(order))
         counts: dict[str, int] = {}
         for g in groups:
             counts[str(g.attrs["task"])] = counts.get(str(g.attrs["task"]), 0) + 1

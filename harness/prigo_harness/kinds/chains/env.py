@@ -41,7 +41,7 @@ from ...envs.gym_env import SuiteEnv
 from ...envs.spec import SuiteSpec, TaskSpec, load_suite, suites_dir
 
 #: Chains in ``suites/chains.json``: ``vocabulary.EVALUATION_CHAINS``, then
-#: ``SELECTION_CHAINS``, and the demos take theirs from the end.
+#: ``SELECTION_CHAINS``, and the demos take theirs from the rest (``demos.demo_chains``).
 NUM_CHAINS = 2000
 CHAIN_SEED = 20240607
 INITIAL_SYMBOLS = {"drawer": "closed", "slider": "right", "light": "off", "red": "table", "green": "table", "blue": "table"}
