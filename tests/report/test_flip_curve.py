@@ -74,3 +74,6 @@ def test_runs_with_other_unguided_twins_are_refused(tmp_path, capsys):
         curve([tmp_path / "a", tmp_path / "b"], "fp")
     assert main([str(tmp_path / "a"), "--policy", "dp"]) == 2
     assert "no records of policy 'dp'" in capsys.readouterr().err
+    assert main([str(tmp_path / "a"), "--suites", "libero_long"]) == 2  # a filter that leaves nothing
+    assert "no records" in capsys.readouterr().err
+    assert main([str(tmp_path / "a"), "--suites", "libero_goal,libero_long"]) == 0

@@ -89,8 +89,9 @@ HEADER = ["target", "target accuracy", "suite", "guided success % [95% Wilson]",
           "vs placebo: won / lost, p", "executed = target (% of steps)"]
 
 
-def curve(runs: Sequence[Path], policy: str) -> Tuple[List[Row], Dict[str, float]]:
-    """The curve's rows (by target, then suite) and each suite's unguided success (%)."""
+def curve(runs: Sequence[Path], policy: str, suites: Optional[Sequence[str]] = None) -> Tuple[List[Row], Dict[str, float]]:
+    """The curve's rows (by target, then suite) and each suite's unguided success (%), on
+    ``suites`` (default: every suite the runs hold)."""
     rows: List[Row] = []
     nopg: Dict[str, float] = {}
     twins: Dict[Tuple[Any, ...], bool] = {}
@@ -102,9 +103,10 @@ def curve(runs: Sequence[Path], policy: str) -> Tuple[List[Row], Dict[str, float
         records = [json.loads(line) for line in parse_lines(text, run)]
         # Per-episode success: the chains (lengths, not successes) have their own tables.
         records = [r for r in records if r["policy"] == policy and r.get("taxonomy", "full") == "full"
-                   and not r.get("error") and r.get("chain") is None]
+                   and not r.get("error") and r.get("chain") is None and (not suites or r["suite"] in suites)]
         if not records:
-            raise ConfigError(f"{run} holds no records of policy {policy!r}")
+            where = f" on {', '.join(suites)}" if suites else ""
+            raise ConfigError(f"{run} holds no records of policy {policy!r}{where} (the chains are left out)")
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / RECORDS
             path.write_text("".join(json.dumps(r) + "\n" for r in records))
@@ -151,10 +153,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     p = command_parser("flip-curve", __doc__.split("\n\n")[0])
     p.add_argument("runs", nargs="+", metavar="RUN", help="run folders: one per flip (their oracle arms), and any with pg / placebo arms")
     p.add_argument("--policy", default="fp", help="which policy's episodes")
+    p.add_argument("--suites", help="comma-separated suites to show (default: every suite of the runs)")
     p.add_argument("--out", type=Path, help="write the markdown table here as well")
     a = p.parse_args(argv)
     try:
-        rows, nopg = curve([Path(r) for r in a.runs], a.policy)
+        rows, nopg = curve([Path(r) for r in a.runs], a.policy, a.suites.split(",") if a.suites else None)
     except (PriGoError, OSError, KeyError, json.JSONDecodeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
