@@ -46,7 +46,6 @@ import numpy as np
 from gymnasium import spaces
 
 from ..errors import SimulationError
-from ..vocabulary import DEFAULT_STEPPING
 from . import predicates as P
 from .init_states import Footprint, InitState, check_variant, sample_init_state
 from .scene import TABLE_TOP, SceneEnv
@@ -73,16 +72,8 @@ class SuiteEnv(TaskEnv[dict[str, np.ndarray]]):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
     action_dim = ACTION_DIM
 
-    def __init__(
-        self,
-        suite: str,
-        task: int | str = 0,
-        variant: str = "nominal",
-        render: bool = False,
-        step_budget: int | None = None,
-        stepping: str = DEFAULT_STEPPING,
-    ) -> None:
-        super().__init__(suite, task, variant, render, step_budget, stepping)
+    def _setup(self, render: bool, stepping: str) -> None:
+        variant = self.variant
         self.variant_id = check_variant(variant)
         self.render_mode = "rgb_array" if render else None
         shifted = variant == "shifted"

@@ -5,7 +5,8 @@ keys every rollout reads.
 The LIBERO-style :class:`~prigo_harness.envs.gym_env.SuiteEnv` and
 :class:`~prigo_harness.kinds.metaworld.env.MetaWorldEnv` differ in their physics and
 observations, not in these; a new kind's env subclasses :class:`TaskEnv` to speak the same
-interface (``envs.make``, the rollout, the records).
+interface (``envs.make``, the rollout, the records): it implements ``_setup`` (and
+``reset`` / ``step``), not ``__init__``.
 """
 
 from __future__ import annotations
@@ -68,6 +69,12 @@ class TaskEnv(gym.Env[ObsT, np.ndarray], RecordConstructorArgs, Generic[ObsT]):
         self.step_budget = int(step_budget or self.suite.step_budget)
         self.steps = 0
         self.init_index = 0
+        self._setup(render, stepping)
+
+    def _setup(self, render: bool, stepping: str) -> None:
+        """The kind's own construction (its physics, spaces and checks), after the shared
+        part: the one constructor signature every kind's env takes is this class's."""
+        raise NotImplementedError
 
     def instruction(self) -> str:
         """The language instruction of the current task."""

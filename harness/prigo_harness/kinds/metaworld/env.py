@@ -88,22 +88,13 @@ class MetaWorldEnv(TaskEnv[np.ndarray]):
     #: The core's layout preset of this env's actions (the guidance wrapper reads it).
     action_layout = "metaworld"
 
-    def __init__(
-        self,
-        suite: str,
-        task: int | str = 0,
-        variant: str = "nominal",
-        render: bool = False,
-        step_budget: int | None = None,
-        stepping: str = DEFAULT_STEPPING,
-    ) -> None:
+    def _setup(self, render: bool, stepping: str) -> None:
         from metaworld.env_dict import ALL_V3_ENVIRONMENTS
 
-        super().__init__(suite, task, variant, render, step_budget, stepping)
         if self.suite.benchmark is None:
-            raise ConfigError(f"{suite} is not a Meta-World suite")
-        if check_variant(variant) != 0:
-            raise ConfigError(f"Meta-World suites have only the nominal variant, got {variant!r}")
+            raise ConfigError(f"{self.suite.name} is not a Meta-World suite")
+        if check_variant(self.variant) != 0:
+            raise ConfigError(f"Meta-World suites have only the nominal variant, got {self.variant!r}")
         if render:
             raise ConfigError("Meta-World suites run with state observations only (render=False)")
         if stepping not in ("auto", DEFAULT_STEPPING):
