@@ -69,6 +69,8 @@ class Row:
     """One target of the curve on one suite."""
 
     target: str
+    #: Where the row stands in the curve: the oracle's by its flip, then PANet, then the placebo.
+    rank: float
     accuracy: str
     suite: str
     success: Tuple[int, int]
@@ -118,27 +120,26 @@ def curve(runs: Sequence[Path], policy: str, suites: Optional[Sequence[str]] = N
                 for r in base:
                     # Points of one curve share their unguided episodes; a run of other
                     # checkpoints or settings would pair its rows with other twins.
-                    twin = (suite, r["task"], r["init_state"], r["seed"], r.get("chain"))
+                    twin = (suite, r["task"], r["init_state"], r["seed"])
                     if twins.setdefault(twin, bool(r["success"])) != bool(r["success"]):
                         raise ConfigError(f"{run}: its unguided episode {twin} differs from another run's; "
                                           "the runs of one curve must share their unguided arm (run them with --reuse)")
                 nopg.setdefault(suite, 100 * sum(bool(r["success"]) for r in base) / len(base))
                 arms = {r["arm"] for r in mine}
                 acc = online_accuracy(mine) if flip == 0 else (0, 0)
-                targets = [("oracle", f"oracle, flip {flip:g}", f"{100 * (1 - flip):g}% (by construction)")]
-                targets.append(("pg", "PANet", f"{100 * acc[0] / acc[1]:.1f}% online" if acc[1] else "-"))
-                targets.append(("placebo", "placebo", "uniform over the allowed classes"))
-                for arm, name, accuracy in targets:
+                targets = [("oracle", f"oracle, flip {flip:g}", flip, f"{100 * (1 - flip):g}% (by construction)"),
+                           ("pg", "PANet", 2.0, f"{100 * acc[0] / acc[1]:.1f}% online" if acc[1] else "-"),
+                           ("placebo", "placebo", 3.0, "uniform over the allowed classes")]
+                for arm, name, rank, accuracy in targets:
                     if arm not in arms or (name, suite) in seen:
                         continue
                     seen.add((name, suite))
                     guided = [r for r in mine if r["arm"] == arm]
                     test = lambda b: _core.paired_test(str(path), f"{policy} {arm} vs {b} on {suite}")  # noqa: E731
-                    rows.append(Row(name, accuracy, suite, (sum(bool(r["success"]) for r in guided), len(guided)),
+                    rows.append(Row(name, rank, accuracy, suite, (sum(bool(r["success"]) for r in guided), len(guided)),
                                     test("nopg"), test("placebo") if "placebo" in arms and arm != "placebo" else None,
                                     agreement(guided, arm)))
-    order = {"PANet": 1.5, "placebo": 3.0}
-    rows.sort(key=lambda r: (order.get(r.target, float(r.target.split()[-1]) if r.target.startswith("oracle") else 9), r.suite))
+    rows.sort(key=lambda r: (r.rank, r.suite))
     return rows, nopg
 
 
