@@ -11,6 +11,7 @@ interface (``envs.make``, the rollout, the records): it implements ``_setup`` (a
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from typing import Any, Generic, TypeVar
 
 import gymnasium as gym
@@ -36,7 +37,7 @@ def validate_action(action: Any, dim: int) -> np.ndarray:
     return a
 
 
-class TaskEnv(gym.Env[ObsT, np.ndarray], RecordConstructorArgs, Generic[ObsT]):
+class TaskEnv(gym.Env[ObsT, np.ndarray], RecordConstructorArgs, Generic[ObsT], ABC):
     """One task of a suite: the arguments ``envs.make`` passes to every kind's env.
 
     Args:
@@ -71,10 +72,10 @@ class TaskEnv(gym.Env[ObsT, np.ndarray], RecordConstructorArgs, Generic[ObsT]):
         self.init_index = 0
         self._setup(render, stepping)
 
+    @abstractmethod
     def _setup(self, render: bool, stepping: str) -> None:
         """The kind's own construction (its physics, spaces and checks), after the shared
         part: the one constructor signature every kind's env takes is this class's."""
-        raise NotImplementedError
 
     def instruction(self) -> str:
         """The language instruction of the current task."""

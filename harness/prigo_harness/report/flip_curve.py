@@ -15,9 +15,9 @@ The curve is the check of issue 28: if guidance toward a wrong class gains as mu
 guidance toward the right one, the gain is the nudge, not the primitive.
 
 Example:
-    >>> from prigo_harness.report.flip_curve import agreement
-    >>> agreement([{"arm": "oracle", "timeline": {"labels": [1, 2, 3], "oracle": [1, 2, 0]}}], "oracle")
-    (2, 3)
+    >>> from prigo_harness.report.flip_curve import online_accuracy
+    >>> online_accuracy([{"arm": "oracle", "timeline": {"labels": [1, 1], "panet": [1, 0], "oracle": [1, 1]}}])
+    (1, 2)
 """
 
 from __future__ import annotations
@@ -33,26 +33,9 @@ from .. import _core
 from ..cli import command_parser
 from ..errors import ConfigError, PriGoError
 from ..run.records import MANIFEST, RECORDS, parse_lines, run_records_text
+from .paired import on_target
 
 Record = Dict[str, Any]
-#: The timeline key holding each guided arm's target class per executed step.
-TARGET_KEY = {"oracle": "oracle", "placebo": "placebo", "pg": "panet"}
-
-
-def agreement(records: Sequence[Record], arm: str) -> Tuple[int, int]:
-    """Executed steps whose Eq. 2 label equals the arm's target class, and all steps."""
-    hit = total = 0
-    for r in records:
-        t = r.get("timeline") or {}
-        target = t.get(TARGET_KEY[arm])
-        if r.get("arm") != arm or not target:
-            continue
-        for label, cls in zip(t["labels"], target):
-            hit += int(label == cls)
-            total += 1
-    return hit, total
-
-
 def online_accuracy(records: Sequence[Record]) -> Tuple[int, int]:
     """PANet's argmax against the (unflipped) oracle's class on the oracle arm's steps."""
     hit = total = 0
@@ -138,7 +121,7 @@ def curve(runs: Sequence[Path], policy: str, suites: Optional[Sequence[str]] = N
                     test = lambda b: _core.paired_test(str(path), f"{policy} {arm} vs {b} on {suite}")  # noqa: E731
                     rows.append(Row(name, rank, accuracy, suite, (sum(bool(r["success"]) for r in guided), len(guided)),
                                     test("nopg"), test("placebo") if "placebo" in arms and arm != "placebo" else None,
-                                    agreement(guided, arm)))
+                                    on_target(guided, arm)))
     rows.sort(key=lambda r: (r.rank, r.suite))
     return rows, nopg
 

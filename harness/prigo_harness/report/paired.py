@@ -6,7 +6,8 @@ A pair is *won* when the guided episode succeeded and its twin did not (chains: 
 completed more subtasks), *lost* the other way round, *tied* otherwise; a pair with an
 error record on either side is counted apart. These are the discordant counts the
 tables' exact McNemar test is computed from (``rust/core/src/report/tables.rs``); this
-module only lists the pairs, it computes no statistic.
+module only lists the pairs (and counts how often a guided arm executed its target's
+class, :func:`on_target`), it computes no statistic.
 
 Example:
     >>> key = {"suite": "libero_goal", "task": 0, "init_state": 0, "seed": 0, "policy": "fp", "chain": None,
@@ -22,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Tuple
 
 from ..run.episodes import EpisodeKey
-from ..vocabulary import arm_label
+from ..vocabulary import FIXED_TARGET_ARMS, arm_label
 
 Record = Dict[str, Any]
 #: An episode's identity apart from its arm: what twins share.
@@ -101,6 +102,31 @@ def paired_cells(records: List[Record]) -> List[Cell]:
         k = (r["suite"], r["policy"], r["arm"], r["taxonomy"])
         cells.setdefault(k, Cell(*k)).pairs.append(Pair(twin, r))
     return [cells[k] for k in sorted(cells)]
+
+
+def target_key(arm: str) -> str:
+    """The timeline key holding a guided arm's target class per executed step: the oracle's
+    and the placebo's under their own name, PANet's argmax (``pg``) under ``panet``."""
+    return arm if arm in FIXED_TARGET_ARMS else "panet"
+
+
+def on_target(records: List[Record], arm: str) -> Tuple[int, int]:
+    """Over ``records`` of ``arm``: the executed steps whose Eq. 2 label (``timeline.labels``)
+    equals the arm's target class, and all their steps (records without a timeline skipped).
+
+    >>> on_target([{"arm": "oracle", "timeline": {"labels": [1, 2, 3], "oracle": [1, 2, 0]}}], "oracle")
+    (2, 3)
+    """
+    hits = steps = 0
+    for r in records:
+        t = r.get("timeline") or {}
+        target = t.get(target_key(arm))
+        if r.get("arm") != arm or not target:
+            continue
+        for label, cls in zip(t["labels"], target):
+            hits += int(label == cls)
+            steps += 1
+    return hits, steps
 
 
 def first_pairs(cells: List[Cell], n: int) -> List[Pair]:

@@ -24,7 +24,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from ..cli import command_parser
-from ..report.paired import paired_cells
+from ..report.paired import on_target, paired_cells
 from ..run.records import RECORDS, read_records
 from ..suite_kinds import kind_of
 from ..vocabulary import FIXED_TARGET_ARMS, GUIDED_ARMS
@@ -66,14 +66,13 @@ def divergence(run: str | Path) -> list[Divergence]:
                 differ = [i for i in range(n) if la[i] != lb[i]]
                 first.append(differ[0] if differ else n)
                 share.append(len(differ) / max(n, 1))
-            on_target = None
+            target_share = None
             if arm in FIXED_TARGET_ARMS:  # how often the executed primitive is the target's
-                hits = sum(sum(x == y for x, y in zip(p.guided["timeline"]["labels"], p.guided["timeline"][arm])) for p in pairs)
-                steps = sum(len(p.guided["timeline"][arm]) for p in pairs)
-                on_target = hits / max(steps, 1)
+                hits, steps = on_target([p.guided for p in pairs], arm)
+                target_share = hits / max(steps, 1)
             rows.append(Divergence(policy, arm, len(pairs), sum(p.verdict == "won" for p in pairs),
                                    sum(p.verdict == "lost" for p in pairs), float(np.median(first)),
-                                   float(np.mean(share)), on_target))
+                                   float(np.mean(share)), target_share))
     return rows
 
 

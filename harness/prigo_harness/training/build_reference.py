@@ -130,7 +130,8 @@ def demo_count(path: Path, suite: str) -> int:
             # The chains of the demos' order the file holds from its start: a file of
             # another order (an older layout, the chains from the end) counts what it shares.
             have = {int(g.attrs["chain"]) for g in groups}
-            order = demo_chains(load_chains(), len(load_chains()))
+            chains = load_chains()
+            order = demo_chains(chains, len(chains))
             return next((i for i, c in enumerate(order) if c not in have), len(order))
         counts: dict[str, int] = {}
         for g in groups:
