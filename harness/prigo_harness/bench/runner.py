@@ -7,7 +7,9 @@
 2. episodes per minute with ``--workers 2`` against ``--workers 1`` on the same episodes;
 3. the videos' cost (``run --video``, :mod:`prigo_harness.report`): a pair replayed
    without and with the camera, interleaved, and the pair video composed and encoded;
-4. a profile of the loop: where one env step's time goes (:mod:`.loop_profile`).
+4. a profile of the loop: where one env step's time goes (:mod:`.loop_profile`);
+5. a recorded run's distance from the physics bound: its episodes replayed with a clock
+   around the native substeps (:mod:`.physics_bound`).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from ..run.executors import execute
 from ..run.worker import Worker
 from ..vocabulary import STEPPINGS, Thresholds
 from .loop_profile import section_profile
+from .physics_bound import section_physics_bound
 
 
 class StepTimer:
@@ -190,7 +193,7 @@ def section_video(a: argparse.Namespace) -> List[str]:
     ]
 
 
-SECTIONS = {"1": section_loop, "2": section_workers, "3": section_video, "4": section_profile}
+SECTIONS = {"1": section_loop, "2": section_workers, "3": section_video, "4": section_profile, "5": section_physics_bound}
 
 
 def merge(old: str, fresh: Dict[str, str]) -> List[str]:
@@ -217,6 +220,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--episodes", type=int, default=8)
     p.add_argument("--video-pairs", type=int, default=2, help="pairs replayed with and without the camera (section 3)")
     p.add_argument("--sections", default="1,2,3,4", help="sections to measure (others are kept from --out as they were)")
+    p.add_argument("--bound-run", default="results/paper/table1", help="recorded run whose episodes section 5 replays")
+    p.add_argument("--bound-tasks", default="0,5", help="tasks of each suite section 5 replays (at the run's first init state)")
     p.add_argument("--checkpoints")
     p.add_argument("--out", default="results/bench/runner.md")
     a = p.parse_args(argv)
@@ -231,7 +236,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         lines = SECTIONS[k](a)
         load = os.getloadavg()[0]
         cmd = (f"python -m prigo_harness bench-runner --suite {a.suite} --policy {a.policy} --episodes {a.episodes} "
-               f"--steps {a.steps} --rounds {a.rounds} --video-pairs {a.video_pairs} --sections {k}")
+               f"--steps {a.steps} --rounds {a.rounds} --video-pairs {a.video_pairs} --sections {k}"
+               + (f" --bound-run {a.bound_run} --bound-tasks {a.bound_tasks}" if k == "5" else ""))
         fresh[k] = "\n".join([lines[0], "", f"`{cmd}` ({time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores, "
                                             f"load average {load:.1f} at the end; {time.perf_counter() - t0:.0f} s).", *lines[1:]])
     sections = merge(out.read_text() if out.exists() else "", fresh)

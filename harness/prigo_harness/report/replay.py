@@ -31,7 +31,7 @@ from ..cli import command_parser
 from ..errors import ConfigError, PriGoError, RecordsError
 from ..run.config import RunConfig, build
 from ..run.episodes import EpisodeKey
-from ..run.records import MANIFEST, RECORDS, read_records
+from ..run.records import MANIFEST, read_run_records
 from .frames import FrameTap
 from .paired import first_pairs, paired_cells
 from .pair_video import Arm, video_name, write_pair_video
@@ -53,7 +53,7 @@ def load_run(run: Path) -> tuple:
         raise RecordsError(f"{run} is not a run folder (no {MANIFEST})")
     man = json.loads((run / MANIFEST).read_text())
     cfg = build(RunConfig, man["config"], "")
-    records = {EpisodeKey.of(r): r for r in read_records(run / RECORDS)}
+    records = {EpisodeKey.of(r): r for r in read_run_records(run)}  # plain or gzipped (results/ ships both)
     return cfg, man.get("runtime", {}).get("checkpoints"), records
 
 
