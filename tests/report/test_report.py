@@ -19,6 +19,7 @@ import pytest
 from conftest import measured
 from prigo_harness.report.html import write_trend_page
 from prigo_harness.report.pair_video import HOLD
+from prigo_harness.errors import RecordsError
 from prigo_harness.run.records import RECORDS, read_records
 from prigo_harness.run.runner import main
 
@@ -76,6 +77,24 @@ def test_no_renderer_without_video(runs):
     assert env.unwrapped.sim_env.sim._render_context_offscreen is None
     assert measured([rec]) == measured([records[key]])  # a fresh worker: the recorded episode again
     worker.close()
+
+
+def test_load_run_reads_gzipped_records(runs, tmp_path):
+    """A run shipped as results/ ships large ones (records.jsonl.gz) loads the same records."""
+    import gzip
+    import shutil
+
+    from prigo_harness.report.replay import load_run
+
+    run = tmp_path / "packed"
+    shutil.copytree(runs[0], run, ignore=shutil.ignore_patterns("report"))
+    plain = load_run(runs[0])[2]
+    (run / "records.jsonl.gz").write_bytes(gzip.compress((run / "records.jsonl").read_bytes()))
+    (run / "records.jsonl").unlink()
+    assert load_run(run)[2] == plain and plain
+    (run / "records.jsonl.gz").unlink()
+    with pytest.raises(RecordsError, match="neither records.jsonl"):
+        load_run(run)
 
 
 def test_replay_one_episode_and_refusals(runs, tmp_path):
