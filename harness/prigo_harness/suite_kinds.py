@@ -60,7 +60,8 @@ class SuiteKind:
     demos: str
     """Its demos writer, ``module:function`` taking the parsed ``demos`` arguments."""
     dagger: bool
-    """Whether DAgger rounds run on it (episodes per task from fresh training states)."""
+    """Whether DAgger rounds run on it (episodes per task, chains: per subtask, from fresh
+    training states; ``training/dagger.py``)."""
     step_budget_unit: str
     """What a step budget bounds: ``per episode`` or ``per subtask``."""
     cameras: Tuple[str, ...]
@@ -106,7 +107,7 @@ CHAINS = SuiteKind(
     oracle="prigo_harness.policies.oracle:OraclePredictor",
     expert="prigo_harness.envs.experts:Expert",
     demos="prigo_harness.kinds.chains.demos:chains_main",
-    dagger=False,
+    dagger=True,
     step_budget_unit="per subtask",
     cameras=("agentview", "wrist"),
     tables="prigo_harness.kinds.chains.subtasks:write",

@@ -53,7 +53,8 @@ import numpy as np
 from ..cli import command_parser
 from ..envs.spec import TRAINING_INIT_START
 from ..errors import ConfigError, SimulationError
-from ..vocabulary import CLASS_NAMES, DEFAULT_THRESHOLDS, LIBERO_SUITES
+from ..suite_kinds import KINDS, kind_of
+from ..vocabulary import CLASS_NAMES, DEFAULT_THRESHOLDS
 from .demos import append_demo, label_actions, record_expert, write_total
 
 #: Training init states between two rounds' first states.
@@ -97,11 +98,13 @@ def dagger_episode(suite: str, task: int, policy: Any, init_state: int, seed: in
 
 def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap = command_parser("dagger", __doc__.split("\n\n")[0])
-    ap.add_argument("--suite", required=True, choices=LIBERO_SUITES)
+    ap.add_argument("--suite", required=True, choices=[s for k in KINDS if k.dagger for s in k.suites])
     ap.add_argument("--policy", type=Path, required=True, help="the current policy's checkpoint")
     ap.add_argument("--round", type=int, required=True, help="round number (>= 1): picks its own training init states")
     ap.add_argument("--episodes", type=int, required=True, help="policy episodes per task")
-    ap.add_argument("--tasks", nargs="*", default=None, help="task names or indices (default: all)")
+    ap.add_argument("--tasks", nargs="*", default=None, help="task names or indices (default: all; not for the chains)")
+    ap.add_argument("--chains", type=int, default=None,
+                    help="chains: chains of the round (default: --episodes per subtask, kinds/chains/dagger.py)")
     ap.add_argument("--step-budget", type=int, default=None, help="override the suite's step budget")
     ap.add_argument("--noise", type=float, default=0.05, help="std of the expert's arm-action noise (as the demos')")
     ap.add_argument("--max-takeover", type=float, default=0.6,
@@ -123,6 +126,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     a = parse_args(argv)
     if a.round < 1 or a.episodes < 1:
         raise ConfigError(f"--round and --episodes must be >= 1, got {a.round} and {a.episodes}")
+    if kind_of(a.suite).chained:
+        from ..kinds.chains.dagger import chains_dagger_main
+
+        return chains_dagger_main(a)
     spec = load_suite(a.suite)
     tasks = [spec.task(int(k) if str(k).isdigit() else k) for k in (a.tasks or range(len(spec.tasks)))]
     policy = policy_from_checkpoint(a.policy)

@@ -94,8 +94,10 @@ def _train(suite: str, kind: str, demos: str, extra: list[str], out: str, r: Rec
 def _dagger(suite: str, policy: str, rnd: int, episodes: int, tasks: list[str], out: str, seed: int) -> None:
     from .dagger import main as dagger
 
+    # The chains' rounds run whole chains (kinds/chains/dagger.py), not tasks.
+    only = [] if kind_of(suite).chained else ["--tasks", *tasks]
     dagger(["--suite", suite, "--policy", policy, "--round", str(rnd), "--episodes", str(episodes), "--seed", str(seed),
-            "--tasks", *tasks, "--out", out, "--no-progress"])
+            *only, "--out", out, "--no-progress"])
 
 
 def _demo_count(path: Path) -> int:
@@ -133,7 +135,7 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
     from .curves import checkpoints_of, evaluate, selection, selection_chains, selection_states
 
     if r.dagger_rounds and not kind_of(suite).dagger:
-        raise PriGoError(f"DAgger runs on the LIBERO-style suites only, not {suite}: pass --dagger-rounds 0")
+        raise PriGoError(f"DAgger runs on the LIBERO-style suites and the chains, not {suite}: pass --dagger-rounds 0")
     from ..envs.spec import load_suite
 
     learned = set(read_demos(demos, _per_task(suite, r)).tasks)  # a demo file of some tasks: select on those
