@@ -76,3 +76,37 @@ def test_fingerprints_ignore_coverage_and_what_an_arm_never_reads():
     own = {**other_eta, "policy_guidance": [{"policy": "fp", "guidance": {"eta": 2.0}}]}
     assert arm_fingerprint(base, "fp", "pg") == arm_fingerprint(own, "fp", "pg")
     assert arm_fingerprint(base, "fp", "nopg") != arm_fingerprint({**base, "variant": "nominal"}, "fp", "nopg")
+
+
+def test_a_checkpoint_rebuilt_in_place_is_not_the_recorded_one(serial_run, checkpoints, tmp_path, capsys):
+    """The manifest names each local checkpoint's digest: records of a checkpoint since
+    rebuilt in the same folder are neither reused nor resumed, and a pre-digest manifest
+    cannot stand in for a run that names them."""
+    import shutil
+
+    from prigo_harness.policies.checkpoints import digest
+
+    root = tmp_path / "ckpt"
+    shutil.copytree(checkpoints, root)
+    assert main(run_args(tmp_path / "first", root, "--workers", "1")) == 0
+    man = json.loads((tmp_path / "first" / "manifest.json").read_text())
+    assert man["checkpoints"]["libero_goal/fp"]["digest"] == digest("libero_goal", "fp", root=root)
+    assert man["checkpoints"]["libero_goal/panet_full"]["digest"] == digest("libero_goal", "panet_full", root=root)
+    # Rebuilt: the same architecture and shapes, other bytes.
+    meta = json.loads((root / "libero_goal" / "fp.json").read_text())
+    meta["info"] = {**(meta.get("info") or {}), "rebuilt": True}
+    (root / "libero_goal" / "fp.json").write_text(json.dumps(meta))
+    capsys.readouterr()
+    assert main(run_args(tmp_path / "second", root, "--workers", "1", "--reuse", str(tmp_path / "first"))) == 2
+    assert "checkpoint libero_goal/fp differs" in capsys.readouterr().err and not (tmp_path / "second").exists()
+    assert main(run_args(tmp_path / "first", root, "--workers", "1", "--resume")) == 2
+    assert "libero_goal/fp is not the one this run started with" in capsys.readouterr().err
+    # A manifest of before the digests: its records cannot be matched to a checkpoint.
+    old = tmp_path / "old"
+    shutil.copytree(serial_run, old)
+    m = json.loads((old / "manifest.json").read_text())
+    for entry in m["checkpoints"].values():
+        entry.pop("digest", None)
+    (old / "manifest.json").write_text(json.dumps(m))
+    assert main(run_args(tmp_path / "third", checkpoints, "--workers", "1", "--reuse", str(old))) == 2
+    assert "predates them" in capsys.readouterr().err

@@ -52,6 +52,20 @@ def _resolve(path_or_suite: PathLike, name: Optional[str], root: Optional[PathLi
     return stem.with_name(stem.name + ".json")
 
 
+def digest(path_or_suite: PathLike, name: Optional[str] = None, *, root: Optional[PathLike] = None) -> str:
+    """``sha256:`` + the first 16 hex digits of the SHA-256 of a checkpoint's two files
+    (its JSON, then its safetensors): what a run's manifest records of each local
+    checkpoint, so that a rebuilt checkpoint in the same folder is never taken for the
+    one a run, a resume, ``--reuse`` or a merge of tables was made with."""
+    import hashlib
+
+    stem = _resolve(path_or_suite, name, root).with_suffix("")
+    h = hashlib.sha256()
+    for ext in (".json", ".safetensors"):
+        h.update(stem.with_name(stem.name + ext).read_bytes())
+    return f"sha256:{h.hexdigest()[:16]}"
+
+
 def load_policy(path_or_suite: PathLike, kind: Optional[str] = None, *, root: Optional[PathLike] = None) -> NativePolicy:
     """A policy from a checkpoint path, or from ``(suite, "dp" | "fp")``."""
     if kind is not None and kind not in POLICIES:

@@ -11,7 +11,8 @@ with a flipped target beside its unguided twins) need not rerun what is recorded
 record of another run is reused when
 
 - its run has the same record schema, package versions, checkpoint folder and the same
-  shapes and thresholds for the checkpoints both runs load, and
+  shapes, thresholds and digests (the checkpoint files' SHA-256) for the checkpoints both
+  runs load, and
 - its config agrees with this one on every field that reaches the record's arm
   (:func:`arm_fingerprint`: everything but :data:`UNREAD_BY_EPISODES` and the arm's
   :data:`UNREAD_BY_ARM`; a field added to the config later counts as reaching every arm
@@ -83,6 +84,9 @@ def _compatible(mine: Dict[str, Any], theirs: Dict[str, Any]) -> str:
         return f"checkpoint folder differs: {folder(theirs)} vs this run's {folder(mine)}"
     a, b = mine.get("checkpoints", {}), theirs.get("checkpoints", {})
     for name in sorted(set(a) & set(b)):
+        if "digest" in a[name] and "digest" not in b[name]:
+            return (f"its manifest names no digest of checkpoint {name} (it predates them), so its records cannot be "
+                    "matched to this run's checkpoint")
         if a[name] != b[name]:
             return f"checkpoint {name} differs: {json.dumps(b[name])} vs this run's {json.dumps(a[name])}"
     if mine.get("protocol", {}).get("env_seed") != theirs.get("protocol", {}).get("env_seed"):

@@ -113,11 +113,12 @@ def preflight(cfg: RunConfig, rt: Runtime) -> Tuple[Dict[str, Any], Dict[str, An
                 info[f"{suite}/{name}"] = {"horizon": p.horizon, "action_dim": p.action_dim, **where, "identity": p.identity}
                 p.close()
                 continue
-            info[f"{suite}/{name}"] = {"horizon": p.horizon, "action_dim": p.action_dim}
+            info[f"{suite}/{name}"] = {"horizon": p.horizon, "action_dim": p.action_dim, "digest": ckpt.digest(suite, name, root=root)}
             states[f"{suite}/{name}"] = check(cfg, suite, name, p.model, rt.allow_training_states)
         for t in cfg.taxonomies:
             n = ckpt.load_panet(suite, t, root=root)
-            info[f"{suite}/panet_{t}"] = {"thresholds": list(n.thresholds), "horizon": n.horizon}
+            info[f"{suite}/panet_{t}"] = {"thresholds": list(n.thresholds), "horizon": n.horizon,
+                                          "digest": ckpt.digest(suite, f"panet_{t}", root=root)}
             states[f"{suite}/panet_{t}"] = check(cfg, suite, f"panet_{t}", n, rt.allow_training_states)
             for name in cfg.policies:  # a checkpoint's thresholds can still be bad
                 cfg.guidance_for(name).build(t, Thresholds(*n.thresholds))
@@ -147,6 +148,11 @@ def prepare(out: Path, man: Dict[str, Any], resume: bool) -> List[Dict[str, Any]
             if "identity" in entry and was != entry["identity"]:
                 raise RecordsError(f"{out}: the policy served as {name} is not the one this run started with "
                                    f"(was {was}, now {entry['identity']}); nothing was changed")
+            # A local checkpoint rebuilt in place (manifests before digests name none).
+            was = old.get("checkpoints", {}).get(name, {}).get("digest")
+            if "digest" in entry and was is not None and was != entry["digest"]:
+                raise RecordsError(f"{out}: checkpoint {name} is not the one this run started with (was {was}, now "
+                                   f"{entry['digest']}); rerun it into another --out; nothing was changed")
         return read_records(out / RECORDS)
     if (out / RECORDS).exists():
         raise RecordsError(f"{out} has records but no manifest; refusing to mix runs")
