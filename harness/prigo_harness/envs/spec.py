@@ -36,6 +36,9 @@ CALIBRATION_INIT_STATES = 10
 #: as the others, far from the evaluation (0-49) and calibration (50-59) ones: nothing a
 #: table reports or calibration tunes on is a state a network learned from.
 TRAINING_INIT_START = 1000
+#: Training init states between two DAgger rounds' first states (round r starts at
+#: TRAINING_INIT_START + r * DAGGER_ROUND_STRIDE; the scripted demos use the first ones).
+DAGGER_ROUND_STRIDE = 10_000
 #: How many training init states a task has (indices TRAINING_INIT_START ..).
 TRAINING_INIT_STATES = 100_000
 

@@ -15,7 +15,7 @@ each step, and along an expert's own trajectory it agreed with the running exper
 24% of the steps (libero_goal, put the bowl on the plate): per-state labels would be a
 chunk of unrelated first moves, not a trajectory a chunking policy can learn.
 
-Round ``r`` starts at training init state ``TRAINING_INIT_START + r * ROUND_STRIDE`` (the
+Round ``r`` starts at training init state ``TRAINING_INIT_START + r * DAGGER_ROUND_STRIDE`` (the
 scripted demos use ``TRAINING_INIT_START ..``), so no round reuses another's states, and
 none is an evaluation or calibration state. ``train-policy --extra-demos`` then learns the
 aggregate.
@@ -51,14 +51,12 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from ..cli import command_parser
-from ..envs.spec import TRAINING_INIT_START
+from ..envs.spec import DAGGER_ROUND_STRIDE, TRAINING_INIT_START
 from ..errors import ConfigError, SimulationError
 from ..suite_kinds import KINDS, kind_of
 from ..vocabulary import CLASS_NAMES, DEFAULT_THRESHOLDS
 from .demos import append_demo, label_actions, record_expert, write_total
 
-#: Training init states between two rounds' first states.
-ROUND_STRIDE = 10_000
 
 
 def dagger_episode(suite: str, task: int, policy: Any, init_state: int, seed: int, k: int, noise: float,
@@ -133,7 +131,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     spec = load_suite(a.suite)
     tasks = [spec.task(int(k) if str(k).isdigit() else k) for k in (a.tasks or range(len(spec.tasks)))]
     policy = policy_from_checkpoint(a.policy)
-    first = TRAINING_INIT_START + a.round * ROUND_STRIDE
+    first = TRAINING_INIT_START + a.round * DAGGER_ROUND_STRIDE
     budget = a.step_budget or spec.step_budget
     thr = DEFAULT_THRESHOLDS._asdict()
     a.out.parent.mkdir(parents=True, exist_ok=True)

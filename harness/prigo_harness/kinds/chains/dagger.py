@@ -13,7 +13,7 @@ at the states it reached there; the subtasks it completes within ``k`` steps pas
 Chain ``i`` of round ``r`` is the ``i``-th of the demos' own order
 (:func:`~prigo_harness.kinds.chains.demos.demo_chains`: training chains, never an
 evaluation or selection one), from training init state ``TRAINING_INIT_START + r *
-ROUND_STRIDE + i``; ``episodes`` per subtask of the suite make ``episodes x 24`` chains per
+DAGGER_ROUND_STRIDE + i``; ``episodes`` per subtask of the suite make ``episodes x 24`` chains per
 round. :mod:`prigo_harness.training.dagger` parses the command and dispatches here.
 
 Example (a two-step policy, one chain: the policy's steps, then the expert on its subtask):
@@ -107,9 +107,8 @@ def chains_dagger_main(a: argparse.Namespace) -> int:
     import h5py
     from tqdm import tqdm
 
-    from ...envs.spec import TRAINING_INIT_START, load_suite
+    from ...envs.spec import DAGGER_ROUND_STRIDE, TRAINING_INIT_START, load_suite
     from ...policies.factory import policy_from_checkpoint
-    from ...training.dagger import ROUND_STRIDE
     from ...training.demos import append_demo, label_actions, write_total
     from .demos import demo_chains
     from .env import load_chains
@@ -123,7 +122,7 @@ def chains_dagger_main(a: argparse.Namespace) -> int:
     if not 1 <= n <= len(order):
         raise ConfigError(f"--chains must be in [1, {len(order)}], got {n}")
     policy = policy_from_checkpoint(a.policy)
-    first = TRAINING_INIT_START + a.round * ROUND_STRIDE
+    first = TRAINING_INIT_START + a.round * DAGGER_ROUND_STRIDE
     budget = a.step_budget or spec.step_budget
     thr = DEFAULT_THRESHOLDS._asdict()
     a.out.parent.mkdir(parents=True, exist_ok=True)
