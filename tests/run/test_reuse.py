@@ -97,8 +97,11 @@ def test_a_checkpoint_rebuilt_in_place_is_not_the_recorded_one(serial_run, check
     meta["info"] = {**(meta.get("info") or {}), "rebuilt": True}
     (root / "libero_goal" / "fp.json").write_text(json.dumps(meta))
     capsys.readouterr()
-    assert main(run_args(tmp_path / "second", root, "--workers", "1", "--reuse", str(tmp_path / "first"))) == 2
-    assert "checkpoint libero_goal/fp differs" in capsys.readouterr().err and not (tmp_path / "second").exists()
+    # --reuse runs the cells that read it again (here all: every arm reads fp) and says why.
+    assert main(run_args(tmp_path / "second", root, "--workers", "1", "--reuse", str(tmp_path / "first"))) == 0
+    err = capsys.readouterr().err
+    assert "reuse: 0 episode(s)" in err and "4 record(s) of" in err and "libero_goal/fp: {" in err
+    assert "reused_from" not in json.loads((tmp_path / "second" / "manifest.json").read_text())
     assert main(run_args(tmp_path / "first", root, "--workers", "1", "--resume")) == 2
     assert "libero_goal/fp is not the one this run started with" in capsys.readouterr().err
     # A manifest of before the digests: its records cannot be matched to a checkpoint.
@@ -108,5 +111,18 @@ def test_a_checkpoint_rebuilt_in_place_is_not_the_recorded_one(serial_run, check
     for entry in m["checkpoints"].values():
         entry.pop("digest", None)
     (old / "manifest.json").write_text(json.dumps(m))
-    assert main(run_args(tmp_path / "third", checkpoints, "--workers", "1", "--reuse", str(old))) == 2
-    assert "predates them" in capsys.readouterr().err
+    assert main(run_args(tmp_path / "third", checkpoints, "--workers", "1", "--reuse", str(old))) == 0
+    err = capsys.readouterr().err
+    assert "reuse: 0 episode(s)" in err and "predates them" in err
+
+
+def test_only_the_cells_of_a_changed_checkpoint_run_again():
+    from prigo_harness.run.episodes import EpisodeKey
+    from prigo_harness.run.reuse import changed_checkpoints, reads
+
+    nopg = EpisodeKey("libero_long", 0, 0, 0, "fp", "nopg", "full", None)
+    pg = EpisodeKey("libero_long", 0, 0, 0, "fp", "pg", "no_hybrid", None)
+    assert reads(nopg) == ("libero_long/fp",) and reads(pg) == ("libero_long/fp", "libero_long/panet_no_hybrid")
+    mine = {"checkpoints": {"a/fp": {"digest": "x"}, "a/dp": {"digest": "y"}, "b/fp": {"digest": "z"}}}
+    theirs = {"checkpoints": {"a/fp": {"digest": "x"}, "a/dp": {"digest": "w"}, "b/fp": {}}}
+    assert sorted(changed_checkpoints(mine, theirs)) == ["a/dp", "b/fp"]

@@ -10,9 +10,10 @@ So a run that adds arms to an experiment (the taxonomy ablation beside Table 1, 
 with a flipped target beside its unguided twins) need not rerun what is recorded: a
 record of another run is reused when
 
-- its run has the same record schema, package versions, checkpoint folder and the same
-  shapes, thresholds and digests (the checkpoint files' SHA-256) for the checkpoints both
-  runs load, and
+- its run has the same record schema, package versions and checkpoint folder, and the
+  same shapes, thresholds and digests (the checkpoint files' SHA-256) for the checkpoints
+  the record reads (:func:`reads`; a cell whose checkpoint was rebuilt runs again, the
+  others are reused), and
 - its config agrees with this one on every field that reaches the record's arm
   (:func:`arm_fingerprint`: everything but :data:`UNREAD_BY_EPISODES` and the arm's
   :data:`UNREAD_BY_ARM`; a field added to the config later counts as reaching every arm
@@ -82,16 +83,31 @@ def _compatible(mine: Dict[str, Any], theirs: Dict[str, Any]) -> str:
     folder = lambda m: (m.get("runtime") or {}).get("checkpoints")  # noqa: E731
     if folder(mine) != folder(theirs):
         return f"checkpoint folder differs: {folder(theirs)} vs this run's {folder(mine)}"
-    a, b = mine.get("checkpoints", {}), theirs.get("checkpoints", {})
-    for name in sorted(set(a) & set(b)):
-        if "digest" in a[name] and "digest" not in b[name]:
-            return (f"its manifest names no digest of checkpoint {name} (it predates them), so its records cannot be "
-                    "matched to this run's checkpoint")
-        if a[name] != b[name]:
-            return f"checkpoint {name} differs: {json.dumps(b[name])} vs this run's {json.dumps(a[name])}"
     if mine.get("protocol", {}).get("env_seed") != theirs.get("protocol", {}).get("env_seed"):
         return "the env-seed rule differs"
     return ""
+
+
+def changed_checkpoints(mine: Dict[str, Any], theirs: Dict[str, Any]) -> Dict[str, str]:
+    """The checkpoints both runs load that are not the same in both (shape, thresholds or
+    digest; one whose other manifest names no digest, made before digests, counts as
+    changed), each with why: the records that read one of them are not reused."""
+    a, b = mine.get("checkpoints", {}), theirs.get("checkpoints", {})
+    out = {}
+    for name in sorted(set(a) & set(b)):
+        if "digest" in a[name] and "digest" not in b[name]:
+            out[name] = "its manifest names no digest (it predates them)"
+        elif a[name] != b[name]:
+            out[name] = f"{json.dumps(b[name], sort_keys=True)} there, {json.dumps(a[name], sort_keys=True)} here"
+    return out
+
+
+def reads(key: EpisodeKey) -> Tuple[str, ...]:
+    """The checkpoints (manifest names) an episode's record depends on: its policy's, and
+    for a guided arm its taxonomy's PANet (pg's target; the oracle and the placebo take
+    its thresholds)."""
+    own = f"{key.suite}/{key.policy}"
+    return (own,) if key.arm == "nopg" else (own, f"{key.suite}/panet_{key.taxonomy}")
 
 
 def check_reusable(manifest: Dict[str, Any], runs: Sequence[Path]) -> List[Dict[str, Any]]:
@@ -119,12 +135,16 @@ def reusable(cfg: RunConfig, manifest: Dict[str, Any], runs: Sequence[Path], tod
     for run, theirs in zip(runs, check_reusable(manifest, runs)):
         run = Path(run)
         served = {e.partition("=")[0] for e in theirs.get("config", {}).get("servers", [])}
+        changed = changed_checkpoints(manifest, theirs)
         fingerprints: Dict[Tuple[str, str], str] = {}
-        n = 0
+        n = stale = 0
         for line in parse_lines(run_records_text(run), run):
             rec = json.loads(line)
             key = EpisodeKey.of(rec)
             if key not in want or key in found or rec.get("error") or key.policy in served:
+                continue
+            if any(c in changed for c in reads(key)):  # made with another checkpoint: run again
+                stale += 1
                 continue
             pa = (key.policy, key.arm)
             if pa not in fingerprints:
@@ -132,8 +152,9 @@ def reusable(cfg: RunConfig, manifest: Dict[str, Any], runs: Sequence[Path], tod
             if fingerprints[pa] == want[key]:
                 found[key] = rec
                 n += 1
-        summary.append({"run": str(run), "config_hash": theirs.get("config_hash"), "episodes": n})
+        summary.append({"run": str(run), "config_hash": theirs.get("config_hash"), "episodes": n,
+                        **({"changed_checkpoints": changed, "not_reused": stale} if changed else {})})
     return [found[k] for k in todo if k in found], summary
 
 
-__all__ = ["UNREAD_BY_EPISODES", "UNREAD_BY_ARM", "arm_fingerprint", "check_reusable", "reusable"]
+__all__ = ["UNREAD_BY_EPISODES", "UNREAD_BY_ARM", "arm_fingerprint", "changed_checkpoints", "check_reusable", "reads", "reusable"]
