@@ -65,14 +65,16 @@ def attempts(policy: str, subtasks: Sequence[str], chains: int, root: Optional[s
             start: Dict[str, Any] = {}
             first_done: Dict[str, Any] = {}
 
+            def poses() -> Dict[str, Any]:
+                return {b: (sim.pos(f"{b}_block")[:2].copy(), sim.yaw(f"{b}_block")) for b in BLOCKS}
+
             def before(obs: Any, action: Any) -> None:
                 if not start:
-                    start.update({b: (sim.pos(f"{b}_block")[:2].copy(), sim.yaw(f"{b}_block")) for b in BLOCKS})
+                    start.update(poses())
 
             def after(t: Any) -> None:
                 if not first_done and (t.reward > 0 or t.terminated or t.truncated):  # the first subtask's end
-                    first_done.update({b: (sim.pos(f"{b}_block")[:2].copy(), sim.yaw(f"{b}_block")) for b in BLOCKS})
-                    first_done["ok"] = t.reward > 0
+                    first_done.update(poses(), ok=t.reward > 0)
 
             rollout(w, seed=c, init_state=scene, chain=c, before_step=before, on_step=after)
             rows.append({"chain": c, "subtask": table[c][0], "scene": scene, "success": bool(first_done["ok"]),

@@ -43,7 +43,6 @@ Example (a two-step policy on the button, one DAgger episode: the policy's steps
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any, Optional, Sequence
@@ -54,8 +53,8 @@ from ..cli import command_parser
 from ..envs.spec import DAGGER_ROUND_STRIDE, TRAINING_INIT_START
 from ..errors import ConfigError, SimulationError
 from ..suite_kinds import KINDS, kind_of
-from ..vocabulary import CLASS_NAMES, DEFAULT_THRESHOLDS
-from .demos import append_demo, label_actions, record_expert, write_total
+from ..vocabulary import DEFAULT_THRESHOLDS
+from .demos import append_demo, dagger_header, label_actions, record_expert, write_total
 
 
 
@@ -118,6 +117,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     import h5py
     from tqdm import tqdm
 
+    from ..envs.experts.takeover import takeover_steps
     from ..envs.spec import load_suite
     from ..policies.factory import policy_from_checkpoint
 
@@ -138,8 +138,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     bar = tqdm(total=len(tasks) * a.episodes, desc=f"dagger {a.suite} round {a.round}", disable=a.no_progress, file=sys.stderr)
     with h5py.File(a.out, "a") as f:
         data = f.require_group("data")
-        data.attrs.update(suite=a.suite, variant="nominal", label_thresholds=json.dumps(thr), labels_from="intended",
-                          labels_taxonomy=json.dumps(list(CLASS_NAMES)), source="dagger")
+        dagger_header(data, a.suite, thr)
         done = {(str(g.attrs["task"]), int(g.attrs["init_state"])) for g in data.values()}
         for task in tasks:
             for k in range(a.episodes):
@@ -148,8 +147,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     bar.update(1)
                     continue
                 # The takeover step: drawn per episode from its own seed, so a rerun draws the same.
-                chunks = max(1, int(a.max_takeover * budget) // policy.n_action_steps)
-                steps = policy.n_action_steps * (1 + int(np.random.default_rng(seed).integers(chunks)))
+                steps = takeover_steps(seed, a.max_takeover, budget, policy.n_action_steps)
                 ep = dagger_episode(a.suite, task.index, policy, init, seed, steps, a.noise, a.step_budget)
                 bar.update(1)
                 if ep is None:

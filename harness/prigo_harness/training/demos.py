@@ -156,6 +156,17 @@ def append_demo(f: Any, ep: dict[str, Any], labels: np.ndarray | None, attrs: di
     f.flush()
 
 
+def dagger_header(data: Any, suite: str, thresholds: dict[str, float]) -> None:
+    """The attributes of a DAgger file's ``data`` group (``dagger``, LIBERO-style suites and
+    chains): labels of the expert's intended actions in the full taxonomy."""
+    import json
+
+    from ..vocabulary import CLASS_NAMES
+
+    data.attrs.update(suite=suite, variant="nominal", label_thresholds=json.dumps(thresholds), labels_from="intended",
+                      labels_taxonomy=json.dumps(list(CLASS_NAMES)), source="dagger")
+
+
 def write_total(data: Any) -> None:
     """Sets the file's ``total`` attribute: steps over all demos."""
     data.attrs["total"] = sum(int(data[k].attrs["num_samples"]) for k in data if k.startswith("demo_"))

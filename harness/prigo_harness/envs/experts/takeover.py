@@ -102,6 +102,20 @@ def _tipped(env: Any) -> str:
     return ", ".join(f"{n} tipped over" for n in named_objects(env) if S.tipped(sim, n))
 
 
+def takeover_steps(seed: int, max_takeover: float, budget: int, n_action_steps: int) -> int:
+    """The policy's steps before the expert takes over in a DAgger episode: a whole number
+    of chunks, drawn from the episode's own ``seed`` (so a rerun draws the same), uniform
+    from one chunk up to ``max_takeover`` of the step budget.
+
+    >>> takeover_steps(3, 0.6, 300, 8) % 8, 8 <= takeover_steps(3, 0.6, 300, 8) <= 0.6 * 300
+    (0, True)
+    """
+    import numpy as np
+
+    chunks = max(1, int(max_takeover * budget) // n_action_steps)
+    return n_action_steps * (1 + int(np.random.default_rng(seed).integers(chunks)))
+
+
 def takeover(env: gym.Env, policy: Any, k: int, seed: int, init_state: int, n_action_steps: int = 8) -> Takeover:
     """One takeover episode of ``env`` (from :func:`prigo_harness.envs.make`): ``policy`` (a
     chunk policy, unguided) for ``k`` env steps (a multiple of ``n_action_steps``), then a

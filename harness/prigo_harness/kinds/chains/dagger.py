@@ -39,7 +39,6 @@ Example (a two-step policy, one chain: the policy's steps, then the expert on it
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from typing import Any, Optional
 
@@ -47,7 +46,7 @@ import gymnasium as gym
 import numpy as np
 
 from ...errors import ConfigError, SimulationError
-from ...vocabulary import CHAIN_SUITE, CLASS_NAMES, DEFAULT_THRESHOLDS
+from ...vocabulary import CHAIN_SUITE, DEFAULT_THRESHOLDS
 
 
 class StopAfter(gym.Wrapper):
@@ -109,7 +108,8 @@ def chains_dagger_main(a: argparse.Namespace) -> int:
 
     from ...envs.spec import DAGGER_ROUND_STRIDE, TRAINING_INIT_START, load_suite
     from ...policies.factory import policy_from_checkpoint
-    from ...training.demos import append_demo, label_actions, write_total
+    from ...envs.experts.takeover import takeover_steps
+    from ...training.demos import append_demo, dagger_header, label_actions, write_total
     from .demos import demo_chains
     from .env import load_chains
 
@@ -129,8 +129,7 @@ def chains_dagger_main(a: argparse.Namespace) -> int:
     bar = tqdm(total=n, desc=f"dagger {CHAIN_SUITE} round {a.round}", disable=a.no_progress, file=sys.stderr)
     with h5py.File(a.out, "a") as f:
         data = f.require_group("data")
-        data.attrs.update(suite=CHAIN_SUITE, variant="nominal", label_thresholds=json.dumps(thr), labels_from="intended",
-                          labels_taxonomy=json.dumps(list(CLASS_NAMES)), source="dagger")
+        dagger_header(data, CHAIN_SUITE, thr)
         # A chain that added nothing leaves no group: a rerun after a kill tries it again,
         # with the same seeds, so it adds nothing again.
         done = {int(g.attrs["init_state"]) for g in data.values()}
@@ -140,8 +139,7 @@ def chains_dagger_main(a: argparse.Namespace) -> int:
             bar.update(1)
             if init in done:
                 continue
-            chunks = max(1, int(a.max_takeover * budget) // policy.n_action_steps)
-            k = policy.n_action_steps * (1 + int(np.random.default_rng(seed).integers(chunks)))
+            k = takeover_steps(seed, a.max_takeover, budget, policy.n_action_steps)
             ep = chain_dagger_episode(chain, policy, init, seed, k, a.noise)
             if ep is None:
                 continue
