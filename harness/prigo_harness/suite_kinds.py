@@ -17,7 +17,7 @@ Example:
     ('chains', 'chain', 'completed', 'per subtask', 'libero')
     >>> m = kind_of("metaworld_mt10")
     >>> m.layout, m.variants, m.dagger, m.chained
-    ('metaworld', ('nominal',), False, False)
+    ('metaworld', ('nominal',), '', False)
     >>> kind_of("libero_90")
     Traceback (most recent call last):
     ...
@@ -59,9 +59,10 @@ class SuiteKind:
     demos, DAgger labels and the reports' expert column run."""
     demos: str
     """Its demos writer, ``module:function`` taking the parsed ``demos`` arguments."""
-    dagger: bool
-    """Whether DAgger rounds run on it (episodes per task, chains: per subtask, from fresh
-    training states; ``training/dagger.py``)."""
+    dagger: str
+    """Its DAgger round, ``module:function`` taking the parsed ``dagger`` arguments
+    (``training/dagger.py`` parses them; episodes per task, chains: per subtask, from fresh
+    training states), or '' where no DAgger runs."""
     step_budget_unit: str
     """What a step budget bounds: ``per episode`` or ``per subtask``."""
     cameras: Tuple[str, ...]
@@ -92,7 +93,7 @@ LIBERO = SuiteKind(
     oracle="prigo_harness.policies.oracle:OraclePredictor",
     expert="prigo_harness.envs.experts:Expert",
     demos="prigo_harness.kinds.libero.demos:suite_main",
-    dagger=True,
+    dagger="prigo_harness.training.dagger:tasks_main",
     step_budget_unit="per episode",
     cameras=("agentview", "wrist"),
 )
@@ -107,7 +108,7 @@ CHAINS = SuiteKind(
     oracle="prigo_harness.policies.oracle:OraclePredictor",
     expert="prigo_harness.envs.experts:Expert",
     demos="prigo_harness.kinds.chains.demos:chains_main",
-    dagger=True,
+    dagger="prigo_harness.kinds.chains.dagger:chains_dagger_main",
     step_budget_unit="per subtask",
     cameras=("agentview", "wrist"),
     tables="prigo_harness.kinds.chains.subtasks:write",
@@ -123,7 +124,7 @@ METAWORLD = SuiteKind(
     oracle="prigo_harness.kinds.metaworld.oracle:MetaWorldOraclePredictor",
     expert="prigo_harness.kinds.metaworld.expert:MetaWorldExpert",
     demos="prigo_harness.kinds.metaworld.demos:metaworld_main",
-    dagger=False,
+    dagger="",
     step_budget_unit="per episode",
     cameras=(),
 )

@@ -9,13 +9,17 @@ from prigo_harness.suite_kinds import KINDS, SuiteKind, kind_of
 
 
 def test_every_entry_point_of_every_kind_loads():
-    # The ``module:attribute`` fields (the others are plain names).
-    entry = [f.name for f in dataclasses.fields(SuiteKind) if ":" in str(getattr(KINDS[0], f.name))]
-    assert entry == ["env", "oracle", "expert", "demos"]
+    # The ``module:attribute`` fields (the others are plain names); '' is "none" where a
+    # field allows it (Meta-World runs no DAgger, only the chains add tables).
+    entry = [f.name for f in dataclasses.fields(SuiteKind) if any(":" in str(getattr(k, f.name)) for k in KINDS)]
+    assert entry == ["env", "oracle", "expert", "demos", "dagger", "tables"]
     for kind in KINDS:
         for name in entry:
-            assert callable(kind.load(getattr(kind, name))), (kind.name, name)
+            value = getattr(kind, name)
+            assert value or name in ("dagger", "tables"), (kind.name, name)
+            assert not value or callable(kind.load(value)), (kind.name, name)
         assert all(kind_of(s) is kind for s in kind.suites)
+    assert [k.name for k in KINDS if k.dagger] == ["libero", "chains"]
 
 
 def test_expert_success_runs_the_metaworld_kinds_own_expert():

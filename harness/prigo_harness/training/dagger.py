@@ -114,6 +114,16 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    a = parse_args(argv)
+    if a.round < 1 or a.episodes < 1:
+        raise ConfigError(f"--round and --episodes must be >= 1, got {a.round} and {a.episodes}")
+    kind = kind_of(a.suite)
+    return kind.load(kind.dagger)(a)
+
+
+def tasks_main(a: argparse.Namespace) -> int:
+    """One DAgger round on the tasks of a suite whose episodes are tasks (:func:`main`'s
+    parsed arguments): ``--episodes`` per task, appended to ``--out``."""
     import h5py
     from tqdm import tqdm
 
@@ -121,13 +131,6 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     from ..envs.spec import load_suite
     from ..policies.factory import policy_from_checkpoint
 
-    a = parse_args(argv)
-    if a.round < 1 or a.episodes < 1:
-        raise ConfigError(f"--round and --episodes must be >= 1, got {a.round} and {a.episodes}")
-    if kind_of(a.suite).chained:
-        from ..kinds.chains.dagger import chains_dagger_main
-
-        return chains_dagger_main(a)
     spec = load_suite(a.suite)
     tasks = [spec.task(int(k) if str(k).isdigit() else k) for k in (a.tasks or range(len(spec.tasks)))]
     policy = policy_from_checkpoint(a.policy)

@@ -92,10 +92,12 @@ def _train(suite: str, kind: str, demos: str, extra: list[str], out: str, r: Rec
 
 
 def _dagger(suite: str, policy: str, rnd: int, episodes: int, tasks: list[str], out: str, seed: int) -> None:
+    from ..envs.spec import load_suite
     from .dagger import main as dagger
 
-    # The chains' rounds run whole chains (kinds/chains/dagger.py), not tasks.
-    only = [] if kind_of(suite).chained else ["--tasks", *tasks]
+    # A round runs every task of the suite unless the demos learned only some (the chains'
+    # rounds run whole chains, kinds/chains/dagger.py, and always learn every subtask).
+    only = [] if set(tasks) == {t.name for t in load_suite(suite).tasks} else ["--tasks", *tasks]
     dagger(["--suite", suite, "--policy", policy, "--round", str(rnd), "--episodes", str(episodes), "--seed", str(seed),
             *only, "--out", out, "--no-progress"])
 

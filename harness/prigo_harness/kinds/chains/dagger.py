@@ -14,7 +14,8 @@ Chain ``i`` of round ``r`` is the ``i``-th of the demos' own order
 (:func:`~prigo_harness.kinds.chains.demos.demo_chains`: training chains, never an
 evaluation or selection one), from training init state ``TRAINING_INIT_START + r *
 DAGGER_ROUND_STRIDE + i``; ``episodes`` per subtask of the suite make ``episodes x 24`` chains per
-round. :mod:`prigo_harness.training.dagger` parses the command and dispatches here.
+round. :mod:`prigo_harness.training.dagger` parses the command and calls the chains kind's
+``dagger`` entry point, :func:`chains_dagger_main`.
 
 Example (a two-step policy, one chain: the policy's steps, then the expert on its subtask):
     >>> import tempfile, h5py
