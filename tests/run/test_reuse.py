@@ -100,7 +100,7 @@ def test_a_checkpoint_rebuilt_in_place_is_not_the_recorded_one(serial_run, check
     # --reuse runs the cells that read it again (here all: every arm reads fp) and says why.
     assert main(run_args(tmp_path / "second", root, "--workers", "1", "--reuse", str(tmp_path / "first"))) == 0
     err = capsys.readouterr().err
-    assert "reuse: 0 episode(s)" in err and "4 record(s) of" in err and "libero_goal/fp: {" in err
+    assert "reuse: 0 episode(s)" in err and "4 record(s) of" in err and "libero_goal/fp: digest \"sha256:" in err
     assert "reused_from" not in json.loads((tmp_path / "second" / "manifest.json").read_text())
     assert main(run_args(tmp_path / "first", root, "--workers", "1", "--resume")) == 2
     assert "libero_goal/fp is not the one this run started with" in capsys.readouterr().err
@@ -125,4 +125,9 @@ def test_only_the_cells_of_a_changed_checkpoint_run_again():
     assert reads(nopg) == ("libero_long/fp",) and reads(pg) == ("libero_long/fp", "libero_long/panet_no_hybrid")
     mine = {"checkpoints": {"a/fp": {"digest": "x"}, "a/dp": {"digest": "y"}, "b/fp": {"digest": "z"}}}
     theirs = {"checkpoints": {"a/fp": {"digest": "x"}, "a/dp": {"digest": "w"}, "b/fp": {}}}
-    assert sorted(changed_checkpoints(mine, theirs)) == ["a/dp", "b/fp"]
+    changed = changed_checkpoints(mine, theirs)
+    assert sorted(changed) == ["a/dp", "b/fp"]
+    # Only what differs, there -> here; a manifest before digests says so.
+    assert changed["a/dp"] == 'digest "w" -> "y"' and "predates" in changed["b/fp"]
+    mine["checkpoints"]["a/dp"]["horizon"] = 16
+    assert changed_checkpoints(mine, theirs)["a/dp"] == 'digest "w" -> "y", horizon null -> 16'

@@ -98,7 +98,9 @@ def changed_checkpoints(mine: Dict[str, Any], theirs: Dict[str, Any]) -> Dict[st
         if "digest" in a[name] and "digest" not in b[name]:
             out[name] = "its manifest names no digest (it predates them)"
         elif a[name] != b[name]:
-            out[name] = f"{json.dumps(b[name], sort_keys=True)} there, {json.dumps(a[name], sort_keys=True)} here"
+            # Only the fields that differ, there -> here: a digest or a shape, not the whole entry.
+            out[name] = ", ".join(f"{f} {json.dumps(b[name].get(f))} -> {json.dumps(a[name].get(f))}"
+                                  for f in sorted(set(a[name]) | set(b[name])) if a[name].get(f) != b[name].get(f))
     return out
 
 

@@ -223,7 +223,7 @@ def take_reused(cfg: RunConfig, man: Dict[str, Any], out: Path, runs: List[Path]
         print(f"reuse: {s['episodes']} episode(s) from {s['run']}", file=sys.stderr)
         if s.get("changed_checkpoints"):
             changed = "; ".join(f"{name}: {why}" for name, why in s["changed_checkpoints"].items())
-            print(f"reuse: {s['not_reused']} record(s) of {s['run']} run again, their checkpoints changed ({changed})", file=sys.stderr)
+            print(f"reuse: {s['not_reused']} record(s) of {s['run']} run again, their checkpoints changed ({changed}, there -> here)", file=sys.stderr)
     return [k for k in todo if k not in got], n_have + len(got)
 
 
