@@ -168,13 +168,38 @@ fn an_oracle_arm_gets_its_rows_its_mcnemar_and_panets_online_accuracy() {
     let adjusted = holm(&[po, po, pp, pp]).unwrap();
     assert_eq!(p[4], format!("{} [Holm {}] (20: 9 / 0)", p_value(po), p_value(adjusted[0])));
     let online = tables.iter().find(|t| t.name == "panet_online").unwrap();
-    assert_eq!(online.rows, vec![vec!["libero_goal".to_string(), "dp".into(), {
-        let (lo, hi) = wilson(60, 80, Z95);
-        format!("75.0 [{:.1}, {:.1}]", 100.0 * lo, 100.0 * hi)
-    }, "80".into()]]);
+    // The executed labels equal the oracle's on every step; PANet's one miss (pull -> idle)
+    // is no push / pull swap.
+    let pct = |k: u64, n: u64| {
+        let (lo, hi) = wilson(k, n, Z95);
+        format!("{:.1} [{:.1}, {:.1}]", 100.0 * k as f64 / n as f64, 100.0 * lo, 100.0 * hi)
+    };
+    assert_eq!(online.rows, vec![vec!["libero_goal".to_string(), "dp".into(), pct(60, 80), pct(80, 80), "0.0".into(), "80".into()]]);
     // The records without the oracle render exactly as before.
     let again: Vec<String> = build_tables(&records()).iter().map(|t| t.markdown()).collect();
     assert_eq!(again, without);
+}
+
+#[test]
+fn the_online_table_counts_the_policys_own_labels_and_panets_push_pull_swaps() {
+    // PANet takes the push for a pull on step 1 and a pull for an idle on step 3; the policy
+    // executed pushes where the oracle says pull on steps 1 and 2.
+    let v: Vec<_> = (0..10)
+        .map(|i| {
+            let mut r = rec("libero_long", i, "fp", "oracle", "full", i < 5);
+            r.confusion = None;
+            r.timeline = serde_json::from_value(json!({"labels": [3, 3, 3, 0], "panet": [3, 3, 4, 4], "oracle": [3, 4, 4, 0]})).unwrap();
+            r
+        })
+        .collect();
+    let online = build_tables(&v).into_iter().find(|t| t.name == "panet_online").unwrap();
+    let pct = |k: u64, n: u64| {
+        let (lo, hi) = wilson(k, n, Z95);
+        format!("{:.1} [{:.1}, {:.1}]", 100.0 * k as f64 / n as f64, 100.0 * lo, 100.0 * hi)
+    };
+    // PANet: steps 0 and 2 right (20 / 40); the policy: steps 0 and 3 (20 / 40); of PANet's
+    // 20 misses, the 10 of step 1 swap pull for push.
+    assert_eq!(online.rows, vec![vec!["libero_long".to_string(), "fp".into(), pct(20, 40), pct(20, 40), "50.0".into(), "40".into()]]);
 }
 
 #[test]

@@ -426,29 +426,41 @@ fn overhead_table(records: &[EpisodeRecord]) -> Table {
 
 /// PANet's accuracy online: its argmax against the oracle's on every executed step of
 /// the oracle arm (full taxonomy), i.e. on the states a guided policy visits, which are
-/// not the experts' states its held-out accuracy was measured on.
+/// not the experts' states its held-out accuracy was measured on. Beside it the hard label
+/// of the action the policy executed against the same oracle class (how often the policy's
+/// own action already is the target), and the share of PANet's misses that swap push and
+/// pull (the sign of x1, Eq. 2), its most common confusion on these states.
 fn online_accuracy_table(records: &[EpisodeRecord]) -> Table {
-    let mut acc: BTreeMap<(String, String), (u64, u64)> = BTreeMap::new();
+    // (PANet hits, executed-label hits, push/pull swaps among PANet's misses, steps)
+    let mut acc: BTreeMap<(String, String), [u64; 4]> = BTreeMap::new();
+    let swap = |p: u8, o: u8| matches!((p, o), (3, 4) | (4, 3) | (6, 7) | (7, 6));
     for e in records.iter().filter(|e| e.arm == "oracle" && e.taxonomy == "full" && !e.is_error()) {
-        let Some((panet, oracle)) = e.timeline.as_ref().and_then(|t| t.oracle.as_ref().map(|o| (&t.panet, o))) else { continue };
+        let Some((t, oracle)) = e.timeline.as_ref().and_then(|t| t.oracle.as_ref().map(|o| (t, o))) else { continue };
         let a = acc.entry((e.suite.clone(), e.policy.clone())).or_default();
-        for (p, o) in panet.iter().zip(oracle) {
-            a.0 += u64::from(p == o);
-            a.1 += 1;
+        for (i, (&p, &o)) in t.panet.iter().zip(oracle).enumerate() {
+            a[0] += u64::from(p == o);
+            a[1] += u64::from(t.labels.get(i) == Some(&o));
+            a[2] += u64::from(swap(p, o));
+            a[3] += 1;
         }
     }
+    let pct = |k: u64, n: u64| {
+        let (lo, hi) = wilson(k, n, Z95);
+        format!("{:.1} [{:.1}, {:.1}]", 100.0 * k as f64 / n as f64, 100.0 * lo, 100.0 * hi)
+    };
     let rows = acc
         .into_iter()
-        .filter(|(_, (_, n))| *n > 0)
-        .map(|((suite, policy), (k, n))| {
-            let (lo, hi) = wilson(k, n, Z95);
-            vec![suite, policy, format!("{:.1} [{:.1}, {:.1}]", 100.0 * k as f64 / n as f64, 100.0 * lo, 100.0 * hi), n.to_string()]
+        .filter(|(_, a)| a[3] > 0)
+        .map(|((suite, policy), [hit, own, swaps, n])| {
+            let misses = n - hit;
+            let swapped = if misses > 0 { format!("{:.1}", 100.0 * swaps as f64 / misses as f64) } else { "-".into() };
+            vec![suite, policy, pct(hit, n), pct(own, n), swapped, n.to_string()]
         })
         .collect();
     Table {
         name: "panet_online".into(),
-        title: "PANet's online accuracy: its argmax vs the oracle's on the oracle arm's steps, % [95% Wilson interval]".into(),
-        header: ["suite", "policy", "accuracy", "steps"].iter().map(|s| s.to_string()).collect(),
+        title: "PANet's online accuracy: its argmax vs the oracle's on the oracle arm's steps, % [95% Wilson interval]; beside it the policy's executed action's hard label vs the oracle's, and the % of PANet's misses that swap push and pull".into(),
+        header: ["suite", "policy", "accuracy", "executed label", "misses push <-> pull (%)", "steps"].iter().map(|s| s.to_string()).collect(),
         rows,
     }
 }
