@@ -6,7 +6,7 @@
 //! one section without RAYON_NUM_THREADS and one with it set to 1).
 
 use prigo_core::nn::fused::{with_kernels, Kernels};
-use prigo_core::nn::fused_gemm::{gemm_flops, matmul};
+use prigo_core::nn::fused_gemm::{gemm_flops, matmul, profile_gemms};
 use prigo_core::nn::panet::Panet;
 use prigo_core::nn::policy::{Policy, SamplerKind};
 use std::hint::black_box;
@@ -77,6 +77,54 @@ fn main() {
         }
     }
     panets(&root);
+    gemm_share(&root, peak);
+}
+
+/// How much of a fused chunk its GEMMs take and at which rate, per suite and B, then the
+/// GEMM shapes of one chunk (libero_goal FP, B = 1) with their rates: whether a faster
+/// chunk needs faster small GEMMs or less around them.
+fn gemm_share(root: &std::path::Path, peak: f64) {
+    println!("\n### Where a fused chunk's time goes: its GEMMs and the rest\n");
+    println!("10 chunks with every GEMM timed (`fused_gemm::profile_gemms`); GEMM GFLOP/s: the chunk's GEMM FLOPs over the time inside its GEMMs.\n");
+    println!("| suite | policy-sampler | B | chunk (ms) | in GEMMs (ms) | GEMM share | GEMM GFLOP/s | share of peak | rest (ms) |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    let mut shapes_of_one = None;
+    for suite in ["libero_goal", "libero_long", "chains", "metaworld_mt10"] {
+        for (name, sampler, label) in [("dp", SamplerKind::Ddim(10), "DP-DDIM10"), ("fp", SamplerKind::Euler(10), "FP-EULER10")] {
+            let Ok(p) = Policy::load(&root.join(suite).join(format!("{name}.json"))) else { continue };
+            let cfg = p.config().clone();
+            let text = p.meta.vocab.words.join(" ");
+            for batch in [1usize, 8] {
+                let obs = vec![0.1f64; batch * cfg.n_obs_steps * cfg.obs_dim];
+                let texts = vec![text.as_str(); batch];
+                let mut chunk = || {
+                    black_box(p.sample_chunk(&obs, &texts, sampler, None, 1, None).unwrap());
+                };
+                chunk();
+                profile_gemms(true);
+                let (before, ms) = (gemm_flops(), best_ms(1, 10, &mut chunk));
+                let shapes = profile_gemms(false);
+                let flops = (gemm_flops() - before) as f64 / 10.0;
+                let gemm_ms = shapes.values().map(|&(_, ns)| ns as f64).sum::<f64>() / 10.0 / 1e6;
+                let rate = flops / (gemm_ms * 1e6);
+                println!("| {suite} | {label} | {batch} | {ms:.2} | {gemm_ms:.2} | {:.0}% | {rate:.1} | {:.0}% | {:.2} |", 100.0 * gemm_ms / ms, 100.0 * rate / peak, ms - gemm_ms);
+                if suite == "libero_goal" && name == "fp" && batch == 1 {
+                    shapes_of_one = Some(shapes);
+                }
+            }
+        }
+    }
+    let Some(shapes) = shapes_of_one else { return };
+    println!("\nThe GEMMs of one libero_goal FP chunk (Euler-10, B = 1), by time: m x n x k (dst m x n; a conv's m is C_out, n is B x L_out, k is C_in x kernel), from the same 10 chunks.\n");
+    println!("| m x n x k | calls per chunk | us per call | GFLOP/s | share of the chunk's GEMM time |");
+    println!("|---|---|---|---|---|");
+    let total: u64 = shapes.values().map(|&(_, ns)| ns).sum();
+    let mut rows: Vec<_> = shapes.into_iter().collect();
+    rows.sort_by_key(|&(_, (_, ns))| std::cmp::Reverse(ns));
+    for ((m, n, k), (calls, ns)) in rows {
+        let us = ns as f64 / calls as f64 / 1e3;
+        println!("| {m} x {n} x {k} | {} | {us:.2} | {:.1} | {:.1}% |", calls / 10, 2.0 * (m * n * k) as f64 / (us * 1e3), 100.0 * ns as f64 / total as f64);
+    }
 }
 
 /// PANet's prediction (one per guided chunk) on the forward-only fused LayerNorm and

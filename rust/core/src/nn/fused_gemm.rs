@@ -22,7 +22,10 @@
 
 use crate::nn::fused::{unpack, values};
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
 
 /// y = conv1d(upsample(x)) + bias over (B, C_in, L) inputs and (C_out, C_in, k) weights:
 /// `upsample` repeats each input position (nearest), then `padding` zeros each side,
@@ -145,9 +148,39 @@ pub fn gemm_flops() -> u64 {
     FLOPS.load(Ordering::Relaxed)
 }
 
+/// Whether [`matmul`] times its calls by shape (see [`profile_gemms`]); off unless a
+/// benchmark turns it on, so a call costs one relaxed load for it.
+static PROFILE: AtomicBool = AtomicBool::new(false);
+/// What [`profile_gemms`] returns: (m, n, k) -> (calls, nanoseconds).
+pub type GemmProfile = BTreeMap<(usize, usize, usize), (u64, u64)>;
+/// The calls timed while [`PROFILE`] is on.
+static SHAPES: Mutex<GemmProfile> = Mutex::new(BTreeMap::new());
+
+/// Turns the per-shape timing of [`matmul`] on or off, process-wide, and returns what was
+/// timed since it was last turned on: (m, n, k) -> (calls, nanoseconds). For benchmarks
+/// (`benches/kernels.rs`: how much of a chunk its GEMMs take, at which rate per shape).
+pub fn profile_gemms(on: bool) -> GemmProfile {
+    let mut shapes = SHAPES.lock().unwrap_or_else(|e| e.into_inner());
+    PROFILE.store(on, Ordering::Relaxed);
+    std::mem::take(&mut *shapes)
+}
+
 /// dst (m, n) = lhs (m, k) · rhs (k, n), each given by (row, column) strides.
 #[allow(clippy::too_many_arguments)]
 pub fn matmul(m: usize, n: usize, k: usize, dst: &mut [f32], lhs: &[f32], lhs_s: (usize, usize), rhs: &[f32], rhs_s: (usize, usize)) {
+    let start = PROFILE.load(Ordering::Relaxed).then(Instant::now);
+    gemm_call(m, n, k, dst, lhs, lhs_s, rhs, rhs_s);
+    if let Some(t) = start {
+        let ns = t.elapsed().as_nanos() as u64;
+        let mut shapes = SHAPES.lock().unwrap_or_else(|e| e.into_inner());
+        let e = shapes.entry((m, n, k)).or_default();
+        e.0 += 1;
+        e.1 += ns;
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn gemm_call(m: usize, n: usize, k: usize, dst: &mut [f32], lhs: &[f32], lhs_s: (usize, usize), rhs: &[f32], rhs_s: (usize, usize)) {
     assert!(dst.len() >= m * n);
     FLOPS.fetch_add(2 * (m * n * k) as u64, Ordering::Relaxed);
     assert!(m == 0 || k == 0 || lhs.len() > (m - 1) * lhs_s.0 + (k - 1) * lhs_s.1);
