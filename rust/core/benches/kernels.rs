@@ -56,26 +56,14 @@ fn main() {
     println!("Best of 5 interleaved rounds of 10 chunks. GEMM peak of this core: {peak:.1} GFLOP/s (one 256^3 GEMM).\n");
     println!("| suite | policy-sampler | B | graph (ms) | fused (ms) | graph / fused | GEMM MFLOP per chunk | share of peak (fused) |");
     println!("|---|---|---|---|---|---|---|---|");
-    for suite in ["libero_goal", "libero_long", "chains", "metaworld_mt10"] {
-        for (name, sampler, label) in [("dp", SamplerKind::Ddim(10), "DP-DDIM10"), ("fp", SamplerKind::Euler(10), "FP-EULER10")] {
-            let Ok(p) = Policy::load(&root.join(suite).join(format!("{name}.json"))) else { continue };
-            let cfg = p.config().clone();
-            let text = p.meta.vocab.words.join(" ");
-            for batch in [1usize, 8] {
-                let obs = vec![0.1f64; batch * cfg.n_obs_steps * cfg.obs_dim];
-                let texts = vec![text.as_str(); batch];
-                let mut chunk = || {
-                    black_box(p.sample_chunk(&obs, &texts, sampler, None, 1, None).unwrap());
-                };
-                let before = gemm_flops();
-                chunk();
-                let flops = (gemm_flops() - before) as f64;
-                let (graph, fused) = graph_and_fused(10, &mut chunk);
-                let share = flops / (fused * 1e6) / peak;
-                println!("| {suite} | {label} | {batch} | {graph:.2} | {fused:.2} | {:.2} | {:.1} | {:.0}% |", graph / fused, flops / 1e6, 100.0 * share);
-            }
-        }
-    }
+    each_chunk(&root, |suite, _, label, batch, chunk| {
+        let before = gemm_flops();
+        chunk();
+        let flops = (gemm_flops() - before) as f64;
+        let (graph, fused) = graph_and_fused(10, chunk);
+        let share = flops / (fused * 1e6) / peak;
+        println!("| {suite} | {label} | {batch} | {graph:.2} | {fused:.2} | {:.2} | {:.1} | {:.0}% |", graph / fused, flops / 1e6, 100.0 * share);
+    });
     panets(&root);
     gemm_share(&root, peak);
 }
@@ -89,6 +77,35 @@ fn gemm_share(root: &std::path::Path, peak: f64) {
     println!("| suite | policy-sampler | B | chunk (ms) | in GEMMs (ms) | GEMM share | GEMM GFLOP/s | share of peak | rest (ms) |");
     println!("|---|---|---|---|---|---|---|---|---|");
     let mut shapes_of_one = None;
+    each_chunk(root, |suite, name, label, batch, chunk| {
+        chunk();
+        profile_gemms(true);
+        let (before, ms) = (gemm_flops(), best_ms(1, 10, &mut *chunk));
+        let shapes = profile_gemms(false);
+        let flops = (gemm_flops() - before) as f64 / 10.0;
+        let gemm_ms = shapes.values().map(|&(_, ns)| ns as f64).sum::<f64>() / 10.0 / 1e6;
+        let rate = flops / (gemm_ms * 1e6);
+        println!("| {suite} | {label} | {batch} | {ms:.2} | {gemm_ms:.2} | {:.0}% | {rate:.1} | {:.0}% | {:.2} |", 100.0 * gemm_ms / ms, 100.0 * rate / peak, ms - gemm_ms);
+        if suite == "libero_goal" && name == "fp" && batch == 1 {
+            shapes_of_one = Some(shapes);
+        }
+    });
+    let Some(shapes) = shapes_of_one else { return };
+    println!("\nThe GEMMs of one libero_goal FP chunk (Euler-10, B = 1), by time: m x n x k (dst m x n; a conv's m is C_out, n is B x L_out, k is C_in x kernel), from the same 10 chunks.\n");
+    println!("| m x n x k | calls per chunk | us per call | GFLOP/s | share of the chunk's GEMM time |");
+    println!("|---|---|---|---|---|");
+    let total: u64 = shapes.values().map(|&(_, ns)| ns).sum();
+    let mut rows: Vec<_> = shapes.into_iter().collect();
+    rows.sort_by_key(|&(_, (_, ns))| std::cmp::Reverse(ns));
+    for ((m, n, k), (calls, ns)) in rows {
+        let us = ns as f64 / calls as f64 / 1e3;
+        println!("| {m} x {n} x {k} | {} | {us:.2} | {:.1} | {:.1}% |", calls / 10, 2.0 * (m * n * k) as f64 / (us * 1e3), 100.0 * ns as f64 / total as f64);
+    }
+}
+
+/// Calls `f(suite, policy, label, B, chunk)` for every shipped DP (DDIM-10) and FP
+/// (Euler-10) of the benchmarked suites at B = 1 and 8, `chunk` sampling one unguided chunk.
+fn each_chunk(root: &std::path::Path, mut f: impl FnMut(&str, &str, &str, usize, &mut dyn FnMut())) {
     for suite in ["libero_goal", "libero_long", "chains", "metaworld_mt10"] {
         for (name, sampler, label) in [("dp", SamplerKind::Ddim(10), "DP-DDIM10"), ("fp", SamplerKind::Euler(10), "FP-EULER10")] {
             let Ok(p) = Policy::load(&root.join(suite).join(format!("{name}.json"))) else { continue };
@@ -100,30 +117,9 @@ fn gemm_share(root: &std::path::Path, peak: f64) {
                 let mut chunk = || {
                     black_box(p.sample_chunk(&obs, &texts, sampler, None, 1, None).unwrap());
                 };
-                chunk();
-                profile_gemms(true);
-                let (before, ms) = (gemm_flops(), best_ms(1, 10, &mut chunk));
-                let shapes = profile_gemms(false);
-                let flops = (gemm_flops() - before) as f64 / 10.0;
-                let gemm_ms = shapes.values().map(|&(_, ns)| ns as f64).sum::<f64>() / 10.0 / 1e6;
-                let rate = flops / (gemm_ms * 1e6);
-                println!("| {suite} | {label} | {batch} | {ms:.2} | {gemm_ms:.2} | {:.0}% | {rate:.1} | {:.0}% | {:.2} |", 100.0 * gemm_ms / ms, 100.0 * rate / peak, ms - gemm_ms);
-                if suite == "libero_goal" && name == "fp" && batch == 1 {
-                    shapes_of_one = Some(shapes);
-                }
+                f(suite, name, label, batch, &mut chunk);
             }
         }
-    }
-    let Some(shapes) = shapes_of_one else { return };
-    println!("\nThe GEMMs of one libero_goal FP chunk (Euler-10, B = 1), by time: m x n x k (dst m x n; a conv's m is C_out, n is B x L_out, k is C_in x kernel), from the same 10 chunks.\n");
-    println!("| m x n x k | calls per chunk | us per call | GFLOP/s | share of the chunk's GEMM time |");
-    println!("|---|---|---|---|---|");
-    let total: u64 = shapes.values().map(|&(_, ns)| ns).sum();
-    let mut rows: Vec<_> = shapes.into_iter().collect();
-    rows.sort_by_key(|&(_, (_, ns))| std::cmp::Reverse(ns));
-    for ((m, n, k), (calls, ns)) in rows {
-        let us = ns as f64 / calls as f64 / 1e3;
-        println!("| {m} x {n} x {k} | {} | {us:.2} | {:.1} | {:.1}% |", calls / 10, 2.0 * (m * n * k) as f64 / (us * 1e3), 100.0 * ns as f64 / total as f64);
     }
 }
 
