@@ -146,6 +146,12 @@ fn committed_records_follow_the_schema() {
     }
 }
 
+/// `k` of `n` as the tables print it: a percentage with its 95% Wilson interval.
+fn pct(k: u64, n: u64) -> String {
+    let (lo, hi) = wilson(k, n, Z95);
+    format!("{:.1} [{:.1}, {:.1}]", 100.0 * k as f64 / n as f64, 100.0 * lo, 100.0 * hi)
+}
+
 #[test]
 fn an_oracle_arm_gets_its_rows_its_mcnemar_and_panets_online_accuracy() {
     let mut v = records();
@@ -170,10 +176,6 @@ fn an_oracle_arm_gets_its_rows_its_mcnemar_and_panets_online_accuracy() {
     let online = tables.iter().find(|t| t.name == "panet_online").unwrap();
     // The executed labels equal the oracle's on every step; PANet's one miss (pull -> idle)
     // is no push / pull swap.
-    let pct = |k: u64, n: u64| {
-        let (lo, hi) = wilson(k, n, Z95);
-        format!("{:.1} [{:.1}, {:.1}]", 100.0 * k as f64 / n as f64, 100.0 * lo, 100.0 * hi)
-    };
     assert_eq!(online.rows, vec![vec!["libero_goal".to_string(), "dp".into(), pct(60, 80), pct(80, 80), "0.0".into(), "80".into()]]);
     // The records without the oracle render exactly as before.
     let again: Vec<String> = build_tables(&records()).iter().map(|t| t.markdown()).collect();
@@ -193,10 +195,6 @@ fn the_online_table_counts_the_policys_own_labels_and_panets_push_pull_swaps() {
         })
         .collect();
     let online = build_tables(&v).into_iter().find(|t| t.name == "panet_online").unwrap();
-    let pct = |k: u64, n: u64| {
-        let (lo, hi) = wilson(k, n, Z95);
-        format!("{:.1} [{:.1}, {:.1}]", 100.0 * k as f64 / n as f64, 100.0 * lo, 100.0 * hi)
-    };
     // PANet: steps 0 and 2 right (20 / 40); the policy: steps 0 and 3 (20 / 40); of PANet's
     // 20 misses, the 10 of step 1 swap pull for push.
     assert_eq!(online.rows, vec![vec!["libero_long".to_string(), "fp".into(), pct(20, 40), pct(20, 40), "50.0".into(), "40".into()]]);

@@ -74,10 +74,15 @@ impl Rate {
         if self.n == 0 {
             return "-".into();
         }
-        let (lo, hi) = wilson(self.k, self.n, Z95);
         let err = if self.errors > 0 { format!(" ({} err)", self.errors) } else { String::new() };
-        format!("{:.1} [{:.1}, {:.1}] n={}{err}", 100.0 * self.k as f64 / self.n as f64, 100.0 * lo, 100.0 * hi, self.n)
+        format!("{} n={}{err}", wilson_cell(self.k, self.n), self.n)
     }
+}
+
+/// `k` of `n` as a percentage with its 95% Wilson interval: `75.0 [64.5, 83.2]`.
+fn wilson_cell(k: u64, n: u64) -> String {
+    let (lo, hi) = wilson(k, n, Z95);
+    format!("{:.1} [{:.1}, {:.1}]", 100.0 * k as f64 / n as f64, 100.0 * lo, 100.0 * hi)
 }
 
 fn arm_name(arm: &str) -> &str {
@@ -444,17 +449,13 @@ fn online_accuracy_table(records: &[EpisodeRecord]) -> Table {
             a[3] += 1;
         }
     }
-    let pct = |k: u64, n: u64| {
-        let (lo, hi) = wilson(k, n, Z95);
-        format!("{:.1} [{:.1}, {:.1}]", 100.0 * k as f64 / n as f64, 100.0 * lo, 100.0 * hi)
-    };
     let rows = acc
         .into_iter()
         .filter(|(_, a)| a[3] > 0)
         .map(|((suite, policy), [hit, own, swaps, n])| {
             let misses = n - hit;
             let swapped = if misses > 0 { format!("{:.1}", 100.0 * swaps as f64 / misses as f64) } else { "-".into() };
-            vec![suite, policy, pct(hit, n), pct(own, n), swapped, n.to_string()]
+            vec![suite, policy, wilson_cell(hit, n), wilson_cell(own, n), swapped, n.to_string()]
         })
         .collect();
     Table {
@@ -524,9 +525,8 @@ fn guided_steps_table(records: &[EpisodeRecord]) -> Table {
         .into_iter()
         .map(|c| {
             let k = c.episodes as f64;
-            let (lo, hi) = wilson(c.rises, c.updates, Z95);
             vec![c.suite, c.policy, c.arm, format!("{:.3}", c.loss_before / k), format!("{:.3}", c.loss_after / k), c.updates.to_string(),
-                 format!("{:.1} [{:.1}, {:.1}]", 100.0 * c.rises as f64 / c.updates as f64, 100.0 * lo, 100.0 * hi)]
+                 wilson_cell(c.rises, c.updates)]
         })
         .collect();
     Table {
