@@ -26,16 +26,22 @@ fn best_ms(rounds: usize, iters: usize, mut f: impl FnMut()) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
-/// (graph, fused): the best of 5 interleaved rounds of `iters` calls on each kernel set, in ms.
-fn graph_and_fused(iters: usize, mut f: impl FnMut()) -> (f64, f64) {
-    let (mut graph, mut fused) = (f64::INFINITY, f64::INFINITY);
+/// The best of 5 interleaved rounds of `iters` calls on each kernel set of `sets`
+/// (`Kernels::Fused`, the default, last), in ms, in the order given.
+fn interleaved<const N: usize>(iters: usize, sets: [Kernels; N], mut f: impl FnMut()) -> [f64; N] {
+    let mut best = [f64::INFINITY; N];
     for _ in 0..5 {
-        graph = graph.min({
-            let _g = with_kernels(Kernels::Graph);
-            best_ms(1, iters, &mut f)
-        });
-        fused = fused.min(best_ms(1, iters, &mut f));
+        for (b, &k) in best.iter_mut().zip(&sets) {
+            let _g = with_kernels(k);
+            *b = b.min(best_ms(1, iters, &mut f));
+        }
     }
+    best
+}
+
+/// (graph, fused): [`interleaved`] on the op graph and the default fused kernels.
+fn graph_and_fused(iters: usize, f: impl FnMut()) -> (f64, f64) {
+    let [graph, fused] = interleaved(iters, [Kernels::Graph, Kernels::Fused], f);
     (graph, fused)
 }
 
@@ -54,15 +60,17 @@ fn main() {
     let threads = std::env::var("RAYON_NUM_THREADS").map_or("unset (candle's default: one thread per core)".to_string(), |v| v);
     println!("## RAYON_NUM_THREADS {threads}\n");
     println!("Best of 5 interleaved rounds of 10 chunks. GEMM peak of this core: {peak:.1} GFLOP/s (one 256^3 GEMM).\n");
-    println!("| suite | policy-sampler | B | graph (ms) | fused (ms) | graph / fused | GEMM MFLOP per chunk | share of peak (fused) |");
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("Fused, trainable convs: the fused kernels with every conv on its trainable op (`Kernels::FusedTrainable`, how chunks were sampled before the frozen k-major convs of `nn/fused_conv.rs`, bit-identical to them); fused: the default.\n");
+    println!("| suite | policy-sampler | B | graph (ms) | fused, trainable convs (ms) | fused (ms) | graph / fused | trainable convs / fused | GEMM MFLOP per chunk | share of peak (fused) |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     each_chunk(&root, |suite, _, label, batch, chunk| {
         let before = gemm_flops();
         chunk();
         let flops = (gemm_flops() - before) as f64;
-        let (graph, fused) = graph_and_fused(10, chunk);
+        let [graph, trainable, fused] = interleaved(10, [Kernels::Graph, Kernels::FusedTrainable, Kernels::Fused], chunk);
         let share = flops / (fused * 1e6) / peak;
-        println!("| {suite} | {label} | {batch} | {graph:.2} | {fused:.2} | {:.2} | {:.1} | {:.0}% |", graph / fused, flops / 1e6, 100.0 * share);
+        println!("| {suite} | {label} | {batch} | {graph:.2} | {trainable:.2} | {fused:.2} | {:.2} | {:.2} | {:.1} | {:.0}% |",
+                 graph / fused, trainable / fused, flops / 1e6, 100.0 * share);
     });
     panets(&root);
     gemm_share(&root, peak);

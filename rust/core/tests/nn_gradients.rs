@@ -188,3 +188,31 @@ fn fused_and_graph_conv_gradients_match_finite_differences() {
         check(&format!("dense ({k:?})"), &r.vars(), &[3, 8], &|x| lin.forward(x).unwrap());
     }
 }
+
+/// A frozen conv (inference: loaded weights, an input without gradient) at the small batches
+/// sampling runs takes `FrozenConv`, another GEMM layout (`nn::fused_conv`), below 16 GEMM
+/// columns and the trainable op from there: its outputs are bit-identical to the trainable
+/// conv's on the same weights, for the U-Net's own shapes (kernels 5 and 3, strided
+/// downsampling, upsampling, 7-256 channels) on both sides of that threshold.
+#[test]
+fn frozen_conv_is_bit_identical_to_the_trainable_one() {
+    let dev = Device::Cpu;
+    // (c_in, c_out, kernel, padding, stride, upsample, length)
+    let shapes = [(7, 32, 5, 2, 1, 1, 16), (32, 64, 5, 2, 1, 1, 8), (64, 64, 3, 1, 2, 1, 8), (64, 128, 5, 2, 1, 1, 4),
+                  (128, 128, 5, 2, 1, 1, 4), (256, 128, 5, 2, 1, 1, 4), (128, 64, 3, 1, 1, 2, 4), (64, 32, 5, 2, 1, 1, 16),
+                  (32, 7, 1, 0, 1, 1, 16), (128, 256, 1, 0, 1, 1, 4)];
+    for &(ci, co, k, p, s, up, len) in &shapes {
+        let params = SeededParams::new(11);
+        let trainable = Conv1d::new(ci, co, k, p, s, params.builder().pp("c")).unwrap();
+        let weights: std::collections::HashMap<String, Tensor> =
+            params.vars().into_iter().map(|(name, v)| (name, v.as_tensor().detach())).collect();
+        let frozen = Conv1d::new(ci, co, k, p, s, candle_nn::VarBuilder::from_tensors(weights, candle_core::DType::F32, &dev).pp("c")).unwrap();
+        for batch in [1, 2, 3, 8] {
+            let x = Tensor::randn(0f32, 1.0, (batch, ci, len), &dev).unwrap();
+            let bits = |t: Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap().into_iter().map(f32::to_bits).collect::<Vec<_>>();
+            let a = bits(trainable.forward_upsampled(&x, up).unwrap());
+            let b = bits(frozen.forward_upsampled(&x, up).unwrap());
+            assert_eq!(a, b, "conv {ci}->{co} k{k} p{p} s{s} up{up} B{batch} L{len}");
+        }
+    }
+}

@@ -289,6 +289,43 @@ fn shipped_policies_sample_the_same_chunks_on_fused_kernels() {
     assert!(largest > 0.0, "fused and graph chunks are bit-identical: the kernel choice did not take effect");
 }
 
+/// The frozen k-major convs (`nn::fused_conv::FrozenConv`, what a loaded policy samples
+/// with at small batches) change no bit of any shipped policy's chunk: the same samples as
+/// with every conv on its trainable op (`Kernels::FusedTrainable`, how the committed records
+/// were sampled), at B = 1 (FrozenConv's layers) and B = 8 (the trainable op's), Euler and
+/// DDPM-10 with its noise.
+#[test]
+fn shipped_policies_sample_bit_identical_chunks_on_frozen_convs() {
+    use prigo_core::nn::fused::{with_kernels, Kernels};
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../checkpoints");
+    let mut seen = 0;
+    for suite in ["libero_spatial", "libero_object", "libero_goal", "libero_long", "chains", "metaworld_mt10"] {
+        for (name, sampler) in [("dp", SamplerKind::Ddpm(10)), ("fp", SamplerKind::Euler(10))] {
+            let path = root.join(suite).join(format!("{name}.json"));
+            if !path.is_file() {
+                continue;
+            }
+            let p = Policy::load(&path).unwrap();
+            let cfg = p.config().clone();
+            let task = p.meta.vocab.words.join(" ");
+            for batch in [1usize, 8] {
+                let mut rng = Rng::new(11);
+                let obs: Vec<f64> = (0..batch * cfg.n_obs_steps * cfg.obs_dim).map(|_| 0.3 * rng.normal()).collect();
+                let texts = vec![task.as_str(); batch];
+                let trainable = {
+                    let _g = with_kernels(Kernels::FusedTrainable);
+                    p.sample_chunk(&obs, &texts, sampler, None, 5, None).unwrap().sample
+                };
+                let frozen = p.sample_chunk(&obs, &texts, sampler, None, 5, None).unwrap().sample;
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&trainable), bits(&frozen), "{suite}/{name} {sampler:?} B={batch}");
+            }
+            seen += 1;
+        }
+    }
+    assert!(seen >= 12, "shipped checkpoints not found under {}", root.display());
+}
+
 /// Every shipped PANet predicts the same distributions on the forward-only fused
 /// LayerNorm and attention ops (the default for a loaded PANet) as on the op graph its
 /// training uses, within 1e-5 (B = 1 and B = 3, instructions of different lengths so the

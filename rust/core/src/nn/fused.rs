@@ -48,7 +48,7 @@ impl CustomOp1 for Mish {
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let x = values(s, l)?;
-        let out = if kernels() == Kernels::Fused {
+        let out = if kernels() != Kernels::Graph {
             x.iter().map(|&x| x * tanh_softplus_sigmoid(x).0).collect()
         } else {
             x.iter().map(|&x| x * softplus(x).tanh()).collect()
@@ -84,10 +84,16 @@ pub enum Kernels {
     /// that the fused kernels are tested against (`tests/nn_gradients.rs`,
     /// `tests/nn_models.rs`), and what sampled every record before 2026-12-20.
     Graph,
-    /// Conv1d, FiLM and dense layers as single ops ([`crate::nn::fused_gemm`]) on the
-    /// calling thread alone, Mish from one branch-free exp: the default, for sampling and
-    /// training alike. Within ~1e-6 of [`Kernels::Graph`] per chunk.
+    /// Conv1d, FiLM and dense layers as single ops ([`crate::nn::fused_gemm`],
+    /// [`crate::nn::fused_conv`]) on the calling thread alone, Mish from one branch-free
+    /// exp: the default, for sampling and training alike. Within ~1e-6 of
+    /// [`Kernels::Graph`] per chunk. Frozen convs at small batches take the k-major
+    /// [`crate::nn::fused_conv::FrozenConv`].
     Fused,
+    /// [`Kernels::Fused`] with every conv on its trainable op, also when frozen: how
+    /// sampling ran from 2026-12-20 until the frozen convs came. The reference they are
+    /// held to bit for bit (`tests/nn_models.rs`) and the benchmark's baseline.
+    FusedTrainable,
 }
 
 thread_local! {
@@ -100,9 +106,9 @@ pub fn kernels() -> Kernels {
     KERNELS.with(|k| k.get())
 }
 
-/// Whether the layers take the fused ops for `x` (f32 on the CPU, [`Kernels::Fused`]).
+/// Whether the layers take the fused ops for `x` (f32 on the CPU, either fused kernel set).
 pub(crate) fn fused_for(x: &Tensor) -> bool {
-    kernels() == Kernels::Fused && x.dtype() == candle_core::DType::F32 && x.device().is_cpu()
+    kernels() != Kernels::Graph && x.dtype() == candle_core::DType::F32 && x.device().is_cpu()
 }
 
 /// While the returned guard lives, this thread runs `k`; dropping it restores the

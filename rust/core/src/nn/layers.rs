@@ -5,6 +5,7 @@
 //! denoising step on tiny tensors) and when training.
 
 use crate::nn::fused_attention::{self, inference_for};
+use crate::nn::fused_conv::{Conv, FrozenConv, FROZEN_BELOW};
 use crate::nn::{fused, fused_gemm};
 use candle_core::{DType, Result, Tensor, D};
 use candle_nn::{Module, VarBuilder};
@@ -199,6 +200,8 @@ pub struct Conv1d {
     /// The weight as the (k*C_in, C_out) matmul operand, laid out once when it is frozen
     /// (inference); a trained weight is re-laid out each forward so that it gets a gradient.
     frozen: Option<Tensor>,
+    /// A frozen weight laid out k-major for [`FrozenConv`] (small batches), once.
+    kmajor: Option<Tensor>,
     bias: Option<Tensor>,
     kernel: usize,
     padding: usize,
@@ -213,8 +216,12 @@ impl Conv1d {
         let cfg = candle_nn::Conv1dConfig { stride, padding, ..Default::default() };
         let conv = candle_nn::conv1d(c_in, c_out, kernel, cfg, vb)?;
         let weight = conv.weight().clone();
-        let frozen = if weight.is_variable() { None } else { Some(Self::matmul_weight(&weight)?) };
-        Ok(Conv1d { weight, frozen, bias: conv.bias().cloned(), kernel, padding, stride })
+        let (frozen, kmajor) = if weight.is_variable() {
+            (None, None)
+        } else {
+            (Some(Self::matmul_weight(&weight)?), Some(Conv::kmajor_weight(&weight)?))
+        };
+        Ok(Conv1d { weight, frozen, kmajor, bias: conv.bias().cloned(), kernel, padding, stride })
     }
 
     /// w[o, c, j] as rows j * C_in + c of a contiguous (k*C_in, C_out) matrix.
@@ -233,16 +240,23 @@ impl Conv1d {
         self.graph_forward(&up)
     }
 
-    /// An f32 conv with a bias is one op ([`fused_gemm::Conv`]) unless this thread runs
-    /// the op graph ([`fused::Kernels::Graph`]); `None` then.
+    /// An f32 conv with a bias is one op ([`Conv`]) unless this thread runs the op graph
+    /// ([`fused::Kernels::Graph`]); `None` then. A frozen conv of fewer than
+    /// [`FROZEN_BELOW`] GEMM columns whose input tracks no gradient (sampling at small
+    /// batches) runs as [`FrozenConv`], with bit-identical outputs.
     fn fused_op(&self, x: &Tensor, upsample: usize) -> Result<Option<Tensor>> {
-        match &self.bias {
-            Some(bias) if fused::fused_for(x) => {
-                let op = fused_gemm::Conv { kernel: self.kernel, padding: self.padding, stride: self.stride, upsample };
-                Ok(Some(x.contiguous()?.apply_op3(&self.weight, bias, op)?))
+        let Some(bias) = self.bias.as_ref().filter(|_| fused::fused_for(x)) else {
+            return Ok(None);
+        };
+        let op = Conv { kernel: self.kernel, padding: self.padding, stride: self.stride, upsample };
+        let frozen = self.kmajor.as_ref().filter(|_| fused::kernels() == fused::Kernels::Fused);
+        if let (Some(w), &[batch, _, len]) = (frozen, x.dims()) {
+            let columns = op.out_len(len).map(|l| batch * l);
+            if !x.track_op() && columns.is_some_and(|n| n < FROZEN_BELOW) {
+                return Ok(Some(x.contiguous()?.apply_op3_no_bwd(w, bias, &FrozenConv(op))?));
             }
-            _ => Ok(None),
         }
+        Ok(Some(x.contiguous()?.apply_op3(&self.weight, bias, op)?))
     }
 
     fn graph_forward(&self, x: &Tensor) -> Result<Tensor> {

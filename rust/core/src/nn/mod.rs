@@ -8,6 +8,8 @@
 //! - [`train`]: AdamW + EMA loop; [`train_policy`], [`train_panet`].
 //! - [`checkpoint`]: the JSON + safetensors pair and its typed errors.
 //! - [`denoiser`]: a policy network as a core `Denoiser`.
+//! - [`fused`], [`fused_gemm`], [`fused_conv`], [`fused_attention`]: layers as single custom
+//!   ops with hand-written gradients, and their GEMM.
 //! - [`threads`]: inference on one thread, whatever `RAYON_NUM_THREADS` says.
 //! - [`lerobot_unet`], [`lerobot_config`], [`lerobot_policy`]: LeRobot DiffusionPolicy
 //!   checkpoints (`config.json` + `model.safetensors` + processors) run natively, with
@@ -18,6 +20,7 @@ pub mod data;
 pub mod denoiser;
 pub mod fused;
 pub mod fused_attention;
+pub mod fused_conv;
 pub mod fused_gemm;
 pub mod layers;
 pub mod lerobot_config;
