@@ -95,7 +95,8 @@ def _manifest_section(man: Dict[str, Any]) -> List[str]:
     out = ["<h3>Versions</h3>", "<table><tbody>"]
     out += [f"<tr><th>{escape(k)}</th><td>{escape(v)}</td></tr>" for k, v in sorted(man.get("versions", {}).items())]
     out += ["</tbody></table>"]
-    for key, title in (("config", "Config"), ("runtime", "Runtime"), ("protocol", "Protocol"), ("checkpoints", "Checkpoints")):
+    for key, title in (("config", "Config"), ("runtime", "Runtime"), ("machine", "Machine (the CPU the floats came from)"),
+                       ("protocol", "Protocol"), ("checkpoints", "Checkpoints")):
         if key in man:
             out += [f"<h3>{title}</h3>", f"<pre>{escape(json.dumps(man[key], indent=2, sort_keys=True))}</pre>"]
     return out

@@ -107,7 +107,8 @@ def merge_runs(runs: Sequence[Path], out: Path) -> Dict[str, Any]:
     seeds = sorted({s for m in mans for s in m.get("config", {}).get("seeds", [])})
     manifest = {**shared, "init_states": init_states, "seeds": seeds,
                 "merged_from": [{"run": str(r), "config_hash": m.get("config_hash"), "created": m.get("created"),
-                                 "init_states": _init_states(m.get("config", {})), "seeds": m.get("config", {}).get("seeds")}
+                                 "init_states": _init_states(m.get("config", {})), "seeds": m.get("config", {}).get("seeds"),
+                                 **({"machine": m["machine"]} if "machine" in m else {})}
                                 for r, m in zip(runs, mans)]}
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / MANIFEST, manifest)

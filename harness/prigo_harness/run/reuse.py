@@ -24,7 +24,9 @@ record of another run is reused when
 Reused records keep their timings (``wall_s``, ``sample_ms``: they were measured in their
 own run), and the manifest lists where they came from (``reused_from``). Like
 ``--resume``, reuse trusts that the package version names the code: records of a run made
-by code that episodes differ under, at the same version, are not detected.
+by code that episodes differ under, at the same version, are not detected. A run made on
+another CPU is reused, with a warning and ``machine_differs`` in ``reused_from``: its
+floats may differ in the last bits (:mod:`.machine`).
 
 Example:
     >>> from prigo_harness.run.config import load
@@ -46,6 +48,7 @@ from ..errors import RecordsError
 from .config import RunConfig, without_later_defaults
 from .episodes import EpisodeKey
 from .merge import read_manifest
+from .machine import differences
 from .records import parse_lines, run_records_text
 
 #: What a run covers, which no episode reads.
@@ -154,8 +157,10 @@ def reusable(cfg: RunConfig, manifest: Dict[str, Any], runs: Sequence[Path], tod
             if fingerprints[pa] == want[key]:
                 found[key] = rec
                 n += 1
+        moved = differences(manifest.get("machine", {}), theirs.get("machine", {}))
         summary.append({"run": str(run), "config_hash": theirs.get("config_hash"), "episodes": n,
-                        **({"changed_checkpoints": changed, "not_reused": stale} if changed else {})})
+                        **({"changed_checkpoints": changed, "not_reused": stale} if changed else {}),
+                        **({"machine_differs": moved} if moved else {})})
     return [found[k] for k in todo if k in found], summary
 
 
