@@ -156,11 +156,11 @@ def prepare(out: Path, man: Dict[str, Any], resume: bool) -> List[Dict[str, Any]
             if "digest" in entry and was is not None and was != entry["digest"]:
                 raise RecordsError(f"{out}: checkpoint {name} is not the one this run started with (was {was}, now "
                                    f"{entry['digest']}); rerun it into another --out; nothing was changed")
-        moved = differences(man["machine"], old.get("machine", {}))
+        moved = differences(man.get("machine", {}), old.get("machine", {}))
         if moved:  # valid records still, but not the float-for-float continuation of one CPU
             print(f"warning: {out} was started on another CPU ({'; '.join(moved)}); its records and this "
                   "session's may differ in the last float bits (run/machine.py)", file=sys.stderr)
-            old["resumed_on"] = old.get("resumed_on", []) + [man["machine"]]
+            old["resumed_on"] = old.get("resumed_on", []) + [man.get("machine", {})]
             write_json_atomic(path, old)
         return read_records(out / RECORDS)
     if (out / RECORDS).exists():
