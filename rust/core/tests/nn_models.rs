@@ -250,16 +250,23 @@ fn panet_without_rotation_never_predicts_a_rotation_class() {
     }
 }
 
-/// The shipped reference policies sample the same chunks on the fused kernels (the
-/// default) as on the op graph they replaced, within 1e-5 (DDIM-10 / Euler-10, B = 1
-/// and B = 3, guided chunks aside: guidance only adds the same gradient steps).
-#[test]
-fn shipped_policies_sample_the_same_chunks_on_fused_kernels() {
-    use prigo_core::nn::fused::{with_kernels, Kernels};
+/// For every shipped policy of `suites` and each (name, sampler) of `samplers` and batch of
+/// `batches`: the chunk sampled with `reference` kernels and with the default ones, from the
+/// same seeded observations and noise, handed to `check(label, reference, default)`;
+/// returns how many policies were found.
+fn compare_shipped_chunks(
+    suites: &[&str],
+    samplers: [(&str, SamplerKind); 2],
+    batches: [usize; 2],
+    seed: u64,
+    reference: prigo_core::nn::fused::Kernels,
+    mut check: impl FnMut(&str, &[f64], &[f64]),
+) -> usize {
+    use prigo_core::nn::fused::with_kernels;
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../checkpoints");
-    let (mut seen, mut largest) = (0, 0.0f64);
-    for suite in ["libero_goal", "libero_long", "chains", "metaworld_mt10"] {
-        for (name, sampler) in [("dp", SamplerKind::Ddim(10)), ("fp", SamplerKind::Euler(10))] {
+    let mut seen = 0;
+    for suite in suites {
+        for (name, sampler) in samplers {
             let path = root.join(suite).join(format!("{name}.json"));
             if !path.is_file() {
                 continue;
@@ -267,23 +274,38 @@ fn shipped_policies_sample_the_same_chunks_on_fused_kernels() {
             let p = Policy::load(&path).unwrap();
             let cfg = p.config().clone();
             let task = p.meta.vocab.words.join(" ");
-            for batch in [1usize, 3] {
-                let mut rng = Rng::new(7);
+            for batch in batches {
+                let mut rng = Rng::new(seed);
                 let obs: Vec<f64> = (0..batch * cfg.n_obs_steps * cfg.obs_dim).map(|_| 0.3 * rng.normal()).collect();
                 let texts = vec![task.as_str(); batch];
-                let graph = {
-                    let _g = with_kernels(Kernels::Graph);
+                let theirs = {
+                    let _g = with_kernels(reference);
                     p.sample_chunk(&obs, &texts, sampler, None, 5, None).unwrap().sample
                 };
-                let fused = p.sample_chunk(&obs, &texts, sampler, None, 5, None).unwrap().sample;
-                let worst = graph.iter().zip(&fused).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-                assert!(worst <= 1e-5, "{suite}/{name} B={batch}: fused and graph chunks differ by {worst}");
-                largest = largest.max(worst);
+                let ours = p.sample_chunk(&obs, &texts, sampler, None, 5, None).unwrap().sample;
+                check(&format!("{suite}/{name} {sampler:?} B={batch}"), &theirs, &ours);
             }
             seen += 1;
         }
     }
-    assert!(seen >= 4, "shipped checkpoints not found under {}", root.display());
+    assert!(seen > 0, "shipped checkpoints not found under {}", root.display());
+    seen
+}
+
+/// The shipped reference policies sample the same chunks on the fused kernels (the
+/// default) as on the op graph they replaced, within 1e-5 (DDIM-10 / Euler-10, B = 1
+/// and B = 3, guided chunks aside: guidance only adds the same gradient steps).
+#[test]
+fn shipped_policies_sample_the_same_chunks_on_fused_kernels() {
+    let mut largest = 0.0f64;
+    let samplers = [("dp", SamplerKind::Ddim(10)), ("fp", SamplerKind::Euler(10))];
+    let seen = compare_shipped_chunks(&["libero_goal", "libero_long", "chains", "metaworld_mt10"], samplers, [1, 3], 7,
+                                      prigo_core::nn::fused::Kernels::Graph, |label, graph, fused| {
+        let worst = graph.iter().zip(fused).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(worst <= 1e-5, "{label}: fused and graph chunks differ by {worst}");
+        largest = largest.max(worst);
+    });
+    assert!(seen >= 4, "{seen} shipped policies found");
     // The two kernels sum in other orders: identical chunks everywhere would mean the
     // graph guard never reached the sampling thread (see nn::threads).
     assert!(largest > 0.0, "fused and graph chunks are bit-identical: the kernel choice did not take effect");
@@ -296,34 +318,12 @@ fn shipped_policies_sample_the_same_chunks_on_fused_kernels() {
 /// DDPM-10 with its noise.
 #[test]
 fn shipped_policies_sample_bit_identical_chunks_on_frozen_convs() {
-    use prigo_core::nn::fused::{with_kernels, Kernels};
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../checkpoints");
-    let mut seen = 0;
-    for suite in ["libero_spatial", "libero_object", "libero_goal", "libero_long", "chains", "metaworld_mt10"] {
-        for (name, sampler) in [("dp", SamplerKind::Ddpm(10)), ("fp", SamplerKind::Euler(10))] {
-            let path = root.join(suite).join(format!("{name}.json"));
-            if !path.is_file() {
-                continue;
-            }
-            let p = Policy::load(&path).unwrap();
-            let cfg = p.config().clone();
-            let task = p.meta.vocab.words.join(" ");
-            for batch in [1usize, 8] {
-                let mut rng = Rng::new(11);
-                let obs: Vec<f64> = (0..batch * cfg.n_obs_steps * cfg.obs_dim).map(|_| 0.3 * rng.normal()).collect();
-                let texts = vec![task.as_str(); batch];
-                let trainable = {
-                    let _g = with_kernels(Kernels::FusedTrainable);
-                    p.sample_chunk(&obs, &texts, sampler, None, 5, None).unwrap().sample
-                };
-                let frozen = p.sample_chunk(&obs, &texts, sampler, None, 5, None).unwrap().sample;
-                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                assert_eq!(bits(&trainable), bits(&frozen), "{suite}/{name} {sampler:?} B={batch}");
-            }
-            seen += 1;
-        }
-    }
-    assert!(seen >= 12, "shipped checkpoints not found under {}", root.display());
+    let suites = ["libero_spatial", "libero_object", "libero_goal", "libero_long", "chains", "metaworld_mt10"];
+    let samplers = [("dp", SamplerKind::Ddpm(10)), ("fp", SamplerKind::Euler(10))];
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let seen = compare_shipped_chunks(&suites, samplers, [1, 8], 11, prigo_core::nn::fused::Kernels::FusedTrainable,
+                                      |label, trainable, frozen| assert_eq!(bits(trainable), bits(frozen), "{label}"));
+    assert!(seen >= 12, "{seen} shipped policies found");
 }
 
 /// Every shipped PANet predicts the same distributions on the forward-only fused
