@@ -44,6 +44,7 @@ def test_a_run_resumed_on_another_cpu_warns_and_keeps_both(serial_run, checkpoin
     # Resumed again on this CPU: still another CPU than the one it started on, said again.
     assert main(run_args(run, checkpoints, "--workers", "1", "--resume")) == 0
     assert "was started on another CPU" in capsys.readouterr().err
+    assert json.loads((run / "manifest.json").read_text())["resumed_on"] == [machine()]  # listed once
 
 
 def test_records_reused_from_another_cpu_are_taken_with_a_warning(serial_run, checkpoints, tmp_path, capsys):

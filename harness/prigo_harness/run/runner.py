@@ -160,8 +160,9 @@ def prepare(out: Path, man: Dict[str, Any], resume: bool) -> List[Dict[str, Any]
         if moved:  # valid records still, but not the float-for-float continuation of one CPU
             print(f"warning: {out} was started on another CPU ({'; '.join(moved)}); its records and this "
                   "session's may differ in the last float bits (run/machine.py)", file=sys.stderr)
-            old["resumed_on"] = old.get("resumed_on", []) + [man.get("machine", {})]
-            write_json_atomic(path, old)
+            if man.get("machine", {}) not in old.get("resumed_on", []):  # each other CPU once
+                old["resumed_on"] = old.get("resumed_on", []) + [man.get("machine", {})]
+                write_json_atomic(path, old)
         return read_records(out / RECORDS)
     if (out / RECORDS).exists():
         raise RecordsError(f"{out} has records but no manifest; refusing to mix runs")
