@@ -90,4 +90,10 @@ def differences(here: Dict[str, Any], there: Dict[str, Any]) -> List[str]:
     return [f"{f}: {there.get(f)} -> {here.get(f)}" for f in COMPARED if here.get(f) != there.get(f)]
 
 
-__all__ = ["COMPARED", "SIMD_FLAGS", "differences", "machine"]
+def caveat(moved: List[str]) -> str:
+    """What a warning about records from another CPU says after naming them: how the CPUs
+    differ (:func:`differences`) and what that means for the records."""
+    return f"({'; '.join(moved)}); its records and this run's may differ in the last float bits (run/machine.py)"
+
+
+__all__ = ["COMPARED", "SIMD_FLAGS", "caveat", "differences", "machine"]

@@ -35,7 +35,7 @@ from .arguments import parse
 from .config import RunConfig, Runtime
 from .episodes import ENV_SEED_RULE, EpisodeKey, episode_keys
 from .executors import connect, execute
-from .machine import differences, machine
+from .machine import caveat, differences, machine
 from .progress import Progress, header
 from .records import MANIFEST, RECORDS, RecordsWriter, read_records, write_json_atomic
 from .tables import write_tables
@@ -156,12 +156,12 @@ def prepare(out: Path, man: Dict[str, Any], resume: bool) -> List[Dict[str, Any]
             if "digest" in entry and was is not None and was != entry["digest"]:
                 raise RecordsError(f"{out}: checkpoint {name} is not the one this run started with (was {was}, now "
                                    f"{entry['digest']}); rerun it into another --out; nothing was changed")
-        moved = differences(man.get("machine", {}), old.get("machine", {}))
+        here = man.get("machine", {})
+        moved = differences(here, old.get("machine", {}))
         if moved:  # valid records still, but not the float-for-float continuation of one CPU
-            print(f"warning: {out} was started on another CPU ({'; '.join(moved)}); its records and this "
-                  "session's may differ in the last float bits (run/machine.py)", file=sys.stderr)
-            if man.get("machine", {}) not in old.get("resumed_on", []):  # each other CPU once
-                old["resumed_on"] = old.get("resumed_on", []) + [man.get("machine", {})]
+            print(f"warning: {out} was started on another CPU {caveat(moved)}", file=sys.stderr)
+            if here not in old.get("resumed_on", []):  # each other CPU once
+                old["resumed_on"] = old.get("resumed_on", []) + [here]
                 write_json_atomic(path, old)
         return read_records(out / RECORDS)
     if (out / RECORDS).exists():
@@ -235,8 +235,7 @@ def take_reused(cfg: RunConfig, man: Dict[str, Any], out: Path, runs: List[Path]
             changed = "; ".join(f"{name}: {why}" for name, why in s["changed_checkpoints"].items())
             print(f"reuse: {s['not_reused']} record(s) of {s['run']} run again, their checkpoints changed ({changed}, there -> here)", file=sys.stderr)
         if s.get("machine_differs") and s["episodes"]:
-            print(f"warning: reuse: {s['run']} ran on another CPU ({'; '.join(s['machine_differs'])}); its records and "
-                  "this run's may differ in the last float bits (run/machine.py)", file=sys.stderr)
+            print(f"warning: reuse: {s['run']} ran on another CPU {caveat(s['machine_differs'])}", file=sys.stderr)
     return [k for k in todo if k not in got], n_have + len(got)
 
 
