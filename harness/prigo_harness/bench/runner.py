@@ -15,11 +15,12 @@
 from __future__ import annotations
 
 import argparse
+import multiprocessing as mp
 import os
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -31,7 +32,7 @@ from ..policies.native import NativePredictor
 from ..policies.wrapper import PrimitiveGuidanceWrapper
 from ..rollout import Transition, rollout
 from ..run.config import Runtime, load
-from ..run.episodes import episode_keys
+from ..run.episodes import EpisodeKey, episode_keys
 from ..run.executors import execute
 from ..run.worker import Worker
 from ..vocabulary import STEPPINGS, Thresholds
@@ -81,18 +82,72 @@ def loop_vs_raw(suite: str, policy: str, steps: int, rounds: int, root: Optional
     return {"loop_sps": loop.env_steps / loop.seconds, "raw_sps": plain.env_steps / plain.seconds}
 
 
-def workers(suite: str, policy: str, n_episodes: int, steps: int, root: Optional[str]) -> dict:
+def workers(suite: str, policy: str, n_episodes: int, steps: int, rounds: int, root: Optional[str]) -> dict:
+    """The same episodes with ``--workers 1`` and ``--workers 2``, in ``rounds`` rounds that
+    alternate which goes first (1-2, 2-1, ...): this machine's speed drifts by tens of per cent
+    within a minute (other guests on the host), and one block per setting measured the
+    drift as often as the setting (serial / pooled 0.65 to 1.47 in five runs of one day)."""
     cfg = load("quick", suites=(suite,), policies=(policy,), n_init_states=5, step_budget=steps)
     keys = episode_keys(cfg)[:n_episodes]
-    out, chunk_ms = {}, {}
-    for w in (1, 2):
-        t = time.perf_counter()
-        recs = list(execute(Runtime(workers=w, executor="process", checkpoints=root), cfg, keys))
-        out[w] = time.perf_counter() - t
-        assert len(recs) == len(keys)
-        # Each record's mean sampling time per chunk (PANet included on guided arms).
-        chunk_ms[w] = float(np.median([r["sample_ms"] for r in recs]))
-    return {"episodes": len(keys), "w1_s": out[1], "w2_s": out[2], "w1_chunk_ms": chunk_ms[1], "w2_chunk_ms": chunk_ms[2]}
+    parts = [keys[i::rounds] for i in range(rounds)]
+    wall = {1: 0.0, 2: 0.0}
+    ms: Dict[int, List[float]] = {1: [], 2: []}
+    ratios: List[float] = []
+    differ = 0
+    for r, part in enumerate(p for p in parts if p):
+        got: Dict[int, Dict[Any, dict]] = {}
+        for w in ((1, 2) if r % 2 == 0 else (2, 1)):
+            t = time.perf_counter()
+            recs = list(execute(Runtime(workers=w, executor="process", checkpoints=root), cfg, part))
+            wall[w] += time.perf_counter() - t
+            assert len(recs) == len(part)
+            got[w] = {EpisodeKey.of(x): x for x in recs}
+            ms[w] += [x["sample_ms"] for x in recs]  # each episode's mean per chunk, PANet included
+        ratios.append(float(np.median([x["sample_ms"] for x in got[1].values()])
+                            / np.median([x["sample_ms"] for x in got[2].values()])))
+        drop = ("wall_s", "sample_ms")
+        differ += sum({k: v for k, v in got[1][key].items() if k not in drop}
+                      != {k: v for k, v in got[2][key].items() if k not in drop} for key in got[1])
+    return {"episodes": len(keys), "rounds": len(ratios), "w1_s": wall[1], "w2_s": wall[2],
+            "w1_chunk_ms": float(np.median(ms[1])), "w2_chunk_ms": float(np.median(ms[2])),
+            "ratios": ratios, "differ": differ}
+
+
+def chunk_ms(suite: str, policy: str, root: Optional[str], n: int = 100) -> float:
+    """Milliseconds per chunk of ``policy`` at B = 1 on one fixed observation, after a warm-up:
+    the network alone, without the env evicting its weights between chunks."""
+    env = envs.make(suite, 0, step_budget=10)
+    obs, info = env.reset(seed=0, options={"init_state": 0})
+    pol = make_policy(suite, policy, root=root)
+    pol.reset(obs)
+    noise = np.random.default_rng(0).standard_normal((16, 7))
+    for i in range(10):
+        pol.sample_chunk(obs, info["instruction"], noise, seed=i)
+    t = time.perf_counter()
+    for i in range(n):
+        pol.sample_chunk(obs, info["instruction"], noise, seed=i)
+    env.close()
+    return (time.perf_counter() - t) / n * 1e3
+
+
+def _chunk_ms_child(q: Any, suite: str, policy: str, root: Optional[str]) -> None:
+    q.put(chunk_ms(suite, policy, root))
+
+
+def chunk_here_and_spawned(suite: str, policy: str, rounds: int, root: Optional[str]) -> List[Tuple[float, float]]:
+    """Per round, :func:`chunk_ms` in this process over the same in a freshly spawned one
+    (how the pool starts its workers): the process alone, without the loop around it."""
+    ctx = mp.get_context("spawn")
+    out = []
+    for _ in range(rounds):
+        here = chunk_ms(suite, policy, root)
+        q = ctx.Queue()
+        child = ctx.Process(target=_chunk_ms_child, args=(q, suite, policy, root))
+        child.start()
+        there = q.get(timeout=600)
+        child.join()
+        out.append((here, there))
+    return out
 
 
 def render_cost(suite: str, policy: str, pairs: int, steps: int, root: Optional[str]) -> dict:
@@ -154,19 +209,33 @@ def section_loop(a: argparse.Namespace) -> List[str]:
 
 
 def section_workers(a: argparse.Namespace) -> List[str]:
-    wk = workers(a.suite, a.policy, a.episodes, a.steps, a.checkpoints)
+    wk = workers(a.suite, a.policy, a.episodes, a.steps, a.rounds, a.checkpoints)
+    rs = sorted(wk["ratios"])
+    pairs = chunk_here_and_spawned(a.suite, a.policy, a.rounds, a.checkpoints)
+    iso = sorted(h / t for h, t in pairs)
     return [
-        f"## 2. Process pool: {wk['episodes']} episodes (both arms), --workers 2 vs 1",
+        f"## 2. Process pool: {wk['episodes']} episodes (both arms), --workers 2 vs 1, in {wk['rounds']} interleaved rounds",
         "",
-        "`--workers 1` runs the episodes in this process, `--workers 2` in a pool of two spawned workers; the",
-        "chunk columns are the median over the records of each episode's mean sampling time per chunk (PANet's",
-        "prediction included on the guided arm): the core runs every forward pass on one thread in both",
-        "(`nn/threads.rs`), so they should agree.",
+        "`--workers 1` runs the episodes in this process, `--workers 2` in a pool of two spawned workers,",
+        "round by round on the same episodes, the order alternating (1-2, 2-1, ...) because this machine's",
+        "speed drifts within a minute. The chunk columns are the median over the records of each episode's",
+        "mean sampling time per chunk (PANet's prediction included on the guided arm): the core runs every",
+        "forward pass on one thread in both (`nn/threads.rs`), so they should agree. The last column is the",
+        "median of the rounds' serial / pooled ratios and their range.",
         "",
-        "| workers 1 (s) | workers 2 (s) | speed-up | chunk, workers 1 (ms) | chunk, workers 2 (ms) | serial / pooled chunk |",
+        "| workers 1 (s) | workers 2 (s) | speed-up | chunk, workers 1 (ms) | chunk, workers 2 (ms) | serial / pooled chunk, per round |",
         "|---|---|---|---|---|---|",
         f"| {wk['w1_s']:.1f} | {wk['w2_s']:.1f} | {wk['w1_s'] / wk['w2_s']:.2f}x | {wk['w1_chunk_ms']:.2f} | "
-        f"{wk['w2_chunk_ms']:.2f} | {wk['w1_chunk_ms'] / wk['w2_chunk_ms']:.2f} |",
+        f"{wk['w2_chunk_ms']:.2f} | {float(np.median(rs)):.2f} ({rs[0]:.2f}-{rs[-1]:.2f}) |",
+        "",
+        f"Records that differ between the two settings (timings aside): {wk['differ']} of {wk['episodes']}.",
+        "",
+        "The network alone, without the loop: a chunk at B = 1 on one observation (100 after a warm-up),",
+        f"timed in this process and in a freshly spawned one (as the pool starts its workers), {len(iso)} rounds:",
+        f"{float(np.median([h for h, _ in pairs])):.2f} against {float(np.median([t for _, t in pairs])):.2f} ms, serial / spawned "
+        f"{float(np.median(iso)):.2f} (range {iso[0]:.2f}-{iso[-1]:.2f}).",
+        "Each round of the table starts a fresh pool (its workers load the checkpoints), so the pool's",
+        "wall time includes its start-up once per round.",
     ]
 
 
