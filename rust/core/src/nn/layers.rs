@@ -9,6 +9,7 @@ use crate::nn::fused_conv::{Conv, FrozenConv, FROZEN_BELOW};
 use crate::nn::{fused, fused_gemm};
 use candle_core::{DType, Result, Tensor, D};
 use candle_nn::{Module, VarBuilder};
+use std::sync::OnceLock;
 
 /// Mish(x) = x tanh(softplus(x)), one fused op with its own backward.
 pub fn mish(x: &Tensor) -> Result<Tensor> {
@@ -197,9 +198,12 @@ impl Module for FeedForward {
 #[derive(Debug, Clone)]
 pub struct Conv1d {
     weight: Tensor,
-    /// The weight as the (k*C_in, C_out) matmul operand, laid out once when it is frozen
-    /// (inference); a trained weight is re-laid out each forward so that it gets a gradient.
-    frozen: Option<Tensor>,
+    /// A frozen weight as the op graph's (k*C_in, C_out) matmul operand, laid out on the
+    /// graph's first forward: only [`fused::Kernels::Graph`] (the tests' reference) and a
+    /// conv without a bias use it, so a loaded policy does not hold a second copy of every
+    /// conv weight it never reads. A trained weight is re-laid out each forward so that it
+    /// gets a gradient.
+    frozen: OnceLock<Tensor>,
     /// A frozen weight laid out k-major for [`FrozenConv`] (small batches), once.
     kmajor: Option<Tensor>,
     bias: Option<Tensor>,
@@ -216,12 +220,8 @@ impl Conv1d {
         let cfg = candle_nn::Conv1dConfig { stride, padding, ..Default::default() };
         let conv = candle_nn::conv1d(c_in, c_out, kernel, cfg, vb)?;
         let weight = conv.weight().clone();
-        let (frozen, kmajor) = if weight.is_variable() {
-            (None, None)
-        } else {
-            (Some(Self::matmul_weight(&weight)?), Some(Conv::kmajor_weight(&weight)?))
-        };
-        Ok(Conv1d { weight, frozen, kmajor, bias: conv.bias().cloned(), kernel, padding, stride })
+        let kmajor = if weight.is_variable() { None } else { Some(Conv::kmajor_weight(&weight)?) };
+        Ok(Conv1d { weight, frozen: OnceLock::new(), kmajor, bias: conv.bias().cloned(), kernel, padding, stride })
     }
 
     /// w[o, c, j] as rows j * C_in + c of a contiguous (k*C_in, C_out) matrix.
@@ -280,9 +280,17 @@ impl Conv1d {
         }
         let cols = cols.reshape((b * l_out, self.kernel * c_in))?;
         let c_out = self.weight.dim(0)?;
-        let y = match &self.frozen {
-            Some(w) => cols.matmul(w)?,
-            None => cols.matmul(&Self::matmul_weight(&self.weight)?)?,
+        let y = if self.weight.is_variable() {
+            cols.matmul(&Self::matmul_weight(&self.weight)?)?
+        } else {
+            let w = match self.frozen.get() {
+                Some(w) => w,
+                None => {
+                    let w = Self::matmul_weight(&self.weight)?;
+                    self.frozen.get_or_init(|| w)
+                }
+            };
+            cols.matmul(w)?
         };
         let y = match &self.bias {
             Some(bias) => add_bias(&y, bias)?,
