@@ -34,7 +34,7 @@ from typing import Any, Dict, List, Sequence
 
 from ..errors import RecordsError
 from .config import without_later_defaults
-from .records import MANIFEST, RECORDS, parse_lines, read_records, run_records_text, write_json_atomic
+from .records import MANIFEST, RECORDS, parse_lines, read_records, records_digest, run_records_text, write_json_atomic
 
 #: Config fields that may differ between merged runs: what a run covers, not how.
 COVERAGE_FIELDS = ("n_init_states", "first_init_state", "seeds")
@@ -110,10 +110,12 @@ def merge_runs(runs: Sequence[Path], out: Path) -> Dict[str, Any]:
                                  "init_states": _init_states(m.get("config", {})), "seeds": m.get("config", {}).get("seeds"),
                                  **({"machine": m["machine"]} if "machine" in m else {})}
                                 for r, m in zip(runs, mans)]}
+    text = "".join(line + "\n" for line in lines)
+    manifest["records_digest"] = records_digest(text)  # sealed: the merge writes all its records at once
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / MANIFEST, manifest)
     tmp = out / f".{RECORDS}.tmp"
-    tmp.write_text("".join(line + "\n" for line in lines))
+    tmp.write_text(text)
     tmp.replace(out / RECORDS)
     return manifest
 

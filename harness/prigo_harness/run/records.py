@@ -24,6 +24,7 @@ Example:
 from __future__ import annotations
 
 import gzip
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -64,15 +65,56 @@ def read_records(path: Path) -> List[Dict[str, Any]]:
     return [json.loads(line) for line in parse_lines(path.read_text(), path)]
 
 
-def run_records_text(run: Path) -> str:
-    """The records of a run folder as text: ``records.jsonl``, else its gzipped copy
-    ``records.jsonl.gz`` (how results/ ships large runs)."""
+def _records_text(run: Path) -> str:
     plain, packed = run / RECORDS, run / (RECORDS + ".gz")
     if plain.exists():
         return plain.read_text()
     if packed.exists():
         return gzip.decompress(packed.read_bytes()).decode()
     raise RecordsError(f"{run}: neither {RECORDS} nor {RECORDS}.gz")
+
+
+def records_digest(text: str) -> Dict[str, Any]:
+    """The manifest's ``records_digest`` of a records text: its lines and their SHA-256
+    (the same for ``records.jsonl`` and its gzipped copy)."""
+    return {"lines": text.count("\n"), "sha256": hashlib.sha256(text.encode()).hexdigest()}
+
+
+def seal_records(run: Path) -> None:
+    """Writes the digest of ``run``'s records into its manifest: done when a run (or a
+    merge) has written its last record, dropped when ``--resume`` appends again."""
+    path = run / MANIFEST
+    man = json.loads(path.read_text())
+    man["records_digest"] = records_digest(_records_text(run))
+    write_json_atomic(path, man)
+
+
+def check_sealed(run: Path, text: str) -> None:
+    """RecordsError when ``run``'s manifest seals records (``records_digest``) that are not
+    ``text``: a manifest and tables copied beside the records of another run (as once
+    happened to a committed table, whose reused records then stood for checkpoints that
+    never made them). A run still running, or from before the seal, has none to check."""
+    try:
+        sealed = json.loads((run / MANIFEST).read_text()).get("records_digest")
+    except (OSError, json.JSONDecodeError):
+        return
+    if sealed is None:
+        return
+    found = records_digest(text)
+    if found != sealed:
+        raise RecordsError(
+            f"{run}: its records are not the ones its manifest sealed when the run finished ({sealed['lines']} lines, "
+            f"sha256 {sealed['sha256'][:16]}; found {found['lines']}, {found['sha256'][:16]}): records.jsonl(.gz) was "
+            "replaced or edited after the run; restore them or rerun it (nothing was read)")
+
+
+def run_records_text(run: Path) -> str:
+    """The records of a run folder as text: ``records.jsonl``, else its gzipped copy
+    ``records.jsonl.gz`` (how results/ ships large runs), checked against the manifest's
+    seal (:func:`check_sealed`)."""
+    text = _records_text(run)
+    check_sealed(run, text)
+    return text
 
 
 def read_run_records(run: Path) -> List[Dict[str, Any]]:

@@ -118,13 +118,18 @@ def reads(key: EpisodeKey) -> Tuple[str, ...]:
 def check_reusable(manifest: Dict[str, Any], runs: Sequence[Path]) -> List[Dict[str, Any]]:
     """The manifests of ``runs``, each checked to hold records that can stand in the run
     of ``manifest``; a folder that is not a run, or a run made under another schema,
-    versions or checkpoints, is a RecordsError naming the reason."""
+    versions or checkpoints, or records that are not the ones its manifest sealed
+    (:func:`~prigo_harness.run.records.check_sealed`), is a RecordsError naming the reason."""
     out = []
     for run in runs:
         theirs = read_manifest(Path(run))
         why = _compatible(manifest, theirs)
         if why:
             raise RecordsError(f"--reuse {run}: its records cannot stand in this run's: {why}")
+        try:
+            run_records_text(Path(run))
+        except RecordsError as e:
+            raise RecordsError(f"--reuse {run}: {e}") from None
         out.append(theirs)
     return out
 

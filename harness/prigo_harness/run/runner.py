@@ -37,7 +37,7 @@ from .episodes import ENV_SEED_RULE, EpisodeKey, episode_keys
 from .executors import connect, execute
 from .machine import caveat, differences, machine
 from .progress import Progress, header
-from .records import MANIFEST, RECORDS, RecordsWriter, read_records, write_json_atomic
+from .records import MANIFEST, RECORDS, RecordsWriter, read_records, seal_records, write_json_atomic
 from .tables import write_tables
 
 LOG = "run.log"
@@ -163,6 +163,8 @@ def prepare(out: Path, man: Dict[str, Any], resume: bool) -> List[Dict[str, Any]
             if here not in old.get("resumed_on", []):  # each other CPU once
                 old["resumed_on"] = old.get("resumed_on", []) + [here]
                 write_json_atomic(path, old)
+        if old.pop("records_digest", None) is not None:  # it appends again: sealed anew when it ends
+            write_json_atomic(path, old)
         return read_records(out / RECORDS)
     if (out / RECORDS).exists():
         raise RecordsError(f"{out} has records but no manifest; refusing to mix runs")
@@ -286,6 +288,7 @@ def _run(cfg: RunConfig, rt: Runtime, out: Path, todo: List[EpisodeKey], n_done:
         print(f"\n{what}\n{(out / RECORDS).read_text().count(chr(10))} records are kept in {out / RECORDS}; continue with:\n"
               f"  python -m prigo_harness run --resume --out {out} (and the same options)", file=sys.stderr)
         return 130 if isinstance(e, KeyboardInterrupt) else EXIT_FAULT
+    seal_records(out)
     print(write_tables(out))
     for line in _core.loss_rise_warnings(str(out / RECORDS), rt.warn_loss_rises):
         print(line, file=sys.stderr)

@@ -16,7 +16,7 @@ from .. import _core
 from ..cli import command_parser
 from ..errors import PriGoError
 from ..suite_kinds import KINDS
-from .records import MANIFEST, RECORDS, parse_lines, run_records_text
+from .records import MANIFEST, RECORDS, check_sealed, parse_lines, run_records_text
 
 
 def write_tables(out: Path) -> str:
@@ -27,6 +27,8 @@ def write_tables(out: Path) -> str:
         with tempfile.TemporaryDirectory() as tmp:  # the core reads a file
             (Path(tmp) / RECORDS).write_text(run_records_text(out))
             return _write(out, Path(tmp) / RECORDS)
+    if records.exists():
+        check_sealed(out, records.read_text())
     return _write(out, records)
 
 
