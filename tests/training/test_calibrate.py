@@ -10,7 +10,7 @@ from conftest import SUITE, measured, run_args
 from prigo_harness.errors import ConfigError
 from prigo_harness.run.config import load
 from prigo_harness.run.guidance_profile import read_guidance_profile, write_guidance_profile
-from prigo_harness.run.records import RECORDS, read_records
+from prigo_harness.run.records import RECORDS, read_records, records_digest
 from prigo_harness.run.runner import main as run_main
 from prigo_harness.calibration.calibrate import main, parse_grid
 
@@ -53,6 +53,10 @@ def test_resume_reruns_nothing(calibration, checkpoints):
     assert main(calibrate_args(calibration, checkpoints, "--resume")) == 0
     result = json.loads((calibration / "calibration.json").read_text())
     assert [p["ran"] for p in result["parts"]] == [0, 0, 0]
+    # Each part is sealed as a finished run is, after the resume too.
+    for part in (calibration / "parts").iterdir():
+        sealed = json.loads((part / "manifest.json").read_text())["records_digest"]
+        assert sealed == records_digest((part / RECORDS).read_text())
 
 
 def test_guidance_profile_applies_its_settings(calibration, checkpoints, tmp_path):

@@ -55,7 +55,7 @@ from ..run.arguments import guidance_settings
 from ..run.config import GuidanceSettings, RunConfig, Runtime, build, coerce, load
 from ..run.guidance_profile import read_guidance_profile
 from ..run.executors.pool import WorkerPool
-from ..run.records import RECORDS, read_records, write_json_atomic
+from ..run.records import RECORDS, read_records, seal_records, write_json_atomic
 from ..run.runner import LOG, open_run, pending, record_episodes
 from ..suite_kinds import kind_of
 from ..vocabulary import GUIDED_ARMS
@@ -214,6 +214,7 @@ class Calibration:
         todo, n_have = pending(cfg, done)
         if todo:
             record_episodes(cfg, self.rt, folder, todo, n_have, self.pool, bar=False)
+        seal_records(folder)  # as a finished run is (a resumed part lost its seal in open_run)
         wall = time.perf_counter() - t0
         records = read_records(folder / RECORDS)
         cost = self.clock.guided_s if cfg.taxonomies else self.clock.nopg_s
