@@ -55,6 +55,12 @@ def test_records_other_than_the_sealed_ones_are_refused(serial_run, checkpoints,
     (stale / RECORDS).write_text("".join([edited, *lines[1:]]))
     with pytest.raises(RecordsError, match="not the ones its manifest sealed"):
         run_records_text(stale)
+    # A seal that is not one is a typed error too, not a KeyError.
+    man = manifest(stale)
+    man["records_digest"] = "abc"
+    (stale / MANIFEST).write_text(json.dumps(man))
+    with pytest.raises(RecordsError, match="records_digest is not"):
+        run_records_text(stale)
 
 
 def test_a_resume_that_appends_seals_anew(serial_run, checkpoints, tmp_path):

@@ -100,6 +100,8 @@ def check_sealed(run: Path, text: str) -> None:
         return
     if sealed is None:
         return
+    if not (isinstance(sealed, dict) and isinstance(sealed.get("lines"), int) and isinstance(sealed.get("sha256"), str)):
+        raise RecordsError(f"{run}: its manifest's records_digest is not {{'lines': int, 'sha256': str}}: {json.dumps(sealed)[:200]}")
     found = records_digest(text)
     if found != sealed:
         raise RecordsError(
