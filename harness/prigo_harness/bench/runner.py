@@ -38,6 +38,7 @@ from ..run.worker import Worker
 from ..vocabulary import STEPPINGS, Thresholds
 from .loop_profile import section_profile
 from .physics_bound import section_physics_bound
+from .timing import mean_ms
 
 
 class StepTimer:
@@ -87,6 +88,8 @@ def workers(suite: str, policy: str, n_episodes: int, steps: int, rounds: int, r
     alternate which goes first (1-2, 2-1, ...): this machine's speed drifts by tens of per cent
     within a minute (other guests on the host), and one block per setting measured the
     drift as often as the setting (serial / pooled 0.65 to 1.47 in five runs of one day)."""
+    from ..report.replay import differences
+
     cfg = load("quick", suites=(suite,), policies=(policy,), n_init_states=5, step_budget=steps)
     keys = episode_keys(cfg)[:n_episodes]
     parts = [keys[i::rounds] for i in range(rounds)]
@@ -105,9 +108,7 @@ def workers(suite: str, policy: str, n_episodes: int, steps: int, rounds: int, r
             ms[w] += [x["sample_ms"] for x in recs]  # each episode's mean per chunk, PANet included
         ratios.append(float(np.median([x["sample_ms"] for x in got[1].values()])
                             / np.median([x["sample_ms"] for x in got[2].values()])))
-        drop = ("wall_s", "sample_ms")
-        differ += sum({k: v for k, v in got[1][key].items() if k not in drop}
-                      != {k: v for k, v in got[2][key].items() if k not in drop} for key in got[1])
+        differ += sum(bool(differences(got[1][key], got[2][key])) for key in got[1])
     return {"episodes": len(keys), "rounds": len(ratios), "w1_s": wall[1], "w2_s": wall[2],
             "w1_chunk_ms": float(np.median(ms[1])), "w2_chunk_ms": float(np.median(ms[2])),
             "ratios": ratios, "differ": differ}
@@ -121,13 +122,12 @@ def chunk_ms(suite: str, policy: str, root: Optional[str], n: int = 100) -> floa
     pol = make_policy(suite, policy, root=root)
     pol.reset(obs)
     noise = np.random.default_rng(0).standard_normal((16, 7))
-    for i in range(10):
-        pol.sample_chunk(obs, info["instruction"], noise, seed=i)
-    t = time.perf_counter()
-    for i in range(n):
-        pol.sample_chunk(obs, info["instruction"], noise, seed=i)
-    env.close()
-    return (time.perf_counter() - t) / n * 1e3
+    chunk = lambda: pol.sample_chunk(obs, info["instruction"], noise, seed=0)  # noqa: E731
+    mean_ms(chunk, 10)  # warm-up
+    try:
+        return mean_ms(chunk, n)
+    finally:
+        env.close()
 
 
 def _chunk_ms_child(q: Any, suite: str, policy: str, root: Optional[str]) -> None:

@@ -115,11 +115,8 @@ def reads(key: EpisodeKey) -> Tuple[str, ...]:
     return (own,) if key.arm == "nopg" else (own, f"{key.suite}/panet_{key.taxonomy}")
 
 
-def check_reusable(manifest: Dict[str, Any], runs: Sequence[Path]) -> List[Dict[str, Any]]:
-    """The manifests of ``runs``, each checked to hold records that can stand in the run
-    of ``manifest``; a folder that is not a run, or a run made under another schema,
-    versions or checkpoints, or records that are not the ones its manifest sealed
-    (:func:`~prigo_harness.run.records.check_sealed`), is a RecordsError naming the reason."""
+def _checked(manifest: Dict[str, Any], runs: Sequence[Path]) -> List[Tuple[Dict[str, Any], str]]:
+    """(manifest, records text) of each of ``runs``, checked as :func:`check_reusable` says."""
     out = []
     for run in runs:
         theirs = read_manifest(Path(run))
@@ -127,11 +124,19 @@ def check_reusable(manifest: Dict[str, Any], runs: Sequence[Path]) -> List[Dict[
         if why:
             raise RecordsError(f"--reuse {run}: its records cannot stand in this run's: {why}")
         try:
-            run_records_text(Path(run))
+            text = run_records_text(Path(run))
         except RecordsError as e:
             raise RecordsError(f"--reuse {run}: {e}") from None
-        out.append(theirs)
+        out.append((theirs, text))
     return out
+
+
+def check_reusable(manifest: Dict[str, Any], runs: Sequence[Path]) -> List[Dict[str, Any]]:
+    """The manifests of ``runs``, each checked to hold records that can stand in the run
+    of ``manifest``; a folder that is not a run, or a run made under another schema,
+    versions or checkpoints, or records that are not the ones its manifest sealed
+    (:func:`~prigo_harness.run.records.check_sealed`), is a RecordsError naming the reason."""
+    return [theirs for theirs, _ in _checked(manifest, runs)]
 
 
 def reusable(cfg: RunConfig, manifest: Dict[str, Any], runs: Sequence[Path], todo: Sequence[EpisodeKey]
@@ -142,13 +147,13 @@ def reusable(cfg: RunConfig, manifest: Dict[str, Any], runs: Sequence[Path], tod
     want = {k: arm_fingerprint(manifest["config"], k.policy, k.arm) for k in todo if k.policy not in cfg.server_map}
     found: Dict[EpisodeKey, Dict[str, Any]] = {}
     summary = []
-    for run, theirs in zip(runs, check_reusable(manifest, runs)):
+    for run, (theirs, text) in zip(runs, _checked(manifest, runs)):
         run = Path(run)
         served = {e.partition("=")[0] for e in theirs.get("config", {}).get("servers", [])}
         changed = changed_checkpoints(manifest, theirs)
         fingerprints: Dict[Tuple[str, str], str] = {}
         n = stale = 0
-        for line in parse_lines(run_records_text(run), run):
+        for line in parse_lines(text, run):
             rec = json.loads(line)
             key = EpisodeKey.of(rec)
             if key not in want or key in found or rec.get("error") or key.policy in served:

@@ -156,14 +156,15 @@ def prepare(out: Path, man: Dict[str, Any], resume: bool) -> List[Dict[str, Any]
             if "digest" in entry and was is not None and was != entry["digest"]:
                 raise RecordsError(f"{out}: checkpoint {name} is not the one this run started with (was {was}, now "
                                    f"{entry['digest']}); rerun it into another --out; nothing was changed")
+        changed = old.pop("records_digest", None) is not None  # it appends again: sealed anew when it ends
         here = man.get("machine", {})
         moved = differences(here, old.get("machine", {}))
         if moved:  # valid records still, but not the float-for-float continuation of one CPU
             print(f"warning: {out} was started on another CPU {caveat(moved)}", file=sys.stderr)
             if here not in old.get("resumed_on", []):  # each other CPU once
                 old["resumed_on"] = old.get("resumed_on", []) + [here]
-                write_json_atomic(path, old)
-        if old.pop("records_digest", None) is not None:  # it appends again: sealed anew when it ends
+                changed = True
+        if changed:
             write_json_atomic(path, old)
         return read_records(out / RECORDS)
     if (out / RECORDS).exists():
