@@ -341,6 +341,7 @@ def train_policy(
     state_every: int = 0,
     snapshot_every: int = 0,
     snapshot_dir: Optional[str] = None,
+    wide_gemms: bool = True,
 ) -> NativePolicy: ...
 def train_panet(
     obs: F64,

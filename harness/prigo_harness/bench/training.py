@@ -10,7 +10,9 @@ lr 1e-3. The figure is samples per second: optimizer steps per second times the 
 * native: ``_core.train_policy`` on synthetic demos of the shipped shape (the real
   libero_goal instructions, so the text encoder and the parameter count are the shipped
   ones). A step there is the whole loop: drawing and normalising the batch, the loss,
-  backward, AdamW and the EMA update. The progress callback (every step) timestamps the
+  backward, AdamW and the EMA update. Twice per cell: with the step's GEMMs on the
+  AVX-512 kernel (``nn/gemm_wide.rs``, the default where the CPU has AVX-512F) and on
+  gemm's AVX2 kernels (``wide_gemms=False``, how every training before 2026-12-22 ran). The progress callback (every step) timestamps the
   steps; the first ``--warmup`` steps and the setup before them are not timed. candle
   reads ``RAYON_NUM_THREADS`` once, when it first runs, so each measurement is a fresh
   subprocess with the thread count in its environment.
@@ -44,12 +46,16 @@ from typing import Any, Dict, List, Optional, Sequence
 
 from ..cli import command_parser
 from ..errors import ConfigError, PriGoError
+from ..run.machine import machine
 
 ROOT = Path(__file__).resolve().parents[3]
 POLICY_PYTHON = ROOT / ".venv-policy" / "bin" / "python"
 SHIPPED = ROOT / "checkpoints" / "libero_goal"
 KINDS = {"diffusion": "dp", "flow": "fp"}
 THREADS = (1, 2)
+#: The native step's two GEMM routes (``wide_gemms``): the AVX-512 kernel, gemm's kernels.
+NATIVE = {True: "wide", False: "gemm"}
+NATIVE_LABEL = {"wide": "AVX-512 kernel", "gemm": "gemm's AVX2"}
 BATCH, LR, STATE_DIM = 64, 1e-3, 9  # STATE_DIM: the proprioceptive part of the observation
 
 
@@ -59,18 +65,8 @@ def shipped_config() -> Dict[str, Any]:
     return {**meta["config"], "n_params": meta["training"]["n_params"]}
 
 
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 # ------------------------------------------------------- native side (a subprocess)
-def _native_worker(kind: str, steps: int, warmup: int) -> None:
+def _native_worker(kind: str, steps: int, warmup: int, wide: bool) -> None:
     """One timed training run; prints a JSON line."""
     import tempfile
     import tomllib
@@ -91,18 +87,19 @@ def _native_worker(kind: str, steps: int, warmup: int) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         p = _core.train_policy(obs, actions, [length * (i + 1) for i in range(n_ep)], instructions, kind=kind,
                                out=f"{tmp}/policy", config=json.dumps(arch), steps=warmup + steps, batch_size=BATCH,
-                               lr=LR, seed=0, log_every=1, progress=lambda step, loss: stamps.append(time.perf_counter()))
+                               lr=LR, seed=0, log_every=1, wide_gemms=wide,
+                               progress=lambda step, loss: stamps.append(time.perf_counter()))
     # stamps[k] is taken after step k + 1: time the steps after the warm-up ones only
     seconds = stamps[-1] - stamps[warmup - 1]
     print(json.dumps({"seconds": seconds, "steps": steps, "n_params": json.loads(p.meta_json)["training"]["n_params"],
                       "threads": os.environ.get("RAYON_NUM_THREADS")}), flush=True)
 
 
-def native_run(kind: str, threads: int, steps: int, warmup: int) -> Dict[str, Any]:
+def native_run(kind: str, threads: int, steps: int, warmup: int, wide: bool) -> Dict[str, Any]:
     env = {**os.environ, "RAYON_NUM_THREADS": str(threads),
            "PYTHONPATH": os.pathsep.join([str(ROOT / "harness"), os.environ.get("PYTHONPATH", "")])}
     cmd = [sys.executable, "-m", "prigo_harness.bench.training", "--native-worker", kind,
-           "--steps", str(steps), "--warmup", str(warmup)]
+           "--steps", str(steps), "--warmup", str(warmup)] + ([] if wide else ["--gemm-kernels"])
     out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1800)
     lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
     if out.returncode != 0 or not lines:
@@ -210,18 +207,20 @@ def measure(kinds: Sequence[str], steps: int, warmup: int, rounds: int) -> Dict[
     params: Dict[str, int] = {}
     try:
         info = torch_side.ask(cmd="setup")
-        for _ in range(rounds):
+        for round_ in range(rounds):
             for threads in THREADS:
                 for i, kind in enumerate(kinds):
-                    r = native_run(kind, threads, steps, warmup)
-                    params[kind] = r["n_params"]
-                    rates.setdefault(f"native {kind} {threads}", []).append(BATCH * r["steps"] / r["seconds"])
+                    # Both native kernels back to back, in alternating order.
+                    for wide in ((True, False) if round_ % 2 == 0 else (False, True)):
+                        r = native_run(kind, threads, steps, warmup, wide)
+                        params[kind] = r["n_params"]
+                        rates.setdefault(f"native {kind} {threads} {NATIVE[wide]}", []).append(BATCH * r["steps"] / r["seconds"])
                     if i == 0:  # torch right after the first native kind: the closest in time
                         t = torch_side.ask(cmd="time", threads=threads, steps=steps, warmup=warmup)
                         rates.setdefault(f"torch {threads}", []).append(BATCH * t["steps"] / t["seconds"])
     finally:
         torch_side.close()
-    return {"rates": rates, "native_params": params, "torch": info}
+    return {"rates": rates, "native_params": params, "torch": info, "avx512f": "avx512f" in machine()["simd"]}
 
 
 def report(m: Dict[str, Any], command: str, kinds: Sequence[str], steps: int, warmup: int, rounds: int,
@@ -232,7 +231,7 @@ def report(m: Dict[str, Any], command: str, kinds: Sequence[str], steps: int, wa
     lines = [
         "# Training throughput: native (candle) vs LeRobot's torch DiffusionPolicy", "",
         f"`{command}`", "",
-        f"Machine: {cpu_model()}, {os.cpu_count()} cores, load average {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} "
+        f"Machine: {machine()['cpu']}, {os.cpu_count()} cores, load average {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} "
         f"(1 / 5 / 15 min) at the start; torch {t['torch']}, lerobot {t['lerobot']}.", "",
         f"Parameters: native {native_params} (the shipped libero_goal architecture, text encoder included); "
         f"torch DP {t['n_params']:,} (down_dims {tuple(t['down_dims'])}, the closest count to the native one).", "",
@@ -243,16 +242,32 @@ def report(m: Dict[str, Any], command: str, kinds: Sequence[str], steps: int, wa
         "| side | policy | threads | samples/s | steps/s | samples/s per round |",
         "|---|---|---|---|---|---|",
     ]
-    cells = [(f"native {k} {n}", "native", KINDS[k].upper(), n) for n in THREADS for k in kinds]
+    cells = [(f"native {k} {n} {g}", f"native, {NATIVE_LABEL[g]}", KINDS[k].upper(), n) for n in THREADS for k in kinds for g in NATIVE_LABEL]
     cells += [(f"torch {n}", "torch", "DP", n) for n in THREADS]
     for key, side, name, n in cells:
         per_round = ", ".join(f"{r:.0f}" for r in m["rates"][key])
         lines.append(f"| {side} | {name} | {n} | {med[key]:.1f} | {med[key] / BATCH:.2f} | {per_round} |")
-    lines += ["", "| native policy | threads | native samples/s | torch DP samples/s | native / torch |", "|---|---|---|---|---|"]
+    # This machine's speed drifts 2x within a minute (a shared host), and noise only slows a
+    # run down: so beside the medians, the best rounds, and the median of the per-round
+    # ratios of cells measured seconds apart (each round runs every cell once).
+    def ratios(a: str, b: str) -> str:
+        ra, rb = m["rates"][a], m["rates"][b]
+        per_round = statistics.median(x / y for x, y in zip(ra, rb))
+        return f"{med[a] / med[b]:.2f} | {max(ra) / max(rb):.2f} | {per_round:.2f}"
+
+    lines += ["", "| native policy | threads | native GEMMs | native / torch: medians | best rounds | median of per-round ratios |",
+              "|---|---|---|---|---|---|"]
     for k in kinds:
         for n in THREADS:
-            a, b = med[f"native {k} {n}"], med[f"torch {n}"]
-            lines.append(f"| {KINDS[k].upper()} | {n} | {a:.1f} | {b:.1f} | {a / b:.2f} |")
+            for g, label in NATIVE_LABEL.items():
+                lines.append(f"| {KINDS[k].upper()} | {n} | {label} | {ratios(f'native {k} {n} {g}', f'torch {n}')} |")
+    lines += ["", "| native policy | threads | AVX-512 kernel / gemm's AVX2: medians | best rounds | median of per-round ratios |",
+              "|---|---|---|---|---|"]
+    for k in kinds:
+        for n in THREADS:
+            lines.append(f"| {KINDS[k].upper()} | {n} | {ratios(f'native {k} {n} wide', f'native {k} {n} gemm')} |")
+    if not m.get("avx512f", True):
+        lines += ["", "This CPU has no AVX-512F: both native routes ran gemm's kernels."]
     return "\n".join(lines) + "\n"
 
 
@@ -265,12 +280,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--out", default="results/bench/training.md")
     ap.add_argument("--native-worker", metavar="KIND", help=argparse.SUPPRESS)
     ap.add_argument("--torch-worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--gemm-kernels", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.torch_worker:
         _torch_worker()
         return 0
     if a.native_worker:
-        _native_worker(a.native_worker, a.steps, a.warmup)
+        _native_worker(a.native_worker, a.steps, a.warmup, wide=not a.gemm_kernels)
         return 0
     if a.steps < 1 or a.warmup < 1 or a.rounds < 1:
         ap.error("--steps, --warmup and --rounds must be at least 1")

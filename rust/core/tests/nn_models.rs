@@ -121,6 +121,23 @@ fn policies_learn_deterministically_and_round_trip() {
     }
 }
 
+#[test]
+fn the_wide_training_gemm_trains_as_gemms_kernels_do() {
+    // OptimConfig::wide_gemms routes the step's GEMMs to nn/gemm_wide.rs (AVX-512) or keeps
+    // gemm's kernels: the same sums in another order, so the loss curves agree to rounding.
+    let d = demos(6, 24);
+    for kind in [PolicyKind::Diffusion, PolicyKind::Flow] {
+        let run = |wide: bool| train_policy(&d, tiny_policy(kind), &OptimConfig { wide_gemms: wide, ..opt(40) }, WeightDtype::F32, &mut quiet(), &Keeping::default(), serde_json::Value::Null).unwrap();
+        let (a, b) = (run(true), run(false));
+        let (la, lb) = (&a.meta.training.losses, &b.meta.training.losses);
+        assert_eq!(la.len(), lb.len());
+        for (x, y) in la.iter().zip(lb) {
+            assert!((x.loss - y.loss).abs() <= 1e-3 * y.loss.abs(), "{kind:?} step {}: {} vs {}", x.step, x.loss, y.loss);
+        }
+        assert!(max_diff(&a, &b) < 1e-3, "{kind:?} weights differ by {}", max_diff(&a, &b));
+    }
+}
+
 fn max_diff(a: &Policy, b: &Policy) -> f32 {
     a.weights.iter().map(|(k, t)| (t - &b.weights[k]).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap()).fold(0.0, f32::max)
 }

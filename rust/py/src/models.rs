@@ -324,9 +324,12 @@ impl PyPanet {
 /// `progress(step, mean_loss)` is called every `log_every` steps. `state` (a file) makes
 /// the run resumable: saved every `state_every` steps and on Ctrl-C, resumed from when it
 /// exists; `snapshot_dir` receives the EMA checkpoint of every `snapshot_every`-th step.
+/// `wide_gemms=False` keeps the step's GEMMs on gemm's kernels instead of the AVX-512 one
+/// (`OptimConfig::wide_gemms`).
 #[pyfunction]
 #[pyo3(signature = (obs, actions, episode_ends, instructions, *, kind, out, config=None, steps=3000, batch_size=64, lr=1e-3,
-    seed=0, f16=true, log_every=50, progress=None, info=None, state=None, state_every=0, snapshot_every=0, snapshot_dir=None))]
+    seed=0, f16=true, log_every=50, progress=None, info=None, state=None, state_every=0, snapshot_every=0, snapshot_dir=None,
+    wide_gemms=true))]
 #[allow(clippy::too_many_arguments)]
 pub fn train_policy(
     py: Python<'_>,
@@ -349,12 +352,13 @@ pub fn train_policy(
     state_every: usize,
     snapshot_every: usize,
     snapshot_dir: Option<PathBuf>,
+    wide_gemms: bool,
 ) -> PyResult<PyNativePolicy> {
     guarded(py, || {
         let d = demos(py, obs, actions, episode_ends, instructions)?;
         let kind = PolicyKind::parse(kind).py_err(py)?;
         let cfg: PolicyConfig = with_overrides(&PolicyConfig::new(kind, d.obs_dim, d.action_dim), config, "policy config").py_err(py)?;
-        let opt = opt_config(steps, batch_size, lr, seed, log_every, 0.999);
+        let opt = OptimConfig { wide_gemms, ..opt_config(steps, batch_size, lr, seed, log_every, 0.999) };
         let info = info_value(py, info)?;
         let keeping = Keeping { state, state_every, snapshot_every, snapshot_dir };
         let policy = with_progress(py, progress, |cb| core_train_policy(&d, cfg, &opt, dtype(f16), cb, &keeping, info))?;

@@ -80,6 +80,11 @@ fn gemm_call(m: usize, n: usize, k: usize, dst: &mut [f32], dst_s: (usize, usize
     FLOPS.fetch_add(2 * (m * n * k) as u64, Ordering::Relaxed);
     assert!(m == 0 || k == 0 || lhs.len() > (m - 1) * lhs_s.0 + (k - 1) * lhs_s.1);
     assert!(n == 0 || k == 0 || rhs.len() > (k - 1) * rhs_s.0 + (n - 1) * rhs_s.1);
+    if dst_s == (n, 1) && crate::nn::gemm_wide::wide() {
+        // SAFETY: as below; wide() is true only where the CPU has AVX-512F.
+        unsafe { crate::nn::gemm_wide::gemm(m, n, k, dst, lhs, lhs_s, rhs, rhs_s) };
+        return;
+    }
     // SAFETY: the asserts above keep every index the strides reach inside the slices;
     // dst does not alias lhs or rhs (a &mut beside two &).
     unsafe {

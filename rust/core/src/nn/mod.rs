@@ -9,7 +9,8 @@
 //! - [`checkpoint`]: the JSON + safetensors pair and its typed errors.
 //! - [`denoiser`]: a policy network as a core `Denoiser`.
 //! - [`fused`], [`fused_gemm`], [`fused_conv`], [`fused_attention`]: layers as single custom
-//!   ops with hand-written gradients, and their GEMM.
+//!   ops with hand-written gradients, and their GEMM; [`gemm_wide`]: the AVX-512 GEMM that
+//!   training steps take.
 //! - [`threads`]: inference on one thread, whatever `RAYON_NUM_THREADS` says.
 //! - [`lerobot_unet`], [`lerobot_config`], [`lerobot_policy`]: LeRobot DiffusionPolicy
 //!   checkpoints (`config.json` + `model.safetensors` + processors) run natively, with
@@ -22,6 +23,7 @@ pub mod fused;
 pub mod fused_attention;
 pub mod fused_conv;
 pub mod fused_gemm;
+pub mod gemm_wide;
 pub mod layers;
 pub mod lerobot_config;
 pub mod lerobot_ops;

@@ -8,6 +8,7 @@
 
 use crate::error::{Error, Result};
 use crate::nn::checkpoint::LossPoint;
+use crate::nn::gemm_wide::training_gemms;
 use crate::nn::params::{nn_err, SeededParams, Weights};
 use crate::nn::train_state::{ParamState, StateHeader, TrainState};
 use crate::rng::Rng;
@@ -30,6 +31,11 @@ pub struct OptimConfig {
     pub ema_decay: f64,
     pub seed: u64,
     pub log_every: usize,
+    /// The step's GEMMs on the AVX-512 kernel where the CPU has AVX-512F
+    /// ([`crate::nn::gemm_wide`], about 1.5x faster per step here); false keeps gemm's
+    /// kernels, as every training before 2026-12-22 ran, to retrain a checkpoint of then
+    /// bit for bit or to time the two side by side. No effect on other CPUs.
+    pub wide_gemms: bool,
 }
 
 impl Default for OptimConfig {
@@ -45,6 +51,7 @@ impl Default for OptimConfig {
             ema_decay: 0.995,
             seed: 0,
             log_every: 50,
+            wide_gemms: true,
         }
     }
 }
@@ -198,12 +205,16 @@ pub fn fit(params: &SeededParams, cfg: &OptimConfig, mut loss: impl FnMut(usize,
         state.save(path)
     };
     for step in state.header.step..cfg.steps {
+        // The step's GEMMs on AVX-512 where the CPU has it; snapshots and progress callbacks
+        // (which may sample) keep inference's kernels.
+        let wide = training_gemms(cfg.wide_gemms);
         let l = loss(step, &mut rng)?;
         let value = l.to_scalar::<f32>().map_err(nn_err("loss"))? as f64;
         if !value.is_finite() {
             return Err(Error::NonFinite { what: format!("training loss at step {step}"), index: 0, value });
         }
         let grads = l.backward().map_err(nn_err("backward"))?;
+        drop(wide);
         let lr = cfg.lr_at(step);
         // The EMA decay ramps up as in Diffusion Policy's EMA model.
         let decay = cfg.ema_decay.min((1.0 + step as f64) / (10.0 + step as f64));
