@@ -10,16 +10,21 @@
 use crate::nn::fused::{unpack, values};
 use crate::nn::fused_gemm::{matmul, matmul_into};
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
+use std::sync::{Arc, Mutex};
 
 /// y = conv1d(upsample(x)) + bias over (B, C_in, L) inputs and (C_out, C_in, k) weights:
 /// `upsample` repeats each input position (nearest), then `padding` zeros each side,
 /// then every `stride`-th window of `kernel` taps.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub(crate) struct Conv {
     pub kernel: usize,
     pub padding: usize,
     pub stride: usize,
     pub upsample: usize,
+    /// The im2col matrix of this call's forward, kept for its backward (which needs the
+    /// same matrix for the weight gradient) instead of being built twice: one op value is
+    /// one call, and a call whose inputs track no gradient drops it with the op.
+    pub cols: Arc<Mutex<Option<Vec<f32>>>>,
 }
 
 /// The sizes of one conv call.
@@ -40,6 +45,10 @@ impl Geometry {
 }
 
 impl Conv {
+    pub(crate) fn new(kernel: usize, padding: usize, stride: usize, upsample: usize) -> Self {
+        Conv { kernel, padding, stride, upsample, cols: Arc::default() }
+    }
+
     /// The sizes of a call on a (C_out, C_in, k) weight.
     fn geometry(&self, lx: &Layout, lw: &Layout) -> Result<Geometry> {
         let &[c_out, wc, wk] = lw.dims() else {
@@ -112,19 +121,23 @@ impl Conv {
     }
 
     /// The (C_in * k, B * L_out) im2col matrix of `x`, row-major: row c * k + j (the
-    /// weight's own (C_in, k) order), column b * L_out + t; padding taps are 0.
+    /// weight's own (C_in, k) order), column b * L_out + t; padding taps are 0. Written in
+    /// storage order ([`Conv::for_each_row`] visits rows, and batch rows within a row, in
+    /// order), so nothing is zeroed first.
     fn columns(&self, g: &Geometry, x: &[f32]) -> Vec<f32> {
-        let n = g.n();
-        let mut cols = vec![0f32; g.c_in * self.kernel * n];
-        self.for_each_row(g, |row, b, ts, base| {
+        let mut cols = Vec::with_capacity(g.c_in * self.kernel * g.n());
+        self.for_each_row(g, |row, _, ts, base| {
             let j = row % self.kernel;
-            let dst = &mut cols[row * n + b * g.l_out..][ts.clone()];
-            if self.dense() && !ts.is_empty() {
-                let from = self.source(base, ts.start, j);
-                dst.copy_from_slice(&x[from..from + ts.len()]);
+            // ts lies in 0..l_out when it is not empty; an empty one is all padding
+            let (t0, t1) = if ts.is_empty() { (g.l_out, g.l_out) } else { (ts.start, ts.end) };
+            cols.resize(cols.len() + t0, 0.0);
+            if self.dense() && t1 > t0 {
+                let from = self.source(base, t0, j);
+                cols.extend_from_slice(&x[from..from + (t1 - t0)]);
             } else {
-                dst.iter_mut().zip(ts).for_each(|(d, t)| *d = x[self.source(base, t, j)]);
+                cols.extend((t0..t1).map(|t| x[self.source(base, t, j)]));
             }
+            cols.resize(cols.len() + (g.l_out - t1), 0.0);
         });
         cols
     }
@@ -160,6 +173,7 @@ impl CustomOp3 for Conv {
         let cols = self.columns(&g, x);
         let mut y = vec![0f32; g.c_out * n];
         matmul(g.c_out, n, kk, &mut y, w, (kk, 1), &cols, (n, 1));
+        *self.cols.lock().unwrap_or_else(|e| e.into_inner()) = Some(cols);
         let mut out = vec![0f32; g.batch * g.c_out * g.l_out];
         for (o, (row, &bo)) in y.chunks(n).zip(bias).enumerate() {
             for (b, seg) in row.chunks(g.l_out).enumerate() {
@@ -171,7 +185,7 @@ impl CustomOp3 for Conv {
     }
 
     fn bwd(&self, x: &Tensor, w: &Tensor, b: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let packed = x.contiguous()?.apply_op3_no_bwd(&w.contiguous()?, &grad.contiguous()?, &ConvGrad(*self))?;
+        let packed = x.contiguous()?.apply_op3_no_bwd(&w.contiguous()?, &grad.contiguous()?, &ConvGrad(self.clone()))?;
         let [dx, dw, db] = unpack(&packed, [x, w, b])?;
         Ok((dx, dw, db))
     }
@@ -206,7 +220,9 @@ impl CustomOp3 for ConvGrad {
                 db[o] += seg.iter().sum::<f32>();
             }
         }
-        let cols = conv.columns(&geo, x);
+        // The forward's matrix when this op value ran it (a second backward builds it anew).
+        let kept = conv.cols.lock().unwrap_or_else(|e| e.into_inner()).take().filter(|c| c.len() == kk * n);
+        let cols = kept.unwrap_or_else(|| conv.columns(&geo, x));
         matmul(co, kk, n, dw, &gm, (n, 1), &cols, (1, n));
         let mut dcols = vec![0f32; kk * n];
         matmul(kk, n, co, &mut dcols, w, (1, kk), &gm, (n, 1));
@@ -230,7 +246,7 @@ pub(crate) const FROZEN_BELOW: usize = 16;
 /// same chain of fused multiply-adds over the same k-blocks (gemm's micro-kernels accumulate
 /// each output from zero in k order, and its k-blocking rule is symmetric in m and n), so the
 /// outputs are bit-identical to [`Conv`]'s (tested in `tests/nn_gradients.rs`).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub(crate) struct FrozenConv(pub Conv);
 
 impl CustomOp3 for FrozenConv {

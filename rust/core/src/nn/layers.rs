@@ -248,12 +248,12 @@ impl Conv1d {
         let Some(bias) = self.bias.as_ref().filter(|_| fused::fused_for(x)) else {
             return Ok(None);
         };
-        let op = Conv { kernel: self.kernel, padding: self.padding, stride: self.stride, upsample };
+        let op = Conv::new(self.kernel, self.padding, self.stride, upsample);
         let frozen = self.kmajor.as_ref().filter(|_| fused::kernels() == fused::Kernels::Fused);
         if let (Some(w), &[batch, _, len]) = (frozen, x.dims()) {
             let columns = op.out_len(len).map(|l| batch * l);
             if !x.track_op() && columns.is_some_and(|n| n < FROZEN_BELOW) {
-                return Ok(Some(x.contiguous()?.apply_op3_no_bwd(w, bias, &FrozenConv(op))?));
+                return Ok(Some(x.contiguous()?.apply_op3_no_bwd(w, bias, &FrozenConv(op.clone()))?));
             }
         }
         Ok(Some(x.contiguous()?.apply_op3(&self.weight, bias, op)?))
