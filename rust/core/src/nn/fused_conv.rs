@@ -142,19 +142,29 @@ impl Conv {
         cols
     }
 
-    /// dx += col2im(dcols): each im2col entry's gradient back to the input it read.
+    /// dx += col2im(dcols): each im2col entry's gradient back to the input it read. Input
+    /// row by input row (b, c), its k taps in order: each input gathers its taps' terms in
+    /// the same order as a walk of the matrix's rows would, while its row stays in cache.
     fn add_columns(&self, g: &Geometry, dcols: &[f32], dx: &mut [f32]) {
         let n = g.n();
-        self.for_each_row(g, |row, b, ts, base| {
-            let j = row % self.kernel;
-            let src = &dcols[row * n + b * g.l_out..][ts.clone()];
-            if self.dense() && !ts.is_empty() {
-                let from = self.source(base, ts.start, j);
-                dx[from..from + ts.len()].iter_mut().zip(src).for_each(|(d, v)| *d += v);
-            } else {
-                src.iter().zip(ts).for_each(|(v, t)| dx[self.source(base, t, j)] += v);
+        let taps: Vec<std::ops::Range<usize>> = (0..self.kernel).map(|j| self.taps(g, j)).collect();
+        for b in 0..g.batch {
+            for c in 0..g.c_in {
+                let base = (b * g.c_in + c) * g.len;
+                for (j, ts) in taps.iter().enumerate() {
+                    if ts.is_empty() {
+                        continue;
+                    }
+                    let src = &dcols[(c * self.kernel + j) * n + b * g.l_out..][ts.clone()];
+                    if self.dense() {
+                        let from = self.source(base, ts.start, j);
+                        dx[from..from + ts.len()].iter_mut().zip(src).for_each(|(d, v)| *d += v);
+                    } else {
+                        src.iter().zip(ts.clone()).for_each(|(v, t)| dx[self.source(base, t, j)] += v);
+                    }
+                }
             }
-        });
+        }
     }
 }
 
