@@ -8,12 +8,13 @@
 //! in the process (candle's too) at once, and those kernels sum in other k-blocks: every
 //! sampled chunk, and so every record, would change in its last bits. So inference keeps
 //! gemm's kernels, bit for bit as before, and only a training step ([`training_gemms`])
-//! takes this one. On the step's shapes it ran 1.6-2.1x gemm's AVX2 rate side by side
-//! (106-140 against 31-73 GFLOP/s; `results/bench/training.md` has the whole step).
+//! takes this one. Inside a training step its GEMMs ran at 1.5-1.7x gemm's AVX2 rate
+//! (152-176 against 93-110 GFLOP/s), the whole step 1.23-1.29x
+//! (`results/bench/training_profile.md`).
 //!
 //! The layout is the usual packed one (Goto / BLIS): C += A_panel · B_panel over k-blocks
 //! of [`KC`], A packed into zero-padded panels of [`MR`] rows, B read in place when it is
-//! row-major and packed into panels of [`NR`] columns otherwise, with an [`MR`] x [`NR`]
+//! row-major and packed into panels of [`NR`] columns otherwise (both by [`pack`]), with an [`MR`] x [`NR`]
 //! micro-kernel of 16 zmm accumulators whose loads and stores are masked at the right
 //! edge. Each output is a sum of FMAs in k order within a block, the blocks added in
 //! order: deterministic for a given shape.
@@ -121,54 +122,38 @@ pub(crate) unsafe fn gemm(m: usize, n: usize, k: usize, dst: &mut [f32], lhs: &[
     });
 }
 
-/// B[pc.., jc..] (kc x nc) into panels of NR columns, each kc rows of NR values (the
-/// padding columns zero). Column by column, so that a B stored k-contiguous is read in order.
+/// B[pc.., jc..] (kc x nc) into panels of NR columns, each kc rows of NR values.
 fn pack_b(bp: &mut [f32], rhs: &[f32], (r0, r1): (usize, usize), pc: usize, kc: usize, jc: usize, nc: usize) {
-    assert!(bp.len() >= nc.div_ceil(NR) * NR * kc);
-    assert!(kc > 0 && nc > 0 && rhs.len() > (pc + kc - 1) * r0 + (jc + nc - 1) * r1);
-    let (src, out) = (rhs.as_ptr(), bp.as_mut_ptr());
-    for (panel, j0) in (0..nc).step_by(NR).enumerate() {
-        let w = NR.min(nc - j0);
-        for j in 0..NR {
-            // SAFETY: the asserts above bound every index: p < kc, j0 + j < nc for the reads
-            // (j < w), and the panel's NR * kc values for the writes.
-            unsafe {
-                let dst = out.add(panel * NR * kc + j);
-                if j < w {
-                    let col = src.add(pc * r0 + (jc + j0 + j) * r1);
-                    for p in 0..kc {
-                        *dst.add(p * NR) = *col.add(p * r0);
-                    }
-                } else {
-                    for p in 0..kc {
-                        *dst.add(p * NR) = 0.0;
-                    }
-                }
-            }
-        }
-    }
+    pack::<NR>(bp, rhs, pc * r0 + jc * r1, nc, r1, kc, r0);
 }
 
-/// A[ic.., pc..] (mc x kc) into panels of MR rows, each kc columns of MR values (the
-/// padding rows zero), row by row so that a row-major A is read in order.
+/// A[ic.., pc..] (mc x kc) into panels of MR rows, each kc columns of MR values.
 fn pack_a(ap: &mut [f32], lhs: &[f32], (l0, l1): (usize, usize), ic: usize, mc: usize, pc: usize, kc: usize) {
-    assert!(ap.len() >= mc.div_ceil(MR) * MR * kc);
-    assert!(kc > 0 && mc > 0 && lhs.len() > (ic + mc - 1) * l0 + (pc + kc - 1) * l1);
-    let (src, out) = (lhs.as_ptr(), ap.as_mut_ptr());
-    for (panel, i0) in (0..mc).step_by(MR).enumerate() {
-        let h = MR.min(mc - i0);
-        for i in 0..MR {
-            // SAFETY: as in pack_b: i0 + i < mc for the reads (i < h), p < kc.
+    pack::<MR>(ap, lhs, ic * l0 + pc * l1, mc, l0, kc, l1);
+}
+
+/// `lanes` vectors of `kc` values (lane q's value p at src[origin + q * lane_stride + p *
+/// k_stride]) into panels of W lanes, each kc steps of W values (lanes past the last zero).
+/// Lane by lane, so that an operand stored k-contiguous is read in order.
+fn pack<const W: usize>(out: &mut [f32], src: &[f32], origin: usize, lanes: usize, lane_stride: usize, kc: usize, k_stride: usize) {
+    assert!(out.len() >= lanes.div_ceil(W) * W * kc);
+    assert!(kc > 0 && lanes > 0 && src.len() > origin + (lanes - 1) * lane_stride + (kc - 1) * k_stride);
+    let (from, to) = (src.as_ptr(), out.as_mut_ptr());
+    for (panel, q0) in (0..lanes).step_by(W).enumerate() {
+        let width = W.min(lanes - q0);
+        for q in 0..W {
+            // SAFETY: the asserts bound every index: q0 + q < lanes for the reads (q < width),
+            // p < kc, and the panel's W * kc values for the writes.
             unsafe {
-                let dst = out.add(panel * MR * kc + i);
-                if i < h {
-                    let row = src.add((ic + i0 + i) * l0 + pc * l1);
+                let dst = to.add(panel * W * kc + q);
+                if q < width {
+                    let lane = from.add(origin + (q0 + q) * lane_stride);
                     for p in 0..kc {
-                        *dst.add(p * MR) = *row.add(p * l1);
+                        *dst.add(p * W) = *lane.add(p * k_stride);
                     }
                 } else {
                     for p in 0..kc {
-                        *dst.add(p * MR) = 0.0;
+                        *dst.add(p * W) = 0.0;
                     }
                 }
             }
