@@ -366,6 +366,7 @@ def train_panet(
     info: Optional[str] = None,
     state: Optional[str] = None,
     state_every: int = 0,
+    wide_gemms: bool = True,
 ) -> PANet: ...
 
 class NativeStepper:

@@ -105,7 +105,7 @@ fn with_progress<T>(py: Python<'_>, progress: Option<Bound<'_, PyAny>>, train: i
     }
 }
 
-fn opt_config(steps: usize, batch_size: usize, lr: f64, seed: u64, log_every: usize, beta2: f64) -> OptimConfig {
+fn opt_config(steps: usize, batch_size: usize, lr: f64, seed: u64, log_every: usize, beta2: f64, wide_gemms: bool) -> OptimConfig {
     OptimConfig {
         steps,
         batch_size,
@@ -113,6 +113,7 @@ fn opt_config(steps: usize, batch_size: usize, lr: f64, seed: u64, log_every: us
         seed,
         log_every,
         beta2,
+        wide_gemms,
         ..Default::default()
     }
 }
@@ -358,7 +359,7 @@ pub fn train_policy(
         let d = demos(py, obs, actions, episode_ends, instructions)?;
         let kind = PolicyKind::parse(kind).py_err(py)?;
         let cfg: PolicyConfig = with_overrides(&PolicyConfig::new(kind, d.obs_dim, d.action_dim), config, "policy config").py_err(py)?;
-        let opt = OptimConfig { wide_gemms, ..opt_config(steps, batch_size, lr, seed, log_every, 0.999) };
+        let opt = opt_config(steps, batch_size, lr, seed, log_every, 0.999, wide_gemms);
         let info = info_value(py, info)?;
         let keeping = Keeping { state, state_every, snapshot_every, snapshot_dir };
         let policy = with_progress(py, progress, |cb| core_train_policy(&d, cfg, &opt, dtype(f16), cb, &keeping, info))?;
@@ -369,11 +370,12 @@ pub fn train_policy(
 
 /// Trains one PANet (labels: the core's hard labels with `thresholds` in `taxonomy`),
 /// holding out every `holdout_every`-th episode, and saves it to `out`; the held-out
-/// evaluation is in `meta_json["training"]["eval"]`. AdamW betas (0.9, 0.99).
+/// evaluation is in `meta_json["training"]["eval"]`. AdamW betas (0.9, 0.99). `wide_gemms`
+/// as for [`train_policy`].
 #[pyfunction]
 #[pyo3(signature = (obs, actions, episode_ends, instructions, *, out, thresholds, taxonomy="full", config=None, steps=3000,
     batch_size=128, lr=5e-4, seed=0, f16=true, log_every=50, holdout_every=5, class_weight_power=0.0, event_window=0, progress=None, info=None,
-    state=None, state_every=0))]
+    state=None, state_every=0, wide_gemms=true))]
 #[allow(clippy::too_many_arguments)]
 pub fn train_panet(
     py: Python<'_>,
@@ -398,6 +400,7 @@ pub fn train_panet(
     info: Option<&str>,
     state: Option<PathBuf>,
     state_every: usize,
+    wide_gemms: bool,
 ) -> PyResult<PyPanet> {
     guarded(py, || {
         let d = demos(py, obs, actions, episode_ends, instructions)?;
@@ -410,7 +413,7 @@ pub fn train_panet(
             event_window,
             ..Default::default()
         };
-        let opt = opt_config(steps, batch_size, lr, seed, log_every, 0.99);
+        let opt = opt_config(steps, batch_size, lr, seed, log_every, 0.99, wide_gemms);
         let info = info_value(py, info)?;
         let keeping = Keeping { state, state_every, ..Default::default() };
         let (mut panet, _) = with_progress(py, progress, |cb| core_train_panet(&d, cfg, &tcfg, &opt, dtype(f16), cb, &keeping))?;
