@@ -52,7 +52,13 @@ fn timed(cfg: &PolicyConfig, d: &Demos, wide: bool) -> (f64, f64, GemmProfile) {
 
 fn main() {
     let root = [PathBuf::from("checkpoints"), PathBuf::from("../../checkpoints")].into_iter().find(|p| p.is_dir()).expect("run from the repository root or rust/core");
-    let routes: &[(bool, &str)] = if available() { &[(true, "AVX-512 kernel"), (false, "gemm's AVX2")] } else { &[(false, "gemm's kernels (no AVX-512F here)")] };
+    // `-- --wide-only`: the AVX-512 route alone (for `perf record` of it).
+    let wide_only = std::env::args().any(|a| a == "--wide-only");
+    let routes: &[(bool, &str)] = match (available(), wide_only) {
+        (true, false) => &[(true, "AVX-512 kernel"), (false, "gemm's AVX2")],
+        (true, true) => &[(true, "AVX-512 kernel")],
+        (false, _) => &[(false, "gemm's kernels (no AVX-512F here)")],
+    };
     println!("Batch {BATCH}, {STEPS} timed steps after {WARMUP} per training; {ROUNDS} rounds, the routes' order alternating; best round and median of the per-round ratios.\n");
     for name in ["dp", "fp"] {
         let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(root.join("libero_goal").join(format!("{name}.json"))).expect("shipped meta")).expect("meta JSON");
