@@ -135,7 +135,12 @@ fn the_wide_training_gemm_trains_as_gemms_kernels_do() {
             assert!((x.loss - y.loss).abs() <= 1e-3 * y.loss.abs(), "{kind:?} step {}: {} vs {}", x.step, x.loss, y.loss);
         }
         assert!(max_diff(&a, &b) < 1e-3, "{kind:?} weights differ by {}", max_diff(&a, &b));
+        // Each checkpoint records its route; one trained before the field existed reads as gemm's.
+        assert_eq!(a.meta.training.gemm, prigo_core::nn::gemm_wide::training_route(true));
+        assert_eq!(b.meta.training.gemm, "gemm");
     }
+    let shipped = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../checkpoints/libero_goal/fp.json");
+    assert_eq!(Policy::load(&shipped).unwrap().meta.training.gemm, "gemm");
 }
 
 fn max_diff(a: &Policy, b: &Policy) -> f32 {

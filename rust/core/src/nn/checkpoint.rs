@@ -37,6 +37,15 @@ pub struct TrainReport {
     /// Held-out metrics (PANet: accuracy, confusion, ...); free-form.
     #[serde(default)]
     pub eval: serde_json::Value,
+    /// The kernels the training steps' GEMMs ran on: "avx512" ([`crate::nn::gemm_wide`]) or
+    /// "gemm" (gemm's own, as every checkpoint trained before 2026-12-22 was): the two round
+    /// differently, so a retraining matches a checkpoint bit for bit only on its route.
+    #[serde(default = "gemm_route_before")]
+    pub gemm: String,
+}
+
+fn gemm_route_before() -> String {
+    "gemm".into()
 }
 
 /// The JSON half of a checkpoint; `C` is the network's config.

@@ -51,6 +51,16 @@ pub fn available() -> bool {
     }
 }
 
+/// The route a training with `wide_gemms = on` takes on this CPU, as checkpoints record it
+/// (`TrainReport::gemm`).
+pub fn training_route(on: bool) -> &'static str {
+    if on && available() {
+        "avx512"
+    } else {
+        "gemm"
+    }
+}
+
 /// Whether a GEMM on this thread should take [`gemm`] now.
 pub fn wide() -> bool {
     WIDE.with(Cell::get)

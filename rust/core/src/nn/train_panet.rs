@@ -192,6 +192,7 @@ pub fn train_panet(demos: &Demos, cfg: PanetConfig, tcfg: &PanetTrainConfig, opt
             n_samples: train_idx.len(),
             losses,
             eval: serde_json::Value::Null,
+            gemm: crate::nn::gemm_wide::training_route(opt.wide_gemms).into(),
         },
         info: serde_json::Value::Null,
     };

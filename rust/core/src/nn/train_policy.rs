@@ -95,7 +95,7 @@ pub fn train_policy(demos: &Demos, mut cfg: PolicyConfig, opt: &OptimConfig, dty
         obs_norm: obs_norm.clone(),
         data_hash: data_hash.clone(),
         dtype,
-        training: TrainReport { steps, batch_size: b, lr: opt.lr, seed: opt.seed, seconds, n_params: params.n_params(), n_episodes: demos.n_episodes(), n_samples: index.len(), losses, eval: serde_json::Value::Null },
+        training: TrainReport { steps, batch_size: b, lr: opt.lr, seed: opt.seed, seconds, n_params: params.n_params(), n_episodes: demos.n_episodes(), n_samples: index.len(), losses, eval: serde_json::Value::Null, gemm: crate::nn::gemm_wide::training_route(opt.wide_gemms).into() },
         info: info.clone(),
     };
     // A snapshot records the training time of all the run's sessions (a resumed run
