@@ -32,7 +32,7 @@ pub struct OptimConfig {
     pub seed: u64,
     pub log_every: usize,
     /// The step's GEMMs on the AVX-512 kernel where the CPU has AVX-512F
-    /// ([`crate::nn::gemm_wide`], about 1.5x faster per step here); false keeps gemm's
+    /// ([`crate::nn::gemm_wide`], 1.2-1.3x faster per step here); false keeps gemm's
     /// kernels, as every training before 2026-12-22 ran, to retrain a checkpoint of then
     /// bit for bit or to time the two side by side. No effect on other CPUs.
     pub wide_gemms: bool,
