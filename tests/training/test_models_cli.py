@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from prigo_harness import cli
+from prigo_harness import _core, cli
 from prigo_harness.policies import checkpoints
 from prigo_harness.training.build_reference import confusion_tables
 from prigo_harness.training.train import read_demos
@@ -50,6 +50,12 @@ def test_train_commands(demo_dir, tmp_path):
                      "--steps", "4", "--batch-size", "8", "--config", json.dumps(TINY_POLICY), "--no-progress"]) == 0
     p = checkpoints.load_policy(out)
     assert p.kind == "flow" and checkpoints.meta(p)["info"]["suite"] == "libero_goal"
+    # the checkpoint records its GEMM route; --gemm-kernels keeps gemm's kernels
+    assert checkpoints.meta(p)["training"]["gemm"] == _core.training_route(True)
+    old = tmp_path / "fp_gemm.json"
+    assert cli.main(["train-policy", "--suite", "libero_goal", "--kind", "flow", "--demos", str(demo_dir), "--out", str(old),
+                     "--steps", "4", "--batch-size", "8", "--config", json.dumps(TINY_POLICY), "--no-progress", "--gemm-kernels"]) == 0
+    assert checkpoints.meta(checkpoints.load_policy(old))["training"]["gemm"] == "gemm" == _core.training_route(False)
     pn = tmp_path / "pn"
     assert cli.main(["train-panet", "--suite", "libero_goal", "--taxonomy", "no_hybrid", "--demos", str(demo_dir),
                      "--out", str(pn), "--steps", "4", "--batch-size", "8", "--config", json.dumps(TINY_PANET),
@@ -94,6 +100,13 @@ def test_build_reference_reuses_matching_panets_and_keeps_policies(demo_dir, tmp
     assert build([*args[:-1], "--panet-steps", "3", "--reuse"]) == 0  # PANet settings changed: PANets only
     changed = {f.name for f in files if f.stat().st_mtime_ns != stamps[f.name]}
     assert changed == {"panet_full.safetensors", "panet_no_push_pull.safetensors", "panet_no_hybrid.safetensors"}
+    # Another GEMM route rounds differently: PANets trained on the other one are not reused.
+    stamps = {f.name: f.stat().st_mtime_ns for f in files}
+    assert build([*args[:-1], "--panet-steps", "3", "--gemm-kernels", "--reuse"]) == 0
+    changed = {f.name for f in files if f.stat().st_mtime_ns != stamps[f.name]}
+    other_route = _core.training_route(True) != _core.training_route(False)  # this CPU has AVX-512F
+    assert changed == ({"panet_full.safetensors", "panet_no_push_pull.safetensors", "panet_no_hybrid.safetensors"} if other_route else set())
+    assert checkpoints.meta(checkpoints.load_panet(ck / "libero_goal" / "panet_full"))["training"]["gemm"] == "gemm"
 
 
 def test_train_does_not_import_build_reference():

@@ -80,7 +80,7 @@ from ..vocabulary import CHAIN_LENGTH, LABEL_SOURCES, METAWORLD_SUITES, POLICIES
 from .curves import HELD_OUT_TRAINING, publish, read_rows
 from .label_noise import noise_ceiling
 from .policy_build import Recipe, build_policies
-from .train import (KINDS, PANET_EPISODES, PANET_EVENT_WINDOW, PANET_LR, PANET_STEPS, DemoArrays, concat_demos,
+from .train import (GEMM_KERNELS_HELP, KINDS, PANET_EPISODES, PANET_EVENT_WINDOW, PANET_LR, PANET_STEPS, DemoArrays, concat_demos,
                     read_demos, train_panet)
 
 #: The suites build-reference rebuilds: the five of the paper's tables and Meta-World MT10.
@@ -185,9 +185,10 @@ def confusion_tables(suite: str, ev: dict[str, Any], out: Path, ceiling: Optiona
     (out / f"{suite}_confusion.md").write_text("\n".join(lines))
 
 
-def reusable(path: Path, load: Any, data_hash: str, steps: int, lr: Optional[float], seed: int) -> Optional[Any]:
+def reusable(path: Path, load: Any, data_hash: str, steps: int, lr: Optional[float], seed: int, wide_gemms: bool = True) -> Optional[Any]:
     """The checkpoint at ``path`` if it was trained on exactly these demos with these
-    settings (``--reuse``: a build interrupted or run lane by lane resumes), else None."""
+    settings, on the GEMM route ``wide_gemms`` takes here (``--reuse``: a build interrupted
+    or run lane by lane resumes), else None."""
     try:
         model = load(path.with_suffix(".json"))
     except PriGoError:
@@ -195,6 +196,7 @@ def reusable(path: Path, load: Any, data_hash: str, steps: int, lr: Optional[flo
     m = meta(model)
     t = m["training"]
     same = m["data_hash"] == data_hash and t["steps"] == steps and t["seed"] == seed and (lr is None or t["lr"] == lr)
+    same = same and t.get("gemm", "gemm") == _core.training_route(wide_gemms)
     return model if same else None
 
 
@@ -247,7 +249,8 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     path = ensure_demos(suite, a.demos, n, a.seed, progress=not a.no_progress) if not a.skip_demos else a.demos / f"{suite}.hdf5"
     recipe = Recipe(episodes=a.chain_demos if chains else a.episodes, steps=a.policy_steps, snapshot_every=a.snapshot_every,
                     actions_from=a.actions_from, dagger_rounds=a.dagger_rounds if kind_of(suite).dagger else 0,
-                    dagger_episodes=a.dagger_episodes, dagger_below=a.dagger_below, seed=a.seed, jobs=a.jobs, select_states=a.select_states)
+                    dagger_episodes=a.dagger_episodes, dagger_below=a.dagger_below, seed=a.seed, jobs=a.jobs, select_states=a.select_states,
+                    wide_gemms=not a.gemm_kernels)
     if a.keep_policies:
         pol = {name: {"kept": True} for name in KINDS.values()}
         dagger_files: list[str] = []
@@ -268,10 +271,10 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     out = a.out / suite
     label_hash = _core.demo_hash(dp.obs, dp.label_actions, dp.episode_ends, dp.instructions) if a.reuse else ""
     for tax in TAXONOMIES:
-        p = reusable(out / f"panet_{tax}", load_panet, label_hash, a.panet_steps, a.panet_lr, a.seed) if a.reuse else None
+        p = reusable(out / f"panet_{tax}", load_panet, label_hash, a.panet_steps, a.panet_lr, a.seed, not a.gemm_kernels) if a.reuse else None
         if p is None:
             p = train_panet(dp, tax, out / f"panet_{tax}", steps=a.panet_steps, lr=a.panet_lr, seed=a.seed,
-                            event_window=a.event_window, progress=not a.no_progress)
+                            event_window=a.event_window, progress=not a.no_progress, wide_gemms=not a.gemm_kernels)
         row[f"panet_{tax}"] = meta(p)["training"]
         # Labels of the intended actions carry no noise: the ceiling is for executed ones.
         row[f"panet_{tax}"]["noise_ceiling"] = noise_ceiling(dp, tax) if dp.labels_from == "executed" else None
@@ -400,6 +403,7 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap.add_argument("--keep-policies", action="store_true",
                     help="keep the policies already in --out (their checkpoints record their own demos) and train PANets only")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--gemm-kernels", action="store_true", help=GEMM_KERNELS_HELP)
     ap.add_argument("--reuse", action="store_true", help="keep PANets already trained on the same demos with the same settings")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)

@@ -58,6 +58,9 @@ class Recipe:
     select_states: Optional[int] = None
     """Selection init states per task (default: all 10)."""
     kinds: tuple = field(default_factory=lambda: tuple(KINDS))
+    wide_gemms: bool = True
+    """Training GEMMs on the AVX-512 kernel where the CPU has it (False: gemm's kernels, as
+    every checkpoint before 2026-12-22 was trained; ``--gemm-kernels``)."""
 
 
 def needs_dagger(success: float, below: float) -> bool:
@@ -85,9 +88,13 @@ def _train(suite: str, kind: str, demos: str, extra: list[str], out: str, r: Rec
         from .. import _core
 
         m = meta(load_policy(out_p.with_suffix(".json")))
-        if m["data_hash"] == _core.demo_hash(d.obs, d.actions, d.episode_ends, d.instructions) and m["training"]["steps"] == r.steps:
+        same_data = m["data_hash"] == _core.demo_hash(d.obs, d.actions, d.episode_ends, d.instructions)
+        # the GEMM route too: the two round differently (checkpoints before it read as gemm's)
+        same_route = m["training"].get("gemm", "gemm") == _core.training_route(r.wide_gemms)
+        if same_data and same_route and m["training"]["steps"] == r.steps:
             return m["training"]
-    p = train_policy(d, kind, out_p, steps=r.steps, seed=r.seed, progress=progress, snapshot_every=r.snapshot_every)
+    p = train_policy(d, kind, out_p, steps=r.steps, seed=r.seed, progress=progress, snapshot_every=r.snapshot_every,
+                     wide_gemms=r.wide_gemms)
     return meta(p)["training"]
 
 

@@ -224,6 +224,11 @@ def layout_config(layout: str) -> dict:
                        "rotation": None if lay.rotation is None else list(lay.rotation), "gripper_convention": lay.gripper_convention}}
 
 
+#: ``--gemm-kernels``: what it does, for every command that trains.
+GEMM_KERNELS_HELP = ("train on gemm's kernels instead of the AVX-512 GEMM (nn/gemm_wide.rs) where the CPU has AVX-512F: "
+                     "as every checkpoint before 2026-12-22 was trained, to retrain one bit for bit (slower)")
+
+
 def progress_bar(total: int, desc: str, enabled: bool = True) -> tuple[Callable[[int, float], None], Callable[[], None]]:
     """A tqdm bar fed by the Rust progress callback (step, mean loss)."""
     from tqdm import tqdm
@@ -253,7 +258,7 @@ def snapshot_dir(out: Path) -> Path:
 
 def train_policy(d: DemoArrays, kind: str, out: Path, *, steps: int = POLICY_STEPS, batch_size: int = 64, lr: float = 1e-3,
                  seed: int = 0, f16: bool = True, config: Optional[dict] = None, progress: bool = True,
-                 state_every: int = STATE_EVERY, snapshot_every: int = 0) -> Any:
+                 state_every: int = STATE_EVERY, snapshot_every: int = 0, wide_gemms: bool = True) -> Any:
     if kind not in KINDS:
         raise ConfigError(f"unknown policy kind {kind!r}; valid: {', '.join(KINDS)}")
     update, close = progress_bar(steps, f"{KINDS[kind]} {d.suite}", progress)
@@ -262,14 +267,14 @@ def train_policy(d: DemoArrays, kind: str, out: Path, *, steps: int = POLICY_STE
                                   batch_size=batch_size, lr=lr, seed=seed, f16=f16, progress=update, info=d.info(),
                                   config=json.dumps(config) if config else None, state=str(state_path(out)),
                                   state_every=state_every, snapshot_every=snapshot_every,
-                                  snapshot_dir=str(snapshot_dir(out)) if snapshot_every else None)
+                                  snapshot_dir=str(snapshot_dir(out)) if snapshot_every else None, wide_gemms=wide_gemms)
     finally:
         close()
 
 
 def train_panet(d: DemoArrays, taxonomy: str, out: Path, *, steps: int = PANET_STEPS, batch_size: int = 128, lr: float = PANET_LR,
                 seed: int = 0, f16: bool = True, config: Optional[dict] = None, class_weight_power: float = 0.0,
-                event_window: int = 0, progress: bool = True) -> Any:
+                event_window: int = 0, progress: bool = True, wide_gemms: bool = True) -> Any:
     update, close = progress_bar(steps, f"panet_{taxonomy} {d.suite}", progress)
     if d.layout != "libero":
         config = {**layout_config(d.layout), **(config or {})}
@@ -277,7 +282,8 @@ def train_panet(d: DemoArrays, taxonomy: str, out: Path, *, steps: int = PANET_S
         return _core.train_panet(d.obs, d.label_actions, d.episode_ends, d.instructions, out=str(out), thresholds=d.thresholds,
                                  taxonomy=taxonomy, steps=steps, batch_size=batch_size, lr=lr, seed=seed, f16=f16,
                                  class_weight_power=class_weight_power, event_window=event_window, progress=update, info=d.info(),
-                                 config=json.dumps(config) if config else None, state=str(state_path(out)), state_every=STATE_EVERY)
+                                 config=json.dumps(config) if config else None, state=str(state_path(out)), state_every=STATE_EVERY,
+                                 wide_gemms=wide_gemms)
     finally:
         close()
 
@@ -294,6 +300,7 @@ def _common(ap: argparse.ArgumentParser, steps: int, lr: float, batch: int) -> N
     ap.add_argument("--f32", action="store_true", help="store f32 weights (default f16)")
     ap.add_argument("--config", type=json.loads, default=None, help="JSON object overriding the network config")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--gemm-kernels", action="store_true", help=GEMM_KERNELS_HELP)
 
 
 def _report_losses(model: Any) -> None:
@@ -318,7 +325,7 @@ def main_policy(argv: Optional[Sequence[str]] = None) -> int:
         raise ConfigError(f"--snapshot-every must be >= 0, got {a.snapshot_every}")
     d = policy_demos(demo_file(a.demos, a.suite), a.episodes_per_task, a.actions_from, a.extra_demos)
     p = train_policy(d, a.kind, a.out, steps=a.steps, batch_size=a.batch_size, lr=a.lr, seed=a.seed, f16=not a.f32,
-                     config=a.config, progress=not a.no_progress, snapshot_every=a.snapshot_every)
+                     config=a.config, progress=not a.no_progress, snapshot_every=a.snapshot_every, wide_gemms=not a.gemm_kernels)
     _report_losses(p)
     return 0
 
@@ -337,7 +344,7 @@ def main_panet(argv: Optional[Sequence[str]] = None) -> int:
     d = read_demos(demo_file(a.demos, a.suite), a.episodes_per_task, a.labels_from)
     p = train_panet(d, a.taxonomy, a.out, steps=a.steps, batch_size=a.batch_size, lr=a.lr, seed=a.seed, f16=not a.f32,
                     config=a.config, class_weight_power=a.class_weight_power, event_window=a.event_window,
-                    progress=not a.no_progress)
+                    progress=not a.no_progress, wide_gemms=not a.gemm_kernels)
     _report_losses(p)
     ev = meta(p)["training"]["eval"]
     print(f"held-out accuracy {ev['accuracy']:.3f} on {ev['n']} steps", file=sys.stderr)

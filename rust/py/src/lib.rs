@@ -31,6 +31,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<stepping::PyNativeStepper>()?;
     m.add_function(wrap_pyfunction!(models::demo_hash, m)?)?;
     m.add_function(wrap_pyfunction!(models::gemm_flops, m)?)?;
+    m.add_function(wrap_pyfunction!(models::training_route, m)?)?;
     m.add_function(wrap_pyfunction!(models::train_policy, m)?)?;
     m.add_function(wrap_pyfunction!(models::train_panet, m)?)?;
     m.add_function(wrap_pyfunction!(soft::hard_labels, m)?)?;

@@ -75,6 +75,13 @@ pub fn gemm_flops() -> u64 {
     prigo_core::nn::fused_gemm::gemm_flops()
 }
 
+/// The kernels a training with `wide_gemms` runs its GEMMs on here, as its checkpoint
+/// records them (`meta_json["training"]["gemm"]`): "avx512" or "gemm".
+#[pyfunction]
+pub fn training_route(wide_gemms: bool) -> &'static str {
+    prigo_core::nn::gemm_wide::training_route(wide_gemms)
+}
+
 /// The training-data hash a checkpoint trained on these arrays records (`data_hash`).
 #[pyfunction]
 pub fn demo_hash(
