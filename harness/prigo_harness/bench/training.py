@@ -220,7 +220,9 @@ def measure(kinds: Sequence[str], steps: int, warmup: int, rounds: int) -> Dict[
                         rates.setdefault(f"torch {threads}", []).append(BATCH * t["steps"] / t["seconds"])
     finally:
         torch_side.close()
-    return {"rates": rates, "native_params": params, "torch": info, "avx512f": "avx512f" in machine()["simd"]}
+    from .. import _core  # not at module level: the torch worker runs this module in the policy environment
+
+    return {"rates": rates, "native_params": params, "torch": info, "avx512f": _core.training_route(True) == "avx512"}
 
 
 def report(m: Dict[str, Any], command: str, kinds: Sequence[str], steps: int, warmup: int, rounds: int,

@@ -196,7 +196,7 @@ def reusable(path: Path, load: Any, data_hash: str, steps: int, lr: Optional[flo
     m = meta(model)
     t = m["training"]
     same = m["data_hash"] == data_hash and t["steps"] == steps and t["seed"] == seed and (lr is None or t["lr"] == lr)
-    same = same and t.get("gemm", "gemm") == _core.training_route(wide_gemms)
+    same = same and t["gemm"] == _core.training_route(wide_gemms)
     return model if same else None
 
 

@@ -89,8 +89,8 @@ def _train(suite: str, kind: str, demos: str, extra: list[str], out: str, r: Rec
 
         m = meta(load_policy(out_p.with_suffix(".json")))
         same_data = m["data_hash"] == _core.demo_hash(d.obs, d.actions, d.episode_ends, d.instructions)
-        # the GEMM route too: the two round differently (checkpoints before it read as gemm's)
-        same_route = m["training"].get("gemm", "gemm") == _core.training_route(r.wide_gemms)
+        # the GEMM route too: the two round differently (the core reads older checkpoints as gemm's)
+        same_route = m["training"]["gemm"] == _core.training_route(r.wide_gemms)
         if same_data and same_route and m["training"]["steps"] == r.steps:
             return m["training"]
     p = train_policy(d, kind, out_p, steps=r.steps, seed=r.seed, progress=progress, snapshot_every=r.snapshot_every,

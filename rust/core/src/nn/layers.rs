@@ -253,7 +253,7 @@ impl Conv1d {
         if let (Some(w), &[batch, _, len]) = (frozen, x.dims()) {
             let columns = op.out_len(len).map(|l| batch * l);
             if !x.track_op() && columns.is_some_and(|n| n < FROZEN_BELOW) {
-                return Ok(Some(x.contiguous()?.apply_op3_no_bwd(w, bias, &FrozenConv(op.clone()))?));
+                return Ok(Some(x.contiguous()?.apply_op3_no_bwd(w, bias, &FrozenConv(op))?));
             }
         }
         Ok(Some(x.contiguous()?.apply_op3(&self.weight, bias, op)?))
