@@ -243,7 +243,7 @@ def expert_success(suite: str, states: int, chains: int) -> Optional[float]:
 
 def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     row: dict[str, Any] = {"suite": suite}
-    t_suite = time.process_time()
+    t_suite = cpu_seconds()
     chains = kind_of(suite).chained
     n = a.chain_demos if chains else max(a.episodes, a.panet_episodes)
     path = ensure_demos(suite, a.demos, n, a.seed, progress=not a.no_progress) if not a.skip_demos else a.demos / f"{suite}.hdf5"
@@ -283,7 +283,9 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
                              dp.labels_from)
     if evaluated_count(suite, a):
         row["expert_success"] = expert_success(suite, a.eval_states, a.eval_chains)
-    row["cpu_s"] = time.process_time() - t_suite
+    # With the trainings' and rollouts' worker processes (they have exited by now): rows of
+    # builds before 2026-12-24 kept "cpu_s", this process's own time alone.
+    row["cpu_s_with_workers"] = cpu_seconds() - t_suite
     return row
 
 
@@ -291,6 +293,22 @@ def cpu_seconds() -> float:
     """CPU time of this process and of its finished workers (trainings, rollouts)."""
     own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def suite_cpu(row: dict[str, Any]) -> str:
+    """A suite's CPU time in the report; a row of a build before 2026-12-24 recorded its main
+    process alone (``cpu_s``), without the trainings and rollouts it ran in workers.
+
+    >>> suite_cpu({"suite": "chains", "cpu_s_with_workers": 9000.0}), suite_cpu({"suite": "chains", "cpu_s": 1800.0})
+    ('chains 2.50 h', 'chains 0.50 h (main process only: built before workers were counted)')
+    >>> suite_cpu({"suite": "chains"})
+    'chains -'
+    """
+    if "cpu_s_with_workers" in row:
+        return f"{row['suite']} {row['cpu_s_with_workers'] / 3600:.2f} h"
+    if "cpu_s" in row:
+        return f"{row['suite']} {row['cpu_s'] / 3600:.2f} h (main process only: built before workers were counted)"
+    return f"{row['suite']} -"
 
 
 def _pct(x: Optional[float]) -> str:
@@ -366,7 +384,7 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float, cpu:
         lines.append(f"| {r['suite']} | {dm['panet_episodes']} | {dm['labels_from']} | "
                      + " | ".join(f"{v:.1f}" for v in dm["label_histogram"]) + " |")
     lines += ["", f"Event window {a.event_window}: the steps around each grasp / release that the PANets label with it.",
-              "", "Per suite CPU time of the build: " + ", ".join(f"{r['suite']} {r['cpu_s'] / 3600:.2f} h" for r in rows if "cpu_s" in r), ""]
+              "", "Per suite CPU time of the build, its worker processes included: " + ", ".join(suite_cpu(r) for r in rows), ""]
     return "\n".join(lines)
 
 
