@@ -126,3 +126,24 @@ def test_build_reference_refuses_a_dagger_threshold_outside_0_1():
     for bad in ("1.5", "-0.1"):
         with pytest.raises(ConfigError, match="--dagger-below"):
             build(["--suites", "libero_goal", "--dagger-below", bad])
+
+
+def test_build_policies_train_the_dp_for_its_own_steps(demo_dir, tmp_path):
+    """--dp-steps: the DP trains for its own steps, FP for --policy-steps, and a rerun keeps
+    both checkpoints (each matched against its own steps)."""
+    from prigo_harness.training.policy_build import Recipe, _train
+
+    r = Recipe(episodes=3, steps=2, snapshot_every=0, actions_from="executed", dp_steps=3)
+    demos = str(demo_dir / "libero_goal.hdf5")
+    dp = _train("libero_goal", "diffusion", demos, [], str(tmp_path / "dp"), r, False)
+    fp = _train("libero_goal", "flow", demos, [], str(tmp_path / "fp"), r, False)
+    assert (dp["steps"], fp["steps"]) == (3, 2)
+    assert _train("libero_goal", "diffusion", demos, [], str(tmp_path / "dp"), r, False)["seconds"] == dp["seconds"]
+
+
+def test_build_reference_refuses_dp_steps_below_one():
+    from prigo_harness.errors import ConfigError
+    from prigo_harness.training.build_reference import parse_args
+
+    with pytest.raises(ConfigError, match="--dp-steps"):
+        parse_args(["--dp-steps", "0"])

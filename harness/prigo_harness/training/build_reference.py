@@ -250,7 +250,7 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     recipe = Recipe(episodes=a.chain_demos if chains else a.episodes, steps=a.policy_steps, snapshot_every=a.snapshot_every,
                     actions_from=a.actions_from, dagger_rounds=a.dagger_rounds if kind_of(suite).dagger else 0,
                     dagger_episodes=a.dagger_episodes, dagger_below=a.dagger_below, seed=a.seed, jobs=a.jobs, select_states=a.select_states,
-                    wide_gemms=not a.gemm_kernels)
+                    wide_gemms=not a.gemm_kernels, dp_steps=a.dp_steps)
     if a.keep_policies:
         pol = {name: {"kept": True} for name in KINDS.values()}
         dagger_files: list[str] = []
@@ -346,7 +346,8 @@ def policy_lines(rows: list[dict[str, Any]]) -> list[str]:
                                                           else f"{100 * ev['value']:.1f}% ({ev['n']})")
             recipe = r.get("recipe") or {}
             rounds = len(t.get("rounds") or [None]) - 1  # round 0 is the demos alone
-            steps = recipe.get("steps", t["steps"])  # a selected snapshot records its own step as its steps
+            # a selected snapshot records its own step as its steps; a DP may train longer (--dp-steps)
+            steps = (recipe.get("dp_steps") if name == "dp" else None) or recipe.get("steps", t["steps"])
             of_round = f", round {shipped['round']}" if rounds else ""
             lines.append(f"| {r['suite']} | {name} | {t['n_params']:,} | {recipe.get('episodes', '-')} | {recipe.get('actions_from', 'executed')} | "
                          f"{rounds} ({recipe.get('dagger_rounds', 0)}) | {steps:,} ({sel.get('step', '-')}{of_round}) | {t['seconds']:.0f} | "
@@ -400,6 +401,8 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
                     help="training states, snapshots, DAgger episodes and curves (resumable; not committed)")
     ap.add_argument("--results", type=Path, default=Path("results"))
     ap.add_argument("--policy-steps", type=int, default=BUILD_POLICY_STEPS, help="training steps of each policy")
+    ap.add_argument("--dp-steps", type=int, default=None,
+                    help="training steps of the DP where they differ from --policy-steps (DP needs about twice FP's)")
     ap.add_argument("--snapshot-every", type=int, default=SNAPSHOT_EVERY, help="steps between the snapshots selection rolls out")
     ap.add_argument("--actions-from", choices=LABEL_SOURCES, default="intended",
                     help="policies learn the expert's intended actions at the visited states (DART) or the executed ones")
@@ -427,6 +430,8 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     a = ap.parse_args(argv)
     if not 0.0 <= a.dagger_below <= 1.0:
         raise ConfigError(f"--dagger-below must be a fraction in [0, 1], not {a.dagger_below}")
+    if a.dp_steps is not None and a.dp_steps < 1:
+        raise ConfigError(f"--dp-steps must be >= 1, got {a.dp_steps}")
     if min(a.episodes, a.policy_steps, a.snapshot_every, a.jobs) < 1 or a.dagger_rounds < 0 or min(a.eval_states, a.eval_chains) < 0:
         raise ConfigError("--episodes, --policy-steps, --snapshot-every and --jobs must be >= 1, --dagger-rounds, --eval-states and --eval-chains >= 0")
     return a

@@ -61,6 +61,19 @@ class Recipe:
     wide_gemms: bool = True
     """Training GEMMs on the AVX-512 kernel where the CPU has it (False: gemm's kernels, as
     every checkpoint before 2026-12-22 was trained; ``--gemm-kernels``)."""
+    dp_steps: Optional[int] = None
+    """The DP's optimizer steps where they differ from ``steps`` (``--dp-steps``): DP needs
+    about twice FP's (libero_goal 69% at the end of a 12k schedule, 96% of a 24k one;
+    libero_long 45% at 24k, docs/reference_policies.md)."""
+
+    def steps_for(self, kind: str) -> int:
+        """The optimizer steps of one policy kind's trainings.
+
+        >>> r = Recipe(episodes=50, steps=24000, snapshot_every=3000, dp_steps=48000)
+        >>> r.steps_for("diffusion"), r.steps_for("flow"), Recipe(episodes=50, steps=10, snapshot_every=5).steps_for("diffusion")
+        (48000, 24000, 10)
+        """
+        return self.dp_steps if kind == "diffusion" and self.dp_steps is not None else self.steps
 
 
 def needs_dagger(success: float, below: float) -> bool:
@@ -91,9 +104,9 @@ def _train(suite: str, kind: str, demos: str, extra: list[str], out: str, r: Rec
         same_data = m["data_hash"] == _core.demo_hash(d.obs, d.actions, d.episode_ends, d.instructions)
         # the GEMM route too: the two round differently (the core reads older checkpoints as gemm's)
         same_route = m["training"]["gemm"] == _core.training_route(r.wide_gemms)
-        if same_data and same_route and m["training"]["steps"] == r.steps:
+        if same_data and same_route and m["training"]["steps"] == r.steps_for(kind):
             return m["training"]
-    p = train_policy(d, kind, out_p, steps=r.steps, seed=r.seed, progress=progress, snapshot_every=r.snapshot_every,
+    p = train_policy(d, kind, out_p, steps=r.steps_for(kind), seed=r.seed, progress=progress, snapshot_every=r.snapshot_every,
                      wide_gemms=r.wide_gemms)
     return meta(p)["training"]
 
