@@ -63,3 +63,28 @@ def test_a_dp_selects_with_the_sampler_runs_use_and_older_rows_are_not_reused(tm
     write_rows(tmp_path / "curves" / "curves.csv", [old])
     (again,) = evaluate({"dp": run}, "libero_goal", ["press_the_button"], [50], tmp_path / "curves", 0, 1)
     assert again["sampler"] == "ddpm-10" and again["n"] == "1"
+
+
+def test_a_run_trained_again_for_another_schedule_is_rolled_out_again(tmp_path):
+    """Same data, same run name and step, other weights (``--dp-steps``, ``--policy-steps``):
+    the row names the checkpoint's digest, so the old row is not taken for the new weights."""
+    from prigo_harness.policies.checkpoints import digest
+    from prigo_harness.training.curves import write_rows
+
+    assert demos.main(["--suite", "libero_goal", "--tasks", "press_the_button", "--episodes", "1",
+                       "--out", str(tmp_path), "--no-progress"]) == 0
+    f = tmp_path / "libero_goal.hdf5"
+    run = _train(f, tmp_path / "fp")
+    (row,) = evaluate({"fp": run}, "libero_goal", ["press_the_button"], [50], tmp_path / "curves", 0, 1)
+    assert row["checkpoint"] == digest(run.with_suffix(".json"))
+    d = read_demos(f)
+    train_policy(d, "flow", run, steps=2, batch_size=8, seed=1, config=json.loads(TINY_POLICY), progress=False)
+    marked = dict(row, wins="7", n="7")  # what a reuse of the stale row would return
+    write_rows(tmp_path / "curves" / "curves.csv", [marked])
+    (again,) = evaluate({"fp": run}, "libero_goal", ["press_the_button"], [50], tmp_path / "curves", 0, 1)
+    assert again["data_hash"] == row["data_hash"] and again["n"] == "1"
+    assert again["checkpoint"] == digest(run.with_suffix(".json")) != row["checkpoint"]
+    # A row of a file written before the column (no digest) is rolled out again too.
+    write_rows(tmp_path / "curves" / "curves.csv", [dict(again, checkpoint="", wins="7", n="7")])
+    (third,) = evaluate({"fp": run}, "libero_goal", ["press_the_button"], [50], tmp_path / "curves", 0, 1)
+    assert third["n"] == "1"

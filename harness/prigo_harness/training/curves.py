@@ -61,7 +61,7 @@ CHAINS_PER_STATE = 5
 HELD_OUT_TRAINING = TRAINING_INIT_START + 90_000
 
 COLUMNS = ("run", "kind", "step", "steps_total", "demos_per_task", "actions_from", "success", "wins", "n", "lo", "hi",
-           "inits", "data_hash", "seconds", "sampler")
+           "inits", "data_hash", "seconds", "sampler", "checkpoint")
 
 
 def checkpoints_of(final: Path) -> list[tuple[int, Path]]:
@@ -157,8 +157,11 @@ def _header(path: Path) -> tuple:
 
 
 def _identity(row: dict[str, str]) -> tuple:
-    """What a curve row measured besides its checkpoint: its data, states and sampler."""
-    return row["data_hash"], row["inits"], row.get("sampler") or ""
+    """What a curve row measured: its data, states, sampler and the checkpoint's digest. The
+    digest, because a run trained again on the same data for another schedule (``--dp-steps``,
+    ``--policy-steps``) writes other weights under the same run name and step; a row of an
+    older file has none, so it is rolled out again."""
+    return row["data_hash"], row["inits"], row.get("sampler") or "", row.get("checkpoint") or ""
 
 
 def write_rows(path: Path, rows: Sequence[dict[str, Any]]) -> None:
@@ -179,7 +182,8 @@ def read_rows(path: Path) -> list[dict[str, str]]:
 def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: list[int], out: Path, seed: int, jobs: int,
              sampler: tuple = (None, None)) -> list[dict[str, str]]:
     """Evaluates every checkpoint of every run not yet in ``out/curves.csv`` with its data
-    (a row of a checkpoint since retrained on other data is dropped); returns all rows.
+    (a row of a checkpoint since retrained, on other data or for another schedule, is
+    dropped); returns all rows.
 
     A task suite rolls out every task from each of ``inits``; the chains roll out whole
     chains, :data:`CHAINS_PER_STATE` per init state (the first of
@@ -187,7 +191,7 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
     table scores: a row's ``wins`` are the subtasks completed in a row, ``n`` five per
     chain, so ``5 * success`` is the average length."""
     from .. import _core
-    from ..policies.checkpoints import load_policy, meta
+    from ..policies.checkpoints import digest, load_policy, meta
     from ..policies.factory import sampler_for
     from ..run.worker import spawned_pool
 
@@ -204,7 +208,7 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
     rows = read_rows(path)
     # Each checkpoint's sampler, named in its rows, so that rows of an older default are not reused.
     used = {key: sampler_for(m["config"]["kind"], *sampler) for key, (_, m) in metas.items()}
-    current = {key: (m["data_hash"], where, sampler_name(used[key])) for key, (_, m) in metas.items()}
+    current = {key: (m["data_hash"], where, sampler_name(used[key]), digest(ck)) for key, (ck, m) in metas.items()}
     kept = [r for r in rows if current.get((r["run"], int(r["step"])), _identity(r)) == _identity(r)]
     stale_header = path.is_file() and _header(path) != COLUMNS
     # Rows of a checkpoint since trained on other data, or of other states or sampler, go; an
@@ -237,7 +241,8 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
                    "demos_per_task": len(learned.get("chains", [])) if chained else min((len(v) for v in per_task.values()), default=""),
                    "actions_from": info.get("actions_from", "executed"), "success": f"{wins / n:.4f}", "wins": wins, "n": n,
                    "lo": f"{lo:.4f}", "hi": f"{hi:.4f}", "inits": where, "data_hash": m["data_hash"],
-                   "seconds": f"{time.perf_counter() - t0:.1f}", "sampler": sampler_name(used[name, step])}
+                   "seconds": f"{time.perf_counter() - t0:.1f}", "sampler": sampler_name(used[name, step]),
+                   "checkpoint": current[name, step][3]}
             w.writerow(row)
             f.flush()
             rows.append({k: str(v) for k, v in row.items()})
