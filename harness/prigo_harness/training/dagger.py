@@ -141,7 +141,7 @@ def tasks_main(a: argparse.Namespace) -> int:
     bar = tqdm(total=len(tasks) * a.episodes, desc=f"dagger {a.suite} round {a.round}", disable=a.no_progress, file=sys.stderr)
     with h5py.File(a.out, "a") as f:
         data = f.require_group("data")
-        dagger_header(data, a.suite, thr)
+        dagger_header(data, a.suite, thr, a.policy)
         done = {(str(g.attrs["task"]), int(g.attrs["init_state"])) for g in data.values()}
         for task in tasks:
             for k in range(a.episodes):

@@ -49,7 +49,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Optional
 
 import numpy as np
 
@@ -156,15 +156,35 @@ def append_demo(f: Any, ep: dict[str, Any], labels: np.ndarray | None, attrs: di
     f.flush()
 
 
-def dagger_header(data: Any, suite: str, thresholds: dict[str, float]) -> None:
+def dagger_policy(path: Path) -> Optional[str]:
+    """The digest of the policy whose DAgger episodes a file holds (``None``: no file, or
+    one written before DAgger files named their policy)."""
+    import h5py
+
+    if not Path(path).is_file():
+        return None
+    with h5py.File(path, "r") as f:
+        d = f["data"].attrs.get("policy_digest") if "data" in f else None
+    return None if d is None else str(d)
+
+
+def dagger_header(data: Any, suite: str, thresholds: dict[str, float], policy: Path) -> None:
     """The attributes of a DAgger file's ``data`` group (``dagger``, LIBERO-style suites and
-    chains): labels of the expert's intended actions in the full taxonomy."""
+    chains): labels of the expert's intended actions in the full taxonomy, and the digest of
+    the round's policy. A rerun after a kill appends only the missing episodes, so a file that
+    already holds episodes of another policy (or of an unnamed one) is a ConfigError: its
+    episodes are not this policy's round."""
     import json
 
+    from ..policies.checkpoints import digest
     from ..vocabulary import CLASS_NAMES
 
+    mine, have = digest(policy), data.attrs.get("policy_digest")
+    if any(k.startswith("demo_") for k in data) and have != mine:
+        raise ConfigError(f"{data.file.filename} holds DAgger episodes of another policy ({have or 'not named'}, "
+                          f"not {mine} of {policy}); delete it to run this policy's round")
     data.attrs.update(suite=suite, variant="nominal", label_thresholds=json.dumps(thresholds), labels_from="intended",
-                      labels_taxonomy=json.dumps(list(CLASS_NAMES)), source="dagger")
+                      labels_taxonomy=json.dumps(list(CLASS_NAMES)), source="dagger", policy_digest=mine)
 
 
 def write_total(data: Any) -> None:

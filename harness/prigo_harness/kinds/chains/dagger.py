@@ -130,7 +130,7 @@ def chains_dagger_main(a: argparse.Namespace) -> int:
     bar = tqdm(total=n, desc=f"dagger {CHAIN_SUITE} round {a.round}", disable=a.no_progress, file=sys.stderr)
     with h5py.File(a.out, "a") as f:
         data = f.require_group("data")
-        dagger_header(data, CHAIN_SUITE, thr)
+        dagger_header(data, CHAIN_SUITE, thr, a.policy)
         # A chain that added nothing leaves no group: a rerun after a kill tries it again,
         # with the same seeds, so it adds nothing again.
         done = {int(g.attrs["init_state"]) for g in data.values()}
