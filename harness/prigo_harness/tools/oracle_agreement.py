@@ -36,10 +36,10 @@ import numpy as np
 
 from ..cli import command_parser
 from ..errors import ConfigError
+from ..suite_kinds import kind_of
 from ..vocabulary import SUITES, TAXONOMIES
 
-#: The three sources, in the order the pairs are reported.
-SOURCES = ("oracle", "running", "panet")
+#: The pairs of sources (the oracle, the running expert's labels, PANet), in report order.
 PAIRS = (("oracle", "running"), ("panet", "running"), ("panet", "oracle"))
 
 
@@ -151,7 +151,6 @@ def agreement(suite: str, tasks: Optional[Sequence[str]], init_states: Sequence[
     from .. import envs, method
     from ..envs.spec import load_suite
     from ..policies.checkpoints import load_panet, load_policy
-    from ..suite_kinds import kind_of
 
     if suite not in SUITES or kind_of(suite).chained:
         raise ConfigError(f"oracle-agreement runs the LIBERO-style suites, not {suite}")
@@ -194,14 +193,16 @@ class OnlineSplit:
 
 def online_split(records: Sequence[dict], suite: str, policy: str, n_action_steps: int = 8) -> OnlineSplit:
     """:class:`OnlineSplit` of one suite and policy's oracle arm (full taxonomy, unflipped)."""
+    from ..report.flip_curve import online_accuracy
+
+    mine = [r for r in records if (r.get("suite"), r.get("policy"), r.get("taxonomy")) == (suite, policy, "full")]
     out = OnlineSplit()
-    for r in records:
+    out.hits, out.steps = online_accuracy(mine)  # the oracle arm's steps, as the flip curve scores them
+    for r in mine:
         t = r.get("timeline") or {}
-        if (r.get("arm"), r.get("suite"), r.get("policy"), r.get("taxonomy")) != ("oracle", suite, policy, "full") or not t.get("oracle"):
+        if r.get("arm") != "oracle" or not t.get("oracle"):
             continue
         o, p = np.asarray(t["oracle"]), np.asarray(t["panet"])
-        out.steps += len(o)
-        out.hits += int(np.sum(o == p))
         for i in range(0, len(o), n_action_steps):
             out.chunks += 1
             out.first_hits += int(o[i] == p[i])
@@ -209,20 +210,22 @@ def online_split(records: Sequence[dict], suite: str, policy: str, n_action_step
     return out
 
 
-def table(suite: str, total: Agreement, per_task: dict, inits: Sequence[int]) -> str:
+def _pct(k: int, n: int) -> str:
+    """k of n in %, with its 95% Wilson interval."""
     from .. import _core
 
-    def pct(k: int, n: int) -> str:
-        lo, hi = _core.wilson_interval(k, n)
-        return f"{100 * k / max(n, 1):.1f} [{100 * lo:.1f}, {100 * hi:.1f}]"
+    lo, hi = _core.wilson_interval(k, n)
+    return f"{100 * k / max(n, 1):.1f} [{100 * lo:.1f}, {100 * hi:.1f}]"
 
+
+def table(suite: str, total: Agreement, per_task: dict, inits: Sequence[int]) -> str:
     def cell(a: Agreement, x: str, y: str) -> str:
-        return pct(a.agree[(x, y)], a.steps)
+        return _pct(a.agree[(x, y)], a.steps)
 
     def row(name: str, a: Agreement) -> str:
-        return (f"| {name} | {a.steps} | {cell(a, 'oracle', 'running')} | {pct(a.first_oracle_running, a.chunks)} "
+        return (f"| {name} | {a.steps} | {cell(a, 'oracle', 'running')} | {_pct(a.first_oracle_running, a.chunks)} "
                 f"| {cell(a, 'panet', 'running')} | {cell(a, 'panet', 'oracle')} "
-                f"| {pct(a.first_agree, a.chunks)} | {100 * a.chunk_mode / max(a.steps, 1):.1f} | {100 * a.swap_share('oracle', 'running'):.1f}% "
+                f"| {_pct(a.first_agree, a.chunks)} | {100 * a.chunk_mode / max(a.steps, 1):.1f} | {100 * a.swap_share('oracle', 'running'):.1f}% "
                 f"| {100 * a.swap_share('panet', 'oracle'):.1f}% |")
 
     head = ["| task | steps | oracle = running | oracle = running, each chunk's first step | PANet = running | PANet = oracle | PANet = oracle, each chunk's first step | one class per chunk: ceiling against the oracle "
@@ -233,7 +236,6 @@ def table(suite: str, total: Agreement, per_task: dict, inits: Sequence[int]) ->
 
 def run_table(suite: str, run: Path, n_action_steps: int) -> str:
     """PANet against the oracle on the policies' own states: the oracle arm of ``run``."""
-    from .. import _core
     from ..run.records import read_run_records
 
     records = read_run_records(run)
@@ -244,14 +246,13 @@ def run_table(suite: str, run: Path, n_action_steps: int) -> str:
         o = online_split(records, suite, policy, n_action_steps)
         if not o.steps:
             continue
-        pct = lambda k, n: "{:.1f} [{:.1f}, {:.1f}]".format(100 * k / n, *(100 * x for x in _core.wilson_interval(k, n)))  # noqa: E731
-        lines.append(f"| {policy} | {o.steps} | {pct(o.hits, o.steps)} | {pct(o.first_hits, o.chunks)} | {100 * o.chunk_mode / o.steps:.1f} |")
+        lines.append(f"| {policy} | {o.steps} | {_pct(o.hits, o.steps)} | {_pct(o.first_hits, o.chunks)} | {100 * o.chunk_mode / o.steps:.1f} |")
     return "\n".join([*lines, ""])
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = command_parser("oracle-agreement", __doc__.split("\n\n")[0])
-    ap.add_argument("--suite", required=True, choices=[s for s in SUITES if s != "chains"])
+    ap.add_argument("--suite", required=True, choices=[s for s in SUITES if not kind_of(s).chained])
     ap.add_argument("--tasks", nargs="*", default=None, help="task names (default: all)")
     ap.add_argument("--init-states", type=int, default=10, help="init states per task, from --first-init-state on")
     ap.add_argument("--first-init-state", type=int, default=50, help="the calibration states (never an evaluation state)")

@@ -334,7 +334,7 @@ def policy_lines(rows: list[dict[str, Any]]) -> list[str]:
              "| suite | policy | params | demos / task | actions | DAgger rounds run (of) | steps (selected) | training time (s) | "
              "calibration success | evaluation success (n) | expert (same states) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        for name in KINDS.values():
+        for kind, name in KINDS.items():
             t = r[name]
             # The installed checkpoint: the best round's (builds before that was recorded: the last).
             shipped = t.get("shipped") or {"round": len(t.get("rounds") or [None]) - 1,
@@ -346,8 +346,8 @@ def policy_lines(rows: list[dict[str, Any]]) -> list[str]:
                                                           else f"{100 * ev['value']:.1f}% ({ev['n']})")
             recipe = r.get("recipe") or {}
             rounds = len(t.get("rounds") or [None]) - 1  # round 0 is the demos alone
-            # a selected snapshot records its own step as its steps; a DP may train longer (--dp-steps)
-            steps = (recipe.get("dp_steps") if name == "dp" else None) or recipe.get("steps", t["steps"])
+            # the recipe's steps for this kind (a selected snapshot records its own step as its steps)
+            steps = Recipe(**recipe).steps_for(kind) if recipe else t["steps"]
             of_round = f", round {shipped['round']}" if rounds else ""
             lines.append(f"| {r['suite']} | {name} | {t['n_params']:,} | {recipe.get('episodes', '-')} | {recipe.get('actions_from', 'executed')} | "
                          f"{rounds} ({recipe.get('dagger_rounds', 0)}) | {steps:,} ({sel.get('step', '-')}{of_round}) | {t['seconds']:.0f} | "
