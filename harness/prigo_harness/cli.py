@@ -32,6 +32,7 @@ GROUPS = (
         "train-policy": ("prigo_harness.training.train:main_policy", "train a reference DP/FP policy (Rust, candle)"),
         "train-panet": ("prigo_harness.training.train:main_panet", "train a PANet primitive classifier (Rust, candle)"),
         "dagger": ("prigo_harness.training.dagger", "one DAgger round: the policy's own episodes from fresh training states, labelled by the re-entrant experts"),
+        "panet-dagger": ("prigo_harness.training.panet_dagger:main", "PANet's own DAgger: the oracle arm's episodes from fresh training states, each step labelled with the oracle's look-ahead"),
         "learning-curves": ("prigo_harness.training.curves", "unguided success of a training run's snapshots on calibration init states; writes curves.csv/.png and the selection"),
         "build-reference": ("prigo_harness.training.build_reference:main", "rebuild every shipped checkpoint and results/reference.md"),
     }),

@@ -39,6 +39,10 @@ TRAINING_INIT_START = 1000
 #: Training init states between two DAgger rounds' first states (round r starts at
 #: TRAINING_INIT_START + r * DAGGER_ROUND_STRIDE; the scripted demos use the first ones).
 DAGGER_ROUND_STRIDE = 10_000
+#: The policies' DAgger rounds stop below this one; its training init states (from
+#: TRAINING_INIT_START + PANET_DAGGER_ROUND * DAGGER_ROUND_STRIDE) are PANet's DAgger's
+#: (``panet-dagger``), so no PANet state is a policy's DAgger state.
+PANET_DAGGER_ROUND = 8
 #: How many training init states a task has (indices TRAINING_INIT_START ..).
 TRAINING_INIT_STATES = 100_000
 

@@ -107,6 +107,8 @@ class OraclePredictor:
         self.smoothing, self.flip = float(smoothing), float(flip)
         self._rng = np.random.default_rng(seed)
         self.last_labels = np.zeros(0, dtype=np.int64)
+        #: The last look-ahead's intended actions (H x 7; ``panet-dagger`` records them).
+        self.last_actions = np.zeros((0, 7))
 
     def reset(self, obs: Any, seed: Optional[int] = None) -> None:
         if seed is not None:
@@ -133,6 +135,7 @@ class OraclePredictor:
     def predict(self, obs: Any, instruction: str) -> np.ndarray:
         """H x C: the smoothed one-hot target of each chunk position."""
         actions = self.intended_actions()
+        self.last_actions = actions
         t = self.thresholds
         # The look-ahead is a trajectory of its own: its first action's previous width is
         # its own (a grasp exactly at a chunk boundary is labelled by its motion).

@@ -62,6 +62,7 @@ class Worker:
         self._guidance: Dict[Tuple[str, str, str], method.Guidance] = {}
         self._envs: Dict[Tuple[str, int], gym.Env] = {}
         self._scratch: Dict[Tuple[str, int], gym.Env] = {}
+        self.fixed: Any = None
 
     def policy(self, suite: str, name: str) -> NativeChunkPolicy:
         if (suite, name) not in self._policies:
@@ -133,6 +134,9 @@ class Worker:
             elif key.arm == "placebo":
                 fixed = PlaceboTarget(panet, policy.horizon, kind.layout, self.cfg.oracle_smoothing, seed=key.env_seed)
             target = fixed or panet
+            # The episode's fixed target, for a tap that reads it (``panet-dagger`` records
+            # the oracle's look-ahead beside each step).
+            self.fixed = fixed
             stepped = env if tap is None else tap(env)
             w = PrimitiveGuidanceWrapper(stepped, policy, target, guidance, self.cfg.n_action_steps, thresholds=thresholds)
             stats = ChunkStats(confusion=key.arm == "pg" and key.taxonomy == "full", fixed=fixed, fixed_name=key.arm)

@@ -50,7 +50,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from ..cli import command_parser
-from ..envs.spec import DAGGER_ROUND_STRIDE, TRAINING_INIT_START
+from ..envs.spec import DAGGER_ROUND_STRIDE, PANET_DAGGER_ROUND, TRAINING_INIT_START
 from ..errors import ConfigError, SimulationError
 from ..suite_kinds import KINDS, kind_of
 from ..vocabulary import DEFAULT_THRESHOLDS
@@ -117,6 +117,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     a = parse_args(argv)
     if a.round < 1 or a.episodes < 1:
         raise ConfigError(f"--round and --episodes must be >= 1, got {a.round} and {a.episodes}")
+    if a.round >= PANET_DAGGER_ROUND:
+        raise ConfigError(f"--round must be below {PANET_DAGGER_ROUND}: that round's training states are PANet's (panet-dagger)")
     kind = kind_of(a.suite)
     return kind.load(kind.dagger)(a)
 

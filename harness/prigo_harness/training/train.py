@@ -157,6 +157,22 @@ def policy_demos(path: Path, per_task: Optional[int], actions_from: str, extra: 
     return concat_demos([d, *(read_demos(Path(p), None, source).with_actions(actions_from) for p in extra)])
 
 
+def check_training_states(d: DemoArrays) -> None:
+    """A ConfigError unless every episode of ``d`` started from a training init state: a
+    file recorded on calibration or evaluation states (``panet-dagger --first-init-state 50``
+    measures on them) is never learned from."""
+    from ..envs.spec import load_suite
+    from ..suite_kinds import kind_of
+
+    if kind_of(d.suite).chained or d.layout != "libero":
+        return
+    spec = load_suite(d.suite)
+    bad = sorted({int(i) for i in d.init_states if i is not None and spec.role_of(int(i)) != "training"})
+    if bad or any(i is None for i in d.init_states):
+        raise ConfigError(f"{d.source}: episodes from non-training init states {bad[:5] or '(not recorded)'}: "
+                          "a network learns from training states only")
+
+
 def demo_file(demos: Path, suite: str) -> Path:
     p = demos if demos.suffix == ".hdf5" else demos / f"{suite}.hdf5"
     if not p.is_file():
@@ -339,9 +355,16 @@ def main_panet(argv: Optional[Sequence[str]] = None) -> int:
                     help="also label the N steps before and after each grasp / release with it (0: Eq. 2 as it is)")
     ap.add_argument("--labels-from", choices=LABEL_SOURCES, default=None,
                     help="label the intended or the executed actions (default: the demo file's labels_from)")
+    ap.add_argument("--extra-demos", type=Path, nargs="*", default=[],
+                    help="more demo files learned in full: DAgger's rounds, panet-dagger's oracle-labelled episodes")
     _common(ap, PANET_STEPS, PANET_LR, 128)
     a = ap.parse_args(argv)
     d = read_demos(demo_file(a.demos, a.suite), a.episodes_per_task, a.labels_from)
+    if a.extra_demos:
+        extra = [read_demos(Path(p), None, d.labels_from) for p in a.extra_demos]
+        for e in extra:
+            check_training_states(e)
+        d = concat_demos([d, *extra])
     p = train_panet(d, a.taxonomy, a.out, steps=a.steps, batch_size=a.batch_size, lr=a.lr, seed=a.seed, f16=not a.f32,
                     config=a.config, class_weight_power=a.class_weight_power, event_window=a.event_window,
                     progress=not a.no_progress, wide_gemms=not a.gemm_kernels)

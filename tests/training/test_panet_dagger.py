@@ -1,0 +1,85 @@
+"""panet-dagger records the oracle arm's own episodes: each step carries the oracle's
+look-ahead for its chunk position, the file scores a PANet offline as ``run`` scores the
+oracle arm, and only training states are learned from."""
+
+import h5py
+import numpy as np
+import pytest
+
+from prigo_harness.errors import ConfigError
+from prigo_harness.training import dagger, train
+from prigo_harness.training.panet_dagger import PANET_DAGGER_START, main, online_accuracy, record_episode
+
+
+def _record(out, *extra):
+    return main(["--suite", "libero_goal", "--policies", "fp", "--tasks", "put_the_bowl_on_the_plate", "--episodes", "1",
+                 "--step-budget", "40", "--out", str(out), "--no-progress", *extra])
+
+
+def test_steps_carry_the_oracle_look_ahead_and_score_as_the_run_does(tmp_path):
+    import dataclasses
+
+    from prigo_harness.envs.spec import load_suite
+    from prigo_harness.run.config import RunConfig
+    from prigo_harness.run.episodes import EpisodeKey
+    from prigo_harness.run.worker import Worker
+
+    out = tmp_path / "pd.hdf5"
+    assert _record(out) == 0
+    with h5py.File(out, "r") as f:
+        g = f["data/demo_0"]
+        starts, oracle = np.asarray(g["chunk_start"]), np.asarray(g["oracle_labels"])
+        assert int(g.attrs["init_state"]) == PANET_DAGGER_START and g.attrs["role"] == "training"
+        assert f["data"].attrs["source"] == "panet_dagger"
+        assert len(g["actions"]) == len(oracle) == 40 and np.flatnonzero(starts).tolist() == [0, 8, 16, 24, 32]
+        intended = np.asarray(g["intended_actions"], dtype=np.float64)
+        executed = np.asarray(g["actions"], dtype=np.float64)
+    # The same episode run again by the run's worker: its record's oracle timeline is the
+    # file's, and the file's PANet score is the record's agreement of PANet with the oracle.
+    cfg = dataclasses.replace(RunConfig(), suites=("libero_goal",), policies=("fp",), arms=("oracle",), step_budget=40)
+    worker = Worker(cfg)
+    try:
+        task = load_suite("libero_goal").task("put_the_bowl_on_the_plate").index
+        key = EpisodeKey("libero_goal", task, PANET_DAGGER_START, 0, "fp", "oracle", "full")
+        ep, rec = record_episode(worker, key)
+    finally:
+        worker.close()
+    assert rec["timeline"]["oracle"] == oracle.tolist()
+    np.testing.assert_allclose(ep["intended_actions"], intended, atol=1e-6)  # the file stores f32
+    np.testing.assert_allclose(ep["actions"], executed, atol=1e-6)
+    assert not np.allclose(intended, executed)  # the oracle's look-ahead, not the policy's actions
+    hits, steps = online_accuracy(out, "libero_goal")
+    assert steps == 40
+    assert hits == sum(int(p == o) for p, o in zip(rec["timeline"]["panet"], rec["timeline"]["oracle"]))
+
+
+def test_a_rerun_appends_only_what_is_missing(tmp_path):
+    out = tmp_path / "pd.hdf5"
+    assert _record(out) == 0
+    assert _record(out) == 0
+    with h5py.File(out, "r") as f:
+        assert len(f["data"]) == 1
+
+
+def test_evaluation_states_are_never_recorded_and_calibration_ones_never_learned(tmp_path):
+    with pytest.raises(ConfigError, match="evaluation states are never recorded"):
+        _record(tmp_path / "x.hdf5", "--first-init-state", "0")
+    with pytest.raises(ConfigError):
+        _record(tmp_path / "x.hdf5", "--first-init-state", "59", "--episodes", "2")  # 60: no init state of any role
+    cal = tmp_path / "cal.hdf5"
+    assert _record(cal, "--first-init-state", "50") == 0
+    with pytest.raises(ConfigError, match="non-training init states \\[50\\]"):
+        train.check_training_states(train.read_demos(cal, None, "intended"))
+    train.check_training_states(train.read_demos(_recorded(tmp_path), None, "intended"))
+
+
+def _recorded(tmp_path):
+    out = tmp_path / "train.hdf5"
+    assert _record(out) == 0
+    return out
+
+
+def test_the_policies_dagger_rounds_stay_below_panets():
+    with pytest.raises(ConfigError, match="below 8"):
+        dagger.main(["--suite", "libero_goal", "--policy", "checkpoints/libero_goal/fp.json", "--round", "8",
+                     "--episodes", "1", "--out", "unused.hdf5"])
