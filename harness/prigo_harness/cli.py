@@ -39,6 +39,7 @@ GROUPS = (
     ('reports and checks', {
         "chain-first-subtasks": ("prigo_harness.tools.chain_first_subtasks:main", "a chain policy on chains that start with given subtasks, from the evaluation and calibration scenes; which block moved in the failures"),
         "oracle-agreement": ("prigo_harness.tools.oracle_agreement:main", "the oracle's target, the running expert's labels and PANet against each other on the expert's own episodes"),
+        "panet-online": ("prigo_harness.tools.panet_online:main", "PANets' online accuracy on recorded oracle-arm episodes (panet-dagger files), paired on the same states"),
         "pair-divergence": ("prigo_harness.tools.pair_divergence:main", "how far guided arms moved from their unguided twins (won/lost pairs, primitives, oracle target)"),
         "expert-report": ("prigo_harness.tools.expert_report:main", "the scripted experts on every init state (or --histograms DIR); writes results/experts.md"),
         "metaworld-experts": ("prigo_harness.tools.metaworld_experts:main", "Meta-World's scripted policies on a Meta-World suite; writes results/metaworld.md"),

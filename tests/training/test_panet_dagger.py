@@ -81,5 +81,5 @@ def _recorded(tmp_path):
 
 def test_the_policies_dagger_rounds_stay_below_panets():
     with pytest.raises(ConfigError, match="below 8"):
-        dagger.main(["--suite", "libero_goal", "--policy", "checkpoints/libero_goal/fp.json", "--round", "8",
+        dagger.main(["--suite", "libero_goal", "--policy", "unused.json", "--round", "8",
                      "--episodes", "1", "--out", "unused.hdf5"])

@@ -122,29 +122,38 @@ def online_accuracy(path: Path, suite: str, panet: Optional[Path] = None, checkp
     against the oracle's class of every executed step of the file's episodes; its
     prediction at each chunk's first step (from the observation history the wrapper gives
     it there) holds for the chunk, as ``run`` scores the oracle arm."""
+    per = episode_hits(path, suite, panet, checkpoints)
+    return sum(h for h, _ in per), sum(n for _, n in per)
+
+
+def episode_hits(path: Path, suite: str, panet: Optional[Path] = None, checkpoints: Optional[Path] = None) -> list[tuple[int, int]]:
+    """:func:`online_accuracy` per episode of the file, in its order."""
     import h5py
 
     from ..policies.checkpoints import load_panet
     from ..policies.native import NativePredictor
 
     model = load_panet(panet) if panet else load_panet(suite, "full", root=checkpoints)
+    if model.taxonomy != "full":
+        raise ConfigError(f"online accuracy scores full-taxonomy PANets against the oracle's classes, not {model.taxonomy}")
     predictor = NativePredictor(model)
-    hits = steps = 0
+    out = []
     with h5py.File(path, "r") as f:
-        for g in f["data"].values():
+        for name in sorted(f["data"], key=lambda k: int(k.split("_")[1])):
+            g = f["data"][name]
             obs = {k: np.asarray(v) for k, v in g["obs"].items()}
             at = lambda t: {k: v[t] for k, v in obs.items()}  # noqa: E731
             oracle, starts = np.asarray(g["oracle_labels"]), np.asarray(g["chunk_start"])
             predictor.reset(at(0))
-            pred = -1
+            pred, hits = -1, 0
             for t in range(len(oracle)):
                 if starts[t]:
                     pred = int(np.argmax(predictor.predict(at(t), str(g.attrs["instruction"]))))
                 hits += int(pred == oracle[t])
                 if t + 1 < len(oracle):
                     predictor.observe(at(t + 1))
-            steps += len(oracle)
-    return hits, steps
+            out.append((hits, len(oracle)))
+    return out
 
 
 def parse_args(argv: Optional[Sequence[str]]):
