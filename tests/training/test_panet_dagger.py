@@ -83,3 +83,19 @@ def test_the_policies_dagger_rounds_stay_below_panets():
     with pytest.raises(ConfigError, match="below 8"):
         dagger.main(["--suite", "libero_goal", "--policy", "unused.json", "--round", "8",
                      "--episodes", "1", "--out", "unused.hdf5"])
+
+
+def test_train_panet_learns_the_extra_episodes_and_records_their_states(tmp_path):
+    import json
+
+    from prigo_harness.training import demos
+
+    assert demos.main(["--suite", "libero_goal", "--tasks", "put_the_bowl_on_the_plate", "--episodes", "1",
+                       "--out", str(tmp_path), "--no-progress"]) == 0
+    pd = _recorded(tmp_path)
+    out = tmp_path / "panet"
+    assert train.main_panet(["--suite", "libero_goal", "--demos", str(tmp_path), "--extra-demos", str(pd), "--steps", "1",
+                             "--out", str(out), "--no-progress"]) == 0
+    info = json.loads(out.with_suffix(".json").read_text())["info"]
+    assert info["episodes"] == 2
+    assert info["training_states"]["init_states"]["put_the_bowl_on_the_plate"] == [1000, PANET_DAGGER_START]
