@@ -96,6 +96,10 @@ def test_train_panet_learns_the_extra_episodes_and_records_their_states(tmp_path
     out = tmp_path / "panet"
     assert train.main_panet(["--suite", "libero_goal", "--demos", str(tmp_path), "--extra-demos", str(pd), "--steps", "1",
                              "--out", str(out), "--no-progress"]) == 0
+    with pytest.raises(ConfigError, match="not written by panet-dagger"):
+        online_accuracy(tmp_path / "libero_goal.hdf5", "libero_goal")
+    with pytest.raises(ConfigError, match="cannot read"):
+        online_accuracy(tmp_path / "missing.hdf5", "libero_goal")
     info = json.loads(out.with_suffix(".json").read_text())["info"]
     assert info["episodes"] == 2
     assert info["training_states"]["init_states"]["put_the_bowl_on_the_plate"] == [1000, PANET_DAGGER_START]

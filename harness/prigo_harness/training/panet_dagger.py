@@ -138,9 +138,16 @@ def episode_hits(path: Path, suite: str, panet: Optional[Path] = None, checkpoin
         raise ConfigError(f"online accuracy scores full-taxonomy PANets against the oracle's classes, not {model.taxonomy}")
     predictor = NativePredictor(model)
     out = []
-    with h5py.File(path, "r") as f:
-        for name in sorted(f["data"], key=lambda k: int(k.split("_")[1])):
-            g = f["data"][name]
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:  # missing, not HDF5, or still open for writing by panet-dagger
+        raise ConfigError(f"cannot read the panet-dagger file {path}: {e}") from e
+    with f:
+        data = f.get("data")
+        if data is None or data.attrs.get("source") != "panet_dagger":
+            raise ConfigError(f"{path} was not written by panet-dagger (its steps carry no oracle look-ahead)")
+        for name in sorted(data, key=lambda k: int(k.split("_")[1])):
+            g = data[name]
             obs = {k: np.asarray(v) for k, v in g["obs"].items()}
             at = lambda t: {k: v[t] for k, v in obs.items()}  # noqa: E731
             oracle, starts = np.asarray(g["oracle_labels"]), np.asarray(g["chunk_start"])
