@@ -33,8 +33,7 @@ from typing import Optional, Sequence
 
 from ..cli import command_parser
 from ..errors import ConfigError
-from ..suite_kinds import kind_of
-from ..vocabulary import SUITES
+from ..suite_kinds import LIBERO
 
 
 @dataclass
@@ -96,7 +95,7 @@ def _panet(text: str) -> tuple[str, Path]:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = command_parser("panet-online", __doc__)
-    ap.add_argument("--suite", required=True, choices=[s for s in SUITES if not kind_of(s).chained])
+    ap.add_argument("--suite", required=True, choices=LIBERO.suites)
     ap.add_argument("--files", type=Path, nargs="+", required=True, help="panet-dagger files (one policy each)")
     ap.add_argument("--panets", nargs="+", required=True, help="NAME=CHECKPOINT, the first the baseline")
     ap.add_argument("--out", type=Path, default=None, help="also write the table here (markdown)")

@@ -75,10 +75,11 @@ from ..errors import ConfigError, PriGoError
 from ..kinds.chains.demos import demo_chains
 from ..kinds.chains.env import load_chains
 from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
-from ..suite_kinds import kind_of
+from ..suite_kinds import LIBERO, kind_of
 from ..vocabulary import CHAIN_LENGTH, LABEL_SOURCES, METAWORLD_SUITES, POLICIES, SUITES, TAXONOMIES
 from .curves import HELD_OUT_TRAINING, publish, read_rows
 from .label_noise import noise_ceiling
+from .panet_dagger import PANET_DAGGER_EPISODES, build_files
 from .policy_build import Recipe, build_policies
 from .train import (GEMM_KERNELS_HELP, KINDS, PANET_EPISODES, PANET_EVENT_WINDOW, PANET_LR, PANET_STEPS, DemoArrays, concat_demos,
                     read_demos, train_panet)
@@ -268,6 +269,27 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     row["demos"] = {"episodes": recipe.episodes, "steps": int(len(read_demos(path, None if chains else a.episodes).actions)),
                     "tasks": len(set(dp.tasks)), "panet_episodes": len(dp.episode_ends), "labels_from": dp.labels_from,
                     "label_histogram": label_histogram(dp), "event_window": a.event_window, "dagger_files": len(dagger_files)}
+    train_panets(suite, dp, a, row)
+    if a.panet_dagger_episodes and kind_of(suite) is LIBERO:  # its episodes are tasks, its oracle the expert's look-ahead
+        # PANet's own DAgger: the oracle arm's episodes of the installed policies, each step
+        # labelled with the oracle's look-ahead (the target online accuracy scores), learned
+        # beside the rest by the PANets trained again (the oracle arm needs a PANet beside it).
+        files = build_files(suite, a.out, a.work / suite, a.panet_dagger_episodes, a.seed, dp.tasks, a.jobs)
+        dp = concat_demos([dp, *(read_demos(f, None, dp.labels_from) for f in files)])
+        row["demos"].update(panet_episodes=len(dp.episode_ends), panet_dagger_files=len(files),
+                            panet_dagger_episodes=a.panet_dagger_episodes)
+        train_panets(suite, dp, a, row)
+    if evaluated_count(suite, a):
+        row["expert_success"] = expert_success(suite, a.eval_states, a.eval_chains)
+    # With the trainings' and rollouts' worker processes (they have exited by now): rows of
+    # builds before 2026-12-24 kept "cpu_s", this process's own time alone.
+    row["cpu_s_with_workers"] = cpu_seconds() - t_suite
+    return row
+
+
+def train_panets(suite: str, dp: DemoArrays, a: argparse.Namespace, row: dict[str, Any]) -> None:
+    """Every taxonomy's PANet on ``dp`` into ``a.out / suite``; their training reports and
+    the full taxonomy's confusion tables go to ``row`` and ``a.results``."""
     out = a.out / suite
     label_hash = _core.demo_hash(dp.obs, dp.label_actions, dp.episode_ends, dp.instructions) if a.reuse else ""
     for tax in TAXONOMIES:
@@ -281,12 +303,6 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
         if tax == "full":
             confusion_tables(suite, row["panet_full"]["eval"], a.results / "panet", row["panet_full"]["noise_ceiling"],
                              dp.labels_from)
-    if evaluated_count(suite, a):
-        row["expert_success"] = expert_success(suite, a.eval_states, a.eval_chains)
-    # With the trainings' and rollouts' worker processes (they have exited by now): rows of
-    # builds before 2026-12-24 kept "cpu_s", this process's own time alone.
-    row["cpu_s_with_workers"] = cpu_seconds() - t_suite
-    return row
 
 
 def cpu_seconds() -> float:
@@ -365,7 +381,10 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float, cpu:
              f"{HELD_OUT_TRAINING + 9}); the "
              f"evaluation column is `run --arms nopg` on init states 0-{a.eval_states - 1} (chains: chains 0-{a.eval_chains - 1}; "
              "report only: nothing is selected on it). "
-             f"PANets {a.panet_steps} steps at lr {a.panet_lr}, seed {a.seed}.", "", *policy_lines(rows)]
+             f"PANets {a.panet_steps} steps at lr {a.panet_lr}, seed {a.seed}"
+             + (f", on the demos, the DAgger rounds and {a.panet_dagger_episodes} oracle-arm episodes per task and policy "
+                "(`panet-dagger`: each step labelled with the oracle's look-ahead)." if a.panet_dagger_episodes else "."),
+             "", *policy_lines(rows)]
     lines += ["", "## PANet (held-out episodes)", "",
               "| suite | taxonomy | params | time (s) | loss first -> last | held-out acc. | noise ceiling (est.) | ambiguity-forgiven acc. | train acc. |",
               "|---|---|---|---|---|---|---|---|---|"]
@@ -419,6 +438,9 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap.add_argument("--panet-steps", type=int, default=PANET_STEPS)
     ap.add_argument("--panet-lr", type=float, default=PANET_LR)
     ap.add_argument("--panet-episodes", type=int, default=PANET_EPISODES, help="demos per task for the PANets")
+    ap.add_argument("--panet-dagger-episodes", type=int, default=PANET_DAGGER_EPISODES,
+                    help="LIBERO-style suites: oracle-arm episodes per task and policy that the PANets also learn, each step "
+                         "labelled with the oracle's look-ahead (panet-dagger; 0: none)")
     ap.add_argument("--event-window", type=int, default=PANET_EVENT_WINDOW,
                     help="steps around each grasp / release labelled with it for the PANets")
     ap.add_argument("--keep-policies", action="store_true",
@@ -430,6 +452,8 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     a = ap.parse_args(argv)
     if not 0.0 <= a.dagger_below <= 1.0:
         raise ConfigError(f"--dagger-below must be a fraction in [0, 1], not {a.dagger_below}")
+    if a.panet_dagger_episodes < 0:
+        raise ConfigError(f"--panet-dagger-episodes must be >= 0, got {a.panet_dagger_episodes}")
     if a.dp_steps is not None and a.dp_steps < 1:
         raise ConfigError(f"--dp-steps must be >= 1, got {a.dp_steps}")
     if min(a.episodes, a.policy_steps, a.snapshot_every, a.jobs) < 1 or a.dagger_rounds < 0 or min(a.eval_states, a.eval_chains) < 0:

@@ -55,12 +55,14 @@ import numpy as np
 from ..cli import command_parser
 from ..envs.spec import DAGGER_ROUND_STRIDE, PANET_DAGGER_ROUND, TRAINING_INIT_START
 from ..errors import ConfigError
-from ..suite_kinds import kind_of
-from ..vocabulary import DEFAULT_THRESHOLDS, POLICIES, SUITES
+from ..suite_kinds import LIBERO
+from ..vocabulary import DEFAULT_THRESHOLDS, POLICIES
 from .demos import Recording, append_demo, dagger_header, label_actions, write_total
 
 #: The first training init state of PANet's DAgger (81000).
 PANET_DAGGER_START = TRAINING_INIT_START + PANET_DAGGER_ROUND * DAGGER_ROUND_STRIDE
+#: ``build-reference``'s oracle-arm episodes per task and policy for the PANets (0: none).
+PANET_DAGGER_EPISODES = 0
 
 
 class LookaheadRecorder(gym.Wrapper):
@@ -163,9 +165,35 @@ def episode_hits(path: Path, suite: str, panet: Optional[Path] = None, checkpoin
     return out
 
 
+def _record_policy(args: list[str]) -> int:
+    return main(args)
+
+
+def build_files(suite: str, checkpoints: Path, work: Path, episodes: int, seed: int, tasks: Sequence[str], jobs: int = 2) -> list[Path]:
+    """``build-reference``'s PANet DAgger: each installed policy's oracle-arm episodes
+    (``episodes`` per task of ``tasks``, the tasks the demos hold; this command's training
+    states) in ``work``, one process per policy (``jobs`` at once); a work file of another
+    policy (the one before a rebuild) starts afresh, and a rerun after a kill appends only
+    what is missing."""
+    from ..policies.checkpoints import checkpoint_path, digest
+    from ..run.worker import spawned_pool
+    from .demos import dagger_policy
+
+    outs = {p: work / f"panet_dagger_{p}.hdf5" for p in POLICIES}
+    for p, out in outs.items():
+        if out.is_file() and dagger_policy(out) != digest(checkpoint_path(suite, p, root=checkpoints)):
+            out.unlink()
+    work.mkdir(parents=True, exist_ok=True)
+    runs = [["--suite", suite, "--policies", p, "--checkpoints", str(checkpoints), "--episodes", str(episodes), "--seed", str(seed),
+             "--tasks", *sorted(set(tasks)), "--out", str(out), "--no-progress"] for p, out in outs.items()]
+    with spawned_pool(min(jobs, len(runs))) as pool:
+        list(pool.map(_record_policy, runs))
+    return list(outs.values())
+
+
 def parse_args(argv: Optional[Sequence[str]]):
     ap = command_parser("panet-dagger", __doc__)
-    ap.add_argument("--suite", required=True, choices=[s for s in SUITES if not kind_of(s).chained])
+    ap.add_argument("--suite", required=True, choices=LIBERO.suites)
     ap.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES, help="the guided policies whose states are recorded")
     ap.add_argument("--checkpoints", type=Path, default=None, help="checkpoint root (default: the shipped ones)")
     ap.add_argument("--episodes", type=int, required=True, help="episodes per task and policy")
