@@ -175,6 +175,7 @@ def build_files(suite: str, checkpoints: Path, work: Path, episodes: int, seed: 
     states) in ``work``, one process per policy (``jobs`` at once); a work file of another
     policy (the one before a rebuild) starts afresh, and a rerun after a kill appends only
     what is missing."""
+    from ..envs.spec import load_suite
     from ..policies.checkpoints import checkpoint_path, digest
     from ..run.worker import spawned_pool
     from .demos import dagger_policy
@@ -184,8 +185,11 @@ def build_files(suite: str, checkpoints: Path, work: Path, episodes: int, seed: 
         if out.is_file() and dagger_policy(out) != digest(checkpoint_path(suite, p, root=checkpoints)):
             out.unlink()
     work.mkdir(parents=True, exist_ok=True)
+    # The tasks in the suite's order, as panet-dagger runs them by default: a build of some
+    # tasks and one of all record the same episodes in the same order.
+    order = [t.name for t in load_suite(suite).tasks if t.name in set(tasks)]
     runs = [["--suite", suite, "--policies", p, "--checkpoints", str(checkpoints), "--episodes", str(episodes), "--seed", str(seed),
-             "--tasks", *sorted(set(tasks)), "--out", str(out), "--no-progress"] for p, out in outs.items()]
+             "--tasks", *order, "--out", str(out), "--no-progress"] for p, out in outs.items()]
     with spawned_pool(min(jobs, len(runs))) as pool:
         list(pool.map(_record_policy, runs))
     return list(outs.values())
