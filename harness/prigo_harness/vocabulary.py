@@ -74,6 +74,11 @@ CLASS_NAMES: tuple[str, ...] = tuple(_core.class_names("full"))
 LABEL_SOURCES = ("intended", "executed")
 #: The demo file's dataset of each label source (``data/demo_<k>/<key>``).
 LABEL_SOURCE_KEYS = {"intended": "intended_actions", "executed": "actions"}
+#: What ``panet-dagger`` stores as each step's intended action (the PANet's target): ``chunk``
+#: (the default) the look-ahead action of the chunk's most frequent oracle class at every
+#: step of the chunk, the one class a PANet of one prediction per chunk is scored best with;
+#: ``position`` the look-ahead's action at the step's own position.
+PANET_DAGGER_TARGETS = ("chunk", "position")
 
 #: Physics stepping of the envs: the control step in the Rust core or robosuite's own
 #: Python controller; ``auto`` (envs only) picks native wherever it is supported.

@@ -8,7 +8,7 @@ import pytest
 
 from prigo_harness.errors import ConfigError
 from prigo_harness.training import dagger, train
-from prigo_harness.training.panet_dagger import PANET_DAGGER_START, main, online_accuracy, record_episode
+from prigo_harness.training.panet_dagger import PANET_DAGGER_START, chunk_target, main, online_accuracy, record_episode
 
 
 def _record(out, *extra):
@@ -32,7 +32,9 @@ def test_steps_carry_the_oracle_look_ahead_and_score_as_the_run_does(tmp_path):
         assert int(g.attrs["init_state"]) == PANET_DAGGER_START and g.attrs["role"] == "training"
         assert f["data"].attrs["source"] == "panet_dagger"
         assert len(g["actions"]) == len(oracle) == 40 and np.flatnonzero(starts).tolist() == [0, 8, 16, 24, 32]
+        assert f["data"].attrs["target"] == "chunk"
         intended = np.asarray(g["intended_actions"], dtype=np.float64)
+        lookahead = np.asarray(g["lookahead_actions"], dtype=np.float64)
         executed = np.asarray(g["actions"], dtype=np.float64)
     # The same episode run again by the run's worker: its record's oracle timeline is the
     # file's, and the file's PANet score is the record's agreement of PANet with the oracle.
@@ -45,20 +47,34 @@ def test_steps_carry_the_oracle_look_ahead_and_score_as_the_run_does(tmp_path):
     finally:
         worker.close()
     assert rec["timeline"]["oracle"] == oracle.tolist()
-    np.testing.assert_allclose(ep["intended_actions"], intended, atol=1e-6)  # the file stores f32
+    np.testing.assert_allclose(ep["lookahead_actions"], lookahead, atol=1e-6)  # the file stores f32
     np.testing.assert_allclose(ep["actions"], executed, atol=1e-6)
-    assert not np.allclose(intended, executed)  # the oracle's look-ahead, not the policy's actions
+    assert not np.allclose(lookahead, executed)  # the oracle's look-ahead, not the policy's actions
+    # --target chunk: every step of a chunk learns the look-ahead action of its most frequent class
+    np.testing.assert_allclose(chunk_target(ep["lookahead_actions"], oracle, starts), intended, atol=1e-6)
     hits, steps = online_accuracy(out, "libero_goal")
     assert steps == 40
     assert hits == sum(int(p == o) for p, o in zip(rec["timeline"]["panet"], rec["timeline"]["oracle"]))
 
 
-def test_a_rerun_appends_only_what_is_missing(tmp_path):
+def test_a_rerun_appends_only_what_is_missing_and_never_mixes_targets(tmp_path):
     out = tmp_path / "pd.hdf5"
     assert _record(out) == 0
     assert _record(out) == 0
     with h5py.File(out, "r") as f:
         assert len(f["data"]) == 1
+    with pytest.raises(ConfigError, match="--target chunk, not position"):
+        _record(out, "--target", "position")
+
+
+def test_the_chunk_target_is_the_look_ahead_action_of_the_chunks_most_frequent_class():
+    look = np.arange(6, dtype=np.float64)[:, None] * np.ones((1, 7))
+    labels = np.array([0, 3, 3, 5, 1, 1], dtype=np.uint8)
+    starts = np.array([1, 0, 0, 1, 0, 0], dtype=np.uint8)
+    out = chunk_target(look, labels, starts)
+    assert out[:, 0].tolist() == [1, 1, 1, 4, 4, 4]  # class 3 first at step 1; class 1 first at step 4
+    with pytest.raises(ConfigError, match="first step must start a chunk"):
+        chunk_target(look, labels, np.zeros(6, dtype=np.uint8))
 
 
 def test_evaluation_states_are_never_recorded_and_calibration_ones_never_learned(tmp_path):

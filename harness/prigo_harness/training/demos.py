@@ -135,9 +135,9 @@ def write_demo(group: Any, ep: dict[str, Any], labels: np.ndarray | None, attrs:
     group.create_dataset("dones", data=ep["dones"].astype(np.uint8))
     if labels is not None:
         group.create_dataset("labels", data=labels)
-    for k in ("oracle_labels", "chunk_start"):  # panet-dagger's episodes: the oracle's own classes, chunk starts
+    for k in ("lookahead_actions", "oracle_labels", "chunk_start"):  # panet-dagger's: the oracle's look-ahead, its classes, chunk starts
         if k in ep:
-            group.create_dataset(k, data=ep[k])
+            group.create_dataset(k, data=ep[k].astype(np.float32) if ep[k].dtype.kind == "f" else ep[k])
     obs = group.create_group("obs")
     for k, v in ep["obs"].items():
         obs.create_dataset(k, data=v, compression="gzip" if v.dtype == np.uint8 else None)

@@ -13,10 +13,13 @@ This command records the oracle arm's episodes themselves (the policy guided by 
 exactly as ``run --arms oracle`` runs it, through the run's own
 :class:`~prigo_harness.run.worker.Worker`) from training init states of their own
 (:data:`~prigo_harness.envs.spec.PANET_DAGGER_ROUND`'s, none a policy's DAgger state), and
-stores at every executed step the oracle's intended action for that step (position ``j``
-of its chunk: the look-ahead's ``j``-th action) as the step's ``intended_actions``. So the
-aggregate that ``train-panet --extra-demos`` learns holds the oracle's target where the
-policies go. Labelled as one trajectory per episode, a chunk's first action takes the
+stores at every executed step the oracle's look-ahead for that step (position ``j`` of its
+chunk: the look-ahead's ``j``-th action, ``lookahead_actions``). The step's
+``intended_actions``, what ``train-panet --extra-demos`` learns, hold the oracle's target
+where the policies go: with ``--target chunk`` (the default) the look-ahead action of the
+chunk's most frequent oracle class at every step of the chunk, since a PANet of one
+prediction per chunk (the paper's) is scored against all of the chunk's steps; with
+``--target position`` the step's own look-ahead action. Labelled as one trajectory per episode, a chunk's first action takes the
 previous chunk's last width as its previous one, where the oracle labels each look-ahead
 alone: the file keeps the oracle's own classes as ``oracle_labels`` and the command prints
 how many steps differ. :func:`online_accuracy` scores a PANet on such a file offline
@@ -56,7 +59,7 @@ from ..cli import command_parser
 from ..envs.spec import DAGGER_ROUND_STRIDE, PANET_DAGGER_ROUND, TRAINING_INIT_START
 from ..errors import ConfigError
 from ..suite_kinds import LIBERO
-from ..vocabulary import DEFAULT_THRESHOLDS, POLICIES
+from ..vocabulary import DEFAULT_THRESHOLDS, PANET_DAGGER_TARGETS, POLICIES
 from .demos import Recording, append_demo, dagger_header, label_actions, write_total
 
 #: The first training init state of PANet's DAgger (81000).
@@ -100,8 +103,23 @@ class LookaheadRecorder(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
     def episode(self) -> dict[str, Any]:
-        return {**self.rec.arrays(), "oracle_labels": np.asarray(self.oracle_labels, dtype=np.uint8),
+        ep = self.rec.arrays()
+        return {**ep, "lookahead_actions": ep["intended_actions"], "oracle_labels": np.asarray(self.oracle_labels, dtype=np.uint8),
                 "chunk_start": np.asarray(self.chunk_start, dtype=np.uint8)}
+
+
+def chunk_target(lookahead: np.ndarray, oracle_labels: np.ndarray, chunk_start: np.ndarray) -> np.ndarray:
+    """Each step's target under ``--target chunk``: for every chunk, the look-ahead action at
+    the chunk's first step of its most frequent oracle class (ties: the lower class), at
+    every step of the chunk."""
+    out = np.array(lookahead, copy=True)
+    bounds = [*np.flatnonzero(chunk_start), len(oracle_labels)]
+    if bounds[0] != 0:
+        raise ConfigError("an episode's first step must start a chunk")
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        mode = np.bincount(oracle_labels[a:b]).argmax()
+        out[a:b] = lookahead[a + int(np.flatnonzero(oracle_labels[a:b] == mode)[0])]
+    return out
 
 
 def record_episode(worker: Any, key: Any) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -204,6 +222,9 @@ def parse_args(argv: Optional[Sequence[str]]):
     ap.add_argument("--tasks", nargs="*", default=None, help="task names or indices (default: all)")
     ap.add_argument("--first-init-state", type=int, default=PANET_DAGGER_START,
                     help="the episodes' first init state (a calibration state, 50, records a file to measure on, not to learn)")
+    ap.add_argument("--target", choices=PANET_DAGGER_TARGETS, default=PANET_DAGGER_TARGETS[0],
+                    help="each step's intended action: the look-ahead action of its chunk's most frequent oracle class, "
+                         "or the look-ahead's own at the step's position")
     ap.add_argument("--step-budget", type=int, default=None, help="override the suite's step budget")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, required=True, help="HDF5 file the episodes are appended to (one policy: one file; more: <stem>_<policy>.hdf5)")
@@ -246,7 +267,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             with h5py.File(out, "a") as f:
                 data = f.require_group("data")
                 dagger_header(data, a.suite, thr, checkpoint_path(a.suite, policy, root=a.checkpoints))
-                data.attrs["source"] = "panet_dagger"
+                if any(k.startswith("demo_") for k in data) and data.attrs.get("target") != a.target:
+                    raise ConfigError(f"{out} holds episodes of --target {data.attrs.get('target')}, not {a.target}; "
+                                      "delete it or write another file")
+                data.attrs.update(source="panet_dagger", target=a.target)
                 done = {(str(g.attrs["task"]), int(g.attrs["init_state"])) for g in data.values()}
                 for task in tasks:
                     for k in range(a.episodes):
@@ -256,9 +280,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                             continue
                         key = EpisodeKey(a.suite, task.index, init, a.seed, policy, "oracle", "full")
                         ep, rec = record_episode(worker, key)
+                        look = label_actions(ep["lookahead_actions"].astype(np.float64), **thr)
+                        differ += int(np.sum(look != ep["oracle_labels"]))
+                        total += len(look)
+                        if a.target == "chunk":
+                            ep["intended_actions"] = chunk_target(ep["lookahead_actions"], ep["oracle_labels"], ep["chunk_start"])
                         labels = label_actions(ep["intended_actions"].astype(np.float64), **thr)
-                        differ += int(np.sum(labels != ep["oracle_labels"]))
-                        total += len(labels)
                         append_demo(f, ep, labels, {"task": task.name, "task_index": task.index, "instruction": task.instruction,
                                                     "init_state": init, "role": spec.role_of(init), "success": bool(rec.get("success")),
                                                     "noise": 0.0, "seed": key.env_seed, "policy": policy})
