@@ -251,7 +251,8 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     recipe = Recipe(episodes=a.chain_demos if chains else a.episodes, steps=a.policy_steps, snapshot_every=a.snapshot_every,
                     actions_from=a.actions_from, dagger_rounds=a.dagger_rounds if kind_of(suite).dagger else 0,
                     dagger_episodes=a.dagger_episodes, dagger_below=a.dagger_below, seed=a.seed, jobs=a.jobs, select_states=a.select_states,
-                    wide_gemms=not a.gemm_kernels, dp_steps=a.dp_steps)
+                    wide_gemms=not a.gemm_kernels, dp_steps=a.dp_steps,
+                    dp_dagger_rounds=a.dp_dagger_rounds if kind_of(suite).dagger else None)
     if a.keep_policies:
         pol = {name: {"kept": True} for name in KINDS.values()}
         dagger_files: list[str] = []
@@ -364,9 +365,10 @@ def policy_lines(rows: list[dict[str, Any]]) -> list[str]:
             rounds = len(t.get("rounds") or [None]) - 1  # round 0 is the demos alone
             # the recipe's steps for this kind (a selected snapshot records its own step as its steps)
             steps = Recipe(**recipe).steps_for(kind) if recipe else t["steps"]
+            allowed = Recipe(**recipe).rounds_for(kind) if recipe else 0
             of_round = f", round {shipped['round']}" if rounds else ""
             lines.append(f"| {r['suite']} | {name} | {t['n_params']:,} | {recipe.get('episodes', '-')} | {recipe.get('actions_from', 'executed')} | "
-                         f"{rounds} ({recipe.get('dagger_rounds', 0)}) | {steps:,} ({sel.get('step', '-')}{of_round}) | {t['seconds']:.0f} | "
+                         f"{rounds} ({allowed}) | {steps:,} ({sel.get('step', '-')}{of_round}) | {t['seconds']:.0f} | "
                          f"{_selected(sel, chains)} | {ev_text} | {_expert(r.get('expert_success'), chains)} |")
     return lines
 
@@ -427,6 +429,8 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
                     help="policies learn the expert's intended actions at the visited states (DART) or the executed ones")
     ap.add_argument("--dagger-rounds", type=int, default=DAGGER_ROUNDS,
                     help="DAgger rounds after the demos (LIBERO-style suites)")
+    ap.add_argument("--dp-dagger-rounds", type=int, default=None,
+                    help="the DP's DAgger rounds where they differ from --dagger-rounds (libero_long's DP gained from none)")
     ap.add_argument("--dagger-episodes", type=int, default=10, help="policy episodes per task and DAgger round")
     ap.add_argument("--dagger-below", type=float, default=Recipe.dagger_below,
                     help="a policy goes on to another DAgger round only while its selected success on the selection "
@@ -454,6 +458,8 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
         raise ConfigError(f"--dagger-below must be a fraction in [0, 1], not {a.dagger_below}")
     if a.panet_dagger_episodes < 0:
         raise ConfigError(f"--panet-dagger-episodes must be >= 0, got {a.panet_dagger_episodes}")
+    if a.dp_dagger_rounds is not None and a.dp_dagger_rounds < 0:
+        raise ConfigError(f"--dp-dagger-rounds must be >= 0, got {a.dp_dagger_rounds}")
     if a.dp_steps is not None and a.dp_steps < 1:
         raise ConfigError(f"--dp-steps must be >= 1, got {a.dp_steps}")
     if min(a.episodes, a.policy_steps, a.snapshot_every, a.jobs) < 1 or a.dagger_rounds < 0 or min(a.eval_states, a.eval_chains) < 0:

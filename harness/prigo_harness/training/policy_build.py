@@ -65,6 +65,10 @@ class Recipe:
     """The DP's optimizer steps where they differ from ``steps`` (``--dp-steps``): DP needs
     about twice FP's (libero_goal 69% at the end of a 12k schedule, 96% of a 24k one;
     libero_long 45% at 24k, docs/reference_policies.md)."""
+    dp_dagger_rounds: Optional[int] = None
+    """The DP's DAgger rounds where they differ from ``dagger_rounds``
+    (``--dp-dagger-rounds``): on libero_long two rounds moved DP's selection by -2 to +1
+    points while each cost a retraining, and FP's rose with each (71 -> 75 -> 81%)."""
 
     def steps_for(self, kind: str) -> int:
         """The optimizer steps of one policy kind's trainings.
@@ -74,6 +78,15 @@ class Recipe:
         (48000, 24000, 10)
         """
         return self.dp_steps if kind == "diffusion" and self.dp_steps is not None else self.steps
+
+    def rounds_for(self, kind: str) -> int:
+        """The DAgger rounds one policy kind may run (``--dp-dagger-rounds`` for the DP).
+
+        >>> r = Recipe(episodes=50, steps=24000, snapshot_every=3000, dagger_rounds=2, dp_dagger_rounds=0)
+        >>> r.rounds_for("diffusion"), r.rounds_for("flow")
+        (0, 2)
+        """
+        return self.dp_dagger_rounds if kind == "diffusion" and self.dp_dagger_rounds is not None else self.dagger_rounds
 
 
 def needs_dagger(success: float, below: float) -> bool:
@@ -176,7 +189,9 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
     extras: dict[str, list[str]] = {n: [] for n in names}
     best: dict[str, list[Path]] = {n: [] for n in names}  # each policy's best checkpoint per round
     active = dict(names)  # the policies still training: each leaves once it is good enough
-    for rnd in range(r.dagger_rounds + 1):
+    for rnd in range(max(r.rounds_for(k) for k in names.values()) + 1):
+        if not active:
+            break
         runs = {n: work / f"{n}_r{rnd}" for n in active}
         with spawned_pool(r.jobs) as pool:
             futures = {n: pool.submit(_train, suite, k, str(demos), list(extras[n]), str(runs[n]), r, progress) for n, k in active.items()}
@@ -189,8 +204,8 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
             rows[n]["rounds"].append({"round": rnd, "training": {k: v for k, v in reports[n].items() if k != "losses"},
                                       "losses": [reports[n]["losses"][0], reports[n]["losses"][-1]], "selection": sel,
                                       "curve": [c for c in curve if c["run"] == f"{n}_r{rnd}"], "dagger_files": list(extras[n])})
-        active = {n: k for n, k in active.items() if needs_dagger(chosen[f"{n}_r{rnd}"]["success"], r.dagger_below)}
-        if rnd < r.dagger_rounds and active:
+        active = {n: k for n, k in active.items() if rnd < r.rounds_for(k) and needs_dagger(chosen[f"{n}_r{rnd}"]["success"], r.dagger_below)}
+        if active:
             files = {n: work / f"dagger_{n}_r{rnd + 1}.hdf5" for n in active}
             with spawned_pool(r.jobs) as pool:
                 for f in [pool.submit(_dagger, suite, str(best[n][-1]), rnd + 1, r.dagger_episodes, tasks, str(files[n]), r.seed) for n in active]:
