@@ -27,8 +27,13 @@ def test_the_benchmark_reports_both_sides_and_their_ratio(tmp_path):
     rate = {(r[0].split(", ")[-1].strip("| "), r[2]): float(r[3]) for r in rows}  # (route or torch, threads) -> samples/s
     for _, threads, route, by_medians, by_best, by_rounds in to_torch:
         # one round: every figure is that round's, so the three ratios agree
-        want = rate[(route, threads)] / rate[("torch", threads)]
-        assert float(by_medians) == pytest.approx(want, abs=0.01) == float(by_best) == pytest.approx(float(by_rounds), abs=0.01)
+        # (the rates are printed to 0.1 samples/s: their ratio is known only that well, which
+        # on a loaded machine, torch slow and the ratio near 9, is more than 0.01)
+        native_rate, torch_rate = rate[(route, threads)], rate[("torch", threads)]
+        want = native_rate / torch_rate
+        tol = want * (0.05 / native_rate + 0.05 / torch_rate) + 0.005
+        assert float(by_medians) == pytest.approx(want, abs=tol)
+        assert float(by_medians) == float(by_best) == pytest.approx(float(by_rounds), abs=0.01)
     kernels = [r.strip("| ").split(" | ") for r in text.splitlines() if r.startswith("| FP |") and len(r.split(" | ")) == 5]
     assert len(kernels) == 2 and all(float(x) > 0 for r in kernels for x in r[2:])
     assert "native / torch" in text and "no flow-matching policy" in text
