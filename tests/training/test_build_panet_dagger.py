@@ -28,3 +28,13 @@ def test_the_panets_learn_the_oracle_arm_episodes(tmp_path):
         info = json.loads((tmp_path / "ck" / "libero_goal" / f"panet_{tax}.json").read_text())["info"]
         assert info["episodes"] == 4  # two demos, one oracle-arm episode of each policy
         assert info["training_states"]["init_states"]["press_the_button"] == [1000, 1001, PANET_DAGGER_START]
+
+
+def test_oracle_data_without_oracle_episodes_is_refused():
+    import pytest
+
+    from prigo_harness.errors import ConfigError
+    from prigo_harness.training.build_reference import parse_args
+
+    with pytest.raises(ConfigError, match="needs --panet-dagger-episodes"):
+        parse_args(["--panet-data", "oracle", "--panet-dagger-episodes", "0"])

@@ -16,7 +16,7 @@ def test_the_dp_stops_after_its_own_rounds(tmp_path):
         status = main(["--suites", "libero_goal", "--skip-demos", "--demos", str(tmp_path / "demos"), "--episodes", "3",
                        "--policy-steps", "2", "--snapshot-every", "1", "--select-states", "1", "--eval-states", "0",
                        "--dagger-rounds", "1", "--dp-dagger-rounds", "0", "--dagger-episodes", "1", "--dagger-below", "1",
-                       "--panet-steps", "1", "--out", str(tmp_path / "ck"), "--work", str(tmp_path / "work"),
+                       "--panet-steps", "1", "--panet-dagger-episodes", "0", "--out", str(tmp_path / "ck"), "--work", str(tmp_path / "work"),
                        "--results", str(tmp_path / "res"), "--no-progress"])
     assert status == 0
     curve = json.loads((tmp_path / "res" / "training" / "reference" / "libero_goal" / "selection.json").read_text())

@@ -88,7 +88,8 @@ def test_build_reference_reuses_matching_panets_and_keeps_policies(demo_dir, tmp
                          "--batch-size", "8", "--config", json.dumps(TINY_POLICY), "--no-progress",
                          "--out", str(ck / "libero_goal" / ("dp" if kind == "diffusion" else "fp"))]) == 0
     args = ["--suites", "libero_goal", "--skip-demos", "--demos", str(demo_dir), "--out", str(ck), "--keep-policies",
-            "--eval-states", "0", "--results", str(tmp_path / "res"), "--panet-steps", "2", "--no-progress", "--reuse"]
+            "--eval-states", "0", "--results", str(tmp_path / "res"), "--panet-dagger-episodes", "0", "--panet-steps", "2",
+            "--no-progress", "--reuse"]
     assert build(args) == 0
     files = sorted((ck / "libero_goal").glob("*.safetensors"))
     assert len(files) == 5

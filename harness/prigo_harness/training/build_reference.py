@@ -27,8 +27,8 @@ selection state, one DAgger round of one episode, no evaluation run; ~40 s):
     ...     status = main(["--suites", "libero_goal", "--skip-demos", "--demos", str(tmp / "demos"), "--episodes", "5",
     ...                    "--policy-steps", "2", "--snapshot-every", "1", "--select-states", "1", "--eval-states", "0",
     ...                    "--dagger-rounds", "1", "--dagger-episodes", "1", "--dagger-below", "1",
-    ...                    "--panet-steps", "1", "--out", str(tmp / "ck"), "--work", str(tmp / "work"),
-    ...                    "--results", str(tmp / "res"), "--no-progress"])
+    ...                    "--panet-steps", "1", "--panet-dagger-episodes", "0", "--out", str(tmp / "ck"),
+    ...                    "--work", str(tmp / "work"), "--results", str(tmp / "res"), "--no-progress"])
     >>> status
     0
     >>> sorted(p.stem for p in (tmp / "ck" / "libero_goal").glob("*.safetensors"))
@@ -48,7 +48,8 @@ PANets only, on more demos than the policies, the policies kept as they are:
     >>> with contextlib.redirect_stdout(io.StringIO()):
     ...     status = main(["--suites", "libero_goal", "--skip-demos", "--demos", str(tmp / "demos"), "--eval-states", "0",
     ...                    "--episodes", "2", "--panet-episodes", "5", "--keep-policies", "--event-window", "2",
-    ...                    "--panet-steps", "1", "--out", str(tmp / "ck"), "--results", str(tmp / "res"), "--no-progress"])
+    ...                    "--panet-steps", "1", "--panet-dagger-episodes", "0", "--out", str(tmp / "ck"),
+    ...                    "--results", str(tmp / "res"), "--no-progress"])
     >>> meta(load_policy(tmp / "ck" / "libero_goal" / "fp.json"))["training"]["n_episodes"]
     5
     >>> meta(load_panet(tmp / "ck" / "libero_goal" / "panet_full.json"))["training"]["n_episodes"]
@@ -76,7 +77,7 @@ from ..kinds.chains.demos import demo_chains
 from ..kinds.chains.env import load_chains
 from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
 from ..suite_kinds import LIBERO, kind_of
-from ..vocabulary import CHAIN_LENGTH, LABEL_SOURCES, METAWORLD_SUITES, POLICIES, SUITES, TAXONOMIES
+from ..vocabulary import CHAIN_LENGTH, LABEL_SOURCES, METAWORLD_SUITES, PANET_DATA, POLICIES, SUITES, TAXONOMIES
 from .curves import HELD_OUT_TRAINING, publish, read_rows
 from .label_noise import noise_ceiling
 from .panet_dagger import PANET_DAGGER_EPISODES, build_files
@@ -270,16 +271,21 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     row["demos"] = {"episodes": recipe.episodes, "steps": int(len(read_demos(path, None if chains else a.episodes).actions)),
                     "tasks": len(set(dp.tasks)), "panet_episodes": len(dp.episode_ends), "labels_from": dp.labels_from,
                     "label_histogram": label_histogram(dp), "event_window": a.event_window, "dagger_files": len(dagger_files)}
-    train_panets(suite, dp, a, row)
     if a.panet_dagger_episodes and kind_of(suite) is LIBERO:  # its episodes are tasks, its oracle the expert's look-ahead
         # PANet's own DAgger: the oracle arm's episodes of the installed policies, each step
-        # labelled with the oracle's look-ahead (the target online accuracy scores), learned
-        # beside the rest by the PANets trained again (the oracle arm needs a PANet beside it).
+        # labelled with the oracle's look-ahead (the target online accuracy scores). The oracle
+        # arm runs a PANet beside the oracle, whose predictions change nothing recorded: a
+        # fresh --out gets a first one from the demos.
+        if not (a.out / suite / "panet_full.json").is_file():
+            train_panets(suite, dp, a, row, taxonomies=("full",))
         files = build_files(suite, a.out, a.work / suite, a.panet_dagger_episodes, a.seed, dp.tasks, a.jobs)
-        dp = concat_demos([dp, *(read_demos(f, None, dp.labels_from) for f in files)])
+        oracle = [read_demos(f, None, dp.labels_from) for f in files]
+        # --panet-data oracle: those episodes alone (libero_goal: 70.7% online against 66.7%
+        # with the demos beside them, results/panet/online_accuracy.md)
+        dp = concat_demos(oracle if a.panet_data == "oracle" else [dp, *oracle])
         row["demos"].update(panet_episodes=len(dp.episode_ends), panet_dagger_files=len(files),
-                            panet_dagger_episodes=a.panet_dagger_episodes)
-        train_panets(suite, dp, a, row)
+                            panet_dagger_episodes=a.panet_dagger_episodes, panet_data=a.panet_data)
+    train_panets(suite, dp, a, row)
     if evaluated_count(suite, a):
         row["expert_success"] = expert_success(suite, a.eval_states, a.eval_chains)
     # With the trainings' and rollouts' worker processes (they have exited by now): rows of
@@ -288,12 +294,12 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     return row
 
 
-def train_panets(suite: str, dp: DemoArrays, a: argparse.Namespace, row: dict[str, Any]) -> None:
-    """Every taxonomy's PANet on ``dp`` into ``a.out / suite``; their training reports and
+def train_panets(suite: str, dp: DemoArrays, a: argparse.Namespace, row: dict[str, Any], taxonomies: Sequence[str] = TAXONOMIES) -> None:
+    """Each taxonomy's PANet on ``dp`` into ``a.out / suite``; their training reports and
     the full taxonomy's confusion tables go to ``row`` and ``a.results``."""
     out = a.out / suite
     label_hash = _core.demo_hash(dp.obs, dp.label_actions, dp.episode_ends, dp.instructions) if a.reuse else ""
-    for tax in TAXONOMIES:
+    for tax in taxonomies:
         p = reusable(out / f"panet_{tax}", load_panet, label_hash, a.panet_steps, a.panet_lr, a.seed, not a.gemm_kernels) if a.reuse else None
         if p is None:
             p = train_panet(dp, tax, out / f"panet_{tax}", steps=a.panet_steps, lr=a.panet_lr, seed=a.seed,
@@ -384,8 +390,9 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float, cpu:
              f"evaluation column is `run --arms nopg` on init states 0-{a.eval_states - 1} (chains: chains 0-{a.eval_chains - 1}; "
              "report only: nothing is selected on it). "
              f"PANets {a.panet_steps} steps at lr {a.panet_lr}, seed {a.seed}"
-             + (f", on the demos, the DAgger rounds and {a.panet_dagger_episodes} oracle-arm episodes per task and policy "
-                "(`panet-dagger`: each step labelled with the oracle's look-ahead)." if a.panet_dagger_episodes else "."),
+             + ((f", on the demos, the DAgger rounds and " if a.panet_data == "all" else ", on ")
+                + f"{a.panet_dagger_episodes} oracle-arm episodes per task and policy "
+                "(`panet-dagger`: each step labelled with the oracle's look-ahead; LIBERO-style suites)." if a.panet_dagger_episodes else "."),
              "", *policy_lines(rows)]
     lines += ["", "## PANet (held-out episodes)", "",
               "| suite | taxonomy | params | time (s) | loss first -> last | held-out acc. | noise ceiling (est.) | ambiguity-forgiven acc. | train acc. |",
@@ -445,6 +452,9 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap.add_argument("--panet-dagger-episodes", type=int, default=PANET_DAGGER_EPISODES,
                     help="LIBERO-style suites: oracle-arm episodes per task and policy that the PANets also learn, each step "
                          "labelled with the oracle's look-ahead (panet-dagger; 0: none)")
+    ap.add_argument("--panet-data", choices=PANET_DATA, default=PANET_DATA[0],
+                    help="with --panet-dagger-episodes: the PANets learn the demos, the DAgger rounds and the oracle-arm "
+                         "episodes (all), or the oracle-arm episodes alone (oracle)")
     ap.add_argument("--event-window", type=int, default=PANET_EVENT_WINDOW,
                     help="steps around each grasp / release labelled with it for the PANets")
     ap.add_argument("--keep-policies", action="store_true",
@@ -458,6 +468,8 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
         raise ConfigError(f"--dagger-below must be a fraction in [0, 1], not {a.dagger_below}")
     if a.panet_dagger_episodes < 0:
         raise ConfigError(f"--panet-dagger-episodes must be >= 0, got {a.panet_dagger_episodes}")
+    if a.panet_data == "oracle" and not a.panet_dagger_episodes:
+        raise ConfigError("--panet-data oracle needs --panet-dagger-episodes > 0: the PANets would learn nothing")
     if a.dp_dagger_rounds is not None and a.dp_dagger_rounds < 0:
         raise ConfigError(f"--dp-dagger-rounds must be >= 0, got {a.dp_dagger_rounds}")
     if a.dp_steps is not None and a.dp_steps < 1:

@@ -64,8 +64,10 @@ from .demos import Recording, append_demo, dagger_header, label_actions, write_t
 
 #: The first training init state of PANet's DAgger (81000).
 PANET_DAGGER_START = TRAINING_INIT_START + PANET_DAGGER_ROUND * DAGGER_ROUND_STRIDE
-#: ``build-reference``'s oracle-arm episodes per task and policy for the PANets (0: none).
-PANET_DAGGER_EPISODES = 0
+#: ``build-reference``'s oracle-arm episodes per task and policy for the PANets (0: none):
+#: on libero_goal 20 raised PANet's online accuracy from 55.3% to 66.7% beside the demos
+#: (results/panet/online_accuracy.md).
+PANET_DAGGER_EPISODES = 20
 
 
 class LookaheadRecorder(gym.Wrapper):
