@@ -171,6 +171,16 @@ def dagger_policy(path: Path) -> Optional[str]:
     return None if d is None else str(d)
 
 
+def drop_if_other_policy(path: Path, policy: Path) -> None:
+    """Deletes the DAgger work file ``path`` unless it holds ``policy``'s episodes (a round
+    before a retraining, or a file that names no policy): a build then records the round
+    afresh, where ``dagger_header`` would refuse to append to it."""
+    from ..policies.checkpoints import digest
+
+    if Path(path).is_file() and dagger_policy(Path(path)) != digest(policy):
+        Path(path).unlink()
+
+
 def dagger_header(data: Any, suite: str, thresholds: dict[str, float], policy: Path) -> None:
     """The attributes of a DAgger file's ``data`` group (``dagger``, LIBERO-style suites and
     chains): labels of the expert's intended actions in the full taxonomy, and the digest of

@@ -185,10 +185,6 @@ def episode_hits(path: Path, suite: str, panet: Optional[Path] = None, checkpoin
     return out
 
 
-def _record_policy(args: list[str]) -> int:
-    return main(args)
-
-
 def build_files(suite: str, checkpoints: Path, work: Path, episodes: int, seed: int, tasks: Sequence[str], jobs: int = 2) -> list[Path]:
     """``build-reference``'s PANet DAgger: each installed policy's oracle-arm episodes
     (``episodes`` per task of ``tasks``, the tasks the demos hold; this command's training
@@ -196,14 +192,13 @@ def build_files(suite: str, checkpoints: Path, work: Path, episodes: int, seed: 
     policy (the one before a rebuild) starts afresh, and a rerun after a kill appends only
     what is missing."""
     from ..envs.spec import load_suite
-    from ..policies.checkpoints import checkpoint_path, digest
+    from ..policies.checkpoints import checkpoint_path
     from ..run.worker import spawned_pool
-    from .demos import dagger_policy
+    from .demos import drop_if_other_policy
 
     outs = {p: work / f"panet_dagger_{p}.hdf5" for p in POLICIES}
     for p, out in outs.items():
-        if out.is_file() and dagger_policy(out) != digest(checkpoint_path(suite, p, root=checkpoints)):
-            out.unlink()
+        drop_if_other_policy(out, checkpoint_path(suite, p, root=checkpoints))
     work.mkdir(parents=True, exist_ok=True)
     # The tasks in the suite's order, as panet-dagger runs them by default: a build of some
     # tasks and one of all record the same episodes in the same order.
@@ -211,7 +206,7 @@ def build_files(suite: str, checkpoints: Path, work: Path, episodes: int, seed: 
     runs = [["--suite", suite, "--policies", p, "--checkpoints", str(checkpoints), "--episodes", str(episodes), "--seed", str(seed),
              "--tasks", *order, "--out", str(out), "--no-progress"] for p, out in outs.items()]
     with spawned_pool(min(jobs, len(runs))) as pool:
-        list(pool.map(_record_policy, runs))
+        list(pool.map(main, runs))
     return list(outs.values())
 
 

@@ -126,14 +126,12 @@ def _train(suite: str, kind: str, demos: str, extra: list[str], out: str, r: Rec
 
 def _dagger(suite: str, policy: str, rnd: int, episodes: int, tasks: list[str], out: str, seed: int) -> None:
     from ..envs.spec import load_suite
-    from ..policies.checkpoints import digest
     from .dagger import main as dagger
-    from .demos import dagger_policy
+    from .demos import drop_if_other_policy
 
     # A work file of this round written by another policy (the round before a retraining for
     # another schedule, or unnamed: before files named their policy) starts afresh.
-    if Path(out).is_file() and dagger_policy(Path(out)) != digest(policy):
-        Path(out).unlink()
+    drop_if_other_policy(Path(out), Path(policy))
 
     # A round runs every task of the suite unless the demos learned only some (the chains'
     # rounds run whole chains, kinds/chains/dagger.py, and always learn every subtask).
