@@ -79,10 +79,12 @@ LABEL_SOURCE_KEYS = {"intended": "intended_actions", "executed": "actions"}
 #: step of the chunk, the one class a PANet of one prediction per chunk is scored best with;
 #: ``position`` the look-ahead's action at the step's own position.
 PANET_DAGGER_TARGETS = ("chunk", "position")
-#: What ``build-reference``'s PANets learn beside ``panet-dagger``'s episodes
-#: (``--panet-data``): ``all`` (the demos, the policies' DAgger rounds and those episodes)
-#: or ``oracle`` (those episodes alone).
-PANET_DATA = ("all", "oracle")
+#: What ``build-reference``'s PANets learn of ``panet-dagger``'s episodes (``--panet-data``),
+#: the first the default: ``oracle`` (those episodes alone: the target online accuracy
+#: scores, on the states the guided policies visit) or ``all`` (the demos and the policies'
+#: DAgger rounds beside them). libero_goal, calibration states: 72.6% online against 67.6%
+#: (results/panet/panet_dagger_libero_goal.md).
+PANET_DATA = ("oracle", "all")
 
 #: Physics stepping of the envs: the control step in the Rust core or robosuite's own
 #: Python controller; ``auto`` (envs only) picks native wherever it is supported.

@@ -52,8 +52,13 @@ PANets only, on more demos than the policies, the policies kept as they are:
     ...                    "--results", str(tmp / "res"), "--no-progress"])
     >>> meta(load_policy(tmp / "ck" / "libero_goal" / "fp.json"))["training"]["n_episodes"]
     5
+    >>> # the five demos and the DAgger episode of the installed FP, whose file is still there
     >>> meta(load_panet(tmp / "ck" / "libero_goal" / "panet_full.json"))["training"]["n_episodes"]
-    5
+    6
+    >>> # The kept policies' rows keep the selection of the build that made them.
+    >>> row = json.loads((tmp / "res" / "reference.json").read_text())[0]
+    >>> row["fp"]["kept"], row["fp"]["shipped"]["selection"]["step"] == sel["step"]
+    (True, True)
 """
 
 from __future__ import annotations
@@ -64,6 +69,7 @@ import dataclasses
 import json
 import resource
 import shutil
+import sys
 import time
 from pathlib import Path
 from typing import Any, Optional, Sequence
@@ -255,8 +261,15 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
                     wide_gemms=not a.gemm_kernels, dp_steps=a.dp_steps,
                     dp_dagger_rounds=a.dp_dagger_rounds if kind_of(suite).dagger else None)
     if a.keep_policies:
-        pol = {name: {"kept": True} for name in KINDS.values()}
-        dagger_files: list[str] = []
+        before = {r["suite"]: r for r in _rows(a.results / "reference.json")}.get(suite, {})
+        pol = kept_policies(suite, before, a)
+        # Kept policies keep their figures where this build does not measure them again.
+        row.update({k: before[k] for k in ("evaluation", "expert_success") if k in before and not evaluated_count(suite, a)})
+        recorded = [f for name in KINDS.values() for f in pol[name].get("dagger_files", [])]
+        dagger_files = [f for f in recorded if Path(f).is_file()]
+        if len(dagger_files) < len(recorded):
+            print(f"{suite}: the PANets learn {len(dagger_files)} of the {len(recorded)} DAgger files the kept policies "
+                  f"learned; gone: {', '.join(sorted(set(recorded) - set(dagger_files)))}", file=sys.stderr)
     else:
         pol = build_policies(suite, path, a.work / suite, a.out, recipe, progress=not a.no_progress)
         # The selection curves of every round, committed with the checkpoints.
@@ -270,8 +283,8 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
         dp = concat_demos([dp, *(read_demos(Path(f), None, dp.labels_from) for f in dagger_files)])
     row["demos"] = {"episodes": recipe.episodes, "steps": int(len(read_demos(path, None if chains else a.episodes).actions)),
                     "tasks": len(set(dp.tasks)), "panet_episodes": len(dp.episode_ends), "labels_from": dp.labels_from,
-                    "label_histogram": label_histogram(dp), "event_window": a.event_window, "dagger_files": len(dagger_files)}
-    if a.panet_dagger_episodes and kind_of(suite) is LIBERO:  # its episodes are tasks, its oracle the expert's look-ahead
+                    "label_histogram": label_histogram(dp), "event_window": event_window(suite, a), "dagger_files": len(dagger_files)}
+    if oracle_episodes(suite, a):
         # PANet's own DAgger: the oracle arm's episodes of the installed policies, each step
         # labelled with the oracle's look-ahead (the target online accuracy scores). The oracle
         # arm runs a PANet beside the oracle, whose predictions change nothing recorded: a
@@ -294,6 +307,36 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     return row
 
 
+def oracle_episodes(suite: str, a: argparse.Namespace) -> bool:
+    """Whether ``suite``'s PANets learn ``panet-dagger``'s oracle-arm episodes (LIBERO-style
+    suites: their episodes are tasks, their oracle the expert's look-ahead)."""
+    return bool(a.panet_dagger_episodes) and kind_of(suite) is LIBERO
+
+
+def event_window(suite: str, a: argparse.Namespace) -> int:
+    """``--event-window``, or its default for ``suite``'s PANet data. On libero_goal's calibration
+    states, online against the oracle: 72.6% at 0 against 70.7% at 2 on the oracle-arm episodes
+    alone; on the demos 0 loses the grasps and releases (7.5% / 12.5% recall held out)."""
+    if a.event_window is not None:
+        return a.event_window
+    return 0 if oracle_episodes(suite, a) and a.panet_data == "oracle" else PANET_EVENT_WINDOW
+
+
+def kept_policies(suite: str, before: dict[str, Any], a: argparse.Namespace) -> dict[str, Any]:
+    """``--keep-policies``: each installed policy's build record (its rounds, selections and
+    DAgger files) from ``before``, the suite's row of the previous ``reference.json``, where
+    that record describes the very checkpoint installed (the same training record), else only
+    that it was kept. The PANets then learn those DAgger files that still exist, as the build
+    that made the policies did."""
+    out: dict[str, Any] = {}
+    for name in KINDS.values():
+        training = meta(load_policy(a.out / suite / f"{name}.json"))["training"]
+        prev = before.get(name, {})
+        same = bool(prev) and all(prev.get(k) == training.get(k) for k in ("steps", "seconds", "n_samples"))
+        out[name] = {**({k: prev[k] for k in ("rounds", "installed", "shipped", "dagger_files") if k in prev} if same else {}), "kept": True}
+    return out
+
+
 def train_panets(suite: str, dp: DemoArrays, a: argparse.Namespace, row: dict[str, Any], taxonomies: Sequence[str] = TAXONOMIES) -> None:
     """Each taxonomy's PANet on ``dp`` into ``a.out / suite``; their training reports and
     the full taxonomy's confusion tables go to ``row`` and ``a.results``."""
@@ -303,7 +346,7 @@ def train_panets(suite: str, dp: DemoArrays, a: argparse.Namespace, row: dict[st
         p = reusable(out / f"panet_{tax}", load_panet, label_hash, a.panet_steps, a.panet_lr, a.seed, not a.gemm_kernels) if a.reuse else None
         if p is None:
             p = train_panet(dp, tax, out / f"panet_{tax}", steps=a.panet_steps, lr=a.panet_lr, seed=a.seed,
-                            event_window=a.event_window, progress=not a.no_progress, wide_gemms=not a.gemm_kernels)
+                            event_window=row["demos"]["event_window"], progress=not a.no_progress, wide_gemms=not a.gemm_kernels)
         row[f"panet_{tax}"] = meta(p)["training"]
         # Labels of the intended actions carry no noise: the ceiling is for executed ones.
         row[f"panet_{tax}"]["noise_ceiling"] = noise_ceiling(dp, tax) if dp.labels_from == "executed" else None
@@ -379,6 +422,16 @@ def policy_lines(rows: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def panet_data_text(dm: dict[str, Any]) -> str:
+    """What a suite's PANets learned, from its row's ``demos`` record (rows of earlier builds
+    lack the oracle-arm fields: demos and DAgger rounds)."""
+    oracle = f"{dm['panet_dagger_episodes']} oracle-arm episodes / task / policy" if dm.get("panet_dagger_files") else ""
+    if oracle and dm.get("panet_data") == "oracle":
+        return oracle
+    demos = "demos" + (f" + {dm['dagger_files']} DAgger files" if dm.get("dagger_files") else "")
+    return f"{demos} + {oracle}" if oracle else demos
+
+
 def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float, cpu: float) -> str:
     lines = ["# Reference checkpoints", "",
              f"Built by `python -m prigo_harness build-reference` on this machine (this invocation {total / 60:.1f} min wall, "
@@ -389,20 +442,24 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float, cpu:
              f"{HELD_OUT_TRAINING + 9}); the "
              f"evaluation column is `run --arms nopg` on init states 0-{a.eval_states - 1} (chains: chains 0-{a.eval_chains - 1}; "
              "report only: nothing is selected on it). "
-             f"PANets {a.panet_steps} steps at lr {a.panet_lr}, seed {a.seed}"
-             + ((f", on the demos, the DAgger rounds and " if a.panet_data == "all" else ", on ")
-                + f"{a.panet_dagger_episodes} oracle-arm episodes per task and policy "
-                "(`panet-dagger`: each step labelled with the oracle's look-ahead; LIBERO-style suites)." if a.panet_dagger_episodes else "."),
+             f"PANets {a.panet_steps} steps at lr {a.panet_lr}, seed {a.seed}; what each suite's learned in the PANet table "
+             "(oracle-arm episodes: `panet-dagger`, the installed policies guided by the oracle, each step labelled with "
+             "the oracle's look-ahead).",
              "", *policy_lines(rows)]
     lines += ["", "## PANet (held-out episodes)", "",
-              "| suite | taxonomy | params | time (s) | loss first -> last | held-out acc. | noise ceiling (est.) | ambiguity-forgiven acc. | train acc. |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "Event window: the steps around each grasp / release that the PANets label with it (0: Eq. 2 as it is, "
+              "as the oracle labels).", "",
+              "| suite | taxonomy | learned from | event window | params | time (s) | loss first -> last | held-out acc. | "
+              "noise ceiling (est.) | ambiguity-forgiven acc. | train acc. |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        dm = r.get("demos", {})
         for tax in TAXONOMIES:
             t = r[f"panet_{tax}"]
             ev = t["eval"]
             ceiling = "n/a (noise-free labels)" if t["noise_ceiling"] is None else f"{100 * t['noise_ceiling']:.1f}%"
-            lines.append(f"| {r['suite']} | {tax} | {t['n_params']:,} | {t['seconds']:.0f} | {t['losses'][0]['loss']:.4f} -> "
+            lines.append(f"| {r['suite']} | {tax} | {panet_data_text(dm)} | {dm.get('event_window', '-')} | "
+                         f"{t['n_params']:,} | {t['seconds']:.0f} | {t['losses'][0]['loss']:.4f} -> "
                          f"{t['losses'][-1]['loss']:.4f} | {100 * ev['accuracy']:.1f}% | {ceiling} | "
                          f"{100 * ev['accuracy_ambiguity_forgiven']:.1f}% | {100 * ev['train_accuracy']:.1f}% |")
     lines += ["", "## Labels of the demos (full taxonomy, % of steps)", "",
@@ -412,8 +469,7 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float, cpu:
         dm = r["demos"]
         lines.append(f"| {r['suite']} | {dm['panet_episodes']} | {dm['labels_from']} | "
                      + " | ".join(f"{v:.1f}" for v in dm["label_histogram"]) + " |")
-    lines += ["", f"Event window {a.event_window}: the steps around each grasp / release that the PANets label with it.",
-              "", "Per suite CPU time of the build, its worker processes included: " + ", ".join(suite_cpu(r) for r in rows), ""]
+    lines += ["", "Per suite CPU time of the build, its worker processes included: " + ", ".join(suite_cpu(r) for r in rows), ""]
     return "\n".join(lines)
 
 
@@ -452,11 +508,13 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap.add_argument("--panet-dagger-episodes", type=int, default=PANET_DAGGER_EPISODES,
                     help="LIBERO-style suites: oracle-arm episodes per task and policy that the PANets also learn, each step "
                          "labelled with the oracle's look-ahead (panet-dagger; 0: none)")
-    ap.add_argument("--panet-data", choices=PANET_DATA, default=PANET_DATA[0],
-                    help="with --panet-dagger-episodes: the PANets learn the demos, the DAgger rounds and the oracle-arm "
-                         "episodes (all), or the oracle-arm episodes alone (oracle)")
-    ap.add_argument("--event-window", type=int, default=PANET_EVENT_WINDOW,
-                    help="steps around each grasp / release labelled with it for the PANets")
+    ap.add_argument("--panet-data", choices=PANET_DATA, default=None,
+                    help="with --panet-dagger-episodes: the PANets learn the oracle-arm episodes alone (oracle, the default), "
+                         "or the demos and the DAgger rounds beside them (all); without: the demos and the DAgger rounds")
+    ap.add_argument("--event-window", type=int, default=None,
+                    help="steps around each grasp / release labelled with it for the PANets (default: 0 where they learn "
+                         f"the oracle-arm episodes alone, whose labels are the oracle's single-step ones; else {PANET_EVENT_WINDOW}, "
+                         "which the demos' single-step events need to be learned at all)")
     ap.add_argument("--keep-policies", action="store_true",
                     help="keep the policies already in --out (their checkpoints record their own demos) and train PANets only")
     ap.add_argument("--seed", type=int, default=0)
@@ -470,6 +528,10 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
         raise ConfigError(f"--panet-dagger-episodes must be >= 0, got {a.panet_dagger_episodes}")
     if a.panet_data == "oracle" and not a.panet_dagger_episodes:
         raise ConfigError("--panet-data oracle needs --panet-dagger-episodes > 0: the PANets would learn nothing")
+    if a.panet_data is None:
+        a.panet_data = PANET_DATA[0] if a.panet_dagger_episodes else "all"
+    if a.event_window is not None and a.event_window < 0:
+        raise ConfigError(f"--event-window must be >= 0, got {a.event_window}")
     if a.dp_dagger_rounds is not None and a.dp_dagger_rounds < 0:
         raise ConfigError(f"--dp-dagger-rounds must be >= 0, got {a.dp_dagger_rounds}")
     if a.dp_steps is not None and a.dp_steps < 1:
@@ -479,14 +541,19 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     return a
 
 
-def merged(rows: list[dict[str, Any]], path: Path) -> list[dict[str, Any]]:
-    """``rows`` with the rows of ``path`` (an earlier reference.json) for the suites not
-    rebuilt now, in the vocabulary's suite order: a build of some suites keeps the others."""
+def _rows(path: Path) -> list[dict[str, Any]]:
+    """The suite rows of an earlier ``reference.json`` (none where there is no file)."""
     try:
         old = json.loads(path.read_text()) if path.is_file() else []
     except json.JSONDecodeError as e:
         raise PriGoError(f"{path} is not JSON ({e}); move it away to rebuild the report from scratch") from e
-    by_suite = {r["suite"]: r for r in old if isinstance(r, dict) and "suite" in r}
+    return [r for r in old if isinstance(r, dict) and "suite" in r] if isinstance(old, list) else []
+
+
+def merged(rows: list[dict[str, Any]], path: Path) -> list[dict[str, Any]]:
+    """``rows`` with the rows of ``path`` (an earlier reference.json) for the suites not
+    rebuilt now, in the vocabulary's suite order: a build of some suites keeps the others."""
+    by_suite = {r["suite"]: r for r in _rows(path)}
     by_suite.update({r["suite"]: r for r in rows})
     return sorted(by_suite.values(), key=lambda r: SUITES.index(r["suite"]) if r["suite"] in SUITES else len(SUITES))
 

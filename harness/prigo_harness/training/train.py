@@ -297,7 +297,8 @@ def train_panet(d: DemoArrays, taxonomy: str, out: Path, *, steps: int = PANET_S
     try:
         return _core.train_panet(d.obs, d.label_actions, d.episode_ends, d.instructions, out=str(out), thresholds=d.thresholds,
                                  taxonomy=taxonomy, steps=steps, batch_size=batch_size, lr=lr, seed=seed, f16=f16,
-                                 class_weight_power=class_weight_power, event_window=event_window, progress=update, info=d.info(),
+                                 class_weight_power=class_weight_power, event_window=event_window, progress=update,
+                                 info=json.dumps({**json.loads(d.info()), "event_window": event_window}),
                                  config=json.dumps(config) if config else None, state=str(state_path(out)), state_every=STATE_EVERY,
                                  wide_gemms=wide_gemms)
     finally:
