@@ -42,7 +42,7 @@ def test_the_panets_learn_the_oracle_arm_episodes(tmp_path):
         assert learned(tax)["event_window"] == 2
     row = json.loads((tmp_path / "res" / "reference.json").read_text())[0]
     assert row["demos"]["panet_data"] == "all" and row["demos"]["event_window"] == 2
-    assert "| libero_goal | full | demos + 1 oracle-arm episodes / task / policy | 2 |" in (tmp_path / "res" / "reference.md").read_text()
+    assert "| libero_goal | full | demos + 1 oracle-arm episode / task / policy | 2 |" in (tmp_path / "res" / "reference.md").read_text()
 
 
 def test_oracle_data_without_oracle_episodes_is_refused():

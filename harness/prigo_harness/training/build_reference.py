@@ -425,10 +425,12 @@ def policy_lines(rows: list[dict[str, Any]]) -> list[str]:
 def panet_data_text(dm: dict[str, Any]) -> str:
     """What a suite's PANets learned, from its row's ``demos`` record (rows of earlier builds
     lack the oracle-arm fields: demos and DAgger rounds)."""
-    oracle = f"{dm['panet_dagger_episodes']} oracle-arm episodes / task / policy" if dm.get("panet_dagger_files") else ""
+    n = dm.get("panet_dagger_episodes")
+    oracle = f"{n} oracle-arm episode{'s' if n != 1 else ''} / task / policy" if dm.get("panet_dagger_files") else ""
     if oracle and dm.get("panet_data") == "oracle":
         return oracle
-    demos = "demos" + (f" + {dm['dagger_files']} DAgger files" if dm.get("dagger_files") else "")
+    k = dm.get("dagger_files")
+    demos = "demos" + (f" + {k} DAgger file{'s' if k != 1 else ''}" if k else "")
     return f"{demos} + {oracle}" if oracle else demos
 
 
@@ -439,9 +441,11 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float, cpu:
              f"{', the policies kept as they were' if a.keep_policies else ''}). Demos and DAgger episodes start from training "
              "init states (1000 on); checkpoints are selected by unguided rollouts on the calibration states (50-59; "
              f"Meta-World, whose 50 variations are all evaluation states: held-out training states {HELD_OUT_TRAINING}-"
-             f"{HELD_OUT_TRAINING + 9}); the "
-             f"evaluation column is `run --arms nopg` on init states 0-{a.eval_states - 1} (chains: chains 0-{a.eval_chains - 1}; "
-             "report only: nothing is selected on it). "
+             f"{HELD_OUT_TRAINING + 9}); the evaluation column is `run --arms nopg` on "
+             + (f"init states 0-{a.eval_states - 1} (chains: chains 0-{a.eval_chains - 1}; " if a.eval_states and a.eval_chains else
+                "the evaluation states (this invocation measured none of some suites: their figures are those of the build that "
+                "measured them; ")
+             + "report only: nothing is selected on it). "
              f"PANets {a.panet_steps} steps at lr {a.panet_lr}, seed {a.seed}; what each suite's learned in the PANet table "
              "(oracle-arm episodes: `panet-dagger`, the installed policies guided by the oracle, each step labelled with "
              "the oracle's look-ahead).",
