@@ -115,8 +115,8 @@ PAPER_HISTOGRAM = (16.0, 6.3, 5.2, 8.5, 13.6, 13.9, 19.0, 17.5)
 
 
 def label_histogram(d: DemoArrays) -> list[float]:
-    """% of the demos' steps per full-taxonomy class, labelled as the PANets learn them
-    (Eq. 2 of ``d.label_actions``, episode by episode)."""
+    """% of the episodes' steps per full-taxonomy class, labelled as the PANets learn them
+    (Eq. 2 of ``d.label_actions``, episode by episode, before the event window)."""
     from ..method import ActionLayout, hard_labels
 
     trans, rot, grip = d.thresholds
@@ -296,7 +296,7 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
         # --panet-data oracle: those episodes alone (libero_goal: 70.7% online against 66.7%
         # with the demos beside them, results/panet/online_accuracy.md)
         dp = concat_demos(oracle if a.panet_data == "oracle" else [dp, *oracle])
-        row["demos"].update(panet_episodes=len(dp.episode_ends), panet_dagger_files=len(files),
+        row["demos"].update(panet_episodes=len(dp.episode_ends), panet_dagger_files=len(files), label_histogram=label_histogram(dp),
                             panet_dagger_episodes=a.panet_dagger_episodes, panet_data=a.panet_data)
     train_panets(suite, dp, a, row)
     if evaluated_count(suite, a):
@@ -466,8 +466,8 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float, cpu:
                          f"{t['n_params']:,} | {t['seconds']:.0f} | {t['losses'][0]['loss']:.4f} -> "
                          f"{t['losses'][-1]['loss']:.4f} | {100 * ev['accuracy']:.1f}% | {ceiling} | "
                          f"{100 * ev['accuracy_ambiguity_forgiven']:.1f}% | {100 * ev['train_accuracy']:.1f}% |")
-    lines += ["", "## Labels of the demos (full taxonomy, % of steps)", "",
-              "| suite | PANet demos | labels from | " + " | ".join(FIG3) + " |", "|---" * (len(FIG3) + 3) + "|",
+    lines += ["", "## The labels the PANets learn (full taxonomy, % of steps, before the event window)", "",
+              "| suite | PANet episodes | labels from | " + " | ".join(FIG3) + " |", "|---" * (len(FIG3) + 3) + "|",
               "| paper (LIBERO) | - | executed | " + " | ".join(f"{v:.1f}" for v in PAPER_HISTOGRAM) + " |"]
     for r in (r for r in rows if "label_histogram" in r["demos"]):  # rows of earlier builds may lack it
         dm = r["demos"]
