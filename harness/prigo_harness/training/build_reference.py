@@ -193,10 +193,12 @@ def confusion_tables(suite: str, ev: dict[str, Any], out: Path, ceiling: Optiona
     (out / f"{suite}_confusion.md").write_text("\n".join(lines))
 
 
-def reusable(path: Path, load: Any, data_hash: str, steps: int, lr: Optional[float], seed: int, wide_gemms: bool = True) -> Optional[Any]:
+def reusable(path: Path, load: Any, data_hash: str, steps: int, lr: Optional[float], seed: int, wide_gemms: bool = True,
+             event_window: Optional[int] = None) -> Optional[Any]:
     """The checkpoint at ``path`` if it was trained on exactly these demos with these
     settings, on the GEMM route ``wide_gemms`` takes here (``--reuse``: a build interrupted
-    or run lane by lane resumes), else None."""
+    or run lane by lane resumes), else None. A PANet's ``event_window`` must match too (the
+    demos' hash does not see it); PANets from before it was recorded are trained again."""
     try:
         model = load(path.with_suffix(".json"))
     except PriGoError:
@@ -205,6 +207,7 @@ def reusable(path: Path, load: Any, data_hash: str, steps: int, lr: Optional[flo
     t = m["training"]
     same = m["data_hash"] == data_hash and t["steps"] == steps and t["seed"] == seed and (lr is None or t["lr"] == lr)
     same = same and t["gemm"] == _core.training_route(wide_gemms)
+    same = same and (event_window is None or (m.get("info") or {}).get("event_window") == event_window)
     return model if same else None
 
 
@@ -298,12 +301,19 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
         dp = concat_demos(oracle if a.panet_data == "oracle" else [dp, *oracle])
         row["demos"].update(panet_episodes=len(dp.episode_ends), panet_dagger_files=len(files), label_histogram=label_histogram(dp),
                             panet_dagger_episodes=a.panet_dagger_episodes, panet_data=a.panet_data)
-    train_panets(suite, dp, a, row)
+    trained = train_panets(suite, dp, a, row)
     if evaluated_count(suite, a):
         row["expert_success"] = expert_success(suite, a.eval_states, a.eval_chains)
     # With the trainings' and rollouts' worker processes (they have exited by now): rows of
     # builds before 2026-12-24 kept "cpu_s", this process's own time alone.
-    row["cpu_s_with_workers"] = cpu_seconds() - t_suite
+    spent = cpu_seconds() - t_suite
+    if a.keep_policies:
+        # The build that made the kept policies keeps its time; this one's is the PANets'
+        # (one that trained none, --reuse, keeps theirs).
+        row.update({k: before[k] for k in ("cpu_s_with_workers", "cpu_s") if k in before})
+        row["cpu_s_panets"] = spent if trained or "cpu_s_panets" not in before else before["cpu_s_panets"]
+    else:
+        row["cpu_s_with_workers"] = spent
     return row
 
 
@@ -337,22 +347,28 @@ def kept_policies(suite: str, before: dict[str, Any], a: argparse.Namespace) -> 
     return out
 
 
-def train_panets(suite: str, dp: DemoArrays, a: argparse.Namespace, row: dict[str, Any], taxonomies: Sequence[str] = TAXONOMIES) -> None:
+def train_panets(suite: str, dp: DemoArrays, a: argparse.Namespace, row: dict[str, Any], taxonomies: Sequence[str] = TAXONOMIES) -> bool:
     """Each taxonomy's PANet on ``dp`` into ``a.out / suite``; their training reports and
-    the full taxonomy's confusion tables go to ``row`` and ``a.results``."""
+    the full taxonomy's confusion tables go to ``row`` and ``a.results``. Whether any was
+    trained (``--reuse`` keeps those already trained so)."""
     out = a.out / suite
+    window = row["demos"]["event_window"]
     label_hash = _core.demo_hash(dp.obs, dp.label_actions, dp.episode_ends, dp.instructions) if a.reuse else ""
+    trained = False
     for tax in taxonomies:
-        p = reusable(out / f"panet_{tax}", load_panet, label_hash, a.panet_steps, a.panet_lr, a.seed, not a.gemm_kernels) if a.reuse else None
+        p = reusable(out / f"panet_{tax}", load_panet, label_hash, a.panet_steps, a.panet_lr, a.seed, not a.gemm_kernels,
+                     event_window=window) if a.reuse else None
         if p is None:
+            trained = True
             p = train_panet(dp, tax, out / f"panet_{tax}", steps=a.panet_steps, lr=a.panet_lr, seed=a.seed,
-                            event_window=row["demos"]["event_window"], progress=not a.no_progress, wide_gemms=not a.gemm_kernels)
+                            event_window=window, progress=not a.no_progress, wide_gemms=not a.gemm_kernels)
         row[f"panet_{tax}"] = meta(p)["training"]
         # Labels of the intended actions carry no noise: the ceiling is for executed ones.
         row[f"panet_{tax}"]["noise_ceiling"] = noise_ceiling(dp, tax) if dp.labels_from == "executed" else None
         if tax == "full":
             confusion_tables(suite, row["panet_full"]["eval"], a.results / "panet", row["panet_full"]["noise_ceiling"],
                              dp.labels_from)
+    return trained
 
 
 def cpu_seconds() -> float:
@@ -369,12 +385,15 @@ def suite_cpu(row: dict[str, Any]) -> str:
     ('chains 2.50 h', 'chains 0.50 h (main process only: built before workers were counted)')
     >>> suite_cpu({"suite": "chains"})
     'chains -'
+    >>> suite_cpu({"suite": "libero_goal", "cpu_s_with_workers": 3600.0, "cpu_s_panets": 360.0})
+    'libero_goal 1.00 h (+ 0.10 h in the invocation that rebuilt its PANets, the policies kept)'
     """
+    panets = f" (+ {row['cpu_s_panets'] / 3600:.2f} h in the invocation that rebuilt its PANets, the policies kept)" if "cpu_s_panets" in row else ""
     if "cpu_s_with_workers" in row:
-        return f"{row['suite']} {row['cpu_s_with_workers'] / 3600:.2f} h"
+        return f"{row['suite']} {row['cpu_s_with_workers'] / 3600:.2f} h{panets}"
     if "cpu_s" in row:
-        return f"{row['suite']} {row['cpu_s'] / 3600:.2f} h (main process only: built before workers were counted)"
-    return f"{row['suite']} -"
+        return f"{row['suite']} {row['cpu_s'] / 3600:.2f} h (main process only: built before workers were counted){panets}"
+    return f"{row['suite']} -{panets}"
 
 
 def _pct(x: Optional[float]) -> str:
