@@ -42,6 +42,12 @@ def test_the_panets_learn_the_oracle_arm_episodes(tmp_path):
         assert learned(tax)["event_window"] == 2
     row = json.loads((tmp_path / "res" / "reference.json").read_text())[0]
     assert row["demos"]["panet_data"] == "all" and row["demos"]["event_window"] == 2
+    # the kept policies' recipe is the build's that made them, not this invocation's defaults
+    row["recipe"]["dp_steps"] = 48000
+    (tmp_path / "res" / "reference.json").write_text(json.dumps([row]))
+    build("--panet-data", "all", "--reuse")
+    again = json.loads((tmp_path / "res" / "reference.json").read_text())[0]
+    assert again["recipe"]["dp_steps"] == 48000 and again["cpu_s_panets"] == row["cpu_s_panets"]
     assert "| libero_goal | full | demos + 1 oracle-arm episode / task / policy | 2 |" in (tmp_path / "res" / "reference.md").read_text()
 
 

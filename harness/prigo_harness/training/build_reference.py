@@ -278,8 +278,10 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
         # The selection curves of every round, committed with the checkpoints.
         publish(read_rows(a.work / suite / "curves" / "curves.csv"), a.results / "training" / "reference" / suite, suite)
         dagger_files = [f for name in KINDS.values() for f in pol[name]["dagger_files"]]
-    row.update(recipe=dataclasses.asdict(recipe), **{name: {**pol[name], **meta(load_policy(a.out / suite / f"{name}.json"))["training"]}
-                                                    for name in KINDS.values()})
+    # Kept policies: the recipe they were built by (this invocation's says nothing of them).
+    built_by = before.get("recipe", dataclasses.asdict(recipe)) if a.keep_policies else dataclasses.asdict(recipe)
+    row.update(recipe=built_by, **{name: {**pol[name], **meta(load_policy(a.out / suite / f"{name}.json"))["training"]}
+                                   for name in KINDS.values()})
     # PANets learn the demos and every DAgger round's states: the guided policies' own.
     dp = read_demos(path, None if chains else a.panet_episodes)
     if dagger_files:
