@@ -7,7 +7,7 @@ import pytest
 
 from prigo_harness import _core, cli
 from prigo_harness.policies import checkpoints
-from prigo_harness.training.build_reference import confusion_tables
+from prigo_harness.training.reference_report import confusion_tables
 from prigo_harness.training.train import read_demos
 
 h5py = pytest.importorskip("h5py")

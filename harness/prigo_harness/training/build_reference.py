@@ -4,13 +4,14 @@ For each suite (the paper's five and Meta-World MT10, ``--suites``): scripted de
 training init states (``demos.py``, skipped when the file already holds enough episodes)
 -> DP and FP trained side by side, each checkpoint selected by unguided rollouts on the
 calibration states, then ``--dagger-rounds`` DAgger rounds (:mod:`.policy_build`) ->
-PANet for each taxonomy on the demos and every DAgger round's states, into
+PANet for each taxonomy (LIBERO-style suites: on the installed policies' oracle-arm episodes,
+``panet-dagger``; the others: on the demos and every DAgger round's states), into
 ``checkpoints/<suite>/{dp,fp,panet_full,panet_no_push_pull,panet_no_hybrid}``; then the
 held-out PANet confusion matrices (``results/panet/<suite>_confusion.{csv,md}``, rows
 true, percentages, the paper's Fig. 3 layout), the unguided success of both policies on
 the evaluation states by ``run --arms nopg`` beside the expert's on the same states
-(report only), and ``results/reference.md`` with the recipe, times, CPU-hours, curves'
-selections and accuracies. Same seeds, same demos -> same weights; a killed build run
+(report only), and ``results/reference.md`` (:mod:`.reference_report`) with the recipe,
+times, CPU-hours, curves' selections and accuracies. Same seeds, same demos -> same weights; a killed build run
 again resumes every training from its last saved step (``--work``).
 
 Example (the whole pipeline on one task's demos, two training steps per policy, one
@@ -64,7 +65,6 @@ PANets only, on more demos than the policies, the policies kept as they are:
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import json
 import resource
@@ -74,7 +74,6 @@ import time
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
-import numpy as np
 
 from .. import _core
 from ..cli import command_parser
@@ -83,11 +82,12 @@ from ..kinds.chains.demos import demo_chains
 from ..kinds.chains.env import load_chains
 from ..policies.checkpoints import CHECKPOINTS, load_panet, load_policy, meta
 from ..suite_kinds import LIBERO, kind_of
-from ..vocabulary import CHAIN_LENGTH, LABEL_SOURCES, METAWORLD_SUITES, PANET_DATA, POLICIES, SUITES, TAXONOMIES
-from .curves import HELD_OUT_TRAINING, publish, read_rows
+from ..vocabulary import LABEL_SOURCES, METAWORLD_SUITES, PANET_DATA, POLICIES, SUITES, TAXONOMIES
+from .curves import publish, read_rows
 from .label_noise import noise_ceiling
 from .panet_dagger import PANET_DAGGER_EPISODES, build_files
 from .policy_build import Recipe, build_policies
+from .reference_report import confusion_tables, label_histogram, report
 from .train import (GEMM_KERNELS_HELP, KINDS, PANET_EPISODES, PANET_EVENT_WINDOW, PANET_LR, PANET_STEPS, DemoArrays, concat_demos,
                     read_demos, train_panet)
 
@@ -107,26 +107,6 @@ SNAPSHOT_EVERY = 3000
 BUILD_POLICY_STEPS = 24_000
 #: DAgger rounds after the demos: one round took libero_long's FP from 46% to 56%.
 DAGGER_ROUNDS = 1
-
-#: The paper's Fig. 3 labels of the full taxonomy.
-FIG3 = ["Idle", "Grasp", "Rel.", "Push", "Pull", "Rot.", "Push+Rot.", "Pull+Rot."]
-#: The paper's label distribution on LIBERO (supplement), % of steps per class of FIG3.
-PAPER_HISTOGRAM = (16.0, 6.3, 5.2, 8.5, 13.6, 13.9, 19.0, 17.5)
-
-
-def label_histogram(d: DemoArrays) -> list[float]:
-    """% of the episodes' steps per full-taxonomy class, labelled as the PANets learn them
-    (Eq. 2 of ``d.label_actions``, episode by episode, before the event window)."""
-    from ..method import ActionLayout, hard_labels
-
-    trans, rot, grip = d.thresholds
-    layout = ActionLayout.preset(d.layout)  # Meta-World's 4-D actions, LIBERO's 7-D
-    counts = np.zeros(len(FIG3))
-    for start, end in zip([0, *d.episode_ends[:-1]], d.episode_ends):
-        labels = hard_labels(d.label_actions[start:end], trans=trans, rot=rot, grip=grip, layout=layout)
-        counts += np.bincount(labels, minlength=len(FIG3))
-    return (100.0 * counts / max(counts.sum(), 1.0)).tolist()
-
 
 def demo_count(path: Path, suite: str) -> int:
     """Demos per task in a demo file (its least covered task), or chains in a chain file."""
@@ -162,35 +142,6 @@ def ensure_demos(suite: str, demos: Path, episodes: int, seed: int, progress: bo
     write_demos(["--suite", suite, "--episodes", str(episodes), "--out", str(demos), "--seed", str(seed),
                  *([] if progress else ["--no-progress"])])
     return path
-
-
-def confusion_tables(suite: str, ev: dict[str, Any], out: Path, ceiling: Optional[float] = None,
-                     labels_from: str = "intended") -> None:
-    """Writes the held-out confusion matrix (rows true, % of the row) as CSV and Markdown."""
-    out.mkdir(parents=True, exist_ok=True)
-    m = np.asarray(ev["confusion"], dtype=float)
-    pct = 100.0 * m / np.maximum(m.sum(1, keepdims=True), 1.0)
-    names = FIG3 if len(ev["class_names"]) == 8 else ev["class_names"]
-    with open(out / f"{suite}_confusion.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["true \\ predicted"] + names + ["n"])
-        for name, row, n in zip(names, pct, m.sum(1)):
-            w.writerow([name] + [f"{v:.1f}" for v in row] + [int(n)])
-    lines = [f"# PANet ({suite}, full taxonomy): held-out confusion matrix", "",
-             f"Held-out accuracy {100 * ev['accuracy']:.1f}% on {ev['n']} steps of held-out episodes "
-             f"(train {100 * ev['train_accuracy']:.1f}%); labels from the expert's {labels_from} actions. "
-             "Rows: true primitive; columns: predicted; % of the row.", "",
-             "| true \\ pred | " + " | ".join(names) + " | n |", "|---" * (len(names) + 2) + "|"]
-    for name, row, n in zip(names, pct, m.sum(1)):
-        lines.append(f"| {name} | " + " | ".join(f"{v:.1f}" for v in row) + f" | {int(n)} |")
-    lines += ["", f"Errors: {ev['errors']}; of them {ev['ambiguous_errors']} swap push and pull on a move whose forward "
-              f"component is below 20% of its translation norm (Eq. 2 decides these by the sign of a near-zero x1). "
-              f"Accuracy with those forgiven: {100 * ev['accuracy_ambiguity_forgiven']:.1f}%.", ""]
-    if ceiling is not None:
-        lines += [f"The demos' own action noise caps any predictor of these labels at about {100 * ceiling:.1f}% "
-                  "(estimated by `prigo_harness.training.label_noise`; PANet reaches "
-                  f"{100 * ev['accuracy'] / ceiling:.0f}% of it).", ""]
-    (out / f"{suite}_confusion.md").write_text("\n".join(lines))
 
 
 def reusable(path: Path, load: Any, data_hash: str, steps: int, lr: Optional[float], seed: int, wide_gemms: bool = True,
@@ -298,8 +249,8 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
             train_panets(suite, dp, a, row, taxonomies=("full",))
         files = build_files(suite, a.out, a.work / suite, a.panet_dagger_episodes, a.seed, dp.tasks, a.jobs)
         oracle = [read_demos(f, None, dp.labels_from) for f in files]
-        # --panet-data oracle: those episodes alone (libero_goal: 70.7% online against 66.7%
-        # with the demos beside them, results/panet/online_accuracy.md)
+        # --panet-data oracle (the default): those episodes alone (libero_goal: 72.6% online
+        # against 67.6% with the demos beside them, results/panet/online_accuracy.md)
         dp = concat_demos(oracle if a.panet_data == "oracle" else [dp, *oracle])
         row["demos"].update(panet_episodes=len(dp.episode_ends), panet_dagger_files=len(files), label_histogram=label_histogram(dp),
                             panet_dagger_episodes=a.panet_dagger_episodes, panet_data=a.panet_data)
@@ -377,125 +328,6 @@ def cpu_seconds() -> float:
     """CPU time of this process and of its finished workers (trainings, rollouts)."""
     own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
-
-
-def suite_cpu(row: dict[str, Any]) -> str:
-    """A suite's CPU time in the report; a row of a build before 2026-12-24 recorded its main
-    process alone (``cpu_s``), without the trainings and rollouts it ran in workers.
-
-    >>> suite_cpu({"suite": "chains", "cpu_s_with_workers": 9000.0}), suite_cpu({"suite": "chains", "cpu_s": 1800.0})
-    ('chains 2.50 h', 'chains 0.50 h (main process only: built before workers were counted)')
-    >>> suite_cpu({"suite": "chains"})
-    'chains -'
-    >>> suite_cpu({"suite": "libero_goal", "cpu_s_with_workers": 3600.0, "cpu_s_panets": 360.0})
-    'libero_goal 1.00 h (+ 0.10 h in the invocation that rebuilt its PANets, the policies kept)'
-    """
-    panets = f" (+ {row['cpu_s_panets'] / 3600:.2f} h in the invocation that rebuilt its PANets, the policies kept)" if "cpu_s_panets" in row else ""
-    if "cpu_s_with_workers" in row:
-        return f"{row['suite']} {row['cpu_s_with_workers'] / 3600:.2f} h{panets}"
-    if "cpu_s" in row:
-        return f"{row['suite']} {row['cpu_s'] / 3600:.2f} h (main process only: built before workers were counted){panets}"
-    return f"{row['suite']} -{panets}"
-
-
-def _pct(x: Optional[float]) -> str:
-    return "-" if x is None else f"{100 * x:.1f}%"
-
-
-def _selected(sel: dict[str, Any], chains: bool) -> str:
-    """A selection's success: the chains' average length over whole chains, or, for the
-    first chains build, its success on subtasks alone from the initial scene."""
-    if not chains or sel.get("success") is None:
-        return _pct(sel.get("success"))
-    if str(sel.get("inits", "")).startswith("chains"):
-        return f"avg. length {CHAIN_LENGTH * sel['success']:.2f}"
-    return f"{_pct(sel['success'])} of subtasks alone"
-
-
-def _expert(value: Optional[float], chains: bool) -> str:
-    return f"avg. length {value:.2f}" if chains and value is not None else _pct(value)
-
-
-def policy_lines(rows: list[dict[str, Any]]) -> list[str]:
-    lines = ["## Policies", "",
-             "| suite | policy | params | demos / task | actions | DAgger rounds run (of) | steps (selected) | training time (s) | "
-             "calibration success | evaluation success (n) | expert (same states) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        for kind, name in KINDS.items():
-            t = r[name]
-            # The installed checkpoint: the best round's (builds before that was recorded: the last).
-            shipped = t.get("shipped") or {"round": len(t.get("rounds") or [None]) - 1,
-                                           "selection": ((t.get("rounds") or [{}])[-1]).get("selection")}
-            sel = shipped.get("selection") or {}
-            ev = r.get("evaluation", {}).get(name)
-            chains = kind_of(r["suite"]).chained
-            ev_text = "not evaluated" if ev is None else (f"avg. length {ev['value']:.2f} ({ev['n']} chains)" if chains
-                                                          else f"{100 * ev['value']:.1f}% ({ev['n']})")
-            recipe = r.get("recipe") or {}
-            rounds = len(t.get("rounds") or [None]) - 1  # round 0 is the demos alone
-            # the recipe's steps for this kind (a selected snapshot records its own step as its steps)
-            steps = Recipe(**recipe).steps_for(kind) if recipe else t["steps"]
-            allowed = Recipe(**recipe).rounds_for(kind) if recipe else 0
-            of_round = f", round {shipped['round']}" if rounds else ""
-            lines.append(f"| {r['suite']} | {name} | {t['n_params']:,} | {recipe.get('episodes', '-')} | {recipe.get('actions_from', 'executed')} | "
-                         f"{rounds} ({allowed}) | {steps:,} ({sel.get('step', '-')}{of_round}) | {t['seconds']:.0f} | "
-                         f"{_selected(sel, chains)} | {ev_text} | {_expert(r.get('expert_success'), chains)} |")
-    return lines
-
-
-def panet_data_text(dm: dict[str, Any]) -> str:
-    """What a suite's PANets learned, from its row's ``demos`` record (rows of earlier builds
-    lack the oracle-arm fields: demos and DAgger rounds)."""
-    n = dm.get("panet_dagger_episodes")
-    oracle = f"{n} oracle-arm episode{'s' if n != 1 else ''} / task / policy" if dm.get("panet_dagger_files") else ""
-    if oracle and dm.get("panet_data") == "oracle":
-        return oracle
-    k = dm.get("dagger_files")
-    demos = "demos" + (f" + {k} DAgger file{'s' if k != 1 else ''}" if k else "")
-    return f"{demos} + {oracle}" if oracle else demos
-
-
-def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float, cpu: float) -> str:
-    lines = ["# Reference checkpoints", "",
-             f"Built by `python -m prigo_harness build-reference` on this machine (this invocation {total / 60:.1f} min wall, "
-             f"{cpu / 3600:.2f} CPU-hours{', reusing finished checkpoints' if a.reuse else ''}"
-             f"{', the policies kept as they were' if a.keep_policies else ''}). Demos and DAgger episodes start from training "
-             "init states (1000 on); checkpoints are selected by unguided rollouts on the calibration states (50-59; "
-             f"Meta-World, whose 50 variations are all evaluation states: held-out training states {HELD_OUT_TRAINING}-"
-             f"{HELD_OUT_TRAINING + 9}); the evaluation column is `run --arms nopg` on "
-             + (f"init states 0-{a.eval_states - 1} (chains: chains 0-{a.eval_chains - 1}; " if a.eval_states and a.eval_chains else
-                "the evaluation states (this invocation measured none of some suites: their figures are those of the build that "
-                "measured them; ")
-             + "report only: nothing is selected on it). "
-             f"PANets {a.panet_steps} steps at lr {a.panet_lr}, seed {a.seed}; what each suite's learned in the PANet table "
-             "(oracle-arm episodes: `panet-dagger`, the installed policies guided by the oracle, each step labelled with "
-             "the oracle's look-ahead).",
-             "", *policy_lines(rows)]
-    lines += ["", "## PANet (held-out episodes)", "",
-              "Event window: the steps around each grasp / release that the PANets label with it (0: Eq. 2 as it is, "
-              "as the oracle labels).", "",
-              "| suite | taxonomy | learned from | event window | params | time (s) | loss first -> last | held-out acc. | "
-              "noise ceiling (est.) | ambiguity-forgiven acc. | train acc. |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        dm = r.get("demos", {})
-        for tax in TAXONOMIES:
-            t = r[f"panet_{tax}"]
-            ev = t["eval"]
-            ceiling = "n/a (noise-free labels)" if t["noise_ceiling"] is None else f"{100 * t['noise_ceiling']:.1f}%"
-            lines.append(f"| {r['suite']} | {tax} | {panet_data_text(dm)} | {dm.get('event_window', '-')} | "
-                         f"{t['n_params']:,} | {t['seconds']:.0f} | {t['losses'][0]['loss']:.4f} -> "
-                         f"{t['losses'][-1]['loss']:.4f} | {100 * ev['accuracy']:.1f}% | {ceiling} | "
-                         f"{100 * ev['accuracy_ambiguity_forgiven']:.1f}% | {100 * ev['train_accuracy']:.1f}% |")
-    lines += ["", "## The labels the PANets learn (full taxonomy, % of steps, before the event window)", "",
-              "| suite | PANet episodes | labels from | " + " | ".join(FIG3) + " |", "|---" * (len(FIG3) + 3) + "|",
-              "| paper (LIBERO) | - | executed | " + " | ".join(f"{v:.1f}" for v in PAPER_HISTOGRAM) + " |"]
-    for r in (r for r in rows if "label_histogram" in r["demos"]):  # rows of earlier builds may lack it
-        dm = r["demos"]
-        lines.append(f"| {r['suite']} | {dm['panet_episodes']} | {dm['labels_from']} | "
-                     + " | ".join(f"{v:.1f}" for v in dm["label_histogram"]) + " |")
-    lines += ["", "Per suite CPU time of the build, its worker processes included: " + ", ".join(suite_cpu(r) for r in rows), ""]
-    return "\n".join(lines)
 
 
 def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
