@@ -55,8 +55,9 @@ KINDS = dict(zip(("diffusion", "flow"), POLICIES))
 POLICY_STEPS = 4000
 PANET_STEPS = 1000
 PANET_LR = 1e-3
-#: Steps around each grasp / release that the shipped PANets label with it (Eq. 2 makes
-#: them single-step events; see results/reference.md).
+#: Steps around each grasp / release that PANets learning demos label with it (Eq. 2 makes
+#: them single-step events; see results/reference.md). build-reference's PANets of the
+#: oracle-arm episodes use none: the oracle labels single steps.
 PANET_EVENT_WINDOW = 2
 #: Demos per task the shipped PANets learn from (the policies: build-reference --episodes).
 PANET_EPISODES = 40
