@@ -214,9 +214,14 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
                     dagger_episodes=a.dagger_episodes, dagger_below=a.dagger_below, seed=a.seed, jobs=a.jobs, select_states=a.select_states,
                     wide_gemms=not a.gemm_kernels, dp_steps=a.dp_steps,
                     dp_dagger_rounds=a.dp_dagger_rounds if kind_of(suite).dagger else None)
+    def installed_training() -> dict[str, dict[str, Any]]:  # the training records of the installed policies
+        return {name: meta(load_policy(a.out / suite / f"{name}.json"))["training"] for name in KINDS.values()}
+
+    # The suite's row of the previous reference.json: what kept policies were built by.
+    before = {r["suite"]: r for r in _rows(a.results / "reference.json")}.get(suite, {}) if a.keep_policies else {}
     if a.keep_policies:
-        before = {r["suite"]: r for r in _rows(a.results / "reference.json")}.get(suite, {})
-        pol = kept_policies(suite, before, a)
+        installed = installed_training()
+        pol = kept_policies(before, installed)
         # Kept policies keep their figures where this build does not measure them again.
         row.update({k: before[k] for k in ("evaluation", "expert_success") if k in before and not evaluated_count(suite, a)})
         recorded = [f for name in KINDS.values() for f in pol[name].get("dagger_files", [])]
@@ -229,10 +234,9 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
         # The selection curves of every round, committed with the checkpoints.
         publish(read_rows(a.work / suite / "curves" / "curves.csv"), a.results / "training" / "reference" / suite, suite)
         dagger_files = [f for name in KINDS.values() for f in pol[name]["dagger_files"]]
+        installed = installed_training()
     # Kept policies: the recipe they were built by (this invocation's says nothing of them).
-    built_by = before.get("recipe", dataclasses.asdict(recipe)) if a.keep_policies else dataclasses.asdict(recipe)
-    row.update(recipe=built_by, **{name: {**pol[name], **meta(load_policy(a.out / suite / f"{name}.json"))["training"]}
-                                   for name in KINDS.values()})
+    row.update(recipe=before.get("recipe", dataclasses.asdict(recipe)), **{name: {**pol[name], **installed[name]} for name in KINDS.values()})
     # PANets learn the demos and every DAgger round's states: the guided policies' own.
     dp = read_demos(path, None if chains else a.panet_episodes)
     if dagger_files:
@@ -285,15 +289,14 @@ def event_window(suite: str, a: argparse.Namespace) -> int:
     return 0 if oracle_episodes(suite, a) and a.panet_data == "oracle" else PANET_EVENT_WINDOW
 
 
-def kept_policies(suite: str, before: dict[str, Any], a: argparse.Namespace) -> dict[str, Any]:
+def kept_policies(before: dict[str, Any], installed: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """``--keep-policies``: each installed policy's build record (its rounds, selections and
     DAgger files) from ``before``, the suite's row of the previous ``reference.json``, where
     that record describes the very checkpoint installed (the same training record), else only
     that it was kept. The PANets then learn those DAgger files that still exist, as the build
     that made the policies did."""
     out: dict[str, Any] = {}
-    for name in KINDS.values():
-        training = meta(load_policy(a.out / suite / f"{name}.json"))["training"]
+    for name, training in installed.items():
         prev = before.get(name, {})
         same = bool(prev) and all(prev.get(k) == training.get(k) for k in ("steps", "seconds", "n_samples"))
         out[name] = {**({k: prev[k] for k in ("rounds", "installed", "shipped", "dagger_files") if k in prev} if same else {}), "kept": True}

@@ -65,8 +65,8 @@ from .demos import Recording, append_demo, dagger_header, label_actions, write_t
 #: The first training init state of PANet's DAgger (81000).
 PANET_DAGGER_START = TRAINING_INIT_START + PANET_DAGGER_ROUND * DAGGER_ROUND_STRIDE
 #: ``build-reference``'s oracle-arm episodes per task and policy for the PANets (0: none):
-#: on libero_goal 20 raised PANet's online accuracy from 55.3% to 66.7% beside the demos
-#: (results/panet/online_accuracy.md).
+#: learned alone, 20 raised PANet's online accuracy on the calibration states from 45.7-58.9%
+#: to 62.6-75.9% (results/panet/online_accuracy_suites.md).
 PANET_DAGGER_EPISODES = 20
 
 
@@ -280,9 +280,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                         look = label_actions(ep["lookahead_actions"].astype(np.float64), **thr)
                         differ += int(np.sum(look != ep["oracle_labels"]))
                         total += len(look)
+                        labels = look  # --target position: the intended actions are the look-ahead's
                         if a.target == "chunk":
                             ep["intended_actions"] = chunk_target(ep["lookahead_actions"], ep["oracle_labels"], ep["chunk_start"])
-                        labels = label_actions(ep["intended_actions"].astype(np.float64), **thr)
+                            labels = label_actions(ep["intended_actions"].astype(np.float64), **thr)
                         append_demo(f, ep, labels, {"task": task.name, "task_index": task.index, "instruction": task.instruction,
                                                     "init_state": init, "role": spec.role_of(init), "success": bool(rec.get("success")),
                                                     "noise": 0.0, "seed": key.env_seed, "policy": policy})
