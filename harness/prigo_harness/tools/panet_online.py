@@ -31,6 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence
 
+import numpy as np
+
 from ..cli import command_parser
 from ..errors import ConfigError
 from ..suite_kinds import LIBERO
@@ -58,25 +60,36 @@ class Row:
                 f"{100 * self.hits / self.steps:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}]", f"{self.better} / {self.worse}", f"{p:.2g}"]
 
 
-def compare(suite: str, files: Sequence[Path], panets: dict[str, Path]) -> list[Row]:
-    """Rows per file and PANet, then the files together (when more than one)."""
-    from ..training.panet_dagger import episode_hits
+Scored = dict[str, dict[str, list]]  # file name -> PANet name -> its ScoredEpisodes
+
+
+def score(suite: str, files: Sequence[Path], panets: dict[str, Path]) -> Scored:
+    """Every PANet's class at every step of every file (each file scored once per PANet)."""
+    from ..training.panet_dagger import episode_predictions
 
     if not panets:
         raise ConfigError("panet-online needs at least one PANet")
+    if len({Path(p).name for p in files}) != len(files):
+        raise ConfigError(f"panet-online names each file's rows by its name, and two of {[str(p) for p in files]} share one")
+    return {Path(p).name: {name: episode_predictions(Path(p), suite, ck) for name, ck in panets.items()} for p in files}
+
+
+def compare(suite: str, files: Sequence[Path], panets: dict[str, Path], scored: Optional[Scored] = None) -> list[Row]:
+    """Rows per file and PANet, then the files together (when more than one)."""
+    scored = score(suite, files, panets) if scored is None else scored
     rows: list[Row] = []
     totals: dict[str, Row] = {name: Row("all", name, 0, 0, 0) for name in panets}
-    for path in files:
-        per = {name: episode_hits(Path(path), suite, ck) for name, ck in panets.items()}
+    for file, per_panet in scored.items():
+        per = {name: [(int((e.pred == e.oracle).sum()), len(e.oracle)) for e in eps] for name, eps in per_panet.items()}
         base = next(iter(per.values()))
         for name, eps in per.items():
-            row = Row(Path(path).name, name, sum(h for h, _ in eps), sum(n for _, n in eps), len(eps),
+            row = Row(file, name, sum(h for h, _ in eps), sum(n for _, n in eps), len(eps),
                       sum(h > b for (h, _), (b, _) in zip(eps, base)), sum(h < b for (h, _), (b, _) in zip(eps, base)))
             rows.append(row)
             t = totals[name]
             t.hits, t.steps, t.episodes, t.better, t.worse = (t.hits + row.hits, t.steps + row.steps, t.episodes + row.episodes,
                                                                 t.better + row.better, t.worse + row.worse)
-    return rows + (list(totals.values()) if len(files) > 1 else [])
+    return rows + (list(totals.values()) if len(scored) > 1 else [])
 
 
 def table(rows: Sequence[Row]) -> str:
@@ -84,6 +97,33 @@ def table(rows: Sequence[Row]) -> str:
             "sign test p"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     return "\n".join(lines + ["| " + " | ".join(r.cells()) + " |" for r in rows]) + "\n"
+
+
+def confusion(scored: Scored) -> str:
+    """Per PANet, over every file: the oracle's class against PANet's, step by step (rows
+    the oracle's), each class's recall and share of the steps, and the ceiling of a single
+    class held per chunk (the paper's one prediction per chunk: the chunk's most frequent
+    oracle class; a PANet of one class per position is not bound by it)."""
+    from ..training.panet_dagger import held_ceiling
+    from ..vocabulary import CLASS_NAMES
+
+    names = next(iter(scored.values())).keys()
+    out = []
+    for name in names:
+        eps = [e for per in scored.values() for e in per[name]]
+        m = np.zeros((len(CLASS_NAMES), len(CLASS_NAMES)), dtype=np.int64)
+        for e in eps:
+            np.add.at(m, (e.oracle, e.pred), 1)
+        ceil, steps = held_ceiling(eps)
+        out += [f"### {name}: {100 * np.trace(m) / m.sum():.1f}% of {m.sum()} steps; a class held per chunk scores "
+                f"at most {100 * ceil / steps:.1f}%", "",
+                "| oracle \\ PANet | " + " | ".join(CLASS_NAMES) + " | recall | share |", "|" + "---|" * (len(CLASS_NAMES) + 3)]
+        for i, c in enumerate(CLASS_NAMES):
+            n = int(m[i].sum())
+            out.append(f"| {c} | " + " | ".join(str(int(v)) for v in m[i]) +
+                       f" | {f'{100 * m[i, i] / n:.1f}%' if n else '-'} | {100 * n / m.sum():.1f}% |")
+        out.append("")
+    return "\n".join(out)
 
 
 def _panet(text: str) -> tuple[str, Path]:
@@ -98,12 +138,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--suite", required=True, choices=LIBERO.suites)
     ap.add_argument("--files", type=Path, nargs="+", required=True, help="panet-dagger files (one policy each)")
     ap.add_argument("--panets", nargs="+", required=True, help="NAME=CHECKPOINT, the first the baseline")
+    ap.add_argument("--confusion", action="store_true", help="also each PANet's per-class confusion against the oracle")
     ap.add_argument("--out", type=Path, default=None, help="also write the table here (markdown)")
     a = ap.parse_args(argv)
     panets = dict(_panet(p) for p in a.panets)
     if len(panets) != len(a.panets):
         raise ConfigError("--panets names must differ")
-    text = table(compare(a.suite, a.files, panets))
+    scored = score(a.suite, a.files, panets)
+    text = table(compare(a.suite, a.files, panets, scored))
+    if a.confusion:
+        text += "\n" + confusion(scored)
     print(text, end="")
     if a.out:
         a.out.parent.mkdir(parents=True, exist_ok=True)

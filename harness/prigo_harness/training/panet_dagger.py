@@ -50,7 +50,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Any, NamedTuple, Optional, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -150,6 +150,21 @@ def online_accuracy(path: Path, suite: str, panet: Optional[Path] = None, checkp
 
 def episode_hits(path: Path, suite: str, panet: Optional[Path] = None, checkpoints: Optional[Path] = None) -> list[tuple[int, int]]:
     """:func:`online_accuracy` per episode of the file, in its order."""
+    return [(int(np.sum(e.pred == e.oracle)), len(e.oracle)) for e in episode_predictions(path, suite, panet, checkpoints)]
+
+
+class ScoredEpisode(NamedTuple):
+    """One recorded episode's steps: the oracle's class, PANet's (predicted at the chunk's
+    first step, as the run predicts it) and whether the step starts a chunk."""
+
+    oracle: np.ndarray
+    pred: np.ndarray
+    chunk_start: np.ndarray
+
+
+def episode_predictions(path: Path, suite: str, panet: Optional[Path] = None,
+                        checkpoints: Optional[Path] = None) -> list[ScoredEpisode]:
+    """PANet's class at every executed step of the file's episodes, in their order."""
     import h5py
 
     from ..policies.checkpoints import load_panet
@@ -174,15 +189,29 @@ def episode_hits(path: Path, suite: str, panet: Optional[Path] = None, checkpoin
             at = lambda t: {k: v[t] for k, v in obs.items()}  # noqa: E731
             oracle, starts = np.asarray(g["oracle_labels"]), np.asarray(g["chunk_start"])
             predictor.reset(at(0))
-            pred, hits = -1, 0
+            # One prediction per chunk: the paper's single class (H = 1) held for the chunk,
+            # or one class per chunk position (H = the policy's chunk), as the run scores it.
+            pred, row, j = np.full(len(oracle), -1), np.full(1, -1), 0
             for t in range(len(oracle)):
                 if starts[t]:
-                    pred = int(np.argmax(predictor.predict(at(t), str(g.attrs["instruction"]))))
-                hits += int(pred == oracle[t])
+                    row, j = np.atleast_2d(predictor.predict(at(t), str(g.attrs["instruction"]))).argmax(axis=-1), 0
+                pred[t] = row[min(j, len(row) - 1)]
+                j += 1
                 if t + 1 < len(oracle):
                     predictor.observe(at(t + 1))
-            out.append((hits, len(oracle)))
+            out.append(ScoredEpisode(oracle, pred, starts))
     return out
+
+
+def held_ceiling(episodes: Sequence[ScoredEpisode]) -> tuple[int, int]:
+    """(hits, steps) of the best a single class held per chunk can score: each chunk's
+    most frequent oracle class (the paper's one prediction per chunk, H = 1)."""
+    hits = steps = 0
+    for e in episodes:
+        bounds = [*np.flatnonzero(e.chunk_start), len(e.oracle)]
+        hits += sum(int(np.bincount(e.oracle[a:b]).max()) for a, b in zip(bounds[:-1], bounds[1:]) if b > a)
+        steps += len(e.oracle)
+    return hits, steps
 
 
 def build_files(suite: str, checkpoints: Path, work: Path, episodes: int, seed: int, tasks: Sequence[str], jobs: int = 2) -> list[Path]:
