@@ -100,6 +100,14 @@ class NativePredictor:
         return p[0] if p.shape[0] == 1 else p
 
 
+def executed_classes(p: np.ndarray, n: int) -> np.ndarray:
+    """PANet's class at each of a chunk's ``n`` executed positions, from a prediction of
+    :meth:`NativePredictor.predict`: its one class held for the chunk (H = 1, shape C) or
+    each position's own (H x C)."""
+    p = np.asarray(p)
+    return np.argmax(p, axis=-1)[:n] if p.ndim == 2 else np.full(n, np.argmax(p))
+
+
 def check_compatible(policy: NativeChunkPolicy, predictor: NativePredictor, guidance: method.Guidance) -> None:
     """PANet's horizon and classes must fit the policy's chunk and the guidance."""
     h = predictor.model.horizon

@@ -21,7 +21,7 @@ import numpy as np
 
 from .. import envs, method
 from ..policies.factory import make_policy
-from ..policies.native import NativeChunkPolicy, NativePredictor, check_compatible
+from ..policies.native import NativeChunkPolicy, NativePredictor, check_compatible, executed_classes
 from ..policies.oracle import OraclePredictor
 from ..policies.placebo import PlaceboTarget
 from ..policies.wrapper import PrimitiveGuidanceWrapper
@@ -215,16 +215,13 @@ class ChunkStats:
         self.hist += np.bincount(labels, minlength=8)
         self.timeline["labels"] += labels.tolist()
         if self.confusion is not None:
-            p = info["panet"]
-            pred = np.argmax(p, axis=-1) if p.ndim == 2 else np.full(len(labels), np.argmax(p))
-            np.add.at(self.confusion, (labels, pred[: len(labels)]), 1)
-            self.timeline["panet"] += pred[: len(labels)].tolist()
+            pred = executed_classes(info["panet"], len(labels))
+            np.add.at(self.confusion, (labels, pred), 1)
+            self.timeline["panet"] += pred.tolist()
         if self.fixed is not None:
             # The target's class per executed position, and PANet's on the same states.
             self.timeline[self.fixed_name] += np.argmax(info["panet"], axis=-1)[: len(labels)].tolist()
-            p = self.fixed.last_panet
-            pred = np.argmax(p, axis=-1) if p.ndim == 2 else np.full(len(labels), np.argmax(p))
-            self.timeline["panet"] += pred[: len(labels)].tolist()
+            self.timeline["panet"] += executed_classes(self.fixed.last_panet, len(labels)).tolist()
         if self.first_chunk is None:
             self.first_chunk = np.asarray(info["executed_actions"], dtype=np.float64).tolist()
         if "soft_entropy" in info:

@@ -110,15 +110,20 @@ class LookaheadRecorder(gym.Wrapper):
                 "chunk_start": np.asarray(self.chunk_start, dtype=np.uint8)}
 
 
+def chunk_spans(chunk_start: np.ndarray) -> list[tuple[int, int]]:
+    """(first, end) steps of each chunk of an episode, from its ``chunk_start`` flags."""
+    bounds = [*np.flatnonzero(chunk_start), len(chunk_start)]
+    if bounds[0] != 0:
+        raise ConfigError("an episode's first step must start a chunk")
+    return list(zip(bounds[:-1], bounds[1:]))
+
+
 def chunk_target(lookahead: np.ndarray, oracle_labels: np.ndarray, chunk_start: np.ndarray) -> np.ndarray:
     """Each step's target under ``--target chunk``: for every chunk, the look-ahead action at
     the chunk's first step of its most frequent oracle class (ties: the lower class), at
     every step of the chunk."""
     out = np.array(lookahead, copy=True)
-    bounds = [*np.flatnonzero(chunk_start), len(oracle_labels)]
-    if bounds[0] != 0:
-        raise ConfigError("an episode's first step must start a chunk")
-    for a, b in zip(bounds[:-1], bounds[1:]):
+    for a, b in chunk_spans(chunk_start):
         mode = np.bincount(oracle_labels[a:b]).argmax()
         out[a:b] = lookahead[a + int(np.flatnonzero(oracle_labels[a:b] == mode)[0])]
     return out
@@ -168,7 +173,7 @@ def episode_predictions(path: Path, suite: str, panet: Optional[Path] = None,
     import h5py
 
     from ..policies.checkpoints import load_panet
-    from ..policies.native import NativePredictor
+    from ..policies.native import NativePredictor, executed_classes
 
     model = load_panet(panet) if panet else load_panet(suite, "full", root=checkpoints)
     if model.taxonomy != "full":
@@ -189,16 +194,11 @@ def episode_predictions(path: Path, suite: str, panet: Optional[Path] = None,
             at = lambda t: {k: v[t] for k, v in obs.items()}  # noqa: E731
             oracle, starts = np.asarray(g["oracle_labels"]), np.asarray(g["chunk_start"])
             predictor.reset(at(0))
-            # One prediction per chunk: the paper's single class (H = 1) held for the chunk,
-            # or one class per chunk position (H = the policy's chunk), as the run scores it.
-            pred, row, j = np.full(len(oracle), -1), np.full(1, -1), 0
-            for t in range(len(oracle)):
-                if starts[t]:
-                    row, j = np.atleast_2d(predictor.predict(at(t), str(g.attrs["instruction"]))).argmax(axis=-1), 0
-                pred[t] = row[min(j, len(row) - 1)]
-                j += 1
-                if t + 1 < len(oracle):
-                    predictor.observe(at(t + 1))
+            pred = np.full(len(oracle), -1)
+            for a, b in chunk_spans(starts):  # one prediction per chunk, at its first step
+                pred[a:b] = executed_classes(predictor.predict(at(a), str(g.attrs["instruction"])), b - a)
+                for t in range(a + 1, min(b + 1, len(oracle))):
+                    predictor.observe(at(t))
             out.append(ScoredEpisode(oracle, pred, starts))
     return out
 
@@ -208,8 +208,7 @@ def held_ceiling(episodes: Sequence[ScoredEpisode]) -> tuple[int, int]:
     most frequent oracle class (the paper's one prediction per chunk, H = 1)."""
     hits = steps = 0
     for e in episodes:
-        bounds = [*np.flatnonzero(e.chunk_start), len(e.oracle)]
-        hits += sum(int(np.bincount(e.oracle[a:b]).max()) for a, b in zip(bounds[:-1], bounds[1:]) if b > a)
+        hits += sum(int(np.bincount(e.oracle[a:b]).max()) for a, b in chunk_spans(e.chunk_start))
         steps += len(e.oracle)
     return hits, steps
 
