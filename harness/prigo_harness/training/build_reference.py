@@ -203,6 +203,22 @@ def expert_success(suite: str, states: int, chains: int) -> Optional[float]:
     return sum(r[3] for r in rows) / (states * len(rows))
 
 
+def down_dims(text: str) -> tuple:
+    """``--dp-last-down-dims``: comma-separated UNet widths, each a positive multiple of the
+    UNet's 8 norm groups; anything else is a ConfigError naming the flag.
+
+    >>> down_dims("40,80,160")
+    (40, 80, 160)
+    """
+    try:
+        widths = tuple(int(w) for w in text.split(","))
+    except ValueError:
+        raise ConfigError(f"--dp-last-down-dims must be comma-separated integers, got {text!r}") from None
+    if not widths or any(w < 8 or w % 8 for w in widths):
+        raise ConfigError(f"--dp-last-down-dims: each width must be a positive multiple of 8, got {text!r}")
+    return widths
+
+
 def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
     row: dict[str, Any] = {"suite": suite}
     t_suite = cpu_seconds()
@@ -213,7 +229,8 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
                     actions_from=a.actions_from, dagger_rounds=a.dagger_rounds if kind_of(suite).dagger else 0,
                     dagger_episodes=a.dagger_episodes, dagger_below=a.dagger_below, seed=a.seed, jobs=a.jobs, select_states=a.select_states,
                     wide_gemms=not a.gemm_kernels, dp_steps=a.dp_steps,
-                    dp_dagger_rounds=a.dp_dagger_rounds if kind_of(suite).dagger else None)
+                    dp_dagger_rounds=a.dp_dagger_rounds if kind_of(suite).dagger else None,
+                    dp_last_down_dims=a.dp_last_down_dims)
     def installed_training() -> dict[str, dict[str, Any]]:  # the training records of the installed policies
         return {name: meta(load_policy(a.out / suite / f"{name}.json"))["training"] for name in KINDS.values()}
 
@@ -354,6 +371,9 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
                     help="DAgger rounds after the demos (LIBERO-style suites)")
     ap.add_argument("--dp-dagger-rounds", type=int, default=None,
                     help="the DP's DAgger rounds where they differ from --dagger-rounds (libero_long's DP gained from none)")
+    ap.add_argument("--dp-last-down-dims", default=None, metavar="W1,W2,W3",
+                    help="one more DP training after its last round, on that round's data, at these UNet widths "
+                         "(multiples of 8, e.g. 40,80,160); it competes with the rounds on the selection states")
     ap.add_argument("--dagger-episodes", type=int, default=10, help="policy episodes per task and DAgger round")
     ap.add_argument("--dagger-below", type=float, default=Recipe.dagger_below,
                     help="a policy goes on to another DAgger round only while its selected success on the selection "
@@ -394,6 +414,8 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
         raise ConfigError(f"--event-window must be >= 0, got {a.event_window}")
     if a.dp_dagger_rounds is not None and a.dp_dagger_rounds < 0:
         raise ConfigError(f"--dp-dagger-rounds must be >= 0, got {a.dp_dagger_rounds}")
+    if a.dp_last_down_dims is not None:
+        a.dp_last_down_dims = down_dims(a.dp_last_down_dims)
     if a.dp_steps is not None and a.dp_steps < 1:
         raise ConfigError(f"--dp-steps must be >= 1, got {a.dp_steps}")
     if min(a.episodes, a.policy_steps, a.snapshot_every, a.jobs) < 1 or a.dagger_rounds < 0 or min(a.eval_states, a.eval_chains) < 0:

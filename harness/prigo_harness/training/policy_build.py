@@ -12,7 +12,9 @@ below ``dagger_below`` (a policy already good enough keeps its round). The best 
 of all its rounds on the selection states (ties: the earlier round, as within a round the
 earlier step) is installed as ``<out>/<suite>/{dp,fp}``, with the selection in their
 ``info.selection``: a DAgger round that did not help (libero_spatial's DP: 77% before it,
-74% after) is not shipped. Work files (states, snapshots, DAgger episodes, curves) live under
+74% after) is not shipped. With ``dp_last_down_dims`` the DP trains once more after its last
+round, on the same data at wider UNet widths (``<name>_r<R>_wide``), and that training
+competes with the rounds too. Work files (states, snapshots, DAgger episodes, curves) live under
 ``<work>/<suite>/``: a killed build started again resumes each training from its last
 saved step and keeps every finished checkpoint, curve row and DAgger episode.
 
@@ -70,6 +72,14 @@ class Recipe:
     (``--dp-dagger-rounds``): on libero_long two rounds moved DP's selection by -2 to +1
     points while each cost a retraining, and FP's rose with each (71 -> 75 -> 81%)."""
 
+    dp_last_down_dims: Optional[tuple] = None
+    """UNet widths of one more DP training after its last round (``--dp-last-down-dims``), on
+    that round's data (the demos and the same DAgger files) with the same schedule; its best
+    snapshot competes with the rounds' on the selection states (:func:`best_round`). On the
+    chains, whose rounds level off (DP 99 / 104 / 105 of 250 selection subtasks in rounds
+    1-3), (40, 80, 160) took DP from 105 to 122; FP at the same widths went from 151 to 143,
+    so only the DP has one (``docs/reference_policies.md``)."""
+
     def steps_for(self, kind: str) -> int:
         """The optimizer steps of one policy kind's trainings.
 
@@ -104,8 +114,19 @@ def _per_task(suite: str, r: Recipe) -> Optional[int]:
     return None if kind_of(suite).chained else r.episodes
 
 
-def _train(suite: str, kind: str, demos: str, extra: list[str], out: str, r: Recipe, progress: bool) -> dict[str, Any]:
-    """One training in a worker process; an existing checkpoint of the same run is kept."""
+def unet_override(down_dims: Optional[tuple]) -> Optional[dict[str, Any]]:
+    """The policy config override of a training at ``down_dims`` (None: the core's widths).
+
+    >>> unet_override((40, 80, 160)), unet_override(None)
+    ({'unet': {'down_dims': [40, 80, 160]}}, None)
+    """
+    return None if down_dims is None else {"unet": {"down_dims": [int(d) for d in down_dims]}}
+
+
+def _train(suite: str, kind: str, demos: str, extra: list[str], out: str, r: Recipe, progress: bool,
+           down_dims: Optional[tuple] = None) -> dict[str, Any]:
+    """One training in a worker process (at ``down_dims``, else the core's widths); an
+    existing checkpoint of the same run, data, schedule and widths is kept."""
     from ..policies.checkpoints import load_policy, meta
 
     out_p = Path(out)
@@ -117,10 +138,11 @@ def _train(suite: str, kind: str, demos: str, extra: list[str], out: str, r: Rec
         same_data = m["data_hash"] == _core.demo_hash(d.obs, d.actions, d.episode_ends, d.instructions)
         # the GEMM route too: the two round differently (the core reads older checkpoints as gemm's)
         same_route = m["training"]["gemm"] == _core.training_route(r.wide_gemms)
-        if same_data and same_route and m["training"]["steps"] == r.steps_for(kind):
+        same_widths = down_dims is None or m["config"]["unet"]["down_dims"] == list(down_dims)
+        if same_data and same_route and same_widths and m["training"]["steps"] == r.steps_for(kind):
             return m["training"]
     p = train_policy(d, kind, out_p, steps=r.steps_for(kind), seed=r.seed, progress=progress, snapshot_every=r.snapshot_every,
-                     wide_gemms=r.wide_gemms)
+                     wide_gemms=r.wide_gemms, config=unet_override(down_dims))
     return meta(p)["training"]
 
 
@@ -211,15 +233,33 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
             for n in active:  # a round whose episodes all added nothing leaves no demos to learn
                 if _demo_count(files[n]):
                     extras[n].append(str(files[n]))
+    wide = {n: k for n, k in names.items() if k == "diffusion" and r.dp_last_down_dims is not None}
+    if wide:  # one more training of each at its widths, on its last round's data
+        last = {n: rows[n]["rounds"][-1] for n in wide}
+        runs = {n: work / f"{n}_r{last[n]['round']}_wide" for n in wide}
+        with spawned_pool(r.jobs) as pool:
+            futures = {n: pool.submit(_train, suite, k, str(demos), list(last[n]["dagger_files"]), str(runs[n]), r, progress,
+                                      r.dp_last_down_dims) for n, k in wide.items()}
+            reports = {n: f.result() for n, f in futures.items()}
+        curve = evaluate({runs[n].name: p for n, p in runs.items()}, suite, tasks, inits, work / "curves", r.seed, r.jobs)
+        chosen = selection(curve)
+        for n in wide:
+            sel = chosen[runs[n].name]
+            best[n].append(dict(checkpoints_of(runs[n]))[sel["step"]])
+            rows[n]["rounds"].append({"round": last[n]["round"], "down_dims": list(r.dp_last_down_dims),
+                                      "training": {k: v for k, v in reports[n].items() if k != "losses"},
+                                      "losses": [reports[n]["losses"][0], reports[n]["losses"][-1]], "selection": sel,
+                                      "curve": [c for c in curve if c["run"] == runs[n].name], "dagger_files": last[n]["dagger_files"]})
     # The chains select on whole chains (training/curves.py): the checkpoint names them.
     selected_chains = {"chains": selection_chains(len(inits))} if kind_of(suite).chained else {}
     for n in names:
         k = best_round([rd["selection"] for rd in rows[n]["rounds"]])
-        sel = rows[n]["rounds"][k]["selection"]
-        install(best[n][k], out / suite / n, {"round": k, "step": sel["step"],
+        sel, chosen_round = rows[n]["rounds"][k]["selection"], rows[n]["rounds"][k]
+        widths = {"down_dims": chosen_round["down_dims"]} if "down_dims" in chosen_round else {}
+        install(best[n][k], out / suite / n, {"round": chosen_round["round"], **widths, "step": sel["step"],
                                         "success": sel["success"], "n": sel["n"],
                                         "init_states": f"{inits[0]}-{inits[-1]}", "recipe": asdict(r), **selected_chains})
         rows[n]["installed"] = str(out / suite / n)
-        rows[n]["shipped"] = {"round": k, "selection": sel}
+        rows[n]["shipped"] = {"round": chosen_round["round"], **widths, "selection": sel}
         rows[n]["dagger_files"] = extras[n]
     return rows

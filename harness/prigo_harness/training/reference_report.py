@@ -119,11 +119,13 @@ def policy_lines(rows: list[dict[str, Any]]) -> list[str]:
             ev_text = "not evaluated" if ev is None else (f"avg. length {ev['value']:.2f} ({ev['n']} chains)" if chains
                                                           else f"{100 * ev['value']:.1f}% ({ev['n']})")
             recipe = r.get("recipe") or {}
-            rounds = len(t.get("rounds") or [None]) - 1  # round 0 is the demos alone
+            # round 0 is the demos alone; a wider last training (``down_dims``) is no DAgger round
+            rounds = len([rd for rd in t.get("rounds") or [None] if not (rd and "down_dims" in rd)]) - 1
             # the recipe's steps for this kind (a selected snapshot records its own step as its steps)
             steps = Recipe(**recipe).steps_for(kind) if recipe else t["steps"]
             allowed = Recipe(**recipe).rounds_for(kind) if recipe else 0
-            of_round = f", round {shipped['round']}" if rounds else ""
+            widths = f" at widths {tuple(shipped['down_dims'])}" if shipped.get("down_dims") else ""
+            of_round = f", round {shipped['round']}{widths}" if rounds or widths else ""
             lines.append(f"| {r['suite']} | {name} | {t['n_params']:,} | {recipe.get('episodes', '-')} | {recipe.get('actions_from', 'executed')} | "
                          f"{rounds} ({allowed}) | {steps:,} ({sel.get('step', '-')}{of_round}) | {t['seconds']:.0f} | "
                          f"{_selected(sel, chains)} | {ev_text} | {_expert(r.get('expert_success'), chains)} |")

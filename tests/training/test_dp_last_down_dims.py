@@ -1,0 +1,66 @@
+"""--dp-last-down-dims: one more DP training after its last round, on that round's data at
+wider UNet widths, competing with the rounds on the selection states."""
+
+import contextlib
+import io
+import json
+
+import pytest
+
+from prigo_harness.errors import ConfigError
+from prigo_harness.policies.checkpoints import load_policy, meta
+from prigo_harness.training import demos
+from prigo_harness.training.build_reference import main, parse_args
+
+
+@pytest.mark.parametrize("bad", ["40,81,160", "a,b", "", "0,8"])
+def test_widths_that_the_unet_cannot_take_are_refused_by_name(bad):
+    with pytest.raises(ConfigError, match="--dp-last-down-dims"):
+        parse_args(["--dp-last-down-dims", bad])
+
+
+def test_widths_parse_to_a_tuple():
+    assert parse_args(["--dp-last-down-dims", "40,80,160"]).dp_last_down_dims == (40, 80, 160)
+    assert parse_args([]).dp_last_down_dims is None
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """Three scripted demos of one libero_goal task."""
+    d = tmp_path_factory.mktemp("demos")
+    assert demos.main(["--suite", "libero_goal", "--tasks", "press_the_button", "--episodes", "3",
+                       "--out", str(d), "--no-progress"]) == 0
+    return d
+
+
+def test_a_training_at_other_widths_is_not_reused(recorded, tmp_path):
+    from prigo_harness.training.policy_build import Recipe, _train
+
+    r = Recipe(episodes=3, steps=2, snapshot_every=0, actions_from="executed")
+    d, out = str(recorded / "libero_goal.hdf5"), str(tmp_path / "dp")
+    first = _train("libero_goal", "diffusion", d, [], out, r, False, (8, 16, 32))
+    assert meta(load_policy(tmp_path / "dp.json"))["config"]["unet"]["down_dims"] == [8, 16, 32]
+    assert _train("libero_goal", "diffusion", d, [], out, r, False, (8, 16, 32))["seconds"] == first["seconds"]
+    _train("libero_goal", "diffusion", d, [], out, r, False, (16, 32, 64))
+    assert meta(load_policy(tmp_path / "dp.json"))["config"]["unet"]["down_dims"] == [16, 32, 64]
+
+
+def test_the_wide_dp_competes_with_its_rounds(recorded, tmp_path):
+    with contextlib.redirect_stdout(io.StringIO()):
+        status = main(["--suites", "libero_goal", "--skip-demos", "--demos", str(recorded), "--episodes", "3",
+                       "--policy-steps", "2", "--snapshot-every", "1", "--select-states", "1", "--eval-states", "0",
+                       "--dagger-rounds", "0", "--dp-last-down-dims", "8,16,32", "--panet-steps", "1",
+                       "--panet-dagger-episodes", "0", "--out", str(tmp_path / "ck"), "--work", str(tmp_path / "work"),
+                       "--results", str(tmp_path / "res"), "--no-progress"])
+    assert status == 0
+    curve = json.loads((tmp_path / "res" / "training" / "reference" / "libero_goal" / "selection.json").read_text())
+    assert sorted(curve) == ["dp_r0", "dp_r0_wide", "fp_r0"]  # the FP has none
+    wide = meta(load_policy(tmp_path / "work" / "libero_goal" / "dp_r0_wide.json"))
+    assert wide["config"]["unet"]["down_dims"] == [8, 16, 32]
+    installed = meta(load_policy(tmp_path / "ck" / "libero_goal" / "dp.json"))
+    sel = installed["info"]["selection"]
+    assert sel["round"] == 0 and sel["recipe"]["dp_last_down_dims"] == [8, 16, 32]
+    # the installed DP is the wide one exactly when its selection says so
+    assert installed["config"]["unet"]["down_dims"] == sel.get("down_dims", meta(load_policy(tmp_path / "work" / "libero_goal" / "dp_r0.json"))["config"]["unet"]["down_dims"])
+    row = [r for r in json.loads((tmp_path / "res" / "reference.json").read_text()) if r["suite"] == "libero_goal"][0]
+    assert [rd.get("down_dims") for rd in row["dp"]["rounds"]] == [None, [8, 16, 32]]
