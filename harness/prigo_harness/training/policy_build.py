@@ -191,6 +191,15 @@ def best_round(selections: list[dict[str, Any]]) -> int:
     return max(range(len(selections)), key=lambda k: (selections[k]["success"], -k))
 
 
+def round_row(rnd: int, report: dict[str, Any], sel: dict[str, Any], curve: list[dict[str, Any]], run: str,
+              dagger_files: list[str]) -> dict[str, Any]:
+    """One training's record in a policy's ``rounds``: its training report (the first and
+    last loss only), selection, curve rows and the DAgger files it learned."""
+    return {"round": rnd, "training": {k: v for k, v in report.items() if k != "losses"},
+            "losses": [report["losses"][0], report["losses"][-1]], "selection": sel,
+            "curve": [c for c in curve if c["run"] == run], "dagger_files": dagger_files}
+
+
 def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, progress: bool = True) -> dict[str, Any]:
     """Trains, selects and installs the suite's policies (see the module docstring);
     returns, per policy name, each round's training report, curve and selection."""
@@ -221,9 +230,7 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
         for n in active:
             sel = chosen[f"{n}_r{rnd}"]
             best[n].append(dict(checkpoints_of(runs[n]))[sel["step"]])
-            rows[n]["rounds"].append({"round": rnd, "training": {k: v for k, v in reports[n].items() if k != "losses"},
-                                      "losses": [reports[n]["losses"][0], reports[n]["losses"][-1]], "selection": sel,
-                                      "curve": [c for c in curve if c["run"] == f"{n}_r{rnd}"], "dagger_files": list(extras[n])})
+            rows[n]["rounds"].append(round_row(rnd, reports[n], sel, curve, f"{n}_r{rnd}", list(extras[n])))
         active = {n: k for n, k in active.items() if rnd < r.rounds_for(k) and needs_dagger(chosen[f"{n}_r{rnd}"]["success"], r.dagger_below)}
         if active:
             files = {n: work / f"dagger_{n}_r{rnd + 1}.hdf5" for n in active}
@@ -246,10 +253,8 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
         for n in wide:
             sel = chosen[runs[n].name]
             best[n].append(dict(checkpoints_of(runs[n]))[sel["step"]])
-            rows[n]["rounds"].append({"round": last[n]["round"], "down_dims": list(r.dp_last_down_dims),
-                                      "training": {k: v for k, v in reports[n].items() if k != "losses"},
-                                      "losses": [reports[n]["losses"][0], reports[n]["losses"][-1]], "selection": sel,
-                                      "curve": [c for c in curve if c["run"] == runs[n].name], "dagger_files": last[n]["dagger_files"]})
+            rows[n]["rounds"].append({**round_row(last[n]["round"], reports[n], sel, curve, runs[n].name, last[n]["dagger_files"]),
+                                      "down_dims": list(r.dp_last_down_dims)})
     # The chains select on whole chains (training/curves.py): the checkpoint names them.
     selected_chains = {"chains": selection_chains(len(inits))} if kind_of(suite).chained else {}
     for n in names:
