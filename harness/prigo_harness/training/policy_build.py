@@ -77,8 +77,10 @@ class Recipe:
     that round's data (the demos and the same DAgger files) with the same schedule; its best
     snapshot competes with the rounds' on the selection states (:func:`best_round`). On the
     chains, whose rounds level off (DP 99 / 104 / 105 of 250 selection subtasks in rounds
-    1-3), (40, 80, 160) took DP from 105 to 122; FP at the same widths went from 151 to 143,
-    so only the DP has one (``docs/reference_policies.md``)."""
+    1-3), (40, 80, 160) took DP from 105 to 122 (evaluation chains: 1.83 -> 2.13). FP at the
+    same widths scored 143 against 151 on the selection seed but 2.91 against 2.53 on three
+    fresh seeds of the same chains: the one seed that selects is noisy, and an FP widening
+    waits for a choice between rounds on fresh seeds (``docs/reference_policies.md``)."""
 
     def steps_for(self, kind: str) -> int:
         """The optimizer steps of one policy kind's trainings.
