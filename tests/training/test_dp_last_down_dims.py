@@ -64,3 +64,33 @@ def test_the_wide_dp_competes_with_its_rounds(recorded, tmp_path):
     assert installed["config"]["unet"]["down_dims"] == sel.get("down_dims", meta(load_policy(tmp_path / "work" / "libero_goal" / "dp_r0.json"))["config"]["unet"]["down_dims"])
     row = [r for r in json.loads((tmp_path / "res" / "reference.json").read_text()) if r["suite"] == "libero_goal"][0]
     assert [rd.get("down_dims") for rd in row["dp"]["rounds"]] == [None, [8, 16, 32]]
+
+
+def test_round_seeds_below_zero_are_refused():
+    with pytest.raises(ConfigError, match="--round-seeds"):
+        parse_args(["--round-seeds", "-1"])
+
+
+def test_rounds_compared_on_fresh_seeds(recorded, tmp_path):
+    """--round-seeds: every round's selected snapshot is rolled out again at fresh seeds of
+    the selection states, and the installed selection records that score beside its own."""
+    from prigo_harness.training.policy_build import FRESH_SEED_STRIDE
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        status = main(["--suites", "libero_goal", "--skip-demos", "--demos", str(recorded), "--episodes", "3",
+                       "--policy-steps", "2", "--snapshot-every", "1", "--select-states", "1", "--eval-states", "0",
+                       "--dagger-rounds", "1", "--dagger-episodes", "1", "--dagger-below", "1", "--round-seeds", "2",
+                       "--panet-steps", "1", "--panet-dagger-episodes", "0", "--out", str(tmp_path / "ck"),
+                       "--work", str(tmp_path / "work"), "--results", str(tmp_path / "res"), "--no-progress"])
+    assert status == 0
+    row = [r for r in json.loads((tmp_path / "res" / "reference.json").read_text()) if r["suite"] == "libero_goal"][0]
+    for name in ("dp", "fp"):
+        fresh = [rd["selection"]["fresh"] for rd in row[name]["rounds"]]
+        assert len(fresh) == 2  # rounds 0 and 1
+        for f in fresh:
+            assert f["seeds"] == [FRESH_SEED_STRIDE, 2 * FRESH_SEED_STRIDE] and f["n"] == 2  # one task, one state, two seeds
+            assert 0 <= f["wins"] <= f["n"] and f["success"] == f["wins"] / f["n"]
+        sel = meta(load_policy(tmp_path / "ck" / "libero_goal" / f"{name}.json"))["info"]["selection"]
+        # the installed round is the best at the fresh seeds (ties: the earlier round)
+        scores = [f["success"] for f in fresh]
+        assert sel["round"] == scores.index(max(scores)) and sel["fresh"] == fresh[sel["round"]]

@@ -230,7 +230,7 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
                     dagger_episodes=a.dagger_episodes, dagger_below=a.dagger_below, seed=a.seed, jobs=a.jobs, select_states=a.select_states,
                     wide_gemms=not a.gemm_kernels, dp_steps=a.dp_steps,
                     dp_dagger_rounds=a.dp_dagger_rounds if kind_of(suite).dagger else None,
-                    dp_last_down_dims=a.dp_last_down_dims)
+                    dp_last_down_dims=a.dp_last_down_dims, round_seeds=a.round_seeds)
     def installed_training() -> dict[str, dict[str, Any]]:  # the training records of the installed policies
         return {name: meta(load_policy(a.out / suite / f"{name}.json"))["training"] for name in KINDS.values()}
 
@@ -374,6 +374,9 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap.add_argument("--dp-last-down-dims", default=None, metavar="W1,W2,W3",
                     help="one more DP training after its last round, on that round's data, at these UNet widths "
                          "(multiples of 8, e.g. 40,80,160); it competes with the rounds on the selection states")
+    ap.add_argument("--round-seeds", type=int, default=0,
+                    help="fresh seeds on which each round's selected snapshot is rolled out again on the selection states "
+                         "before the rounds are compared (0: compare them where they were selected)")
     ap.add_argument("--dagger-episodes", type=int, default=10, help="policy episodes per task and DAgger round")
     ap.add_argument("--dagger-below", type=float, default=Recipe.dagger_below,
                     help="a policy goes on to another DAgger round only while its selected success on the selection "
@@ -414,6 +417,8 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
         raise ConfigError(f"--event-window must be >= 0, got {a.event_window}")
     if a.dp_dagger_rounds is not None and a.dp_dagger_rounds < 0:
         raise ConfigError(f"--dp-dagger-rounds must be >= 0, got {a.dp_dagger_rounds}")
+    if a.round_seeds < 0:
+        raise ConfigError(f"--round-seeds must be >= 0, got {a.round_seeds}")
     if a.dp_last_down_dims is not None:
         a.dp_last_down_dims = down_dims(a.dp_last_down_dims)
     if a.dp_steps is not None and a.dp_steps < 1:

@@ -179,6 +179,23 @@ def read_rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+def rollout_wins(pool: Any, ck: str, suite: str, tasks: Sequence[str], inits: list[int], seed: int, sampler: tuple,
+                 jobs: int) -> tuple[int, int]:
+    """(wins, n) of one checkpoint on the selection states at ``seed``, rolled out in
+    ``pool``: a task suite every task from each of ``inits``, the chains their selection
+    chains (:func:`selection_chains`, chain j from ``inits[j % len(inits)]``)."""
+    if kind_of(suite).chained:
+        chains = selection_chains(len(inits))
+        starts = [inits[j % len(inits)] for j in range(len(chains))]
+        parts = [(chains[k::jobs], starts[k::jobs]) for k in range(min(jobs, len(chains)))]
+        wins = sum(pool.map(chain_completions, [ck] * len(parts), [c for c, _ in parts], [i for _, i in parts],
+                            [seed] * len(parts), [sampler] * len(parts)))
+        return wins, CHAIN_LENGTH * len(chains)
+    wins = sum(pool.map(task_successes, [ck] * len(tasks), [suite] * len(tasks), tasks, [inits] * len(tasks),
+                        [seed] * len(tasks), [sampler] * len(tasks)))
+    return wins, len(tasks) * len(inits)
+
+
 def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: list[int], out: Path, seed: int, jobs: int,
              sampler: tuple = (None, None)) -> list[dict[str, str]]:
     """Evaluates every checkpoint of every run not yet in ``out/curves.csv`` with its data
@@ -202,8 +219,6 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
     where = f"{inits[0]}-{inits[-1]}"  # what a row was rolled out on: a row of other states is not reused
     if chained:
         chains = selection_chains(len(inits))
-        starts = [inits[j % len(inits)] for j in range(len(chains))]
-        parts = [(chains[k::jobs], starts[k::jobs]) for k in range(min(jobs, len(chains)))]
         where = f"chains {chains[0]}-{chains[-1]} from {where}"
     rows = read_rows(path)
     # Each checkpoint's sampler, named in its rows, so that rows of an older default are not reused.
@@ -224,14 +239,7 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
                 continue
             final = runs[name]
             t0 = time.perf_counter()
-            if chained:
-                wins = sum(pool.map(chain_completions, [str(ck)] * len(parts), [c for c, _ in parts], [i for _, i in parts],
-                                    [seed] * len(parts), [used[name, step]] * len(parts)))
-                n = CHAIN_LENGTH * len(chains)
-            else:
-                wins = sum(pool.map(task_successes, [str(ck)] * len(tasks), [suite] * len(tasks), tasks,
-                                    [inits] * len(tasks), [seed] * len(tasks), [used[name, step]] * len(tasks)))
-                n = len(tasks) * len(inits)
+            wins, n = rollout_wins(pool, str(ck), suite, tasks, inits, seed, used[name, step], jobs)
             lo, hi = _core.wilson_interval(wins, n)
             info = m.get("info") or {}
             learned = info.get("training_states", {})

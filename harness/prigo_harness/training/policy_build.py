@@ -14,7 +14,9 @@ earlier step) is installed as ``<out>/<suite>/{dp,fp}``, with the selection in t
 ``info.selection``: a DAgger round that did not help (libero_spatial's DP: 77% before it,
 74% after) is not shipped. With ``dp_last_down_dims`` the DP trains once more after its last
 round, on the same data at wider UNet widths (``<name>_r<R>_wide``), and that training
-competes with the rounds too. Work files (states, snapshots, DAgger episodes, curves) live under
+competes with the rounds too. With ``round_seeds`` the rounds are compared on fresh seeds of
+the selection states, not where each round's best snapshot was picked (rolled out again on
+every run of the build: those rollouts are not kept). Work files (states, snapshots, DAgger episodes, curves) live under
 ``<work>/<suite>/``: a killed build started again resumes each training from its last
 saved step and keeps every finished checkpoint, curve row and DAgger episode.
 
@@ -82,6 +84,15 @@ class Recipe:
     fresh seeds of the same chains: the one seed that selects is noisy, and an FP widening
     waits for a choice between rounds on fresh seeds (``docs/reference_policies.md``)."""
 
+    round_seeds: int = 0
+    """Fresh seeds on which each round's selected snapshot is rolled out again before the
+    rounds are compared (``--round-seeds``; 0: compared at ``seed``, where they were
+    selected). A round's snapshot is the best of its snapshots at ``seed``, so that score is
+    biased upward; with fresh seeds the rounds (and a wide last training) are compared by
+    their success over those seeds alone (:func:`fresh_seeds`). On the chains one
+    checkpoint's score moved by up to 36 of 250 subtasks between seeds, and the installed FP
+    scored 151 at the build's seed and 127 on average at three others."""
+
     def steps_for(self, kind: str) -> int:
         """The optimizer steps of one policy kind's trainings.
 
@@ -99,6 +110,10 @@ class Recipe:
         (0, 2)
         """
         return self.dp_dagger_rounds if kind == "diffusion" and self.dp_dagger_rounds is not None else self.dagger_rounds
+
+
+#: Distance between the seeds that compare the rounds (:func:`fresh_seeds`).
+FRESH_SEED_STRIDE = 100_000
 
 
 def needs_dagger(success: float, below: float) -> bool:
@@ -183,14 +198,43 @@ def install(selected: Path, dest: Path, selection: dict[str, Any]) -> None:
 
 
 def best_round(selections: list[dict[str, Any]]) -> int:
-    """The round whose selected checkpoint did best on the selection states (ties: the
+    """The round whose selected checkpoint did best on the selection states, at the fresh
+    seeds where it was rolled out again (``fresh``), else where it was selected (ties: the
     earlier round, as within a round the earlier step).
 
     Example:
         >>> best_round([{"success": 0.77}, {"success": 0.74}]), best_round([{"success": 0.5}, {"success": 0.5}, {"success": 0.6}])
         (0, 2)
+        >>> best_round([{"success": 0.6, "fresh": {"success": 0.5}}, {"success": 0.58, "fresh": {"success": 0.55}}])
+        1
     """
-    return max(range(len(selections)), key=lambda k: (selections[k]["success"], -k))
+    return max(range(len(selections)), key=lambda k: (selections[k].get("fresh", selections[k])["success"], -k))
+
+
+def fresh_seeds(r: Recipe) -> list[int]:
+    """The seeds that compare the rounds (:attr:`Recipe.round_seeds`): apart from the
+    selection's ``seed``, and far enough from it that no chain's or episode's seed (the run's
+    seed plus its index) repeats one of the selection's.
+
+    >>> fresh_seeds(Recipe(episodes=1, steps=1, snapshot_every=1, seed=0, round_seeds=2))
+    [100000, 200000]
+    """
+    return [r.seed + FRESH_SEED_STRIDE * j for j in range(1, r.round_seeds + 1)]
+
+
+def rescore(rows: dict[str, Any], best: dict[str, list[Path]], suite: str, tasks: list[str], inits: list[int], r: Recipe) -> None:
+    """Each round's selected snapshot rolled out again at :func:`fresh_seeds`; its
+    ``selection`` gains ``fresh`` (seeds, wins, n, success), which :func:`best_round`
+    compares by."""
+    from .curves import rollout_wins
+
+    seeds = fresh_seeds(r)
+    with spawned_pool(r.jobs) as pool:
+        for n, row in rows.items():
+            for rd, ck in zip(row["rounds"], best[n]):
+                scores = [rollout_wins(pool, str(ck), suite, tasks, inits, s, (None, None), r.jobs) for s in seeds]
+                wins, total = sum(w for w, _ in scores), sum(k for _, k in scores)
+                rd["selection"]["fresh"] = {"seeds": seeds, "wins": wins, "n": total, "success": wins / total}
 
 
 def round_row(rnd: int, report: dict[str, Any], sel: dict[str, Any], curve: list[dict[str, Any]], run: str,
@@ -257,6 +301,8 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
             best[n].append(dict(checkpoints_of(runs[n]))[sel["step"]])
             rows[n]["rounds"].append({**round_row(last[n]["round"], reports[n], sel, curve, runs[n].name, last[n]["dagger_files"]),
                                       "down_dims": list(r.dp_last_down_dims)})
+    if r.round_seeds:
+        rescore(rows, best, suite, tasks, inits, r)
     # The chains select on whole chains (training/curves.py): the checkpoint names them.
     selected_chains = {"chains": selection_chains(len(inits))} if kind_of(suite).chained else {}
     for n in names:
@@ -264,7 +310,7 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
         sel, chosen_round = rows[n]["rounds"][k]["selection"], rows[n]["rounds"][k]
         widths = {"down_dims": chosen_round["down_dims"]} if "down_dims" in chosen_round else {}
         install(best[n][k], out / suite / n, {"round": chosen_round["round"], **widths, "step": sel["step"],
-                                        "success": sel["success"], "n": sel["n"],
+                                        "success": sel["success"], "n": sel["n"], **({"fresh": sel["fresh"]} if "fresh" in sel else {}),
                                         "init_states": f"{inits[0]}-{inits[-1]}", "recipe": asdict(r), **selected_chains})
         rows[n]["installed"] = str(out / suite / n)
         rows[n]["shipped"] = {"round": chosen_round["round"], **widths, "selection": sel}
