@@ -237,19 +237,34 @@ def rescore(rows: dict[str, Any], best: dict[str, list[Path]], suite: str, tasks
                 rd["selection"]["fresh"] = {"seeds": seeds, "wins": wins, "n": total, "success": wins / total}
 
 
-def round_row(rnd: int, report: dict[str, Any], sel: dict[str, Any], curve: list[dict[str, Any]], run: str,
-              dagger_files: list[str]) -> dict[str, Any]:
-    """One training's record in a policy's ``rounds``: its training report (the first and
-    last loss only), selection, curve rows and the DAgger files it learned."""
-    return {"round": rnd, "training": {k: v for k, v in report.items() if k != "losses"},
-            "losses": [report["losses"][0], report["losses"][-1]], "selection": sel,
-            "curve": [c for c in curve if c["run"] == run], "dagger_files": dagger_files}
+def train_and_select(suite: str, demos: Path, kinds: dict[str, str], extras: dict[str, list[str]], runs: dict[str, Path],
+                     r: Recipe, progress: bool, tasks: list[str], inits: list[int], work: Path,
+                     down_dims: Optional[tuple] = None) -> dict[str, tuple[dict[str, Any], Path]]:
+    """One training per policy (``kinds``: name -> kind) into ``runs[name]`` on the demos and
+    ``extras[name]``, side by side, every snapshot rolled out on the selection states; per
+    policy, its record in ``rounds`` (the training report with the first and last loss only,
+    the selection, its curve rows, the DAgger files it learned; the caller adds the round)
+    and its selected checkpoint."""
+    from .curves import checkpoints_of, evaluate, selection
+
+    with spawned_pool(r.jobs) as pool:
+        futures = {n: pool.submit(_train, suite, k, str(demos), extras[n], str(runs[n]), r, progress, down_dims) for n, k in kinds.items()}
+        reports = {n: f.result() for n, f in futures.items()}
+    curve = evaluate({p.name: p for p in runs.values()}, suite, tasks, inits, work / "curves", r.seed, r.jobs)
+    chosen = selection(curve)
+    out = {}
+    for n, report in reports.items():
+        sel = chosen[runs[n].name]
+        row = {"training": {k: v for k, v in report.items() if k != "losses"}, "losses": [report["losses"][0], report["losses"][-1]],
+               "selection": sel, "curve": [c for c in curve if c["run"] == runs[n].name], "dagger_files": extras[n]}
+        out[n] = (row, dict(checkpoints_of(runs[n]))[sel["step"]])
+    return out
 
 
 def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, progress: bool = True) -> dict[str, Any]:
     """Trains, selects and installs the suite's policies (see the module docstring);
     returns, per policy name, each round's training report, curve and selection."""
-    from .curves import checkpoints_of, evaluate, selection, selection_chains, selection_states
+    from .curves import selection_chains, selection_states
 
     if r.dagger_rounds and not kind_of(suite).dagger:
         raise PriGoError(f"DAgger runs on the LIBERO-style suites and the chains, not {suite}: pass --dagger-rounds 0")
@@ -268,16 +283,11 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
         if not active:
             break
         runs = {n: work / f"{n}_r{rnd}" for n in active}
-        with spawned_pool(r.jobs) as pool:
-            futures = {n: pool.submit(_train, suite, k, str(demos), list(extras[n]), str(runs[n]), r, progress) for n, k in active.items()}
-            reports = {n: f.result() for n, f in futures.items()}
-        curve = evaluate({f"{n}_r{rnd}": p for n, p in runs.items()}, suite, tasks, inits, work / "curves", r.seed, r.jobs)
-        chosen = selection(curve)
-        for n in active:
-            sel = chosen[f"{n}_r{rnd}"]
-            best[n].append(dict(checkpoints_of(runs[n]))[sel["step"]])
-            rows[n]["rounds"].append(round_row(rnd, reports[n], sel, curve, f"{n}_r{rnd}", list(extras[n])))
-        active = {n: k for n, k in active.items() if rnd < r.rounds_for(k) and needs_dagger(chosen[f"{n}_r{rnd}"]["success"], r.dagger_below)}
+        trained = train_and_select(suite, demos, active, {n: list(extras[n]) for n in active}, runs, r, progress, tasks, inits, work)
+        for n, (row, ck) in trained.items():
+            best[n].append(ck)
+            rows[n]["rounds"].append({"round": rnd, **row})
+        active = {n: k for n, k in active.items() if rnd < r.rounds_for(k) and needs_dagger(trained[n][0]["selection"]["success"], r.dagger_below)}
         if active:
             files = {n: work / f"dagger_{n}_r{rnd + 1}.hdf5" for n in active}
             with spawned_pool(r.jobs) as pool:
@@ -290,17 +300,11 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
     if wide:  # one more training of each at its widths, on its last round's data
         last = {n: rows[n]["rounds"][-1] for n in wide}
         runs = {n: work / f"{n}_r{last[n]['round']}_wide" for n in wide}
-        with spawned_pool(r.jobs) as pool:
-            futures = {n: pool.submit(_train, suite, k, str(demos), list(last[n]["dagger_files"]), str(runs[n]), r, progress,
-                                      r.dp_last_down_dims) for n, k in wide.items()}
-            reports = {n: f.result() for n, f in futures.items()}
-        curve = evaluate({runs[n].name: p for n, p in runs.items()}, suite, tasks, inits, work / "curves", r.seed, r.jobs)
-        chosen = selection(curve)
-        for n in wide:
-            sel = chosen[runs[n].name]
-            best[n].append(dict(checkpoints_of(runs[n]))[sel["step"]])
-            rows[n]["rounds"].append({**round_row(last[n]["round"], reports[n], sel, curve, runs[n].name, last[n]["dagger_files"]),
-                                      "down_dims": list(r.dp_last_down_dims)})
+        trained = train_and_select(suite, demos, wide, {n: list(last[n]["dagger_files"]) for n in wide}, runs, r, progress,
+                                   tasks, inits, work, r.dp_last_down_dims)
+        for n, (row, ck) in trained.items():
+            best[n].append(ck)
+            rows[n]["rounds"].append({"round": last[n]["round"], **row, "down_dims": list(r.dp_last_down_dims)})
     if r.round_seeds:
         rescore(rows, best, suite, tasks, inits, r)
     # The chains select on whole chains (training/curves.py): the checkpoint names them.
