@@ -203,20 +203,30 @@ def expert_success(suite: str, states: int, chains: int) -> Optional[float]:
     return sum(r[3] for r in rows) / (states * len(rows))
 
 
-def down_dims(text: str) -> tuple:
-    """``--dp-last-down-dims``: comma-separated UNet widths, each a positive multiple of the
-    UNet's 8 norm groups; anything else is a ConfigError naming the flag.
+def last_down_dims(items: list[str]) -> dict[str, tuple]:
+    """``--last-down-dims NAME=W1,W2,W3`` (repeatable): per policy name, comma-separated UNet
+    widths, each a positive multiple of the UNet's 8 norm groups; anything else (an unknown
+    name, a name given twice, widths that are not such integers) is a ConfigError naming the
+    flag.
 
-    >>> down_dims("40,80,160")
-    (40, 80, 160)
+    >>> last_down_dims(["dp=40,80,160", "fp=48,96,192"])
+    {'dp': (40, 80, 160), 'fp': (48, 96, 192)}
     """
-    try:
-        widths = tuple(int(w) for w in text.split(","))
-    except ValueError:
-        raise ConfigError(f"--dp-last-down-dims must be comma-separated integers, got {text!r}") from None
-    if not widths or any(w < 8 or w % 8 for w in widths):
-        raise ConfigError(f"--dp-last-down-dims: each width must be a positive multiple of 8, got {text!r}")
-    return widths
+    out: dict[str, tuple] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or name not in KINDS.values():
+            raise ConfigError(f"--last-down-dims takes NAME=W1,W2,W3 with NAME one of {sorted(KINDS.values())}, got {item!r}")
+        if name in out:
+            raise ConfigError(f"--last-down-dims: {name} given twice")
+        try:
+            widths = tuple(int(w) for w in text.split(","))
+        except ValueError:
+            raise ConfigError(f"--last-down-dims {name}: widths must be comma-separated integers, got {text!r}") from None
+        if not widths or any(w < 8 or w % 8 for w in widths):
+            raise ConfigError(f"--last-down-dims {name}: each width must be a positive multiple of 8, got {text!r}")
+        out[name] = widths
+    return out
 
 
 def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
@@ -230,7 +240,7 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
                     dagger_episodes=a.dagger_episodes, dagger_below=a.dagger_below, seed=a.seed, jobs=a.jobs, select_states=a.select_states,
                     wide_gemms=not a.gemm_kernels, dp_steps=a.dp_steps,
                     dp_dagger_rounds=a.dp_dagger_rounds if kind_of(suite).dagger else None,
-                    dp_last_down_dims=a.dp_last_down_dims, round_seeds=a.round_seeds)
+                    last_down_dims=a.last_down_dims, round_seeds=a.round_seeds)
     def installed_training() -> dict[str, dict[str, Any]]:  # the training records of the installed policies
         return {name: meta(load_policy(a.out / suite / f"{name}.json"))["training"] for name in KINDS.values()}
 
@@ -371,9 +381,10 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
                     help="DAgger rounds after the demos (LIBERO-style suites)")
     ap.add_argument("--dp-dagger-rounds", type=int, default=None,
                     help="the DP's DAgger rounds where they differ from --dagger-rounds (libero_long's DP gained from none)")
-    ap.add_argument("--dp-last-down-dims", default=None, metavar="W1,W2,W3",
-                    help="one more DP training after its last round, on that round's data, at these UNet widths "
-                         "(multiples of 8, e.g. 40,80,160); it competes with the rounds on the selection states")
+    ap.add_argument("--last-down-dims", action="append", default=[], metavar="NAME=W1,W2,W3",
+                    help="one more training of policy NAME (dp, fp; repeatable) after its last round, on that round's "
+                         "data, at these UNet widths (multiples of 8, e.g. dp=40,80,160); it competes with the rounds "
+                         "on the selection states")
     ap.add_argument("--round-seeds", type=int, default=0,
                     help="fresh seeds on which each round's selected snapshot is rolled out again on the selection states "
                          "before the rounds are compared (0: compare them where they were selected)")
@@ -419,8 +430,7 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
         raise ConfigError(f"--dp-dagger-rounds must be >= 0, got {a.dp_dagger_rounds}")
     if a.round_seeds < 0:
         raise ConfigError(f"--round-seeds must be >= 0, got {a.round_seeds}")
-    if a.dp_last_down_dims is not None:
-        a.dp_last_down_dims = down_dims(a.dp_last_down_dims)
+    a.last_down_dims = last_down_dims(a.last_down_dims)
     if a.dp_steps is not None and a.dp_steps < 1:
         raise ConfigError(f"--dp-steps must be >= 1, got {a.dp_steps}")
     if min(a.episodes, a.policy_steps, a.snapshot_every, a.jobs) < 1 or a.dagger_rounds < 0 or min(a.eval_states, a.eval_chains) < 0:

@@ -12,9 +12,9 @@ below ``dagger_below`` (a policy already good enough keeps its round). The best 
 of all its rounds on the selection states (ties: the earlier round, as within a round the
 earlier step) is installed as ``<out>/<suite>/{dp,fp}``, with the selection in their
 ``info.selection``: a DAgger round that did not help (libero_spatial's DP: 77% before it,
-74% after) is not shipped. With ``dp_last_down_dims`` the DP trains once more after its last
+74% after) is not shipped. With ``last_down_dims`` a policy trains once more after its last
 round, on the same data at wider UNet widths (``<name>_r<R>_wide``), and that training
-competes with the rounds too. With ``round_seeds`` the rounds are compared on fresh seeds of
+competes with its rounds too. With ``round_seeds`` the rounds are compared on fresh seeds of
 the selection states, not where each round's best snapshot was picked (rolled out again on
 every run of the build: those rollouts are not kept). Work files (states, snapshots, DAgger episodes, curves) live under
 ``<work>/<suite>/``: a killed build started again resumes each training from its last
@@ -74,15 +74,16 @@ class Recipe:
     (``--dp-dagger-rounds``): on libero_long two rounds moved DP's selection by -2 to +1
     points while each cost a retraining, and FP's rose with each (71 -> 75 -> 81%)."""
 
-    dp_last_down_dims: Optional[tuple] = None
-    """UNet widths of one more DP training after its last round (``--dp-last-down-dims``), on
-    that round's data (the demos and the same DAgger files) with the same schedule; its best
-    snapshot competes with the rounds' on the selection states (:func:`best_round`). On the
-    chains, whose rounds level off (DP 99 / 104 / 105 of 250 selection subtasks in rounds
-    1-3), (40, 80, 160) took DP from 105 to 122 (evaluation chains: 1.83 -> 2.13). FP at the
-    same widths scored 143 against 151 on the selection seed but 2.91 against 2.53 on three
-    fresh seeds of the same chains: the one seed that selects is noisy, and an FP widening
-    waits for a choice between rounds on fresh seeds (``docs/reference_policies.md``)."""
+    last_down_dims: dict = field(default_factory=dict)
+    """Per policy name (``dp``, ``fp``), the UNet widths of one more training of it after its
+    last round (``--last-down-dims NAME=W1,W2,W3``), on that round's data (the demos and the
+    same DAgger files) with the same schedule; its best snapshot competes with the rounds'
+    on the selection states (:func:`best_round`). On the chains, whose rounds level off (DP
+    99 / 104 / 105 of 250 selection subtasks in rounds 1-3), (40, 80, 160) took DP from 105
+    to 122 (evaluation chains: 1.83 -> 2.13). FP at the same widths scored 143 against 151
+    on the selection seed but 2.91 against 2.53 on three fresh seeds of the same chains: the
+    one seed that selects is noisy, which :attr:`round_seeds` answers
+    (``docs/reference_policies.md``)."""
 
     round_seeds: int = 0
     """Fresh seeds on which each round's selected snapshot is rolled out again before the
@@ -92,6 +93,19 @@ class Recipe:
     their success over those seeds alone (:func:`fresh_seeds`). On the chains one
     checkpoint's score moved by up to 36 of 250 subtasks between seeds, and the installed FP
     scored 151 at the build's seed and 127 on average at three others."""
+
+    @classmethod
+    def from_record(cls, d: dict[str, Any]) -> "Recipe":
+        """A recipe as recorded in reference.json or a checkpoint's ``info.selection``; a
+        record from before 2026-12-25 names the DP's widening ``dp_last_down_dims``.
+
+        >>> Recipe.from_record({"episodes": 1, "steps": 2, "snapshot_every": 1, "dp_last_down_dims": [40, 80, 160]}).last_down_dims
+        {'dp': (40, 80, 160)}
+        """
+        d = dict(d)
+        legacy = d.pop("dp_last_down_dims", None)
+        widths = {**({"dp": legacy} if legacy else {}), **(d.pop("last_down_dims", None) or {})}
+        return cls(**d, last_down_dims={n: tuple(w) for n, w in widths.items()})
 
     def steps_for(self, kind: str) -> int:
         """The optimizer steps of one policy kind's trainings.
@@ -239,16 +253,16 @@ def rescore(rows: dict[str, Any], best: dict[str, list[Path]], suite: str, tasks
 
 def train_and_select(suite: str, demos: Path, kinds: dict[str, str], extras: dict[str, list[str]], runs: dict[str, Path],
                      r: Recipe, progress: bool, tasks: list[str], inits: list[int], work: Path,
-                     down_dims: Optional[tuple] = None) -> dict[str, tuple[dict[str, Any], Path]]:
+                     widths: Optional[dict[str, tuple]] = None) -> dict[str, tuple[dict[str, Any], Path]]:
     """One training per policy (``kinds``: name -> kind) into ``runs[name]`` on the demos and
-    ``extras[name]``, side by side, every snapshot rolled out on the selection states; per
+    ``extras[name]`` (at ``widths[name]`` where given, else the core's UNet), side by side, every snapshot rolled out on the selection states; per
     policy, its record in ``rounds`` (the training report with the first and last loss only,
     the selection, its curve rows, the DAgger files it learned; the caller adds the round)
     and its selected checkpoint."""
     from .curves import checkpoints_of, evaluate, selection
 
     with spawned_pool(r.jobs) as pool:
-        futures = {n: pool.submit(_train, suite, k, str(demos), extras[n], str(runs[n]), r, progress, down_dims) for n, k in kinds.items()}
+        futures = {n: pool.submit(_train, suite, k, str(demos), extras[n], str(runs[n]), r, progress, (widths or {}).get(n)) for n, k in kinds.items()}
         reports = {n: f.result() for n, f in futures.items()}
     curve = evaluate({p.name: p for p in runs.values()}, suite, tasks, inits, work / "curves", r.seed, r.jobs)
     chosen = selection(curve)
@@ -296,15 +310,15 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
             for n in active:  # a round whose episodes all added nothing leaves no demos to learn
                 if _demo_count(files[n]):
                     extras[n].append(str(files[n]))
-    wide = {n: k for n, k in names.items() if k == "diffusion" and r.dp_last_down_dims is not None}
+    wide = {n: k for n, k in names.items() if n in r.last_down_dims}
     if wide:  # one more training of each at its widths, on its last round's data
         last = {n: rows[n]["rounds"][-1] for n in wide}
         runs = {n: work / f"{n}_r{last[n]['round']}_wide" for n in wide}
         trained = train_and_select(suite, demos, wide, {n: list(last[n]["dagger_files"]) for n in wide}, runs, r, progress,
-                                   tasks, inits, work, r.dp_last_down_dims)
+                                   tasks, inits, work, r.last_down_dims)
         for n, (row, ck) in trained.items():
             best[n].append(ck)
-            rows[n]["rounds"].append({"round": last[n]["round"], **row, "down_dims": list(r.dp_last_down_dims)})
+            rows[n]["rounds"].append({"round": last[n]["round"], **row, "down_dims": list(r.last_down_dims[n])})
     if r.round_seeds:
         rescore(rows, best, suite, tasks, inits, r)
     # The chains select on whole chains (training/curves.py): the checkpoint names them.

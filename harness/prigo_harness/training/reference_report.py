@@ -85,6 +85,41 @@ def suite_cpu(row: dict[str, Any]) -> str:
     return f"{row['suite']} -{panets}"
 
 
+def recorded_work(row: dict[str, Any]) -> dict[str, float]:
+    """What a suite's build from nothing costs, summed from its records over every round it
+    ran, however many invocations the build took (the per-invocation CPU time above counts
+    only the last): its policy trainings (one core each, their own seconds), the selection
+    rollouts of their snapshots (each checkpoint's wall seconds times the recipe's workers)
+    and the PANet trainings, in CPU-hours. A lower bound: the demos, DAgger and oracle-arm
+    rollouts, the fresh-seed rescoring and the evaluation run record no time.
+
+    >>> row = {"recipe": {"jobs": 2}, "dp": {"rounds": [{"training": {"seconds": 3600}, "curve": [{"seconds": "900.0"}]}]},
+    ...        "fp": {"rounds": [{"training": {"seconds": 1800}, "curve": []}]}, "panet_full": {"seconds": 360}}
+    >>> recorded_work(row)
+    {'trainings': 2, 'training_h': 1.5, 'selection_h': 0.5, 'panet_h': 0.1}
+    """
+    jobs = (row.get("recipe") or {}).get("jobs", 1)
+    rounds = [rd for name in KINDS.values() for rd in (row.get(name) or {}).get("rounds") or []]
+    return {"trainings": len(rounds), "training_h": sum(rd["training"].get("seconds", 0) for rd in rounds) / 3600,
+            "selection_h": jobs * sum(float(c.get("seconds") or 0) for rd in rounds for c in rd.get("curve", [])) / 3600,
+            "panet_h": sum(float(row[f"panet_{t}"].get("seconds", 0)) for t in TAXONOMIES if f"panet_{t}" in row) / 3600}
+
+
+def recorded_work_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """The table of :func:`recorded_work` per suite, with the sum: what the whole build costs."""
+    lines = ["## What the whole build costs, from its records", "",
+             "Summed over every round each suite's build ran, whichever invocation ran it (the CPU time above counts only "
+             "the invocation that ran last). A lower bound: demo, DAgger and oracle-arm rollouts, fresh-seed rescoring and the "
+             "evaluation run record no time.", "",
+             "| suite | policy trainings | training (CPU-h) | selection rollouts (CPU-h) | PANets (CPU-h) | recorded (CPU-h) |",
+             "|---|---|---|---|---|---|"]
+    works = [(r["suite"], recorded_work(r)) for r in rows]
+    for suite, w in works + [("all", {k: sum(x[k] for _, x in works) for k in ("trainings", "training_h", "selection_h", "panet_h")})]:
+        lines.append(f"| {suite} | {w['trainings']} | {w['training_h']:.2f} | {w['selection_h']:.2f} | {w['panet_h']:.2f} | "
+                     f"{w['training_h'] + w['selection_h'] + w['panet_h']:.2f} |")
+    return lines
+
+
 def _pct(x: Optional[float]) -> str:
     return "-" if x is None else f"{100 * x:.1f}%"
 
@@ -122,8 +157,8 @@ def policy_lines(rows: list[dict[str, Any]]) -> list[str]:
             # round 0 is the demos alone; a wider last training (``down_dims``) is no DAgger round
             rounds = len([rd for rd in t.get("rounds") or [None] if not (rd and "down_dims" in rd)]) - 1
             # the recipe's steps for this kind (a selected snapshot records its own step as its steps)
-            steps = Recipe(**recipe).steps_for(kind) if recipe else t["steps"]
-            allowed = Recipe(**recipe).rounds_for(kind) if recipe else 0
+            steps = Recipe.from_record(recipe).steps_for(kind) if recipe else t["steps"]
+            allowed = Recipe.from_record(recipe).rounds_for(kind) if recipe else 0
             widths = f" at widths {tuple(shipped['down_dims'])}" if shipped.get("down_dims") else ""
             of_round = f", round {shipped['round']}{widths}" if rounds or widths else ""
             lines.append(f"| {r['suite']} | {name} | {t['n_params']:,} | {recipe.get('episodes', '-')} | {recipe.get('actions_from', 'executed')} | "
@@ -183,5 +218,6 @@ def report(rows: list[dict[str, Any]], a: argparse.Namespace, total: float, cpu:
         dm = r["demos"]
         lines.append(f"| {r['suite']} | {dm['panet_episodes']} | {dm['labels_from']} | "
                      + " | ".join(f"{v:.1f}" for v in dm["label_histogram"]) + " |")
-    lines += ["", "Per suite CPU time of the build, its worker processes included: " + ", ".join(suite_cpu(r) for r in rows), ""]
+    lines += ["", "Per suite CPU time of the build, its worker processes included: " + ", ".join(suite_cpu(r) for r in rows), "",
+              *recorded_work_lines(rows), ""]
     return "\n".join(lines)

@@ -1,5 +1,5 @@
-"""--dp-last-down-dims: one more DP training after its last round, on that round's data at
-wider UNet widths, competing with the rounds on the selection states."""
+"""--last-down-dims NAME=W1,W2,W3: one more training of a policy after its last round, on
+that round's data at wider UNet widths, competing with its rounds on the selection states."""
 
 import contextlib
 import io
@@ -13,15 +13,26 @@ from prigo_harness.training import demos
 from prigo_harness.training.build_reference import main, parse_args
 
 
-@pytest.mark.parametrize("bad", ["40,81,160", "a,b", "", "0,8"])
-def test_widths_that_the_unet_cannot_take_are_refused_by_name(bad):
-    with pytest.raises(ConfigError, match="--dp-last-down-dims"):
-        parse_args(["--dp-last-down-dims", bad])
+@pytest.mark.parametrize("bad", [["dp=40,81,160"], ["dp=a,b"], ["dp="], ["fp=0,8"], ["40,80,160"], ["pi0=40,80,160"],
+                                 ["dp=40,80,160", "dp=48,96,192"]])
+def test_settings_that_the_unet_or_the_build_cannot_take_are_refused_by_name(bad):
+    with pytest.raises(ConfigError, match="--last-down-dims"):
+        parse_args([x for item in bad for x in ("--last-down-dims", item)])
 
 
-def test_widths_parse_to_a_tuple():
-    assert parse_args(["--dp-last-down-dims", "40,80,160"]).dp_last_down_dims == (40, 80, 160)
-    assert parse_args([]).dp_last_down_dims is None
+def test_widths_parse_to_tuples_per_policy():
+    a = parse_args(["--last-down-dims", "dp=40,80,160", "--last-down-dims", "fp=48,96,192"])
+    assert a.last_down_dims == {"dp": (40, 80, 160), "fp": (48, 96, 192)}
+    assert parse_args([]).last_down_dims == {}
+
+
+def test_a_recorded_recipe_of_either_spelling_reads_back():
+    from prigo_harness.training.policy_build import Recipe
+
+    base = {"episodes": 1, "steps": 2, "snapshot_every": 1}
+    assert Recipe.from_record({**base, "dp_last_down_dims": [40, 80, 160]}).last_down_dims == {"dp": (40, 80, 160)}
+    assert Recipe.from_record({**base, "last_down_dims": {"fp": [48, 96, 192]}}).last_down_dims == {"fp": (48, 96, 192)}
+    assert Recipe.from_record(base).last_down_dims == {}
 
 
 @pytest.fixture(scope="module")
@@ -45,25 +56,27 @@ def test_a_training_at_other_widths_is_not_reused(recorded, tmp_path):
     assert meta(load_policy(tmp_path / "dp.json"))["config"]["unet"]["down_dims"] == [16, 32, 64]
 
 
-def test_the_wide_dp_competes_with_its_rounds(recorded, tmp_path):
+def test_each_wide_policy_competes_with_its_rounds(recorded, tmp_path):
     with contextlib.redirect_stdout(io.StringIO()):
         status = main(["--suites", "libero_goal", "--skip-demos", "--demos", str(recorded), "--episodes", "3",
                        "--policy-steps", "2", "--snapshot-every", "1", "--select-states", "1", "--eval-states", "0",
-                       "--dagger-rounds", "0", "--dp-last-down-dims", "8,16,32", "--panet-steps", "1",
+                       "--dagger-rounds", "0", "--last-down-dims", "dp=8,16,32", "--last-down-dims", "fp=16,32,64", "--panet-steps", "1",
                        "--panet-dagger-episodes", "0", "--out", str(tmp_path / "ck"), "--work", str(tmp_path / "work"),
                        "--results", str(tmp_path / "res"), "--no-progress"])
     assert status == 0
     curve = json.loads((tmp_path / "res" / "training" / "reference" / "libero_goal" / "selection.json").read_text())
-    assert sorted(curve) == ["dp_r0", "dp_r0_wide", "fp_r0"]  # the FP has none
-    wide = meta(load_policy(tmp_path / "work" / "libero_goal" / "dp_r0_wide.json"))
-    assert wide["config"]["unet"]["down_dims"] == [8, 16, 32]
-    installed = meta(load_policy(tmp_path / "ck" / "libero_goal" / "dp.json"))
-    sel = installed["info"]["selection"]
-    assert sel["round"] == 0 and sel["recipe"]["dp_last_down_dims"] == [8, 16, 32]
-    # the installed DP is the wide one exactly when its selection says so
-    assert installed["config"]["unet"]["down_dims"] == sel.get("down_dims", meta(load_policy(tmp_path / "work" / "libero_goal" / "dp_r0.json"))["config"]["unet"]["down_dims"])
+    assert sorted(curve) == ["dp_r0", "dp_r0_wide", "fp_r0", "fp_r0_wide"]
     row = [r for r in json.loads((tmp_path / "res" / "reference.json").read_text()) if r["suite"] == "libero_goal"][0]
-    assert [rd.get("down_dims") for rd in row["dp"]["rounds"]] == [None, [8, 16, 32]]
+    for name, widths in (("dp", [8, 16, 32]), ("fp", [16, 32, 64])):
+        wide = meta(load_policy(tmp_path / "work" / "libero_goal" / f"{name}_r0_wide.json"))
+        assert wide["config"]["unet"]["down_dims"] == widths
+        installed = meta(load_policy(tmp_path / "ck" / "libero_goal" / f"{name}.json"))
+        sel = installed["info"]["selection"]
+        assert sel["round"] == 0 and sel["recipe"]["last_down_dims"] == {"dp": [8, 16, 32], "fp": [16, 32, 64]}
+        # the installed policy is the wide one exactly when its selection says so
+        narrow = meta(load_policy(tmp_path / "work" / "libero_goal" / f"{name}_r0.json"))["config"]["unet"]["down_dims"]
+        assert installed["config"]["unet"]["down_dims"] == sel.get("down_dims", narrow)
+        assert [rd.get("down_dims") for rd in row[name]["rounds"]] == [None, widths]
 
 
 def test_round_seeds_below_zero_are_refused():
