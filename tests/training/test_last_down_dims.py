@@ -87,16 +87,26 @@ def test_round_seeds_below_zero_are_refused():
 def test_rounds_compared_on_fresh_seeds(recorded, tmp_path):
     """--round-seeds: every round's selected snapshot is rolled out again at fresh seeds of
     the selection states, and the installed selection records that score beside its own."""
+    from prigo_harness.training.curves import read_rows
     from prigo_harness.training.policy_build import FRESH_SEED_STRIDE
 
+    argv = ["--suites", "libero_goal", "--skip-demos", "--demos", str(recorded), "--episodes", "3",
+            "--policy-steps", "2", "--snapshot-every", "1", "--select-states", "1", "--eval-states", "0",
+            "--dagger-rounds", "1", "--dagger-episodes", "1", "--dagger-below", "1", "--round-seeds", "2",
+            "--panet-steps", "1", "--panet-dagger-episodes", "0", "--out", str(tmp_path / "ck"),
+            "--work", str(tmp_path / "work"), "--results", str(tmp_path / "res"), "--no-progress"]
     with contextlib.redirect_stdout(io.StringIO()):
-        status = main(["--suites", "libero_goal", "--skip-demos", "--demos", str(recorded), "--episodes", "3",
-                       "--policy-steps", "2", "--snapshot-every", "1", "--select-states", "1", "--eval-states", "0",
-                       "--dagger-rounds", "1", "--dagger-episodes", "1", "--dagger-below", "1", "--round-seeds", "2",
-                       "--panet-steps", "1", "--panet-dagger-episodes", "0", "--out", str(tmp_path / "ck"),
-                       "--work", str(tmp_path / "work"), "--results", str(tmp_path / "res"), "--no-progress"])
-    assert status == 0
+        assert main(argv) == 0
     row = [r for r in json.loads((tmp_path / "res" / "reference.json").read_text()) if r["suite"] == "libero_goal"][0]
+    cache = tmp_path / "work" / "libero_goal" / "curves" / "fresh.csv"
+    kept = read_rows(cache)
+    assert len(kept) == 2 * 2 * 2  # two policies, two rounds, two seeds
+    # started again, the build rolls out nothing it has scored (the file does not grow) and chooses alike
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main([*argv, "--reuse"]) == 0
+    assert read_rows(cache) == kept
+    again = [r for r in json.loads((tmp_path / "res" / "reference.json").read_text()) if r["suite"] == "libero_goal"][0]
+    assert [[rd["selection"] for rd in again[n]["rounds"]] for n in ("dp", "fp")] == [[rd["selection"] for rd in row[n]["rounds"]] for n in ("dp", "fp")]
     for name in ("dp", "fp"):
         fresh = [rd["selection"]["fresh"] for rd in row[name]["rounds"]]
         assert len(fresh) == 2  # rounds 0 and 1

@@ -151,6 +151,20 @@ def sampler_name(sampler: tuple) -> str:
     return "" if name is None and steps is None else f"{name or 'default'}{'' if steps is None else f'-{steps}'}"
 
 
+def rolled_out_on(suite: str, inits: list[int]) -> str:
+    """What a selection rollout covers, as its rows name it (``inits``; the chains: which
+    selection chains from which states).
+
+    >>> rolled_out_on("libero_goal", [50, 51]), rolled_out_on("chains", list(range(50, 60)))
+    ('50-51', 'chains 1000-1049 from 50-59')
+    """
+    where = f"{inits[0]}-{inits[-1]}"
+    if kind_of(suite).chained:
+        chains = selection_chains(len(inits))
+        where = f"chains {chains[0]}-{chains[-1]} from {where}"
+    return where
+
+
 def _header(path: Path) -> tuple:
     with open(path, newline="") as f:
         return tuple(next(csv.reader(f), ()))
@@ -216,10 +230,7 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
     out.mkdir(parents=True, exist_ok=True)
     metas = {(name, step): (ck, meta(load_policy(ck))) for name, final in runs.items() for step, ck in checkpoints_of(final)}
     chained = kind_of(suite).chained
-    where = f"{inits[0]}-{inits[-1]}"  # what a row was rolled out on: a row of other states is not reused
-    if chained:
-        chains = selection_chains(len(inits))
-        where = f"chains {chains[0]}-{chains[-1]} from {where}"
+    where = rolled_out_on(suite, inits)  # a row of other states is not reused
     rows = read_rows(path)
     # Each checkpoint's sampler, named in its rows, so that rows of an older default are not reused.
     used = {key: sampler_for(m["config"]["kind"], *sampler) for key, (_, m) in metas.items()}

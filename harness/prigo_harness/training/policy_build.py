@@ -16,7 +16,7 @@ earlier step) is installed as ``<out>/<suite>/{dp,fp}``, with the selection in t
 round, on the same data at wider UNet widths (``<name>_r<R>_wide``), and that training
 competes with its rounds too. With ``round_seeds`` the rounds are compared on fresh seeds of
 the selection states, not where each round's best snapshot was picked (rolled out again on
-every run of the build: those rollouts are not kept). Work files (states, snapshots, DAgger episodes, curves) live under
+``<work>/curves/fresh.csv``, reused by a build started again). Work files (states, snapshots, DAgger episodes, curves) live under
 ``<work>/<suite>/``: a killed build started again resumes each training from its last
 saved step and keeps every finished checkpoint, curve row and DAgger episode.
 
@@ -236,18 +236,45 @@ def fresh_seeds(r: Recipe) -> list[int]:
     return [r.seed + FRESH_SEED_STRIDE * j for j in range(1, r.round_seeds + 1)]
 
 
-def rescore(rows: dict[str, Any], best: dict[str, list[Path]], suite: str, tasks: list[str], inits: list[int], r: Recipe) -> None:
+#: The fresh-seed rollouts of :func:`rescore`, one row per checkpoint digest, states,
+#: sampler and seed, kept under the work folder's ``curves/`` so a build started again
+#: rolls out only the checkpoints it has not scored yet.
+FRESH_COLUMNS = ("checkpoint", "inits", "sampler", "seed", "wins", "n")
+
+
+def rescore(rows: dict[str, Any], best: dict[str, list[Path]], suite: str, tasks: list[str], inits: list[int], r: Recipe,
+            work: Path) -> None:
     """Each round's selected snapshot rolled out again at :func:`fresh_seeds`; its
     ``selection`` gains ``fresh`` (seeds, wins, n, success), which :func:`best_round`
-    compares by."""
-    from .curves import rollout_wins
+    compares by. Rollouts already in ``<work>/curves/fresh.csv`` (the same checkpoint
+    digest, states, sampler and seed) are reused."""
+    import csv
 
-    seeds = fresh_seeds(r)
-    with spawned_pool(r.jobs) as pool:
+    from ..policies.checkpoints import digest, load_policy, meta
+    from ..policies.factory import sampler_for
+    from .curves import read_rows, rolled_out_on, rollout_wins, sampler_name
+
+    seeds, where = fresh_seeds(r), rolled_out_on(suite, inits)
+    path = work / "curves" / "fresh.csv"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    done = {(x["checkpoint"], x["inits"], x["sampler"], int(x["seed"])): (int(x["wins"]), int(x["n"])) for x in read_rows(path)}
+    new = not path.is_file()
+    with open(path, "a", newline="") as f, spawned_pool(r.jobs) as pool:
+        w = csv.DictWriter(f, FRESH_COLUMNS)
+        if new:
+            w.writeheader()
         for n, row in rows.items():
             for rd, ck in zip(row["rounds"], best[n]):
-                scores = [rollout_wins(pool, str(ck), suite, tasks, inits, s, (None, None), r.jobs) for s in seeds]
-                wins, total = sum(w for w, _ in scores), sum(k for _, k in scores)
+                name = sampler_name(sampler_for(meta(load_policy(ck))["config"]["kind"], None, None))
+                scores = []
+                for s in seeds:
+                    key = (digest(ck), where, name, s)
+                    if key not in done:
+                        done[key] = rollout_wins(pool, str(ck), suite, tasks, inits, s, (None, None), r.jobs)
+                        w.writerow(dict(zip(FRESH_COLUMNS, (*key, *done[key]))))
+                        f.flush()
+                    scores.append(done[key])
+                wins, total = sum(x for x, _ in scores), sum(k for _, k in scores)
                 rd["selection"]["fresh"] = {"seeds": seeds, "wins": wins, "n": total, "success": wins / total}
 
 
@@ -320,7 +347,7 @@ def build_policies(suite: str, demos: Path, work: Path, out: Path, r: Recipe, pr
             best[n].append(ck)
             rows[n]["rounds"].append({"round": last[n]["round"], **row, "down_dims": list(r.last_down_dims[n])})
     if r.round_seeds:
-        rescore(rows, best, suite, tasks, inits, r)
+        rescore(rows, best, suite, tasks, inits, r, work)
     # The chains select on whole chains (training/curves.py): the checkpoint names them.
     selected_chains = {"chains": selection_chains(len(inits))} if kind_of(suite).chained else {}
     for n in names:
