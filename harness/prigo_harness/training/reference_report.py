@@ -126,12 +126,22 @@ def _pct(x: Optional[float]) -> str:
 
 def _selected(sel: dict[str, Any], chains: bool) -> str:
     """A selection's success: the chains' average length over whole chains, or, for the
-    first chains build, its success on subtasks alone from the initial scene."""
+    first chains build, its success on subtasks alone from the initial scene; with the
+    fresh seeds that compared the rounds (``--round-seeds``) beside it.
+
+    >>> _selected({"success": 0.572, "inits": "chains 1000-1049", "fresh": {"seeds": [1, 2, 3], "success": 0.636}}, True)
+    'avg. length 2.86 (3.18 at 3 fresh seeds)'
+    >>> _selected({"success": 0.8}, False), _selected({"success": 0.8, "fresh": {"seeds": [1], "success": 0.75}}, False)
+    ('80.0%', '80.0% (75.0% at 1 fresh seed)')
+    """
+    fresh = sel.get("fresh")
     if not chains or sel.get("success") is None:
-        return _pct(sel.get("success"))
-    if str(sel.get("inits", "")).startswith("chains"):
-        return f"avg. length {CHAIN_LENGTH * sel['success']:.2f}"
-    return f"{_pct(sel['success'])} of subtasks alone"
+        text, again = _pct(sel.get("success")), fresh and _pct(fresh["success"])
+    elif str(sel.get("inits", "")).startswith("chains"):
+        text, again = f"avg. length {CHAIN_LENGTH * sel['success']:.2f}", fresh and f"{CHAIN_LENGTH * fresh['success']:.2f}"
+    else:
+        return f"{_pct(sel['success'])} of subtasks alone"
+    return text + (f" ({again} at {len(fresh['seeds'])} fresh seed{'s' if len(fresh['seeds']) != 1 else ''})" if fresh else "")
 
 
 def _expert(value: Optional[float], chains: bool) -> str:
