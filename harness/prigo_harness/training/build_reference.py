@@ -2,8 +2,8 @@
 
 For each suite (the paper's five and Meta-World MT10, ``--suites``): scripted demos from
 training init states (``demos.py``, skipped when the file already holds enough episodes)
--> DP and FP trained side by side, each checkpoint selected by unguided rollouts on the
-calibration states, then ``--dagger-rounds`` DAgger rounds (:mod:`.policy_build`) ->
+-> DP and FP trained side by side, each checkpoint selected by unguided rollouts of its
+snapshots from half its steps on (``--select-from``) on the calibration states, then ``--dagger-rounds`` DAgger rounds (:mod:`.policy_build`) ->
 PANet for each taxonomy (LIBERO-style suites: on the installed policies' oracle-arm episodes,
 ``panet-dagger``; the others: on the demos and every DAgger round's states), into
 ``checkpoints/<suite>/{dp,fp,panet_full,panet_no_push_pull,panet_no_hybrid}``; then the
@@ -240,7 +240,7 @@ def build_suite(suite: str, a: argparse.Namespace) -> dict[str, Any]:
                     dagger_episodes=a.dagger_episodes, dagger_below=a.dagger_below, seed=a.seed, jobs=a.jobs, select_states=a.select_states,
                     wide_gemms=not a.gemm_kernels, dp_steps=a.dp_steps,
                     dp_dagger_rounds=a.dp_dagger_rounds if kind_of(suite).dagger else None,
-                    last_down_dims=a.last_down_dims, round_seeds=a.round_seeds)
+                    last_down_dims=a.last_down_dims, round_seeds=a.round_seeds, select_from=a.select_from)
     def installed_training() -> dict[str, dict[str, Any]]:  # the training records of the installed policies
         return {name: meta(load_policy(a.out / suite / f"{name}.json"))["training"] for name in KINDS.values()}
 
@@ -392,6 +392,9 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
     ap.add_argument("--dagger-below", type=float, default=Recipe.dagger_below,
                     help="a policy goes on to another DAgger round only while its selected success on the selection "
                          "states is below this fraction (1: every round, always)")
+    ap.add_argument("--select-from", type=float, default=Recipe.select_from,
+                    help="selection rolls out the snapshots from this fraction of a training's steps on (0: all of "
+                         "them, the whole learning curve; every build so far selected one at 5/8 of the steps or later)")
     ap.add_argument("--select-states", type=int, default=None, help="calibration states per task that select checkpoints (default: all of the suite's)")
     ap.add_argument("--eval-states", type=int, default=10, help="evaluation init states per task reported (0: none)")
     ap.add_argument("--eval-chains", type=int, default=100, help="evaluation chains reported (0: none)")
@@ -428,6 +431,8 @@ def parse_args(argv: Optional[Sequence[str]]) -> argparse.Namespace:
         raise ConfigError(f"--event-window must be >= 0, got {a.event_window}")
     if a.dp_dagger_rounds is not None and a.dp_dagger_rounds < 0:
         raise ConfigError(f"--dp-dagger-rounds must be >= 0, got {a.dp_dagger_rounds}")
+    if not 0.0 <= a.select_from < 1.0:
+        raise ConfigError(f"--select-from must be a fraction in [0, 1), not {a.select_from}")
     if a.round_seeds < 0:
         raise ConfigError(f"--round-seeds must be >= 0, got {a.round_seeds}")
     a.last_down_dims = last_down_dims(a.last_down_dims)

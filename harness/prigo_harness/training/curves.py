@@ -210,11 +210,33 @@ def rollout_wins(pool: Any, ck: str, suite: str, tasks: Sequence[str], inits: li
     return wins, len(tasks) * len(inits)
 
 
+def late_steps(steps: Sequence[int], select_from: float) -> list[int]:
+    """The steps of one run's checkpoints at ``select_from`` of its last step or later.
+
+    >>> late_steps([3000, 6000, 9000, 12000, 15000, 18000, 21000, 24000], 0.5)
+    [12000, 15000, 18000, 21000, 24000]
+    >>> late_steps([1, 2], 0.0), late_steps([1, 2], 0.99)
+    ([1, 2], [2])
+    """
+    last = max(steps, default=0)
+    return [s for s in steps if s >= select_from * last]
+
+
+def late_rows(rows: Sequence[dict[str, str]], select_from: float) -> list[dict[str, str]]:
+    """The curve rows of each run at ``select_from`` of its last step or later."""
+    steps: dict[str, list[int]] = {}
+    for r in rows:
+        steps.setdefault(r["run"], []).append(int(r["step"]))
+    late = {run: set(late_steps(s, select_from)) for run, s in steps.items()}
+    return [r for r in rows if int(r["step"]) in late[r["run"]]]
+
+
 def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: list[int], out: Path, seed: int, jobs: int,
-             sampler: tuple = (None, None)) -> list[dict[str, str]]:
+             sampler: tuple = (None, None), select_from: float = 0.0) -> list[dict[str, str]]:
     """Evaluates every checkpoint of every run not yet in ``out/curves.csv`` with its data
     (a row of a checkpoint since retrained, on other data or for another schedule, is
-    dropped); returns all rows.
+    dropped); returns all rows. ``select_from`` > 0 leaves out each run's checkpoints
+    before that fraction of its steps (:func:`late_steps`).
 
     A task suite rolls out every task from each of ``inits``; the chains roll out whole
     chains, :data:`CHAINS_PER_STATE` per init state (the first of
@@ -228,7 +250,10 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
 
     path = out / "curves.csv"
     out.mkdir(parents=True, exist_ok=True)
-    metas = {(name, step): (ck, meta(load_policy(ck))) for name, final in runs.items() for step, ck in checkpoints_of(final)}
+    cks = {name: dict(checkpoints_of(final)) for name, final in runs.items()}
+    metas = {(name, step): (ck, meta(load_policy(ck))) for name, by_step in cks.items() for step, ck in by_step.items()}
+    # every checkpoint's identity drops the stale rows below; only the late ones are rolled out
+    rolled = {(name, step) for name, by_step in cks.items() for step in late_steps(list(by_step), select_from)}
     chained = kind_of(suite).chained
     where = rolled_out_on(suite, inits)  # a row of other states is not reused
     rows = read_rows(path)
@@ -246,7 +271,7 @@ def evaluate(runs: dict[str, Path], suite: str, tasks: Sequence[str], inits: lis
     with open(path, "a", newline="") as f, spawned_pool(jobs) as pool:
         w = csv.DictWriter(f, COLUMNS)
         for (name, step), (ck, m) in metas.items():
-            if (name, step) in done:
+            if (name, step) in done or (name, step) not in rolled:
                 continue
             final = runs[name]
             t0 = time.perf_counter()

@@ -94,15 +94,25 @@ class Recipe:
     checkpoint's score moved by up to 36 of 250 subtasks between seeds, and the installed FP
     scored 151 at the build's seed and 127 on average at three others."""
 
+    select_from: float = 0.5
+    """Selection rolls out only the snapshots at this fraction of a training's steps or
+    later (``--select-from``; 0: every snapshot, the whole learning curve). Each of the 26
+    trainings of the builds up to 2026-12-25 selected a snapshot at 15k of 24k steps or
+    later (42k of 48k), and the snapshots before half the steps, failing more, hence
+    running to the step budget more often, took 40% of all selection rollouts' time (3.1 of
+    7.7 CPU-hours)."""
+
     @classmethod
     def from_record(cls, d: dict[str, Any]) -> "Recipe":
         """A recipe as recorded in reference.json or a checkpoint's ``info.selection``; a
-        record from before 2026-12-25 names the DP's widening ``dp_last_down_dims``.
+        record from before 2026-12-25 names the DP's widening ``dp_last_down_dims``, and one
+        without ``select_from`` rolled out every snapshot.
 
-        >>> Recipe.from_record({"episodes": 1, "steps": 2, "snapshot_every": 1, "dp_last_down_dims": [40, 80, 160]}).last_down_dims
-        {'dp': (40, 80, 160)}
+        >>> r = Recipe.from_record({"episodes": 1, "steps": 2, "snapshot_every": 1, "dp_last_down_dims": [40, 80, 160]})
+        >>> r.last_down_dims, r.select_from
+        ({'dp': (40, 80, 160)}, 0.0)
         """
-        d = dict(d)
+        d = {"select_from": 0.0, **d}
         legacy = d.pop("dp_last_down_dims", None)
         widths = {**({"dp": legacy} if legacy else {}), **(d.pop("last_down_dims", None) or {})}
         return cls(**d, last_down_dims={n: tuple(w) for n, w in widths.items()})
@@ -286,13 +296,15 @@ def train_and_select(suite: str, demos: Path, kinds: dict[str, str], extras: dic
     policy, its record in ``rounds`` (the training report with the first and last loss only,
     the selection, its curve rows, the DAgger files it learned; the caller adds the round)
     and its selected checkpoint."""
-    from .curves import checkpoints_of, evaluate, selection
+    from .curves import checkpoints_of, evaluate, late_rows, selection
 
     with spawned_pool(r.jobs) as pool:
         futures = {n: pool.submit(_train, suite, k, str(demos), extras[n], str(runs[n]), r, progress, (widths or {}).get(n)) for n, k in kinds.items()}
         reports = {n: f.result() for n, f in futures.items()}
-    curve = evaluate({p.name: p for p in runs.values()}, suite, tasks, inits, work / "curves", r.seed, r.jobs)
-    chosen = selection(curve)
+    curve = evaluate({p.name: p for p in runs.values()}, suite, tasks, inits, work / "curves", r.seed, r.jobs,
+                     select_from=r.select_from)
+    # rows of earlier snapshots (a build with another select_from) stay in the curve, unchosen
+    chosen = selection(late_rows(curve, r.select_from))
     out = {}
     for n, report in reports.items():
         sel = chosen[runs[n].name]
