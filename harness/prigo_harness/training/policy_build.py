@@ -4,7 +4,7 @@ each checkpoint selected by rollouts on the selection states, then DAgger rounds
 For round ``r = 0 .. R``: both policies train (in parallel worker processes, one thread
 each: two trainings use both cores better than one training on two threads) on the
 scripted demos plus that policy's DAgger episodes of rounds ``1 .. r``, keeping EMA
-snapshots; every snapshot is rolled out unguided on the selection states
+snapshots; every snapshot from half its steps on (``select_from``) is rolled out unguided on the selection states
 (:func:`~prigo_harness.training.curves.selection_states`: calibration states 50-59, never
 an evaluation state) and the best one is the round's policy; it then runs round ``r + 1``
 of DAgger (:mod:`.dagger`) from its own fresh training states, as long as its success is
@@ -292,7 +292,8 @@ def train_and_select(suite: str, demos: Path, kinds: dict[str, str], extras: dic
                      r: Recipe, progress: bool, tasks: list[str], inits: list[int], work: Path,
                      widths: Optional[dict[str, tuple]] = None) -> dict[str, tuple[dict[str, Any], Path]]:
     """One training per policy (``kinds``: name -> kind) into ``runs[name]`` on the demos and
-    ``extras[name]`` (at ``widths[name]`` where given, else the core's UNet), side by side, every snapshot rolled out on the selection states; per
+    ``extras[name]`` (at ``widths[name]`` where given, else the core's UNet), side by side, every snapshot from
+    :attr:`Recipe.select_from` on rolled out on the selection states; per
     policy, its record in ``rounds`` (the training report with the first and last loss only,
     the selection, its curve rows, the DAgger files it learned; the caller adds the round)
     and its selected checkpoint."""
