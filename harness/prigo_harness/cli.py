@@ -119,4 +119,14 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f"unknown command {name!r}; valid: {', '.join(COMMANDS)}\n\n{usage()}", file=sys.stderr)
         return 2
     module, _, func = COMMANDS[name][0].partition(":")
-    return int(getattr(importlib.import_module(module), func or "main")(rest) or 0)
+    from .errors import InternalError, PriGoError
+
+    try:
+        return int(getattr(importlib.import_module(module), func or "main")(rest) or 0)
+    except InternalError:
+        raise  # a bug: its traceback is what a report needs
+    except PriGoError as e:
+        # Bad input that a command did not report itself (an option out of range, a missing
+        # file): one line, as argparse reports an unknown option, and the same exit status.
+        print(f"python -m prigo_harness {name}: error: {e}", file=sys.stderr)
+        return 2

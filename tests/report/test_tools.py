@@ -76,6 +76,18 @@ def test_every_command_resolves_and_the_usage_puts_the_users_first(capsys):
     assert cli.main(["bench"]) == 2
 
 
+def test_bad_input_a_command_raises_is_one_line_and_exit_status_2(capsys):
+    """A harness error out of a command's main (here an option out of range, found after
+    argparse) is reported as argparse reports its own errors: one line, status 2."""
+    from prigo_harness import cli
+
+    assert cli.main(["build-reference", "--select-from", "1.5"]) == 2
+    err = capsys.readouterr().err
+    assert err == "python -m prigo_harness build-reference: error: --select-from must be a fraction in [0, 1), not 1.5\n"
+    assert cli.main(["build-reference", "--round-seeds", "-1"]) == 2
+    assert "Traceback" not in capsys.readouterr().err
+
+
 def test_the_loop_profile_puts_every_function_in_one_part():
     from prigo_harness.bench.loop_profile import PARTS, part_of, profile_loop
 
