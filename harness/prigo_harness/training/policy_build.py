@@ -276,9 +276,10 @@ def rescore(rows: dict[str, Any], best: dict[str, list[Path]], suite: str, tasks
         for n, row in rows.items():
             for rd, ck in zip(row["rounds"], best[n]):
                 name = sampler_name(sampler_for(meta(load_policy(ck))["config"]["kind"], None, None))
+                identity = (digest(ck), where, name)  # the file is hashed once, not once per seed
                 scores = []
                 for s in seeds:
-                    key = (digest(ck), where, name, s)
+                    key = (*identity, s)
                     if key not in done:
                         done[key] = rollout_wins(pool, str(ck), suite, tasks, inits, s, (None, None), r.jobs)
                         w.writerow(dict(zip(FRESH_COLUMNS, (*key, *done[key]))))
